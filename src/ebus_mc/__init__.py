@@ -1,0 +1,26 @@
+"""ebus-mc: energy demand uncertainty of electric city buses, a full dynamic model in JAX.
+
+Importing the package makes JAX expose one CPU device per core (set before
+JAX is imported; an XLA_FLAGS already naming a device count is respected),
+because sharding the sample axis over host devices is 2-4x faster than one
+device splitting each kernel across threads (shared/PERFORMANCE.md).
+"""
+
+import os as _os
+import sys as _sys
+
+__version__ = "0.1.0"
+
+
+def _configure_host_devices() -> None:
+    if "jax" in _sys.modules:
+        return  # too late to change; the engine uses whatever devices exist
+    flags = _os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:
+        n = _os.cpu_count() or 1
+        n = int(_os.environ.get("EBUS_MC_DEVICES", n))
+        flags += f" --xla_force_host_platform_device_count={max(n, 1)}"
+    _os.environ["XLA_FLAGS"] = flags.strip()
+
+
+_configure_host_devices()
