@@ -183,6 +183,11 @@ RANGES = {
 }
 
 
+def float_dtype():
+    """float64 when JAX runs with x64 enabled (tests of convergence order), else float32."""
+    return jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+
+
 def field_paths() -> list[str]:
     """Every parameter as a ``section.field`` path."""
     return [f"{s}.{f.name}" for s, cls in SECTIONS.items() for f in dataclasses.fields(cls)]
@@ -248,7 +253,7 @@ def _build(values: Mapping[str, Any], origin: str) -> BusParams:
             path = f"{section}.{f.name}"
             if path not in values:
                 raise ParameterError(f"{origin}: parameter '{path}' is missing")
-            kwargs[f.name] = jnp.asarray(_check_value(path, values[path], origin), dtype=jnp.float32)
+            kwargs[f.name] = jnp.asarray(_check_value(path, values[path], origin), dtype=float_dtype())
         sections[section] = cls(**kwargs)
     params = BusParams(**sections)
     _check_consistency(params, origin)
@@ -316,7 +321,7 @@ def replace_path(params: BusParams, path: str, value) -> BusParams:
     if path not in set(field_paths()):
         raise ParameterError(f"unknown parameter '{path}'")
     section, name = path.split(".", 1)
-    sec = dataclasses.replace(getattr(params, section), **{name: jnp.asarray(value, dtype=jnp.float32)})
+    sec = dataclasses.replace(getattr(params, section), **{name: jnp.asarray(value, dtype=float_dtype())})
     return dataclasses.replace(params, **{section: sec})
 
 

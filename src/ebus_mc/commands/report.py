@@ -1,6 +1,34 @@
-"""`ebus-mc report DIR` (owned by the reports work)."""
+"""`ebus-mc report DIR` (owned by the reports work): parses arguments, calls ``ebus_mc.report.build_report``."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import Optional
+
+import typer
 
 
-def report() -> None:
-    """Turn a sweep folder into figures and an index.html (not built yet)."""
-    raise SystemExit("report: not built yet")
+def report(
+    sweep_dir: Path = typer.Argument(..., help="Sweep folder (samples.parquet, summary.json, manifest.json, traces/)."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Report folder [default: reports/<sweep folder name>]."),
+    sensitivity: Optional[Path] = typer.Option(
+        None, "--sensitivity", help="Sensitivity folder whose PNGs and CSV tables to include "
+                                    "[default: DIR/sensitivity when present]."),
+    strict: bool = typer.Option(False, "--strict", help="Fail instead of leaving out parts that cannot be made."),
+) -> None:
+    """Turn a sweep folder into PNG figures and an index.html (the paper's figures and the Monte Carlo results)."""
+    from ..report import ReportError, build_report
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            index = build_report(sweep_dir, out, sensitivity, strict=strict)
+        except ReportError as e:
+            typer.echo(f"report: {e}", err=True)
+            raise typer.Exit(2) from None
+    for w in caught:
+        if str(w.message).startswith("report:"):
+            typer.echo(str(w.message), err=True)
+    typer.echo(f"report written: {index}")
+    typer.echo(f"open it: file://{index.resolve()}")

@@ -1,6 +1,92 @@
-"""`ebus-mc sensitivity` (owned by the sensitivity work)."""
+"""`ebus-mc sensitivity`: rank the noise factors of a spec (parses options, calls ebus_mc.sensitivity)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Optional
+
+import typer
 
 
-def sensitivity() -> None:
-    """Rank the noise factors of a spec (not built yet)."""
-    raise SystemExit("sensitivity: not built yet")
+class Method(str, Enum):
+    sobol = "sobol"
+    morris = "morris"
+    oat = "oat"
+    grad = "grad"
+    corr = "corr"
+    all = "all"
+
+
+def sensitivity(
+    method: Method = typer.Option(Method.all, "--method", "-m",
+                                  help="sobol | morris | oat | grad | corr | all (corr only with --sweep)."),
+    spec: str = typer.Option("paper-2018", "--spec", help="Noise spec: a name in noise_specs/ or a TOML path."),
+    cycle: str = typer.Option("reference", "--cycle", help="Drive cycle: a built-in name or a CSV/Parquet path."),
+    n: int = typer.Option(1024, "-n", "--n",
+                          help="Sobol' base samples (rounded up to a power of 2; n (d + 2) runs)."),
+    trajectories: int = typer.Option(40, "--trajectories", help="Morris trajectories (r (d + 1) runs)."),
+    levels: int = typer.Option(4, "--levels", help="Morris grid levels (even)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the designs (and of stochastic mission cycles)."),
+    out: Path = typer.Option(Path("runs/sensitivity"), "--out", help="Output folder."),
+    sweep: Optional[Path] = typer.Option(None, "--sweep", help="Sweep folder for --method corr (no new runs)."),
+    params: Optional[Path] = typer.Option(None, "--params", help="Parameter set TOML (default: nominal)."),
+    q_low: float = typer.Option(0.05, "--q-low", help="OAT low quantile."),
+    q_high: float = typer.Option(0.95, "--q-high", help="OAT high quantile."),
+    max_failed_fraction: float = typer.Option(
+        0.05, "--max-failed-fraction",
+        help="Sobol'/Morris: stop if more than this share of blocks/trajectories holds a failed run."),
+    plots: bool = typer.Option(True, "--plots/--no-plots", help="Write a PNG per method and output."),
+    json_out: bool = typer.Option(False, "--json", help="Print the rankings as one JSON object (only that)."),
+) -> None:
+    """Rank the noise factors of a spec: Sobol', Morris, OAT tornado, elasticities, sweep correlations."""
+    from rich.console import Console
+
+    from .. import sensitivity as sens
+
+    console = Console(stderr=json_out)  # with --json, stdout holds only the JSON
+    if method is Method.all:
+        methods = [m for m in sens.METHODS if m != "corr" or sweep is not None]
+        if sweep is None:
+            console.print("[dim]corr skipped: it reads an existing sweep (--sweep DIR)[/dim]")
+    else:
+        methods = [method.value]
+    if "corr" in methods and sweep is None:
+        raise typer.BadParameter("--method corr needs --sweep DIR (a folder written by `ebus-mc sweep`)")
+
+    needs_model = any(m in methods for m in ("sobol", "morris", "oat", "grad"))
+    needs_spec = any(m in methods for m in ("sobol", "morris", "oat"))
+    problem = cyc = bus_params = None
+    try:
+        if needs_model:
+            from ..cycles.io import load_cycle
+            from ..params import load_params
+            cyc = load_cycle(cycle)
+            bus_params = load_params(params) if params is not None else load_params()
+        if needs_spec:
+            from ..noise.spec import load_spec
+            problem = load_spec(spec)
+        results = sens.run_methods(
+            methods, problem=problem, cycle=cyc, params=bus_params, sweep=sweep, n=n,
+            trajectories=trajectories, levels=levels, seed=seed, q_low=q_low, q_high=q_high,
+            max_failed_fraction=max_failed_fraction, log=lambda msg: console.print(f"[dim]{msg}[/dim]"))
+    except (sens.SensitivityError, ValueError, FileNotFoundError) as e:
+        console.print(f"[red]sensitivity: {e}[/red]")
+        raise typer.Exit(2)
+
+    run_meta = {"methods": methods, "spec": spec if needs_spec else None, "cycle": cycle if needs_model else None,
+                "params": str(params) if params else "nominal", "sweep": str(sweep) if sweep else None,
+                "n": n, "trajectories": trajectories, "levels": levels, "seed": seed, "q": [q_low, q_high],
+                "argv": sys.argv[1:]}
+    folder = sens.save_results(results, out, plots=plots, problem=problem, extra_meta=run_meta)
+    if json_out:
+        typer.echo(json.dumps(sens.results_to_dict(results)))
+        return
+    sens.print_results(results, console)
+    if len(results) > 1:
+        _, summary = sens.compare_rankings(results, problem=problem)
+        console.print(f"top {summary['top_n']} by method (energy_per_km_kwh): {summary['top']}")
+        console.print(f"in every top set: {summary['common'] or 'none'}; all top sets equal: {summary['agree']}")
+    console.print(f"written to {folder}")

@@ -67,3 +67,120 @@ def grade_by_distance_from_time(time_s: np.ndarray, speed_mps: np.ndarray, grade
     if x.size < 2:
         return flat_grade()
     return x, g
+
+
+# ---------------------------------------------------------------------------
+# Compatible extensions (helpers used by io, synth, stats, plot and the engine)
+# ---------------------------------------------------------------------------
+
+def cumulative_distance_m(time_s: np.ndarray, speed_mps: np.ndarray) -> np.ndarray:
+    """Position along the commanded trajectory at each sample (trapezoid rule), 0 at the start."""
+    t = np.asarray(time_s, dtype=float)
+    v = np.asarray(speed_mps, dtype=float)
+    if t.size < 2:
+        return np.zeros_like(t)
+    return np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+
+
+def position_m(cycle: Cycle) -> np.ndarray:
+    """Commanded position (m) at each of ``cycle.time_s``."""
+    return cumulative_distance_m(cycle.time_s, cycle.speed_mps)
+
+
+def grade_at(cycle: Cycle, distance_m: np.ndarray | float) -> np.ndarray:
+    """Grade at positions along the route (linear interpolation, held beyond the table's ends)."""
+    return np.interp(np.asarray(distance_m, dtype=float), cycle.grade_distance_m, cycle.grade)
+
+
+def elevation_at(cycle: Cycle, distance_m: np.ndarray | float) -> np.ndarray:
+    """Elevation (m, 0 at the start) at positions along the route; the last grade holds beyond the table."""
+    x, h = cycle.elevation_m()
+    d = np.asarray(distance_m, dtype=float)
+    out = np.interp(d, x, h)
+    if x.size:
+        beyond = d > x[-1]
+        if np.any(beyond):
+            out = np.where(beyond, h[-1] + cycle.grade[-1] * (d - x[-1]), out)
+    return out
+
+
+def elevation_at_time(cycle: Cycle) -> np.ndarray:
+    """Elevation (m) at the commanded position of each time sample."""
+    return elevation_at(cycle, position_m(cycle))
+
+
+def sample_interval_s(cycle: Cycle) -> float:
+    """The median time step of the cycle (s)."""
+    return float(np.median(np.diff(cycle.time_s))) if cycle.time_s.size > 1 else 0.0
+
+
+def resample(cycle: Cycle, dt_s: float) -> Cycle:
+    """The cycle on a uniform time grid 0, dt, 2 dt, ... (linear interpolation of speed and aux).
+
+    Explicit resampling (the issue asks for it): the grade stays by position and
+    is untouched; stop markers move to the first new sample at or after the old
+    marker. The last sample is at ``floor(duration / dt) * dt``.
+    """
+    if not dt_s > 0:
+        raise CycleError(f"resample: dt_s must be > 0, got {dt_s!r}")
+    n = int(np.floor(cycle.duration_s / dt_s + 1e-9)) + 1
+    t = np.round(np.arange(n) * dt_s, 12)
+    t0 = cycle.time_s[0]
+    speed = np.interp(t + t0, cycle.time_s, cycle.speed_mps)
+    aux = None if cycle.aux_power_w is None else np.interp(t + t0, cycle.time_s, cycle.aux_power_w)
+    stop = None
+    if cycle.stop is not None:
+        stop = np.zeros(n, dtype=bool)
+        idx = np.searchsorted(t + t0, cycle.time_s[np.asarray(cycle.stop, dtype=bool)] - 1e-9)
+        stop[idx[idx < n]] = True
+    meta = dict(cycle.meta)
+    meta["resampled_dt_s"] = float(dt_s)
+    return dataclasses.replace(cycle, time_s=t, speed_mps=speed, aux_power_w=aux, stop=stop, meta=meta)
+
+
+def pad_cycles(cycles: list[Cycle], duration_s: float | None = None) -> tuple[list[Cycle], np.ndarray]:
+    """Pad cycles that share one time step to one common time grid, for a batch.
+
+    Every cycle must be sampled at the same uniform step (``resample`` first if
+    not). Each is extended at its end with standstill (speed 0, aux 0, no stop
+    markers) up to ``duration_s`` (default: the longest). Returns the padded
+    cycles, all with the identical ``time_s``, and ``valid`` of shape
+    (n_cycles, n_samples), True on the original samples. A batched model must
+    not integrate losses or auxiliary power where ``valid`` is False (the
+    model's own ``prepare_inputs(..., n_steps)`` pads in the same way with its
+    ``active`` mask). Grade tables stay per cycle (they are by position).
+    """
+    if not cycles:
+        return [], np.zeros((0, 0), dtype=bool)
+    dts = [sample_interval_s(c) for c in cycles]
+    dt = dts[0]
+    for c, d in zip(cycles, dts):
+        steps = np.diff(c.time_s)
+        if abs(d - dt) > 1e-9 * max(dt, 1.0) or np.any(np.abs(steps - dt) > 1e-6 * max(dt, 1.0)):
+            raise CycleError(f"pad_cycles: cycle {c.name!r} is not on the common uniform step {dt:g} s "
+                             f"(resample it first)")
+    longest = max(c.duration_s for c in cycles)
+    target = longest if duration_s is None else float(duration_s)
+    if target < longest - 1e-9:
+        raise CycleError(f"pad_cycles: duration_s={target:g} is shorter than the longest cycle ({longest:g} s)")
+    n = int(np.round(target / dt)) + 1
+    t = np.round(np.arange(n) * dt, 12)
+    out, valid = [], np.zeros((len(cycles), n), dtype=bool)
+    for i, c in enumerate(cycles):
+        m = c.time_s.size
+        valid[i, :m] = True
+        speed = np.zeros(n)
+        speed[:m] = c.speed_mps
+        aux = None
+        if c.aux_power_w is not None:
+            aux = np.zeros(n)
+            aux[:m] = c.aux_power_w
+        stop = None
+        if c.stop is not None:
+            stop = np.zeros(n, dtype=bool)
+            stop[:m] = c.stop
+        meta = dict(c.meta)
+        meta["valid_samples"] = int(m)
+        meta["valid_duration_s"] = float(c.duration_s)
+        out.append(dataclasses.replace(c, time_s=t.copy(), speed_mps=speed, aux_power_w=aux, stop=stop, meta=meta))
+    return out, valid

@@ -1,0 +1,558 @@
+"""Reading, validating and writing cycle files (CSV or Parquet).
+
+The file formats are described in ``cycles/README.md`` of the repository. In
+short:
+
+Time-based cycle file (one row a time sample)
+    ``time_s`` (required, strictly increasing; shifted to start at 0),
+    ``speed_kmh`` or ``speed_mps`` (exactly one, >= 0),
+    optional grade: ``grade`` (rise/run) or ``grade_pct`` or ``elevation_m`` (at most one),
+    optional ``distance_m``: when present, the row's grade/elevation belongs to
+    that position along the route (e.g. an odometer) instead of the position
+    integrated from the speed,
+    optional ``aux_power_kw`` or ``aux_power_w`` (at most one, >= 0),
+    optional ``stop`` (0/1 or true/false: a planned stop's dwell begins).
+    Other columns are ignored.
+
+Distance-based grade file (one row a position)
+    ``distance_m`` (strictly increasing) and exactly one of ``grade``,
+    ``grade_pct``, ``elevation_m``; no ``time_s``. Given as
+    ``load_cycle(path, grade_path=...)`` or found next to the cycle file as the
+    sidecar ``<stem>.grade.csv`` / ``<stem>.grade.parquet`` (the built-in
+    cycles are stored this way). Its grade replaces any grade in the cycle file.
+
+CSV files may start with ``#`` comment lines; ``# key: value`` lines named
+``name``, ``source``, ``synthesized`` and ``meta`` (JSON) are read into the
+Cycle. Parquet files carry the same in the schema metadata key ``ebus_mc``.
+
+Every problem raises ``CycleError`` with the file, the column, the row (data
+row, 1-based, header and comments not counted; for CSV also the file line) and
+the offending value.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .core import Cycle, CycleError, cumulative_distance_m, flat_grade, grade_by_distance_from_time
+
+#: Environment variable with extra folders of built-in cycles (os.pathsep-separated), searched first.
+CYCLES_DIR_ENV = "EBUS_MC_CYCLES_DIR"
+
+MAX_ACCEL_MPS2 = 5.0     # no bus accelerates or brakes harder (issue 3)
+MAX_ABS_GRADE = 0.30     # +-30 %
+ELEVATION_BASE_M = 5.0   # elevation is differentiated over this base length (noise in elevation data)
+GRADE_COVER_TOL_M = 10.0  # a grade file may end this much (or 1 %) short of the driven distance
+
+SPEED_COLUMNS = ("speed_kmh", "speed_mps")
+GRADE_COLUMNS = ("grade", "grade_pct", "elevation_m")
+AUX_COLUMNS = ("aux_power_kw", "aux_power_w")
+SUFFIXES = (".csv", ".parquet", ".pq")
+SIDECAR_TAG = ".grade"
+
+
+# ---------------------------------------------------------------------------
+# Built-in cycles
+# ---------------------------------------------------------------------------
+
+def repo_cycles_dir() -> Path:
+    """The repository's top-level ``cycles/`` (src/ebus_mc/cycles/io.py -> ../../../cycles)."""
+    return Path(__file__).resolve().parents[3] / "cycles"
+
+
+def package_cycles_dir() -> Path:
+    """The copy shipped inside the package (``ebus_mc/data/cycles``), if a build put one there."""
+    return Path(__file__).resolve().parents[1] / "data" / "cycles"
+
+
+def builtin_dirs() -> list[Path]:
+    """Folders searched for built-in cycle names, in order: $EBUS_MC_CYCLES_DIR, repo, package copy."""
+    dirs: list[Path] = []
+    env = os.environ.get(CYCLES_DIR_ENV, "")
+    dirs += [Path(p).expanduser() for p in env.split(os.pathsep) if p.strip()]
+    dirs += [repo_cycles_dir(), package_cycles_dir()]
+    out = []
+    for d in dirs:
+        if d.is_dir() and d.resolve() not in [o.resolve() for o in out]:
+            out.append(d)
+    return out
+
+
+def _is_sidecar(p: Path) -> bool:
+    return p.stem.endswith(SIDECAR_TAG)
+
+
+def list_cycles() -> dict[str, Path]:
+    """Built-in cycle name -> file (the first folder of ``builtin_dirs`` that has the name wins)."""
+    found: dict[str, Path] = {}
+    for d in builtin_dirs():
+        for p in sorted(d.iterdir()):
+            if p.suffix.lower() in SUFFIXES and p.is_file() and not _is_sidecar(p) and p.stem not in found:
+                found[p.stem] = p
+    return dict(sorted(found.items()))
+
+
+def resolve(name_or_path: str | os.PathLike) -> Path:
+    """The file behind a built-in name or a path (CycleError if neither)."""
+    p = Path(name_or_path).expanduser()
+    if p.is_file():
+        return p
+    s = str(name_or_path)
+    if os.sep in s or (os.altsep and os.altsep in s) or p.suffix.lower() in SUFFIXES:
+        raise CycleError(f"cycle file {s}: not found")
+    cycles = list_cycles()
+    if s in cycles:
+        return cycles[s]
+    avail = ", ".join(cycles) or "none"
+    raise CycleError(f"cycle '{s}': not a file and not a built-in cycle (built-ins: {avail}; "
+                     f"searched {', '.join(str(d) for d in builtin_dirs()) or 'no folder'})")
+
+
+def sidecar_path(path: Path) -> Path | None:
+    """The distance-based grade sidecar of a cycle file, if one exists."""
+    for suf in (path.suffix, ".csv", ".parquet"):
+        cand = path.with_name(path.stem + SIDECAR_TAG + suf)
+        if cand.is_file():
+            return cand
+    return None
+
+
+# ---------------------------------------------------------------------------
+# Reading tables
+# ---------------------------------------------------------------------------
+
+class _Table:
+    """Columns of a file as strings -> raw values, with the row -> file line mapping for messages."""
+
+    def __init__(self, path: Path, frame, header: dict[str, str], first_data_line: int | None):
+        self.path = path
+        self.frame = frame
+        self.header = header
+        self.first_data_line = first_data_line  # file line (1-based) of data row 1; None for Parquet
+
+    @property
+    def columns(self) -> list[str]:
+        return list(self.frame.columns)
+
+    def where(self, row0: int) -> str:
+        """'row R (line L)' for a 0-based data row index."""
+        r = row0 + 1
+        if self.first_data_line is None:
+            return f"row {r}"
+        return f"row {r} (line {self.first_data_line + row0})"
+
+    def err(self, column: str | None, msg: str) -> CycleError:
+        col = f", column '{column}'" if column else ""
+        return CycleError(f"cycle file {self.path}{col}: {msg}")
+
+    def numeric(self, column: str) -> np.ndarray:
+        """A column as float64; a non-number or NaN raises naming the first bad row and value."""
+        import pandas as pd
+
+        raw = self.frame[column]
+        num = pd.to_numeric(raw, errors="coerce").to_numpy(dtype=float)
+        bad = np.flatnonzero(~np.isfinite(num))
+        if bad.size:
+            i = int(bad[0])
+            value = raw.iloc[i]
+            what = "is empty or NaN" if (value is None or (isinstance(value, float) and math.isnan(value))
+                                         or str(value).strip().lower() in ("", "nan")) else "is not a finite number"
+            more = f" ({bad.size} bad rows in all)" if bad.size > 1 else ""
+            raise self.err(column, f"{self.where(i)}: value {str(value)!r} {what}{more}")
+        return num
+
+
+def _read_csv(path: Path) -> _Table:
+    import pandas as pd
+
+    header: dict[str, str] = {}
+    n_comment = 0
+    try:
+        with open(path, encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("#"):
+                    n_comment += 1
+                    body = line[1:].strip()
+                    if ":" in body:
+                        k, v = body.split(":", 1)
+                        header.setdefault(k.strip().lower(), v.strip())
+                    continue
+                if not line.strip():
+                    n_comment += 1
+                    continue
+                break
+    except UnicodeDecodeError as e:
+        raise CycleError(f"cycle file {path}: not a UTF-8 text CSV ({e})") from None
+    try:
+        frame = pd.read_csv(path, skiprows=n_comment, dtype=str, skip_blank_lines=True,
+                            keep_default_na=False, skipinitialspace=True)
+    except Exception as e:  # pandas raises several types for malformed CSV
+        raise CycleError(f"cycle file {path}: cannot be read as CSV: {e}") from None
+    frame.columns = [str(c).strip() for c in frame.columns]
+    # data row 1 is on file line n_comment + 2 (line n_comment + 1 is the header)
+    return _Table(path, frame, header, n_comment + 2)
+
+
+def _read_parquet(path: Path) -> _Table:
+    import pandas as pd
+
+    try:
+        import pyarrow.parquet as pq
+
+        table = pq.read_table(path)
+        frame = table.to_pandas()
+        md = table.schema.metadata or {}
+        header = {}
+        if b"ebus_mc" in md:
+            header = {k: (json.dumps(v) if k == "meta" else str(v)) for k, v in json.loads(md[b"ebus_mc"]).items()}
+    except Exception as e:
+        raise CycleError(f"cycle file {path}: cannot be read as Parquet: {e}") from None
+    frame = pd.DataFrame(frame)
+    frame.columns = [str(c).strip() for c in frame.columns]
+    return _Table(path, frame, header, None)
+
+
+def _read_table(path: Path) -> _Table:
+    suf = path.suffix.lower()
+    if suf == ".csv":
+        t = _read_csv(path)
+    elif suf in (".parquet", ".pq"):
+        t = _read_parquet(path)
+    else:
+        raise CycleError(f"cycle file {path}: unknown file type '{path.suffix}' (expected .csv or .parquet)")
+    dup = sorted({c for c in t.columns if t.columns.count(c) > 1})
+    if dup:
+        raise t.err(dup[0], "the column appears more than once in the header")
+    if len(t.frame) == 0:
+        raise t.err(None, "has no data rows")
+    return t
+
+
+def _one_of(t: _Table, names: tuple[str, ...], required: bool, what: str) -> str | None:
+    present = [c for c in names if c in t.columns]
+    if len(present) > 1:
+        raise t.err(present[1], f"ambiguous columns: both '{present[0]}' and '{present[1]}' give the {what}; "
+                                f"keep exactly one")
+    if not present and required:
+        raise t.err(None, f"missing column: needs one of {', '.join(repr(n) for n in names)} for the {what} "
+                          f"(found: {', '.join(t.columns) or 'none'})")
+    return present[0] if present else None
+
+
+# ---------------------------------------------------------------------------
+# Validation pieces
+# ---------------------------------------------------------------------------
+
+def _check_increasing(t: _Table, column: str, x: np.ndarray, strict: bool = True) -> None:
+    d = np.diff(x)
+    bad = np.flatnonzero(d <= 0) if strict else np.flatnonzero(d < 0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        kind = "duplicate" if d[i - 1] == 0 else "decreasing"
+        need = "strictly increasing" if strict else "non-decreasing"
+        raise t.err(column, f"{t.where(i)}: value {x[i]:g} after {x[i - 1]:g} ({kind}); {column} must be {need}")
+
+
+def _check_grade(t: _Table, column: str, grade: np.ndarray, rows: np.ndarray | None = None,
+                 shown: np.ndarray | None = None, unit: str = "") -> None:
+    bad = np.flatnonzero(np.abs(grade) > MAX_ABS_GRADE + 1e-12)
+    if bad.size:
+        i = int(bad[0])
+        row = int(rows[i]) if rows is not None else i
+        val = shown[i] if shown is not None else grade[i]
+        raise t.err(column, f"{t.where(row)}: value {val:g}{unit} is a grade of {100 * grade[i]:.1f} %, "
+                            f"beyond +-{100 * MAX_ABS_GRADE:.0f} %")
+
+
+def _grade_from_elevation(t: _Table, column: str, x: np.ndarray, h: np.ndarray,
+                          rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Grade by position from elevation at strictly increasing positions x (differentiated over 5 m)."""
+    if x.size < 2:
+        return flat_grade()
+    length = float(x[-1] - x[0])
+    n = max(int(math.ceil(length / ELEVATION_BASE_M)), 1)
+    grid = np.linspace(x[0], x[-1], n + 1)
+    hg = np.interp(grid, x, h)
+    g = np.gradient(hg, grid) if grid.size > 2 else np.full(2, (hg[1] - hg[0]) / (grid[1] - grid[0]))
+    bad = np.flatnonzero(np.abs(g) > MAX_ABS_GRADE + 1e-12)
+    if bad.size:
+        j = int(bad[0])
+        k = int(min(np.searchsorted(x, grid[j]), x.size - 1))
+        raise t.err(column, f"{t.where(int(rows[k]))}: elevation {h[k]:g} m near position {grid[j]:.1f} m gives a "
+                            f"grade of {100 * g[j]:.1f} % (over {ELEVATION_BASE_M:g} m), beyond "
+                            f"+-{100 * MAX_ABS_GRADE:.0f} %")
+    return grid, g
+
+
+def _grade_values(t: _Table, column: str) -> tuple[np.ndarray, str]:
+    """(values as rise/run or elevation, kind) of a grade column."""
+    v = t.numeric(column)
+    if column == "grade_pct":
+        _check_grade(t, column, v / 100.0, shown=v, unit=" %")
+        return v / 100.0, "grade"
+    if column == "grade":
+        _check_grade(t, column, v)
+        return v, "grade"
+    return v, "elevation"
+
+
+def _by_position(t: _Table, column: str, x: np.ndarray, values: np.ndarray, kind: str,
+                 rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Grade table from values at strictly increasing positions (prepending 0 if the table starts later)."""
+    if kind == "elevation":
+        gx, g = _grade_from_elevation(t, column, x, values, rows)
+    else:
+        gx, g = x.copy(), values.copy()
+    if gx[0] > 0:
+        gx, g = np.concatenate([[0.0], gx]), np.concatenate([[g[0]], g])
+    elif gx[0] < 0:  # positions before the start: keep from 0 on
+        keep = gx > 0
+        g0 = np.interp(0.0, gx, g)
+        gx, g = np.concatenate([[0.0], gx[keep]]), np.concatenate([[g0], g[keep]])
+    if gx.size < 2:
+        return flat_grade()
+    return gx, g
+
+
+# ---------------------------------------------------------------------------
+# Public readers
+# ---------------------------------------------------------------------------
+
+def load_grade_file(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """(distance_m, grade) of a distance-based grade file (see the module docstring)."""
+    p = Path(path).expanduser()
+    if not p.is_file():
+        raise CycleError(f"grade file {p}: not found")
+    t = _read_table(p)
+    if "distance_m" not in t.columns:
+        raise t.err(None, f"missing column: a grade file needs 'distance_m' (found: {', '.join(t.columns)})")
+    col = _one_of(t, GRADE_COLUMNS, True, "grade")
+    x = t.numeric("distance_m")
+    _check_increasing(t, "distance_m", x)
+    values, kind = _grade_values(t, col)
+    return _by_position(t, col, x, values, kind, np.arange(x.size))
+
+
+def load_cycle(name_or_path: str | os.PathLike, grade_path: str | os.PathLike | None = None) -> Cycle:
+    """A built-in cycle by name (``reference``, ``best``, ``worst``, ...) or a CSV/Parquet file.
+
+    ``grade_path``: a distance-based grade file to use instead of the cycle's
+    own grade (default: the ``<stem>.grade.*`` sidecar when it exists).
+    """
+    path = resolve(name_or_path)
+    t = _read_table(path)
+    cols = t.columns
+    if "time_s" not in cols:
+        if "distance_m" in cols and any(c in cols for c in GRADE_COLUMNS):
+            raise t.err(None, "has 'distance_m' but no 'time_s': this is a distance-based grade file; load a "
+                              "time-based cycle with grade_path= this file (or name it <cycle>.grade.csv)")
+        raise t.err(None, f"missing column: needs 'time_s' (found: {', '.join(cols) or 'none'})")
+    speed_col = _one_of(t, SPEED_COLUMNS, True, "speed")
+    grade_col = _one_of(t, GRADE_COLUMNS, False, "grade")
+    aux_col = _one_of(t, AUX_COLUMNS, False, "auxiliary power")
+    if len(t.frame) < 2:
+        raise t.err("time_s", "needs at least 2 rows")
+
+    time_s = t.numeric("time_s")
+    _check_increasing(t, "time_s", time_s)
+    speed = t.numeric(speed_col)
+    neg = np.flatnonzero(speed < 0)
+    if neg.size:
+        i = int(neg[0])
+        raise t.err(speed_col, f"{t.where(i)}: value {speed[i]:g} is negative (speed must be >= 0)")
+    speed_mps = speed / 3.6 if speed_col == "speed_kmh" else speed
+    acc = np.diff(speed_mps) / np.diff(time_s)
+    bad = np.flatnonzero(np.abs(acc) > MAX_ACCEL_MPS2)
+    if bad.size:
+        i = int(bad[0]) + 1
+        kind = "an acceleration" if acc[i - 1] > 0 else "a deceleration"
+        raise t.err(speed_col, f"{t.where(i)}: value {speed[i]:g} after {speed[i - 1]:g} over "
+                               f"{time_s[i] - time_s[i - 1]:g} s is {kind} of {abs(acc[i - 1]):.2f} m/s2, beyond "
+                               f"the {MAX_ACCEL_MPS2:g} m/s2 no bus can make")
+    t0 = float(time_s[0])
+    time_s = time_s - t0
+
+    aux_w = None
+    if aux_col:
+        aux = t.numeric(aux_col)
+        neg = np.flatnonzero(aux < 0)
+        if neg.size:
+            i = int(neg[0])
+            raise t.err(aux_col, f"{t.where(i)}: value {aux[i]:g} is negative (auxiliary power must be >= 0)")
+        aux_w = aux * 1000.0 if aux_col == "aux_power_kw" else aux
+
+    stop = None
+    if "stop" in cols:
+        raw = t.frame["stop"].astype(str).str.strip().str.lower()
+        mapping = {"1": True, "0": False, "true": True, "false": False, "1.0": True, "0.0": False, "": False}
+        bad = np.flatnonzero(~raw.isin(list(mapping)).to_numpy())
+        if bad.size:
+            i = int(bad[0])
+            raise t.err("stop", f"{t.where(i)}: value {t.frame['stop'].iloc[i]!r} is not 0/1 or true/false")
+        stop = raw.map(mapping).to_numpy(dtype=bool)
+
+    dist = cumulative_distance_m(time_s, speed_mps)
+    meta: dict[str, Any] = {}
+    if t0 != 0.0:
+        meta["time_offset_s"] = t0
+    grade_x, grade = flat_grade()
+    grade_source = "none (flat)"
+    if grade_col:
+        values, kind = _grade_values(t, grade_col)
+        rows = np.arange(time_s.size)
+        if "distance_m" in cols:
+            x = t.numeric("distance_m")
+            _check_increasing(t, "distance_m", x, strict=False)
+            keep = np.concatenate([[True], np.diff(x) > 0])
+            grade_x, grade = _by_position(t, grade_col, x[keep] - x[0], values[keep], kind, rows[keep])
+            grade_source = f"{grade_col} by the file's distance_m"
+        else:
+            keep = np.concatenate([[True], np.diff(dist) > 1e-9])
+            if kind == "elevation":
+                grade_x, grade = _by_position(t, grade_col, dist[keep], values[keep], kind, rows[keep])
+            else:
+                grade_x, grade = grade_by_distance_from_time(time_s, speed_mps, values)
+            grade_source = f"{grade_col} by time, mapped to the commanded position"
+    side = Path(grade_path).expanduser() if grade_path is not None else sidecar_path(path)
+    if side is not None:
+        grade_x, grade = load_grade_file(side)
+        grade_source = f"distance-based grade file {side}"
+        covered, driven = float(grade_x[-1]), float(dist[-1])
+        if covered < driven - max(GRADE_COVER_TOL_M, 0.01 * driven):
+            raise CycleError(f"grade file {side}, column 'distance_m': covers 0-{covered:.0f} m but cycle file "
+                             f"{path} drives {driven:.0f} m")
+    meta["grade_source"] = grade_source
+
+    header_meta = {}
+    if "meta" in t.header:
+        try:
+            header_meta = json.loads(t.header["meta"])
+        except json.JSONDecodeError as e:
+            raise t.err(None, f"header line '# meta:' is not valid JSON ({e})") from None
+    meta = {**header_meta, **meta}
+    synthesized = str(t.header.get("synthesized", "false")).strip().lower() in ("true", "1", "yes")
+    name = t.header.get("name") or path.stem
+    source = t.header.get("source") or str(path)
+    return Cycle(name=name, time_s=time_s, speed_mps=speed_mps, grade_distance_m=np.asarray(grade_x, float),
+                 grade=np.asarray(grade, float), aux_power_w=aux_w, stop=stop, source=source,
+                 synthesized=synthesized, meta={**meta, "file": str(path)})
+
+
+# ---------------------------------------------------------------------------
+# Writing
+# ---------------------------------------------------------------------------
+
+def _fmt(values: np.ndarray, decimals: int) -> list[str]:
+    out = []
+    for s in np.char.mod(f"%.{decimals}f", np.asarray(values, dtype=float)).tolist():
+        if s.startswith("-") and float(s) == 0.0:  # no "-0.0000"
+            s = s[1:]
+        out.append(s)
+    return out
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (np.floating,)):
+        return float(x)
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, Path):
+        return str(x)
+    return x
+
+
+def _header(cycle: Cycle) -> dict[str, Any]:
+    meta = {k: v for k, v in cycle.meta.items() if k not in ("file", "grade_source")}
+    return {"name": cycle.name, "source": cycle.source, "synthesized": bool(cycle.synthesized),
+            "meta": _jsonable(meta)}
+
+
+def _write_csv(path: Path, columns: dict[str, list[str]], header: dict[str, Any], note: str) -> None:
+    lines = [f"# ebus-mc {note} (format: cycles/README.md)"]
+    for k in ("name", "source", "synthesized"):
+        if k in header:
+            v = header[k]
+            lines.append(f"# {k}: {str(v).lower() if isinstance(v, bool) else v}")
+    if header.get("meta"):
+        lines.append("# meta: " + json.dumps(header["meta"], sort_keys=True, separators=(",", ":")))
+    names = list(columns)
+    lines.append(",".join(names))
+    rows = zip(*(columns[n] for n in names))
+    lines.extend(",".join(r) for r in rows)
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8", newline="\n")
+
+
+def _write_parquet(path: Path, columns: dict[str, np.ndarray], header: dict[str, Any]) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.table(columns)
+    md = {b"ebus_mc": json.dumps(_jsonable(header), sort_keys=True).encode()}
+    pq.write_table(table.replace_schema_metadata(md), path)
+
+
+def save_cycle(cycle: Cycle, path: str | os.PathLike, grade: str = "sidecar") -> list[Path]:
+    """Write a cycle to CSV or Parquet (by the suffix); returns the files written.
+
+    ``grade="sidecar"`` (default) writes the exact grade table to
+    ``<stem>.grade.<suffix>`` next to the file (distance_m, grade), so that a
+    load returns the same grade by position. ``grade="inline"`` writes one
+    file with ``distance_m`` and ``grade`` per time row (grade looked up at the
+    commanded position: a coarser table where the bus is fast, but a single
+    file); any old sidecar of that name is then removed so it cannot override.
+    CSV is written with fixed decimals (time 3, speed m/s 4, aux kW 4,
+    distance 3, grade 6), byte-for-byte reproducible; Parquet keeps float64.
+    """
+    p = Path(path)
+    suf = p.suffix.lower()
+    if suf not in SUFFIXES:
+        raise CycleError(f"save_cycle: {p}: unknown file type '{p.suffix}' (expected .csv or .parquet)")
+    if grade not in ("sidecar", "inline"):
+        raise CycleError(f"save_cycle: grade must be 'sidecar' or 'inline', got {grade!r}")
+    p.parent.mkdir(parents=True, exist_ok=True)
+    header = _header(cycle)
+    cols: dict[str, np.ndarray] = {"time_s": np.asarray(cycle.time_s, float),
+                                   "speed_mps": np.asarray(cycle.speed_mps, float)}
+    if grade == "inline":
+        pos = cumulative_distance_m(cycle.time_s, cycle.speed_mps)
+        cols["distance_m"] = pos
+        cols["grade"] = np.interp(pos, cycle.grade_distance_m, cycle.grade)
+    if cycle.aux_power_w is not None:
+        cols["aux_power_kw"] = np.asarray(cycle.aux_power_w, float) / 1000.0
+    if cycle.stop is not None:
+        cols["stop"] = np.asarray(cycle.stop, dtype=bool)
+    written = [p]
+    side = p.with_name(p.stem + SIDECAR_TAG + p.suffix)
+    if suf == ".csv":
+        dec = {"time_s": 3, "speed_mps": 4, "distance_m": 3, "grade": 6, "aux_power_kw": 4}
+        text = {k: (["1" if b else "0" for b in v] if k == "stop" else _fmt(v, dec[k])) for k, v in cols.items()}
+        _write_csv(p, text, header, "cycle")
+        if grade == "sidecar":
+            _write_csv(side, {"distance_m": _fmt(cycle.grade_distance_m, 3), "grade": _fmt(cycle.grade, 6)},
+                       {"name": cycle.name + SIDECAR_TAG}, "grade by position of cycle " + p.name)
+    else:
+        _write_parquet(p, cols, header)
+        if grade == "sidecar":
+            _write_parquet(side, {"distance_m": np.asarray(cycle.grade_distance_m, float),
+                                  "grade": np.asarray(cycle.grade, float)}, {"name": cycle.name + SIDECAR_TAG})
+    if grade == "sidecar":
+        written.append(side)
+    elif side.exists():
+        side.unlink()
+    return written
+
+
+__all__ = ["load_cycle", "load_grade_file", "save_cycle", "list_cycles", "builtin_dirs", "resolve",
+           "sidecar_path", "CYCLES_DIR_ENV", "MAX_ACCEL_MPS2", "MAX_ABS_GRADE"]

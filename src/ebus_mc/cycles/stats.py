@@ -1,0 +1,136 @@
+"""Route statistics of a cycle: the paper's Table 2 quantities and a few more.
+
+Definitions (kept simple so that they can be checked by hand):
+
+- ``duration_s``: last time minus first time.
+- ``distance_km``: trapezoid integral of the speed command.
+- ``mean_speed_kmh``: distance / duration, standstill included (Table 2's
+  24.2 km/h is 10.4 km / 1548 s).
+- ``max_accel_mps2`` / ``max_decel_mps2``: the largest forward difference
+  (v[i+1] - v[i]) / (t[i+1] - t[i]) between consecutive samples, unsmoothed,
+  and the largest braking one reported as a positive magnitude. On a 10 Hz
+  cycle this is the 10 Hz value; on a 1 Hz file it is the 1 s mean.
+- Standstill: speed below ``STANDSTILL_MPS`` (0.1 m/s = 0.36 km/h).
+- ``stops``: the number of standstill episodes (one or more consecutive
+  standstill samples) that the bus reaches after moving at least
+  ``MIN_TRAVEL_M`` (5 m) since the previous standstill or since the start.
+  The standstill the cycle starts in is NOT a stop; a final standstill at the
+  end IS one (arriving at the terminus). A creep of less than 5 m between
+  two standstills (queue jitter) does not make a new stop.
+- ``stops_per_km``: stops / distance_km.
+- ``standstill_share``: the share of time in intervals whose both ends are at
+  standstill.
+- ``mean_dwell_s``: the mean length of the stops' standstill episodes, leaving
+  out a final one that the cycle's end cuts short (NaN without such stops).
+- Elevation keys: from the grade table integrated over position
+  (``Cycle.elevation_m``), over the driven part of the route [0, distance]:
+  ``elevation_min_m``, ``elevation_max_m`` (relative to the start),
+  ``elevation_net_m`` (end minus start), ``total_climb_m`` (sum of rises),
+  ``min_grade`` and ``max_grade`` (rise/run, fractions, not percent).
+- Aux keys (only when the cycle has an aux trace): sample mean, 5th and 95th
+  percentile and maximum, in kW.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .core import Cycle, cumulative_distance_m
+
+STANDSTILL_MPS = 0.1
+MIN_TRAVEL_M = 5.0
+
+#: The keys docs/INTERFACES.md promises (Table 2), in order.
+TABLE2_KEYS = ("duration_s", "distance_km", "mean_speed_kmh", "max_speed_kmh", "stops", "stops_per_km",
+               "max_accel_mps2", "max_decel_mps2")
+
+
+def standstill_episodes(time_s: np.ndarray, speed_mps: np.ndarray) -> list[tuple[int, int]]:
+    """(first, last) sample indices of each maximal run of standstill samples."""
+    still = np.asarray(speed_mps) < STANDSTILL_MPS
+    if not still.any():
+        return []
+    edges = np.diff(np.concatenate([[0], still.astype(np.int8), [0]]))
+    starts = np.flatnonzero(edges == 1)
+    ends = np.flatnonzero(edges == -1) - 1
+    return list(zip(starts.tolist(), ends.tolist()))
+
+
+def stop_episodes(time_s: np.ndarray, speed_mps: np.ndarray) -> list[tuple[int, int]]:
+    """The standstill episodes that count as stops (see the module docstring)."""
+    dist = cumulative_distance_m(time_s, speed_mps)
+    out = []
+    last_still_pos = 0.0
+    for i0, i1 in standstill_episodes(time_s, speed_mps):
+        if i0 == 0:  # the initial standstill
+            last_still_pos = dist[i1]
+            continue
+        if dist[i0] - last_still_pos >= MIN_TRAVEL_M:
+            out.append((i0, i1))
+        elif out:  # jitter: merge into the previous stop
+            out[-1] = (out[-1][0], i1)
+        last_still_pos = dist[i1]
+    return out
+
+
+def elevation_stats(cycle: Cycle, distance_m: float | None = None) -> dict[str, float]:
+    x, h = cycle.elevation_m()
+    g = np.asarray(cycle.grade, dtype=float)
+    d = cycle.distance_m if distance_m is None else float(distance_m)
+    if x.size == 0:
+        return {"elevation_min_m": 0.0, "elevation_max_m": 0.0, "elevation_net_m": 0.0, "total_climb_m": 0.0,
+                "min_grade": 0.0, "max_grade": 0.0}
+    inside = x < d
+    xs = np.concatenate([x[inside], [d]])
+    hs = np.interp(xs, x, h)
+    if d > x[-1]:  # the last grade holds beyond the table
+        hs[-1] = h[-1] + g[-1] * (d - x[-1])
+    gs = np.concatenate([g[inside], [np.interp(d, x, g)]])
+    rises = np.diff(hs)
+    return {
+        "elevation_min_m": float(min(hs.min(), 0.0)),
+        "elevation_max_m": float(max(hs.max(), 0.0)),
+        "elevation_net_m": float(hs[-1] - hs[0]),
+        "total_climb_m": float(rises[rises > 0].sum()),
+        "min_grade": float(gs.min()),
+        "max_grade": float(gs.max()),
+    }
+
+
+def cycle_stats(cycle: Cycle) -> dict[str, float]:
+    """Table 2 statistics plus standstill, dwell, elevation, grade and aux keys (module docstring)."""
+    t = np.asarray(cycle.time_s, dtype=float)
+    v = np.asarray(cycle.speed_mps, dtype=float)
+    duration = float(t[-1] - t[0])
+    dist_m = float(cumulative_distance_m(t, v)[-1])
+    dt = np.diff(t)
+    acc = np.diff(v) / dt if t.size > 1 else np.zeros(0)
+    stops = stop_episodes(t, v)
+    n_stops = len(stops)
+    still_interval = (v[1:] < STANDSTILL_MPS) & (v[:-1] < STANDSTILL_MPS)
+    dwells = [t[i1] - t[i0] for i0, i1 in stops if i1 < t.size - 1]
+    km = dist_m / 1000.0
+    out: dict[str, float] = {
+        "duration_s": duration,
+        "distance_km": km,
+        "mean_speed_kmh": (dist_m / duration * 3.6) if duration > 0 else 0.0,
+        "max_speed_kmh": float(v.max() * 3.6),
+        "stops": int(n_stops),
+        "stops_per_km": (n_stops / km) if km > 0 else math.nan,
+        "max_accel_mps2": float(max(acc.max(), 0.0)) if acc.size else 0.0,
+        "max_decel_mps2": float(max(-acc.min(), 0.0)) if acc.size else 0.0,
+        "standstill_share": float(dt[still_interval].sum() / duration) if duration > 0 else 0.0,
+        "mean_dwell_s": float(np.mean(dwells)) if dwells else math.nan,
+    }
+    out.update(elevation_stats(cycle, dist_m))
+    if cycle.aux_power_w is not None:
+        aux_kw = np.asarray(cycle.aux_power_w, dtype=float) / 1000.0
+        out.update({"aux_mean_kw": float(aux_kw.mean()), "aux_p5_kw": float(np.percentile(aux_kw, 5)),
+                    "aux_p95_kw": float(np.percentile(aux_kw, 95)), "aux_max_kw": float(aux_kw.max())})
+    return out
+
+
+__all__ = ["cycle_stats", "elevation_stats", "stop_episodes", "standstill_episodes", "TABLE2_KEYS",
+           "STANDSTILL_MPS", "MIN_TRAVEL_M"]

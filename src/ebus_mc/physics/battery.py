@@ -1,0 +1,79 @@
+"""Thevenin LiFePO4 battery pack, eqs 6-12 of the reference paper.
+
+u_b = u_oc - R_ss i_b - u_tau                                  (6, 9: R_int = R_ss + R_tau)
+u_oc = sum_k c_k (1 - SOC)^k per cell, x1 in series             (7)
+SOC = SOC_0 - (1/Q_r) int i_b dt                                (8)
+du_tau/dt = (i_b - u_tau / R_tau) / C_tau                       (10)
+Q_r = 3600 Q_Ah x2 f1(N),  f1(N) = 1 - 0.2 N / N_nom            (11, 12)
+R_int(T_b) = R_ref exp(k (T_ref - T_b))                         (Fig 5b shape; assumption)
+
+Pack values: series cells add resistance and divide capacitance, parallel
+strings do the opposite, so tau = R_tau C_tau is the cell's.
+"""
+
+import jax.numpy as jnp
+
+
+def ocv_cell(coefficients, soc):
+    """Eq 7 by Horner's rule in (1 - SOC) (V per cell)."""
+    z = 1.0 - soc
+    out = jnp.zeros_like(z)
+    for k in range(coefficients.shape[-1] - 1, -1, -1):
+        out = out * z + coefficients[..., k]
+    return out
+
+
+def cell_resistance(battery):
+    """R_int at the battery temperature (ohm per cell)."""
+    dT = battery.resistance_reference_temperature_c - battery.temperature_c
+    return battery.cell_resistance_ohm * jnp.exp(battery.resistance_temperature_coefficient * dT)
+
+
+def capacity_fade(age_cycles, nominal_cycles):
+    """Eq 12: linear fade to 80 % at N_nom (clipped at 0 so absurd ages stay finite)."""
+    return jnp.maximum(1.0 - 0.2 * age_cycles / nominal_cycles, 0.0)
+
+
+def pack_constants(battery):
+    """(R_ss, R_tau, C_tau, capacity_coulomb) of the pack."""
+    r_cell = cell_resistance(battery)
+    scale = battery.cells_series / battery.cells_parallel
+    r_tau = battery.transient_resistance_fraction * r_cell * scale
+    r_ss = (1.0 - battery.transient_resistance_fraction) * r_cell * scale
+    c_tau = battery.cell_capacitance_f / scale
+    capacity_c = 3600.0 * battery.cell_capacity_ah * battery.cells_parallel * capacity_fade(
+        battery.age_cycles, battery.nominal_cycles)
+    return r_ss, r_tau, c_tau, capacity_c
+
+
+def current_for_power(source_v, r_ss, power_w):
+    """Pack current delivering terminal power P: P = (E - R i) i, the smaller root.
+
+    Written as 2P / (E + sqrt(E^2 - 4RP)) so it is exact near P = 0. Returns
+    (current, feasible); where P exceeds the pack's maximum E^2/4R the current
+    is held at the maximum-power point and `feasible` is False.
+    """
+    disc = source_v * source_v - 4.0 * r_ss * power_w
+    feasible = disc >= 0.0
+    root = jnp.sqrt(jnp.maximum(disc, 0.0))
+    current = 2.0 * power_w / (source_v + root)
+    return current, feasible
+
+
+def rc_derivative(u_tau, current, r_tau, c_tau):
+    """Eq 10."""
+    return (current - u_tau / r_tau) / c_tau
+
+
+def rc_exact_step(u_tau, current, r_tau, decay):
+    """Exact solution of eq 10 over a step with constant current; decay = exp(-h/tau)."""
+    u_inf = r_tau * current
+    return u_inf + (u_tau - u_inf) * decay
+
+
+def rc_exact_loss(u_tau, current, r_tau, tau, h, decay):
+    """Exact integral of u_tau^2 / R_tau over the same step (J)."""
+    u_inf = r_tau * current
+    d = u_tau - u_inf
+    integral = u_inf * u_inf * h + 2.0 * u_inf * d * tau * (1.0 - decay) + d * d * 0.5 * tau * (1.0 - decay * decay)
+    return integral / r_tau

@@ -1,0 +1,58 @@
+"""Permanent-magnet synchronous motor in the rotor dq frame, eqs 13-17.
+
+u_s = R_s i_s + d psi_s/dt + j omega_s psi_s      (13)
+psi_s = L_s i_s + psi_f                            (14)  (surface PMSM, L_d = L_q = L_s)
+T_M = 3/2 p Im{i_s conj(psi_s)} = 3/2 p psi_f i_q   (15)
+omega_s = p omega_r                                (17)
+The drivetrain is rigid, so eq 16's omega_r is tied to the bus speed
+(omega_r = v i / r_t) and J_t enters the equivalent mass (road.equivalent_mass).
+Amplitude-invariant dq: electrical power is 3/2 (u_d i_d + u_q i_q).
+"""
+
+import jax.numpy as jnp
+
+
+def torque_constant(motor):
+    """k_t = 3/2 p psi_f (N m / A)."""
+    return 1.5 * motor.pole_pairs * motor.magnet_flux_vs
+
+
+def current_derivatives(motor, i_d, i_q, u_d, u_q, omega_e):
+    """Eqs 13-14 solved for di/dt (A/s)."""
+    L = motor.inductance_h
+    did = (u_d - motor.stator_resistance_ohm * i_d + omega_e * L * i_q) / L
+    diq = (u_q - motor.stator_resistance_ohm * i_q - omega_e * (L * i_d + motor.magnet_flux_vs)) / L
+    return did, diq
+
+
+def torque_limit(motor, omega_r):
+    """Available shaft torque: the lesser of the torque and power limits (N m)."""
+    return jnp.minimum(motor.max_torque_nm, motor.max_power_w / jnp.maximum(omega_r, 1e-3))
+
+
+def current_references(motor, torque_ref, omega_e, max_phase_v):
+    """(i_d*, i_q*) for a torque request: i_d = 0 below base speed, field weakening above.
+
+    Field weakening keeps the flux linkage within margin * u_max / omega_s:
+    (psi_f + L i_d)^2 + (L i_q)^2 <= psi_max^2, with |i_s| <= I_max. Torque is
+    reduced where both limits bind.
+    """
+    L, psi_f, i_max = motor.inductance_h, motor.magnet_flux_vs, motor.max_current_a
+    psi_max = motor.field_weakening_margin * max_phase_v / jnp.maximum(jnp.abs(omega_e), 1.0)
+    i_q = torque_ref / torque_constant(motor)
+    flux_room = jnp.sqrt(jnp.maximum(psi_max * psi_max - (L * i_q) ** 2, 0.0))
+    i_d = jnp.clip((flux_room - psi_f) / L, -jnp.minimum(i_max, psi_f / L), 0.0)
+    iq_current_max = jnp.sqrt(jnp.maximum(i_max * i_max - i_d * i_d, 0.0))
+    iq_voltage_max = jnp.sqrt(jnp.maximum(psi_max * psi_max - (psi_f + L * i_d) ** 2, 0.0)) / L
+    iq_max = jnp.minimum(iq_current_max, iq_voltage_max)
+    return i_d, jnp.clip(i_q, -iq_max, iq_max)
+
+
+def copper_loss(motor, i_d, i_q):
+    """3/2 R_s |i_s|^2 (W)."""
+    return 1.5 * motor.stator_resistance_ohm * (i_d * i_d + i_q * i_q)
+
+
+def magnetic_energy(motor, i_d, i_q):
+    """3/2 * 1/2 L |i_s|^2 (J), stored in the winding inductance."""
+    return 0.75 * motor.inductance_h * (i_d * i_d + i_q * i_q)

@@ -1,0 +1,106 @@
+"""One-at-a-time tornado: each factor at its low and high quantile, the others nominal.
+
+``2 d + 1`` runs in one batched ``evaluate`` call: the nominal row, then for
+each factor the row with that factor at ``q_low`` and the row at ``q_high``.
+Rows come from the problem's ``nominal_row(params)`` and
+``quantile_row(name, q, params)`` (a noise Spec has both); a problem without
+them uses the median (``ppf(0.5)``) as nominal.
+
+Reading it: ``swing = |y(high) - y(low)|`` is how far the output moves when
+one factor goes across its central 90 % (default) range; it ignores
+interactions and the joint spread (compare with Sobol' ST). A factor whose
+low and high quantiles coincide (a narrow discrete one) has swing 0.
+
+Failed runs: a factor whose low or high run failed gets ``value`` NaN (ranked
+last) and the reason in ``status_low`` / ``status_high``; a failed nominal run
+raises, as nothing can be measured against it.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+import pandas as pd
+
+from .core import (DEFAULT_OUTPUTS, Evaluator, SensitivityError, SensitivityResult, evaluations_frame,
+                   factor_names, rank_table, run_evaluator)
+
+
+def _row_from_ppf(problem, names, q: dict[str, float]) -> dict[str, Any]:
+    u = np.full((1, len(names)), 0.5)
+    for name, level in q.items():
+        u[0, names.index(name)] = level
+    table = problem.ppf(u)
+    if not isinstance(table, pd.DataFrame):
+        table = pd.DataFrame(np.asarray(table), columns=names)
+    return {n: table[n].iloc[0] for n in names}
+
+
+def oat_rows(problem, q_low: float = 0.05, q_high: float = 0.95, params=None) -> pd.DataFrame:
+    """The 2d+1 factor rows: nominal, then (low, high) for each factor in order.
+
+    Has a ``case`` column (``nominal`` / ``low`` / ``high``) and ``varied``
+    (the factor moved, or empty) beside the factor columns.
+    """
+    if not 0.0 < q_low < q_high < 1.0:
+        raise SensitivityError(f"OAT: need 0 < q_low < q_high < 1, got q_low={q_low}, q_high={q_high}")
+    names = factor_names(problem)
+    has_rows = hasattr(problem, "nominal_row") and hasattr(problem, "quantile_row")
+    if has_rows:
+        nominal = dict(problem.nominal_row(params))
+    else:
+        nominal = _row_from_ppf(problem, names, {})
+    rows = [{**{n: nominal[n] for n in names}, "case": "nominal", "varied": ""}]
+    for name in names:
+        for case, q in (("low", q_low), ("high", q_high)):
+            row = dict(problem.quantile_row(name, q, params)) if has_rows else _row_from_ppf(problem, names, {name: q})
+            rows.append({**{n: row[n] for n in names}, "case": case, "varied": name})
+    return pd.DataFrame(rows)
+
+
+def oat_tornado(problem, evaluate: Evaluator, *, q_low: float = 0.05, q_high: float = 0.95, params=None,
+                outputs: Sequence[str] = DEFAULT_OUTPUTS) -> SensitivityResult:
+    """OAT swings (ranked by swing) for each output.
+
+    Table columns: ``value`` (= swing), ``low``/``high`` (output with the
+    factor at q_low/q_high), ``nominal`` (output at nominal), ``delta_low``,
+    ``delta_high`` (change from nominal), ``x_low``/``x_high``/``x_nominal``
+    (the factor's values), ``status_low``/``status_high``.
+    """
+    names = factor_names(problem)
+    rows = oat_rows(problem, q_low, q_high, params)
+    table = rows[names].reset_index(drop=True)
+    res, ok = run_evaluator(evaluate, table, outputs)
+    if not ok[0]:
+        raise SensitivityError(f"OAT: the nominal run failed (status {res['status'].iloc[0]!r}); "
+                               f"nothing to measure the swings against")
+    status = res["status"].astype(str).to_numpy()
+    lo_idx = 1 + 2 * np.arange(len(names))
+    hi_idx = lo_idx + 1
+    tables = {}
+    for out in outputs:
+        y = res[out].to_numpy(dtype=float)
+        y = np.where(ok, y, np.nan)
+        low, high, nom = y[lo_idx], y[hi_idx], y[0]
+        t = pd.DataFrame({
+            "factor": names, "swing": np.abs(high - low), "low": low, "high": high, "nominal": nom,
+            "delta_low": low - nom, "delta_high": high - nom,
+            "x_low": [rows[n].iloc[i] for n, i in zip(names, lo_idx)],
+            "x_high": [rows[n].iloc[i] for n, i in zip(names, hi_idx)],
+            "x_nominal": [rows[n].iloc[0] for n in names],
+            "status_low": status[lo_idx], "status_high": status[hi_idx],
+        })
+        tables[out] = rank_table(t, key="swing", by_abs=False)
+    n_failed = int((~ok).sum())
+    meta = {"method": "oat", "q_low": q_low, "q_high": q_high, "n_runs": int(len(table)),
+            "n_failed_runs": n_failed,
+            "nominal_from": "problem.nominal_row/quantile_row" if hasattr(problem, "quantile_row")
+            else "median (ppf(0.5)): the problem has no nominal_row",
+            "notes": [f"{n_failed} OAT run(s) failed; their factors have value NaN"] if n_failed else []}
+    evals = pd.concat([rows[["case", "varied"]].reset_index(drop=True),
+                       evaluations_frame(names, None, table, res, outputs)], axis=1)
+    return SensitivityResult("oat", tables, meta, evals)
+
+
+__all__ = ["oat_tornado", "oat_rows"]

@@ -1,0 +1,340 @@
+"""The report: every figure is a non-empty PNG, index.html references them all, and a real browser loads them.
+
+Two sweeps feed the checks: a synthetic sweep folder written here from the
+documented columns (docs/INTERFACES.md), with injected nominal traces, so the
+report's own logic is tested on its own; and, where the model and engine
+import, a real small sweep plus real nominal runs on a short cycle.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import pytest  # noqa: E402
+
+from ebus_mc import report  # noqa: E402
+from ebus_mc.cycles.core import Cycle  # noqa: E402
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+TRACE_COLUMNS = ["time_s", "speed_kmh", "speed_cmd_kmh", "position_m", "elevation_m", "battery_power_kw",
+                 "battery_current_a", "battery_voltage_v", "soc", "motor_torque_nm", "motor_speed_rpm",
+                 "aux_power_kw"]
+
+#: Every figure a report with nominal runs, quantile traces and peak power has.
+EXPECTED_FIGURES = [
+    "fig07_speed.png", "fig08_battery.png", "fig09_aux_power.png", "fig10_battery_power_100_300s.png",
+    "fig11_best_worst_speed_elevation.png", "fig12_consumption.png", "fig13_best_worst_power_100_300s.png",
+    "mc_energy_histogram.png", "mc_energy_cdf.png", "mc_envelope_soc.png", "mc_envelope_power.png",
+    "mc_convergence.png", "mc_peak_power.png",
+]
+
+
+# --- synthetic inputs ------------------------------------------------------------------------
+
+def synthetic_traces(duration_s=400.0, scale=1.0, sample=None) -> pd.DataFrame:
+    t = np.arange(0.0, duration_s + 1.0)
+    cmd = 40 * np.clip(np.sin(2 * np.pi * t / 120.0), 0, None)
+    v = np.convolve(cmd, np.ones(5) / 5, mode="same")
+    pos = np.cumsum(v / 3.6)
+    p = scale * (0.05 * v * np.gradient(v) * 20 + 0.02 * v**1.5) + 3.0
+    volt = 650.0 - 0.05 * p
+    df = pd.DataFrame({"time_s": t, "speed_kmh": v, "speed_cmd_kmh": cmd, "position_m": pos,
+                       "elevation_m": 4 * np.sin(pos / 800.0), "battery_power_kw": p,
+                       "battery_current_a": p * 1000 / volt, "battery_voltage_v": volt,
+                       "soc": 0.9 - np.cumsum(p) / 3.6e6, "motor_torque_nm": p * 10,
+                       "motor_speed_rpm": v * 40, "aux_power_kw": 2.0 + np.sin(t / 50.0) ** 2})[TRACE_COLUMNS]
+    if sample is not None:
+        df["sample"] = sample
+    return df
+
+
+def synthetic_cycle(name: str, duration_s=400.0) -> Cycle:
+    t = np.arange(0.0, duration_s + 0.1, 0.1)
+    v = 40 / 3.6 * np.clip(np.sin(2 * np.pi * t / 120.0), 0, None)
+    x = np.linspace(0.0, 2500.0, 51)
+    return Cycle(name=name, time_s=t, speed_mps=v, grade_distance_m=x, grade=0.02 * np.sin(x / 300.0),
+                 source=f"synthetic test cycle '{name}'", synthesized=True)
+
+
+def write_synthetic_sweep(folder: Path, n=64, seed=0, failed=3) -> Path:
+    rng = np.random.default_rng(seed)
+    folder.mkdir(parents=True)
+    mass = rng.normal(15000, 500, n)
+    e = 0.7 + (mass - 15000) / 15000 + rng.normal(0, 0.02, n)
+    status = np.array(["ok"] * n, dtype=object)
+    status[:failed] = "nan;tracking"
+    e[:failed] = np.nan
+    samples = pd.DataFrame({"sample": np.arange(n)[::-1], "vehicle.mass_kg": mass, "energy_per_km_kwh": e,
+                            "peak_power_kw": 150 + 100 * (e - 0.7), "final_soc": 0.9 - e / 50, "status": status})
+    samples.to_parquet(folder / "samples.parquet")  # written out of order on purpose: the report sorts
+    ok = e[np.isfinite(e)]
+    stats = {"mean": ok.mean(), "std": ok.std(ddof=1), "p1": np.quantile(ok, 0.01),
+             "p5": np.quantile(ok, 0.05), "p50": np.quantile(ok, 0.5), "p95": np.quantile(ok, 0.95),
+             "p99": np.quantile(ok, 0.99), "mean_ci": [ok.mean() - 0.01, ok.mean() + 0.01],
+             "p95_ci": [np.quantile(ok, 0.95) - 0.02, np.quantile(ok, 0.95) + 0.02]}
+    (folder / "summary.json").write_text(json.dumps({"n": n, "failed": failed,
+                                                     "outputs": {"energy_per_km_kwh": stats}}))
+    (folder / "manifest.json").write_text(json.dumps({
+        "spec": "test-spec", "sampler": "lhs", "seed": seed, "params": {"vehicle.mass_kg": 15000.0},
+        "cycle": {"name": "reference", "sha256": "ab" * 32, "synthesized": True},
+        "versions": {"ebus_mc": "0.1.0"}, "timings": {"run_s": 1.0}}))
+    (folder / "traces").mkdir()
+    for i, name in enumerate(report.TRACE_NAMES):
+        synthetic_traces(400 + 5 * i, 0.6 + 0.25 * i, sample=i).to_parquet(folder / "traces" / f"{name}.parquet")
+    return folder
+
+
+def synthetic_nominal():
+    return {name: ({"energy_per_km_kwh": e, "peak_power_kw": 100 * s, "speed_rmse_kmh": 0.4},
+                   synthetic_traces(400, s))
+            for name, e, s in (("reference", 0.70, 1.0), ("best", 0.25, 0.5), ("worst", 1.3, 1.8))}
+
+
+def write_sensitivity(folder: Path) -> Path:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    folder.mkdir(parents=True)
+    fig = Figure(figsize=(3, 2))
+    FigureCanvasAgg(fig)
+    fig.subplots().bar(["a", "b"], [0.7, 0.2])
+    fig.savefig(folder / "sobol_indices.png")
+    pd.DataFrame({"factor": ["vehicle.mass_kg", "auxiliary.base_power_w"], "S1": [0.7, 0.2],
+                  "ST": [0.75, 0.22]}).to_csv(folder / "ranking.csv", index=False)
+    return folder
+
+
+# --- checks shared by both reports ------------------------------------------------------------
+
+def check_report(index: Path, expected: list[str]) -> list[str]:
+    """Every expected PNG exists, is a real non-empty PNG and is referenced; every reference resolves."""
+    out = index.parent
+    text = index.read_text(encoding="utf-8")
+    srcs = report.figures_in(index)
+    for name in expected:
+        data = (out / name).read_bytes()
+        assert data.startswith(PNG_MAGIC) and len(data) > 2000, f"{name} is not a non-empty PNG"
+        assert name in srcs, f"index.html does not show {name}"
+    links = srcs + re.findall(r"href=['\"]([^'\"#]+)['\"]", text)
+    for ref in links:
+        assert "://" not in ref and not ref.startswith(("/", "file:")), f"not a relative path: {ref}"
+        assert (out / ref).is_file(), f"index.html refers to a missing file: {ref}"
+    for png in out.rglob("*.png"):
+        assert png.relative_to(out).as_posix() in srcs, f"{png} is written but not shown"
+    assert not re.search(r"(src|href)=['\"]https?:", text), "external resource in index.html"
+    return srcs
+
+
+@pytest.fixture(scope="module")
+def synthetic_report(tmp_path_factory):
+    root = tmp_path_factory.mktemp("synthetic")
+    sweep = write_synthetic_sweep(root / "sweep-lhs-64")
+    sens = write_sensitivity(root / "sens")
+    cycles = {n: synthetic_cycle(n) for n in report.NOMINAL_CYCLES}
+    return report.build_report(sweep, root / "out", sens, nominal=synthetic_nominal(), cycles=cycles,
+                               strict=True, dpi=60)
+
+
+def test_synthetic_report_has_every_figure_and_no_missing_files(synthetic_report):
+    srcs = check_report(synthetic_report, EXPECTED_FIGURES + ["sensitivity/sobol_indices.png"])
+    assert len(srcs) == len(EXPECTED_FIGURES) + 1
+
+
+def test_synthetic_report_shows_the_numbers_and_labels(synthetic_report):
+    text = synthetic_report.read_text(encoding="utf-8")
+    summary = json.loads((synthetic_report.parent.parent / "sweep-lhs-64" / "summary.json").read_text())
+    s = summary["outputs"]["energy_per_km_kwh"]
+    for key in ("mean", "std", "p5", "p50", "p95"):
+        assert report._fmt(s[key]) in text, f"summary {key} not shown"
+    assert report._fmt(s["mean_ci"][0]) in text and report._fmt(s["p95_ci"][1]) in text
+    assert "failed" in text and "nan;tracking" in text
+    assert "SYNTHESIZED" in text and "not the measured" in text
+    for paper_value in ("0.7009", "0.7002", "0.19", "1.34"):
+        assert paper_value in text
+    assert "ranking.csv" in text and "vehicle.mass_kg" in text  # sensitivity table
+    assert "ab" * 8 in text and "lhs" in text  # manifest
+    table = pd.read_csv(synthetic_report.parent / "cycle_inputs.csv", index_col=0)
+    assert {"reference", "reference (paper)", "best", "worst (paper)"} <= set(table.columns)
+    assert table.loc["average speed (km/h)", "best (paper)"] == pytest.approx(31.2)
+
+
+def test_convergence_uses_ok_rows_in_sample_order(tmp_path):
+    sweep = report.load_sweep(write_synthetic_sweep(tmp_path / "s", n=20, failed=2))
+    assert list(sweep.samples["sample"]) == list(range(20))
+    assert (sweep.ok["status"] == "ok").all() and len(sweep.ok) == 18
+    assert np.isfinite(sweep.ok["energy_per_km_kwh"]).all()
+
+
+def test_report_without_nominal_runs_lists_what_is_missing(tmp_path, monkeypatch):
+    def broken(*a, **k):
+        raise ImportError("no model here")
+
+    monkeypatch.setattr(report, "nominal_runs", broken)
+    sweep = write_synthetic_sweep(tmp_path / "s", n=16)
+    with pytest.warns(UserWarning, match="no model here"):
+        index = report.build_report(sweep, tmp_path / "out", cycles={}, dpi=50)
+    text = index.read_text()
+    assert "Not in this report" in text and "no model here" in text
+    check_report(index, ["mc_energy_histogram.png", "mc_convergence.png"])
+    with pytest.raises(ImportError):
+        report.build_report(sweep, tmp_path / "out2", cycles={}, strict=True, dpi=50)
+
+
+def test_bad_sweep_folder_is_named(tmp_path):
+    with pytest.raises(report.ReportError, match="not a folder"):
+        report.build_report(tmp_path / "nope")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(report.ReportError, match="samples.parquet"):
+        report.build_report(tmp_path / "empty")
+
+
+def test_cli_report_writes_into_out(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    from ebus_mc.cli import app
+
+    sweep = write_synthetic_sweep(tmp_path / "cli-sweep", n=16)
+    nominal = synthetic_nominal()
+    monkeypatch.setattr(report, "nominal_runs", lambda *a, **k: nominal)
+    monkeypatch.setattr(report, "load_cycles", lambda names: {n: synthetic_cycle(n) for n in names
+                                                              if n in report.NOMINAL_CYCLES})
+    res = CliRunner().invoke(app, ["report", str(sweep), "--out", str(tmp_path / "r")])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "r" / "index.html").is_file() and "report written" in res.output
+    res = CliRunner().invoke(app, ["report", str(tmp_path / "missing")])
+    assert res.exit_code == 2 and "not a folder" in res.output
+
+
+def test_default_out_dir_is_reports_slash_sweep_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert report.default_out_dir(tmp_path / "runs" / "abc") == Path("reports") / "abc"
+
+
+# --- a real browser --------------------------------------------------------------------------
+
+_CHECK_SCRIPT = """<script>
+window.addEventListener('load', function () {
+  var imgs = Array.prototype.slice.call(document.images);
+  var bad = imgs.filter(function (i) { return !(i.complete && i.naturalWidth > 0); })
+                .map(function (i) { return i.getAttribute('src'); });
+  var m = document.createElement('pre');
+  m.id = 'ebus-img-check';
+  m.textContent = 'IMGCHECK ' + JSON.stringify({total: imgs.length, bad: bad}) + ' END';
+  document.body.appendChild(m);
+});
+</script>"""
+
+
+def _find_chromium() -> str | None:
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+@pytest.fixture(scope="session")
+def chromium() -> str:
+    """Debian's chromium; installed with apt-get when missing and possible, else the test is skipped."""
+    path = _find_chromium()
+    if path:
+        return path
+    if shutil.which("apt-get") is None:
+        pytest.skip("chromium is not installed and there is no apt-get to install it")
+    if hasattr(os, "geteuid") and os.geteuid() != 0:
+        pytest.skip("chromium is not installed and installing it needs root (apt-get install -y chromium)")
+    env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
+    try:
+        subprocess.run(["apt-get", "update", "-q"], check=True, capture_output=True, timeout=300, env=env)
+        subprocess.run(["apt-get", "install", "-y", "-q", "chromium"], check=True, capture_output=True,
+                       timeout=900, env=env)
+    except (subprocess.SubprocessError, OSError) as e:
+        detail = getattr(e, "stderr", b"") or b""
+        pytest.skip(f"chromium is not installed and 'apt-get install -y chromium' failed: {e} "
+                    f"{detail.decode(errors='replace')[-300:]}")
+    path = _find_chromium()
+    if not path:
+        pytest.skip("apt-get install chromium ran but no chromium binary is on PATH")
+    return path
+
+
+def images_loaded_in_browser(chromium_path: str, index: Path) -> dict:
+    """Open a copy of index.html (same folder, one script added) headless; return {total, bad}."""
+    probe = index.with_name("_browser_check.html")
+    probe.write_text(index.read_text(encoding="utf-8").replace("</body>", _CHECK_SCRIPT + "</body>"),
+                     encoding="utf-8")
+    try:
+        with tempfile.TemporaryDirectory() as profile:
+            cmd = [chromium_path, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                   "--no-first-run", "--disable-background-networking", "--disable-component-update",
+                   "--disable-sync", "--disable-dev-shm-usage", f"--user-data-dir={profile}",
+                   "--virtual-time-budget=10000", "--dump-dom", probe.resolve().as_uri()]
+            res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    finally:
+        probe.unlink(missing_ok=True)
+    m = re.search(r"IMGCHECK (\{.*?\}) END", res.stdout)
+    assert m, f"no result from chromium (rc {res.returncode}): {res.stderr[-800:]}"
+    return json.loads(m.group(1))
+
+
+def test_every_image_loads_in_headless_chromium(synthetic_report, chromium):
+    result = images_loaded_in_browser(chromium, synthetic_report)
+    assert result["bad"] == [], f"images that did not load: {result['bad']}"
+    assert result["total"] == len(report.figures_in(synthetic_report))
+
+
+def test_browser_check_catches_a_missing_image(tmp_path, chromium):
+    (tmp_path / "ok.png").write_bytes(_tiny_png())
+    index = tmp_path / "index.html"
+    index.write_text("<html><body><img src='ok.png'><img src='gone.png'></body></html>")
+    assert images_loaded_in_browser(chromium, index) == {"total": 2, "bad": ["gone.png"]}
+
+
+def _tiny_png() -> bytes:
+    import io
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(1, 1))
+    FigureCanvasAgg(fig)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=20)
+    return buf.getvalue()
+
+
+# --- the real model --------------------------------------------------------------------------
+
+def short_cycles(duration_s=150.0) -> dict[str, Cycle]:
+    """Short stand-ins for reference/best/worst (the built-in cycles take ~1500 s each to simulate)."""
+    out = {}
+    for name, a, g in (("reference", 1.0, 0.02), ("best", 0.5, -0.03), ("worst", 1.0, 0.06)):
+        t = np.arange(0.0, duration_s + 0.05, 0.1)
+        tt = t % 75.0  # accelerate at a, cruise, brake, dwell: two stops in 150 s
+        v = np.minimum.reduce([a * tt, np.full_like(t, 12.0), np.clip(a * (55.0 - tt), 0, None)])
+        x = np.linspace(0.0, 2000.0, 41)
+        out[name] = Cycle(name=name, time_s=t, speed_mps=np.clip(v, 0, None), grade_distance_m=x,
+                          grade=g * np.sin(x / 250.0), source=f"test: short '{name}'", synthesized=True)
+    return out
+
+
+def test_nominal_runs_give_documented_traces():
+    pytest.importorskip("ebus_mc.model", reason="the model is not there yet")
+    runs = report.nominal_runs(cycles=list(short_cycles(60.0).values()))
+    assert set(runs) == set(report.NOMINAL_CYCLES)
+    for scalars, traces in runs.values():
+        assert set(TRACE_COLUMNS) <= set(traces.columns)
+        assert np.isfinite(scalars["energy_per_km_kwh"]) and scalars["energy_per_km_kwh"] > 0
