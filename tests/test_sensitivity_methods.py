@@ -194,7 +194,7 @@ def exact_morris(problem, f, levels: int, margin: float | None):
     return out
 
 
-@pytest.mark.parametrize("margin", [None, 0.01])
+@pytest.mark.parametrize("margin", [None, 0.125])
 def test_morris_recovers_ishigami_exact_grid_statistics(margin):
     r = 600
     res = morris_screening(Ishigami(), evaluate_ishigami, r, levels=4, margin=margin, seed=2, outputs=["y"])
@@ -208,7 +208,7 @@ def test_morris_recovers_ishigami_exact_grid_statistics(margin):
     assert list(res.tables["y"]["factor"]) == sorted(exact, key=lambda n: -exact[n][0])
     assert abs(t.at["x3", "mu"]) < 0.25 * t.at["x3", "mu_star"]
     assert t.at["x3", "sigma"] > 0.5 * t.at["x3", "mu_star"]
-    if margin is None:  # the default midpoint grid steps x2 by exactly pi: sin^2 aliases to no effect
+    if margin == 0.125:  # the cell-midpoint grid steps x2 by exactly pi: sin^2 aliases to no effect
         assert exact["x2"][0] == pytest.approx(0.0, abs=1e-12) and t.at["x2", "mu_star"] < 1e-9
     else:
         assert t.at["x2", "mu_star"] > 1.0
@@ -280,8 +280,11 @@ def test_oat_linear_swings_with_spec_rows_and_one_batched_call():
     x_lo = p.mean + p.sd * stats.norm.ppf(0.05)
     x_hi = p.mean + p.sd * stats.norm.ppf(0.95)
     assert t.loc[p.factor_names, "value"].to_numpy() == pytest.approx(np.abs(p.coef) * (x_hi - x_lo), rel=1e-12)
+    assert t.loc[p.factor_names, "swing"].to_numpy() == pytest.approx(np.abs(p.coef) * (x_hi - x_lo), rel=1e-12)
     assert t.loc[p.factor_names, "x_low"].to_numpy() == pytest.approx(x_lo)
     assert (t["nominal"] == 0.0).all()  # the spec's nominal row (all 0), not the median
+    # b's and c's nominal 0 lies outside their p5-p95 band: their range is the swing, not the offset
+    assert list(t.loc[p.factor_names, "nominal_inside"]) == [True, False, False, True]
     assert t.loc[p.factor_names, "delta_high"].to_numpy() == pytest.approx(p.coef * x_hi)
     assert list(res.tables["y"]["factor"]) == ["a", "b", "c", "d"]  # swings 6.6, 4.9, 3.3, 0
     assert res.tables["y"]["value"].iloc[-1] == 0.0
@@ -311,3 +314,19 @@ def test_oat_falls_back_to_median_and_flags_failures():
 
     with pytest.raises(SensitivityError, match="nominal run failed"):
         oat_tornado(p, nominal_fails, outputs=["y"])
+
+
+def test_oat_ranks_a_two_sided_factor_by_its_range():
+    """y = x1^2 + 0.1 x2 with x symmetric about 0: x1's p5 and p95 give the same y (swing 0), range > 0."""
+    p = LinearUniform()
+    p.lo, p.hi = np.array([-1.0, -1.0, -1.0]), np.array([1.0, 1.0, 1.0])
+
+    def evaluate(table):
+        return pd.DataFrame({"y": table["a"] ** 2 + 0.1 * table["b"]})
+
+    res = oat_tornado(p, evaluate, outputs=["y"])
+    t = res.tables["y"].set_index("factor")
+    assert t.at["a", "swing"] == pytest.approx(0.0, abs=1e-12)
+    assert t.at["a", "value"] == pytest.approx(0.9**2)
+    assert t.at["b", "value"] == pytest.approx(t.at["b", "swing"]) == pytest.approx(0.18)
+    assert list(res.tables["y"]["factor"]) == ["a", "b", "c"]

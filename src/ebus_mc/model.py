@@ -57,6 +57,7 @@ TRACE_COLUMNS = [
 ]
 
 J_PER_KWH = 3.6e6
+DERATE_EFFICIENCY = 0.9  # motor + inverter efficiency assumed by the BMS power derating (nominal.toml)
 
 
 def _barrier(x):
@@ -201,12 +202,19 @@ def prepare_inputs(cycle: Cycle, config: SimConfig, n_steps: int | None = None) 
                        grade=f32(grade), elevation=f32(elevation), grade_dx=f32(dx))
 
 
-def grade_table(cycle: Cycle, max_points: int = 20000):
-    """Grade and elevation on a uniform distance grid covering the route plus 20 % margin."""
+def grade_table(cycle: Cycle, max_points: int = 20000, fixed_dx: float | None = None, n_points: int | None = None):
+    """Grade and elevation on a uniform distance grid covering the route plus 20 % margin.
+
+    ``fixed_dx``/``n_points`` force a grid, so the cycles of a batch share one shape.
+    """
     x, g = np.asarray(cycle.grade_distance_m, float), np.asarray(cycle.grade, float)
-    length = max(float(x[-1]), cycle.distance_m, 1.0) * 1.2 + 10.0
-    dx = max(1.0, length / max_points)
-    grid = np.arange(0.0, length + dx, dx)
+    if fixed_dx is None:
+        length = max(float(x[-1]), cycle.distance_m, 1.0) * 1.2 + 10.0
+        dx = max(1.0, length / max_points)
+        grid = np.arange(0.0, length + dx, dx)
+    else:
+        dx = float(fixed_dx)
+        grid = dx * np.arange(int(n_points))
     gg = np.interp(grid, x, g)
     elev = np.concatenate([[0.0], np.cumsum(0.5 * (gg[1:] + gg[:-1]) * dx)])
     return gg, elev, dx
@@ -234,6 +242,7 @@ class Held(NamedTuple):
     regen_ok: Any
     hold: Any
     u_max: Any          # phase-voltage limit from the last terminal voltage
+    p_batt_max: Any     # BMS discharge-power limit (terminal voltage >= derating voltage)
     grade: Any
     sin_t: Any
     cos_t: Any
@@ -248,7 +257,10 @@ def _hold_values(p: BusParams, pl: Plant, s: State, x, inputs: ModelInputs):
     grade = _lookup(inputs.grade, inputs.grade_dx, pos_total)
     sin_t, cos_t = road.grade_trig(grade)
     u_max = p.motor.voltage_utilisation * s.u_b
-    return Held(v_cmd, a_cmd, aux_w, active, regen_ok, hold, u_max, grade, sin_t, cos_t)
+    source = p.battery.cells_series * battery.ocv_cell(p.battery.ocv_coefficients, soc) - s.u_tau
+    u_derate = p.battery.cells_series * p.battery.derate_cell_voltage_v
+    p_batt_max = u_derate * jnp.maximum(source - u_derate, 0.0) / pl.r_ss
+    return Held(v_cmd, a_cmd, aux_w, active, regen_ok, hold, u_max, p_batt_max, grade, sin_t, cos_t)
 
 
 def _driver(p: BusParams, pl: Plant, h: Held, speed, force_cmd, xi_speed, tau):
@@ -264,7 +276,8 @@ def _driver(p: BusParams, pl: Plant, h: Held, speed, force_cmd, xi_speed, tau):
     demand = jnp.where(h.hold, 0.0, ff + pl.kp_v * error + xi_speed)
     dforce = control.force_filter_derivative(p.control, demand, force_cmd)
     omega_r = speed * pl.gear
-    t_lim = motor.torque_limit(p.motor, omega_r)
+    t_lim = jnp.minimum(motor.torque_limit(p.motor, omega_r),
+                        DERATE_EFFICIENCY * jnp.maximum(h.p_batt_max - h.aux_w, 0.0) / jnp.maximum(omega_r, 1e-3))
     regen_power = pl.charge_limit_a * jnp.maximum(h.u_max / p.motor.voltage_utilisation, 1.0) + h.aux_w
     t_regen = jnp.minimum(p.motor.max_torque_nm, regen_power / jnp.maximum(omega_r, 1e-3))
     torque_ref, brake_force = braking.split_force_demand(force_cmd, pl.gear, veh.gear_efficiency, t_lim, t_regen,

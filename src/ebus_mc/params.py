@@ -71,6 +71,7 @@ class Battery:
     nominal_cycles: Any
     ocv_coefficients: Any
     max_charge_current_a: Any
+    derate_cell_voltage_v: Any
     min_cell_voltage_v: Any
 
 
@@ -160,7 +161,7 @@ POSITIVE_FIELDS = {
     "vehicle.tyre_radius_m", "vehicle.gravity_mps2", "environment.air_pressure_pa",
     "environment.air_gas_constant", "battery.cell_capacity_ah", "battery.cells_series",
     "battery.cells_parallel", "battery.cell_resistance_ohm", "battery.cell_capacitance_f",
-    "battery.nominal_cycles", "battery.max_charge_current_a", "motor.pole_pairs",
+    "battery.nominal_cycles", "battery.max_charge_current_a", "battery.derate_cell_voltage_v", "motor.pole_pairs",
     "motor.magnet_flux_vs", "motor.inductance_h", "motor.stator_resistance_ohm",
     "motor.max_torque_nm", "motor.max_power_w", "motor.max_current_a", "motor.voltage_utilisation",
     "motor.field_weakening_margin", "control.speed_bandwidth_rad_s", "control.force_time_constant_s",

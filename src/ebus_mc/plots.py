@@ -71,7 +71,7 @@ def speed_tracking(traces: pd.DataFrame, ax=None, *, label: str = "simulated"):
     """Fig. 7: the driver's speed command and the simulated speed against time."""
     ax = _axes(ax)
     t = _column(traces, "time_s")
-    ax.plot(t, _column(traces, "speed_cmd_kmh"), color="0.55", lw=1.4, label="speed command")
+    ax.plot(t, _column(traces, "speed_cmd_kmh"), color="0.6", lw=2.6, alpha=0.8, label="speed command")
     ax.plot(t, _column(traces, "speed_kmh"), color="tab:blue", lw=0.9, label=label)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("speed (km/h)")
@@ -217,7 +217,7 @@ def power_comparison(traces_by_name: Mapping[str, pd.DataFrame], ax=None, *,
         p = _column(part, "battery_power_kw")
         peak = np.nanmax(p) if p.size else np.nan
         ax.plot(_column(part, "time_s"), p, lw=0.9, color=_CASE_COLORS.get(name, f"C{i}"),
-                label=f"{name} (peak {peak:.0f} kW)")
+                label=f"{name} (peak here {peak:.0f} kW)")
     ax.axhline(0.0, color="k", lw=0.5)
     if window is not None:
         ax.set_xlim(*window)

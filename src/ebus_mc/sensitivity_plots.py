@@ -42,8 +42,9 @@ def tornado(table: pd.DataFrame, ax=None, *, top: int | None = 15, output: str =
     y = np.arange(len(t))
     nominal = float(t["nominal"].iloc[0]) if len(t) else 0.0
     low, high = t["low"].to_numpy(float), t["high"].to_numpy(float)
-    ax.barh(y, low - nominal, left=nominal, color="tab:blue", label="factor at low quantile")
-    ax.barh(y, high - nominal, left=nominal, color="tab:red", alpha=0.8, label="factor at high quantile")
+    # low and high side by side in each row, so both show even when they move the output the same way
+    ax.barh(y + 0.2, low - nominal, 0.4, left=nominal, color="tab:blue", label="factor at low quantile")
+    ax.barh(y - 0.2, high - nominal, 0.4, left=nominal, color="tab:red", label="factor at high quantile")
     ax.axvline(nominal, color="k", lw=0.8)
     ax.set_yticks(y, t["factor"])
     ax.set_xlabel(output or "output")
@@ -73,8 +74,10 @@ def morris_scatter(table: pd.DataFrame, ax=None, *, output: str = "", title: str
     """mu* (x) against sigma (y), each point labelled, with sigma/mu* guide lines."""
     ax = _axes(ax)
     mu, sigma = table["mu_star"].to_numpy(float), table["sigma"].to_numpy(float)
-    ax.errorbar(mu, sigma, xerr=table["mu_star_conf"].to_numpy(float), fmt="o", ms=5, capsize=2)
-    lim = float(np.nanmax(np.r_[mu, sigma, 1e-12])) * 1.1
+    ax.errorbar(mu, sigma, xerr=table["mu_star_conf"].to_numpy(float), fmt="o", ms=5, capsize=2,
+                label="mu* with its confidence interval")
+    conf = table["mu_star_conf"].to_numpy(float)
+    lim = float(np.nanmax(np.r_[mu + np.nan_to_num(conf), sigma, 1e-12])) * 1.1
     xs = np.array([0.0, lim])
     for ratio, style in ((0.1, ":"), (0.5, "--"), (1.0, "-")):
         ax.plot(xs, ratio * xs, style, color="grey", lw=0.8, label=f"sigma/mu* = {ratio}")

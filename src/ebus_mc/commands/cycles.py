@@ -1,4 +1,168 @@
-"""`ebus-mc cycles ...` (owned by the cycles work; see docs/INTERFACES.md)."""
+"""`ebus-mc cycles ...`: list, show, stats, synth. Parses arguments and calls ebus_mc.cycles functions."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import List, Optional
+
 import typer
 
 app = typer.Typer(help="Drive cycles: list, show, stats, synthesize.", no_args_is_help=True)
+
+
+def _fail(e: Exception) -> None:
+    typer.echo(f"cycles: {e}", err=True)
+    raise typer.Exit(1)
+
+
+def _load(name_or_path: str, grade: Optional[Path]):
+    from ..cycles.core import CycleError
+    from ..cycles.io import load_cycle
+
+    try:
+        return load_cycle(name_or_path, grade_path=grade)
+    except CycleError as e:
+        _fail(e)
+
+
+@app.command("list")
+def list_cmd(as_json: bool = typer.Option(False, "--json", help="Print a JSON list.")) -> None:
+    """List the built-in cycles with their length, duration and origin."""
+    from ..cycles.io import list_cycles, load_cycle
+
+    rows = []
+    for name, path in list_cycles().items():
+        try:
+            c = load_cycle(path)
+            rows.append({"name": name, "duration_s": round(c.duration_s, 1), "distance_km": round(c.distance_m / 1e3, 3),
+                         "synthesized": c.synthesized, "path": str(path)})
+        except Exception as e:  # a broken file must not hide the others
+            rows.append({"name": name, "error": str(e), "path": str(path)})
+    if as_json:
+        typer.echo(json.dumps(rows, indent=2))
+        return
+    if not rows:
+        typer.echo("no built-in cycles found")
+        return
+    for r in rows:
+        if "error" in r:
+            typer.echo(f"{r['name']:<12} ERROR {r['error']}")
+        else:
+            kind = "synthesized" if r["synthesized"] else "file"
+            typer.echo(f"{r['name']:<12} {r['duration_s']:>8.1f} s {r['distance_km']:>8.3f} km  {kind:<11} {r['path']}")
+
+
+@app.command("show")
+def show_cmd(cycle: str = typer.Argument(..., help="Built-in name or CSV/Parquet path."),
+             out: Optional[Path] = typer.Option(None, "--out", "-o", help="PNG to write [default: NAME.png]."),
+             grade: Optional[Path] = typer.Option(None, "--grade", help="Distance-based grade file to use.")) -> None:
+    """Plot speed and elevation against time (the paper's Fig. 11) to a PNG."""
+    from ..cycles.plot import save_cycle_png
+
+    c = _load(cycle, grade)
+    path = save_cycle_png(c, out if out is not None else Path(f"{c.name}.png"))
+    typer.echo(str(path))
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else f"{v:.4g}" if abs(v) < 1e4 else f"{v:.1f}"
+    return str(v)
+
+
+@app.command("stats")
+def stats_cmd(cycle: str = typer.Argument(..., help="Built-in name or CSV/Parquet path."),
+              as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+              grade: Optional[Path] = typer.Option(None, "--grade", help="Distance-based grade file to use.")) -> None:
+    """Route statistics: Table 2 of the paper (duration, distance, speeds, stops, accelerations) and more."""
+    from ..cycles.stats import cycle_stats
+
+    c = _load(cycle, grade)
+    s = cycle_stats(c)
+    if as_json:
+        typer.echo(json.dumps({k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in s.items()},
+                              indent=2))
+        return
+    typer.echo(f"{c.name}{' (synthesized)' if c.synthesized else ''}: {c.source}")
+    for k, v in s.items():
+        typer.echo(f"  {k:<18} {_fmt(v)}")
+
+
+def _parse_set(items: List[str]) -> dict:
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise typer.BadParameter(f"--set expects FIELD=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        k, v = k.strip(), v.strip()
+        if v.lower() in ("none", "null"):
+            out[k] = None
+        elif v.lower() in ("true", "false"):
+            out[k] = v.lower() == "true"
+        else:
+            try:
+                out[k] = json.loads(v)
+                if isinstance(out[k], list):
+                    out[k] = tuple(out[k])
+            except json.JSONDecodeError:
+                out[k] = v
+    return out
+
+
+@app.command("synth")
+def synth_cmd(
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output .csv or .parquet (grade goes to a "
+                                                                 "<stem>.grade sidecar)."),
+    preset: Optional[str] = typer.Option(None, "--preset", help="Start from a preset: reference, best, worst "
+                                                                "[default: the MissionFactors defaults = reference]."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Random seed [default: the preset's, else 0]."),
+    route_length_km: Optional[float] = typer.Option(None, help="Route length (km)."),
+    stops_per_km: Optional[float] = typer.Option(None, help="Stops per km (the terminus counts)."),
+    dwell_mean_s: Optional[float] = typer.Option(None, help="Mean dwell time at a stop (s)."),
+    traffic_level: Optional[float] = typer.Option(None, help="Share of accelerations capped by traffic (0-1)."),
+    accel_mps2: Optional[float] = typer.Option(None, help="Acceleration level (m/s2)."),
+    decel_mps2: Optional[float] = typer.Option(None, help="Deceleration level (m/s2)."),
+    max_grade: Optional[float] = typer.Option(None, help="Steepest grade, rise/run (negative: steep downhill)."),
+    net_rise_m: Optional[float] = typer.Option(None, help="End elevation minus start (m)."),
+    set_: List[str] = typer.Option([], "--set", help="Any MissionFactors field: FIELD=VALUE (repeatable)."),
+    name: Optional[str] = typer.Option(None, help="Cycle name [default: the preset or 'synthetic']."),
+    builtin: bool = typer.Option(False, "--builtin", help="Regenerate every built-in cycle file instead."),
+    out_dir: Optional[Path] = typer.Option(None, "--out-dir", help="Folder for --builtin [default: repo cycles/]."),
+) -> None:
+    """Synthesize a cycle from mission factors (deterministic for a seed) and write it."""
+    import dataclasses
+
+    from ..cycles import synth
+    from ..cycles.core import CycleError
+    from ..cycles.io import save_cycle
+
+    try:
+        if builtin:
+            for p in synth.write_builtins(out_dir):
+                typer.echo(str(p))
+            return
+        if out is None:
+            raise typer.BadParameter("--out is required (or --builtin)")
+        explicit = {k: v for k, v in dict(route_length_km=route_length_km, stops_per_km=stops_per_km,
+                                          dwell_mean_s=dwell_mean_s, traffic_level=traffic_level,
+                                          accel_mps2=accel_mps2, decel_mps2=decel_mps2, max_grade=max_grade,
+                                          net_rise_m=net_rise_m).items() if v is not None}
+        changes = {**_parse_set(set_), **explicit}
+        if preset is not None and not changes:
+            c = synth.synthesize_preset(preset, seed)
+        else:
+            base, base_seed = synth.preset(preset) if preset else (synth.MissionFactors(), 0)
+            factors = synth.factors_from_mapping(changes, base)
+            s = base_seed if seed is None else seed
+            c = synth.synthesize(factors, s, name=name or preset or "synthetic")
+            args = " ".join([f"--preset {preset}" if preset else "", f"--seed {s}"]
+                            + [f"--set {k}={v}" for k, v in changes.items()]).strip()
+            c = dataclasses.replace(c, source=f"ebus-mc cycles synth {args}")
+        if name:
+            c = dataclasses.replace(c, name=name)
+        for p in save_cycle(c, out):
+            typer.echo(str(p))
+    except (CycleError, TypeError) as e:
+        _fail(e)

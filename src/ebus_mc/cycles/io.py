@@ -541,7 +541,7 @@ def save_cycle(cycle: Cycle, path: str | os.PathLike, grade: str = "sidecar") ->
         _write_csv(p, text, header, "cycle")
         if grade == "sidecar":
             _write_csv(side, {"distance_m": _fmt(cycle.grade_distance_m, 3), "grade": _fmt(cycle.grade, 6)},
-                       {"name": cycle.name + SIDECAR_TAG}, "grade by position of cycle " + p.name)
+                       {"name": cycle.name + SIDECAR_TAG}, "grade by position, sidecar of the cycle file with this stem")
     else:
         _write_parquet(p, cols, header)
         if grade == "sidecar":

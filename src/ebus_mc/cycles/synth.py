@@ -116,7 +116,7 @@ class MissionFactors:
     stops_per_km: float = 18 / 10.43          # Table 2: 18 stops (the terminus counts as one)
     stop_spacing_cv: float = 0.5              # assumption: suburban stop spacing varies +-50 %
     min_stop_spacing_m: float = 150.0         # assumption
-    dwell_mean_s: float = 13.7                # tuned: gives Table 2's 1548 s with the reference seed
+    dwell_mean_s: float = 13.0                # tuned: gives Table 2's 1548 s with the reference seed
     dwell_cv: float = 0.5                     # assumption
     dwell_min_s: float = 3.0                  # assumption: door open and close
     initial_standstill_s: float = 5.0         # assumption
@@ -128,7 +128,7 @@ class MissionFactors:
     zone_length_km: float = 1.0               # assumption ("short")
     zone_start_km: float | None = None        # None: over the longest stop-to-stop stretch
     cruise_fraction: float = 0.983            # 59.0 km/h max in the 60 zone (Table 2)
-    cruise_spread: float = 0.2                # assumption
+    cruise_spread: float = 0.15               # assumption
     slowdowns_per_km: float = 1.25            # Table 2: 3 roundabouts + 0.96 turns/km on 10.4 km
     slowdown_kmh: float = 20.0                # assumption
     # --- traffic (the paper's device)
@@ -140,9 +140,9 @@ class MissionFactors:
     accel_mps2: float = 1.67                  # Table 2 max acceleration
     decel_mps2: float = 2.57                  # Table 2 max deceleration
     accel_spread: float = 0.4                 # assumption: a driver's departures vary
-    decel_spread: float = 0.5                 # assumption: most braking is gentler than the harshest
-    jerk_mps3: float = 1.5                    # assumption: comfort jerk of a city bus
-    power_to_mass_w_per_kg: float | None = 14.0   # assumption: 207 kW peak x ~0.85 / 12.4 t
+    decel_spread: float = 0.65                # assumption: most braking is far gentler than the harshest
+    jerk_mps3: float = 1.0                    # assumption: comfort jerk of a city bus
+    power_to_mass_w_per_kg: float | None = 11.0   # assumption: the driver uses ~136 kW of the 207 kW on 12.4 t
     force_to_mass_n_per_kg: float | None = 2.4    # assumption: 2080 N m x 6.5 x 0.97 / 0.43 m / 12.4 t
     # --- elevation
     max_grade: float = 0.045                  # validation-route-facts.md: +4.5 % (signed grade amplitude)

@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from .. import params as _params
-from .spec import (INTEGER_FIELDS, MISSION_RANGES, Spec, SpecError, _inside, _interval_text, param_limits,
+from .spec import (INTEGER_FIELDS, Spec, SpecError, _inside, _interval_text, param_limits,
                    to_parameter)
 
 
@@ -129,32 +129,39 @@ def batch_size(params_batched: _params.BusParams) -> int | None:
 
 
 def mission_rows(table: pd.DataFrame, spec: Spec) -> list[dict] | None:
-    """Per sample, the MissionFactors keyword arguments the spec's mission factors give."""
+    """Per sample, the MissionFactors fields the spec's mission factors set (None without any).
+
+    Each row is checked with ``MissionFactors.validate`` (all of the sample's
+    mission factors together, the rest at their defaults); a bad one raises
+    ``SpecError`` naming the sample. NaN for a field whose default is None
+    (the nominal row of such a factor) leaves the field unset.
+    """
     if not spec.has_mission:
         return None
     from ..cycles import synth
 
-    defaults = {f.name: getattr(synth.MissionFactors(), f.name) for f in dataclasses.fields(synth.MissionFactors)}
+    base = synth.MissionFactors()
     ids = _sample_ids(table)
-    columns = {}
+    columns: dict[str, np.ndarray] = {}
     for f in spec.mission_factors:
-        field = f.mission_field
-        base = defaults[field]
-        values = to_parameter(f.mode, float(base) if f.mode != "absolute" else 0.0, _column(table, spec, f.name))
-        lim = MISSION_RANGES.get(field)
-        if lim is not None:
-            ok = np.array([_inside(v, lim) for v in values], dtype=bool)
-            if not ok.all():
-                s, v = _first_bad(values, ok, ids)
-                raise SpecError(f"{f.origin}: factor '{f.name}': sample {s} gives mission {field} = {v:g}, "
-                                f"outside {_interval_text(lim)}")
-        if isinstance(base, bool):
-            columns[field] = [bool(round(v)) for v in values]
-        elif isinstance(base, int):
-            columns[field] = [int(round(v)) for v in values]
-        else:
-            columns[field] = [float(v) for v in values]
-    return [{field: col[i] for field, col in columns.items()} for i in range(len(table))]
+        default = getattr(base, f.mission_field)
+        nominal = 0.0 if f.mode == "absolute" or default is None else float(default)
+        columns[f.mission_field] = to_parameter(f.mode, nominal, _column(table, spec, f.name))
+    rows = []
+    for i in range(len(table)):
+        row = {}
+        for field, values in columns.items():
+            v = float(values[i])
+            if np.isnan(v) and getattr(base, field) is None:
+                continue
+            row[field] = v
+        try:
+            dataclasses.replace(base, **row).validate()
+        except synth.MissionFactorError as e:
+            names = ", ".join(f.name for f in spec.mission_factors)
+            raise SpecError(f"spec '{spec.name}': sample {int(ids[i])}: mission factors ({names}): {e}") from None
+        rows.append(row)
+    return rows
 
 
 def mission_cycles(table: pd.DataFrame, spec: Spec, base_seed: int = 0) -> list | None:
@@ -172,8 +179,11 @@ def mission_cycles(table: pd.DataFrame, spec: Spec, base_seed: int = 0) -> list 
     ids = _sample_ids(table)
     cycles = []
     for i, kwargs in zip(ids, rows):
-        factors = synth.MissionFactors(**kwargs)
-        cycles.append(synth.synthesize(factors, seed=int(base_seed) + int(i)))
+        try:
+            cycles.append(synth.synthesize(synth.MissionFactors(**kwargs), seed=synth.sample_seed(base_seed, i),
+                                           name=f"mission-{int(i)}"))
+        except synth.MissionFactorError as e:
+            raise SpecError(f"spec '{spec.name}': sample {int(i)} ({kwargs}): the synthesizer refused it: {e}") from None
     return cycles
 
 

@@ -188,7 +188,10 @@ class Factor:
             if defaults is None:
                 raise SpecError(f"{self.origin}: factor '{self.name}': the nominal value of '{self.target}' "
                                 "needs ebus_mc.cycles.synth.MissionFactors, which cannot be imported")
-            return float(defaults[self.mission_field])
+            base = defaults[self.mission_field]
+            # A field whose default is None (e.g. target_mean_speed_kmh: "not set") has no nominal
+            # number: NaN, which mission_rows reads as "leave it unset".
+            return math.nan if base is None else float(base)
         if params is None:
             return float(_nominal_table()[self.target]["value"])
         return float(np.asarray(_params.get_path(params, self.target)))
@@ -445,7 +448,18 @@ def _parse_factor(origin: str, spec_dir: Path, name: str, entry: Any, nominal: d
                        f"unknown mission factor; expected mission.<field> with field one of {', '.join(fields)}")
         if kind != "mission":
             raise _err(origin, name, "kind", kind, "a mission.<field> target needs kind = \"mission\"")
+        defaults = mission_defaults()
+        if defaults is not None:
+            base = defaults[field_name]
+            if base is not None and (isinstance(base, bool) or not isinstance(base, (int, float))):
+                raise _err(origin, name, "target", target, f"is not a numeric mission factor (its default is "
+                           f"{base!r}); only numbers can be sampled")
         mode = entry.get("mode", "absolute")
+        if mode in ("relative", "additive"):
+            base = None if defaults is None else defaults[field_name]
+            if defaults is not None and (base is None or (mode == "relative" and base == 0)):
+                raise _err(origin, name, "mode", mode, f"the default of {target} is {base!r}, so a {mode} "
+                           "factor cannot move it; use mode = \"absolute\"")
     else:
         if target not in nominal:
             close = [p for p in nominal if p.split(".")[-1] == target.split(".")[-1]]
@@ -650,50 +664,79 @@ def to_parameter(mode: str, nominal_value: float, value):
 def _check_physics(origin: str, f: Factor, nominal_value: float | None) -> None:
     """Every value the factor can take must give an allowed parameter (or mission field)."""
     if f.is_mission:
-        defaults = mission_defaults()
-        field = f.mission_field
-        lim = MISSION_RANGES.get(field)
-        if lim is None:
-            return
-        base = None
-        if f.mode != "absolute":
-            base = None if defaults is None else defaults.get(field)
-            if base is None or isinstance(base, bool) or not isinstance(base, (int, float)):
-                return  # cannot map until the synthesizer exists; apply_factors checks the values
-        what, target_text, nominal_value = f"mission field '{field}'", f.target, base
-    else:
-        lim = param_limits(f.target)
-        what, target_text = f.target, f.target
-
-    lo_field, hi_field = _support_fields(f.dist)
-    if isinstance(f.dist, D.Discrete):
-        points = [(v, "values", v) for v in f.dist.values]
-    else:
-        lo, hi = f.dist.support()
-        points = [(lo, lo_field, _field_value(f, lo_field)), (hi, hi_field, _field_value(f, hi_field))]
-    for x, field, shown in points:
-        p = float(to_parameter(f.mode, nominal_value if nominal_value is not None else 0.0, x))
+        _check_mission(origin, f)
+        return
+    lim = param_limits(f.target)
+    for x, field, shown in _support_points(f):
+        p = float(to_parameter(f.mode, nominal_value, x))
         if not _inside(p, lim):
             reach = "without bound" if not np.isfinite(p) else f"{p:g}"
             advice = " (truncate it: truncnormal with lower/upper, or a bounded distribution)" \
                 if not np.isfinite(x) else ""
             raise _err(origin, f.name, field, shown,
-                       f"lets {what} reach {reach}{advice}; {target_text} must lie in {_interval_text(lim)}")
-        if not f.is_mission and f.target in INTEGER_FIELDS and isinstance(f.dist, D.Discrete):
-            if abs(p - round(p)) > 1e-9:
-                raise _err(origin, f.name, "values", shown, f"gives {f.target} = {p:g}; it must be a whole number")
-    if not f.is_mission and f.target in INTEGER_FIELDS and not isinstance(f.dist, D.Discrete):
+                       f"lets {f.target} reach {reach}{advice}; {f.target} must lie in {_interval_text(lim)}")
+        if f.target in INTEGER_FIELDS and isinstance(f.dist, D.Discrete) and abs(p - round(p)) > 1e-9:
+            raise _err(origin, f.name, "values", shown, f"gives {f.target} = {p:g}; it must be a whole number")
+    if f.target in INTEGER_FIELDS and not isinstance(f.dist, D.Discrete):
         lo, hi = f.dist.support()
         if lo != hi:
             raise _err(origin, f.name, "distribution", f.dist.to_dict()["distribution"],
                        f"{f.target} takes whole numbers only: use distribution = \"discrete\"")
     if f.target == "battery.age_cycles":
         n_nom = float(_nominal_table()["battery.nominal_cycles"]["value"])
-        hi = float(to_parameter(f.mode, nominal_value or 0.0, f.dist.support()[1]))
+        hi_x, hi_field, hi_shown = max(_support_points(f), key=lambda pt: pt[0])
+        hi = float(to_parameter(f.mode, nominal_value, hi_x))
         if not hi < 5 * n_nom:
-            raise _err(origin, f.name, hi_field, _field_value(f, hi_field),
+            raise _err(origin, f.name, hi_field, hi_shown,
                        f"lets battery.age_cycles reach {hi:g}; eq 12 f1 = 1 - 0.2 N/N_nom must stay > 0, "
                        f"so N < 5 N_nom = {5 * n_nom:g}")
+
+
+def _support_points(f: Factor) -> list[tuple[float, str, Any]]:
+    """(factor value, spec field that sets it, that field's value) at the ends of the support."""
+    if isinstance(f.dist, D.Discrete):
+        return [(v, "values", v) for v in f.dist.values]
+    lo_field, hi_field = _support_fields(f.dist)
+    lo, hi = f.dist.support()
+    return [(lo, lo_field, _field_value(f, lo_field)), (hi, hi_field, _field_value(f, hi_field))]
+
+
+def check_mission_value(field: str, value: float) -> str | None:
+    """Why ``mission.<field> = value`` is not allowed (other fields at their defaults), or None.
+
+    Uses ``MissionFactors.validate`` of the synthesizer; while that module is
+    missing, the ranges of ``MISSION_RANGES``.
+    """
+    if not np.isfinite(value):
+        return "it must be finite"
+    try:
+        from ..cycles import synth
+    except ImportError:
+        lim = MISSION_RANGES.get(field)
+        if lim is not None and not _inside(value, lim):
+            return f"mission.{field} must lie in {_interval_text(lim)}"
+        return None
+    try:
+        dataclasses.replace(synth.MissionFactors(), **{field: float(value)}).validate()
+    except synth.MissionFactorError as e:
+        return str(e)
+    return None
+
+
+def _check_mission(origin: str, f: Factor) -> None:
+    field = f.mission_field
+    defaults = mission_defaults()
+    if f.mode != "absolute" and defaults is None:
+        return  # cannot map to field values until the synthesizer exists; apply checks them
+    base = float(defaults[field]) if f.mode != "absolute" else 0.0
+    for x, spec_field, shown in _support_points(f):
+        v = float(to_parameter(f.mode, base, x))
+        if not np.isfinite(v):
+            raise _err(origin, f.name, spec_field, shown, f"lets mission.{field} reach {v:g} (truncate it: "
+                       "truncnormal with lower/upper, or a bounded distribution)")
+        why = check_mission_value(field, v)
+        if why is not None:
+            raise _err(origin, f.name, spec_field, shown, f"lets mission.{field} reach {v:g}: {why}")
 
 
 def _field_value(f: Factor, field: str):

@@ -240,16 +240,25 @@ def check_failed_blocks(method: str, n_bad: int, n_blocks: int, n_failed_rows: i
 # the default evaluator: the bus model through the engine
 # ---------------------------------------------------------------------------------------------
 
-def bus_evaluator(spec, cycle, params=None, config=None, seed: int = 0) -> Evaluator:
+def bus_evaluator(spec, cycle, params=None, config=None, seed: int = 0, *,
+                  fixed_mission_seed: bool = True) -> Evaluator:
     """``evaluate(table)`` running the bus model via ``ebus_mc.engine.evaluate``.
 
-    The same ``seed`` is passed on every call, so the runs of a design are a
-    deterministic function of their factor values (Sobol' and Morris need that:
-    identical factor rows must give identical outputs).
+    Sobol' and Morris need a deterministic model: identical factor rows must
+    give identical outputs. The engine seeds a stochastic mission cycle by
+    ``seed`` and the row's ``sample`` number, so with ``fixed_mission_seed``
+    (default) every row gets ``sample = 0``: the synthesized cycle is then a
+    function of the mission factors alone (one realisation of the rest of the
+    mission randomness, chosen by ``seed``; rerun with other seeds to see how
+    much that realisation matters). Specs without mission factors are
+    unaffected.
     """
     from .. import engine  # imported here: the model is heavy and only this evaluator needs it
 
     def evaluate(table: pd.DataFrame) -> pd.DataFrame:
+        table = table.reset_index(drop=True)
+        if fixed_mission_seed:
+            table = table.assign(sample=0)
         return engine.evaluate(spec, table, cycle=cycle, params=params, config=config, seed=seed)
 
     return evaluate

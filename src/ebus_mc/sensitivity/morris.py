@@ -5,19 +5,17 @@ unit cube (``SALib.sample.morris``) and computes the statistics
 (``SALib.analyze.morris``). Cost: ``r (d + 1)`` runs.
 
 Grid placement: SALib's levels include 0 and 1, where an unbounded
-distribution's ppf is infinite. The design is therefore mapped affinely into
-the cube, ``u' = margin + (1 - 2 margin) u``. The default margin ``1/(2p)``
-puts the levels at the midpoints of p equal-probability cells (p = 4: the
-quantile levels 1/8, 3/8, 5/8, 7/8; the step is then always 1/2); a smaller
-margin (e.g. 0.01) reaches further into the tails. The effects are divided
-by the map's slope ``1 - 2 margin``, so an elementary effect is "change of
-the output per unit change of the factor's quantile level": comparable
-across factors whatever their units. For a linear ``y = c x`` with ``x``
-uniform on [lo, hi], mu* = |c| (hi - lo) and sigma = 0.
-
-Like every finite-step design it can alias: a factor whose effect is
-periodic in the step (Ishigami's sin^2(x2) with a step of pi, the default
-grid) shows mu* = 0. Physical bus factors are monotone or nearly so.
+distribution's ppf is infinite. The design is therefore pulled into the cube,
+``u' = margin + (1 - 2 margin) u``, with ``margin`` = 0.01 by default (p = 4:
+quantile levels 0.01, 0.337, 0.663, 0.99, the step 0.653 of the quantile
+range, close to SALib's 2/3). ``margin = 1/(2p)`` would put the levels at the
+midpoints of p equal-probability cells, but then the step is always exactly
+1/2, which aliases periodic effects (Ishigami's sin^2(x2) shows mu* = 0).
+The effects are divided by the map's slope ``1 - 2 margin``, so an
+elementary effect is "change of the output per unit change of the factor's
+quantile level": comparable across factors whatever their units. For a
+linear ``y = c x`` with ``x`` uniform on [lo, hi], mu* = |c| (hi - lo) and
+sigma = 0.
 
 Reading them: ``mu*`` (mean |effect|) ranks overall influence; ``sigma``
 (spread of the effects) is large for a factor that is non-linear or
@@ -42,9 +40,13 @@ from .core import (DEFAULT_OUTPUTS, Evaluator, SensitivityError, SensitivityResu
                    rank_table, run_evaluator, salib_problem)
 
 
+#: Quantile margin of the Morris grid (levels from 0.01 to 0.99).
+DEFAULT_MARGIN = 0.01
+
+
 def grid_margin(levels: int, margin: float | None = None) -> float:
-    """The margin of the level grid: ``1/(2 levels)`` (cell midpoints) unless given."""
-    m = 0.5 / levels if margin is None else float(margin)
+    """The margin of the level grid: :data:`DEFAULT_MARGIN` unless given."""
+    m = DEFAULT_MARGIN if margin is None else float(margin)
     if not 0.0 < m < 0.5:
         raise SensitivityError(f"Morris: margin = {m} must lie in (0, 0.5)")
     return m

@@ -8,8 +8,18 @@ them uses the median (``ppf(0.5)``) as nominal.
 
 Reading it: ``swing = |y(high) - y(low)|`` is how far the output moves when
 one factor goes across its central 90 % (default) range; it ignores
-interactions and the joint spread (compare with Sobol' ST). A factor whose
-low and high quantiles coincide (a narrow discrete one) has swing 0.
+interactions and the joint spread (compare with Sobol' ST). The ranking
+``value`` is the ``range`` of the three outputs (low, nominal, high), which
+equals the swing whenever the output is monotone in the factor and, unlike
+the swing, does not vanish for a factor that acts both ways: ambient
+temperature raises the auxiliary power both below the heating and above the
+cooling comfort point, so p5 and p95 may give similar energies while both
+differ from nominal. The nominal point counts only where it lies inside the
+factor's [low, high] band; a nominal outside it (a spec whose distribution
+sits away from the nominal bus, e.g. an aged battery against a new nominal
+one) would add the offset, not the uncertainty, so there the range is the
+swing. A factor whose low and high quantiles coincide (a narrow discrete
+one) has range 0.
 
 Failed runs: a factor whose low or high run failed gets ``value`` NaN (ranked
 last) and the reason in ``status_low`` / ``status_high``; a failed nominal run
@@ -25,6 +35,13 @@ import pandas as pd
 
 from .core import (DEFAULT_OUTPUTS, Evaluator, SensitivityError, SensitivityResult, evaluations_frame,
                    factor_names, rank_table, run_evaluator)
+
+
+def _number(x) -> float:
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return np.nan
 
 
 def _row_from_ppf(problem, names, q: dict[str, float]) -> dict[str, Any]:
@@ -61,9 +78,11 @@ def oat_rows(problem, q_low: float = 0.05, q_high: float = 0.95, params=None) ->
 
 def oat_tornado(problem, evaluate: Evaluator, *, q_low: float = 0.05, q_high: float = 0.95, params=None,
                 outputs: Sequence[str] = DEFAULT_OUTPUTS) -> SensitivityResult:
-    """OAT swings (ranked by swing) for each output.
+    """OAT swings for each output, ranked by range (see the module docstring).
 
-    Table columns: ``value`` (= swing), ``low``/``high`` (output with the
+    Table columns: ``value`` (= range = max - min of low, high and, where it
+    lies inside the factor's band, nominal),
+    ``swing`` (= |high - low|), ``low``/``high`` (output with the
     factor at q_low/q_high), ``nominal`` (output at nominal), ``delta_low``,
     ``delta_high`` (change from nominal), ``x_low``/``x_high``/``x_nominal``
     (the factor's values), ``status_low``/``status_high``.
@@ -78,20 +97,29 @@ def oat_tornado(problem, evaluate: Evaluator, *, q_low: float = 0.05, q_high: fl
     status = res["status"].astype(str).to_numpy()
     lo_idx = 1 + 2 * np.arange(len(names))
     hi_idx = lo_idx + 1
+    x_lo = np.array([_number(rows[n].iloc[i]) for n, i in zip(names, lo_idx)])
+    x_hi = np.array([_number(rows[n].iloc[i]) for n, i in zip(names, hi_idx)])
+    x_nom = np.array([_number(rows[n].iloc[0]) for n in names])
+    with np.errstate(invalid="ignore"):
+        inside = (np.fmin(x_lo, x_hi) <= x_nom) & (x_nom <= np.fmax(x_lo, x_hi))
     tables = {}
     for out in outputs:
         y = res[out].to_numpy(dtype=float)
         y = np.where(ok, y, np.nan)
         low, high, nom = y[lo_idx], y[hi_idx], y[0]
+        mid = np.where(inside, nom, low)  # nominal outside the band: the range is the swing
         t = pd.DataFrame({
-            "factor": names, "swing": np.abs(high - low), "low": low, "high": high, "nominal": nom,
+            "factor": names, "range": np.fmax(np.fmax(low, high), mid) - np.fmin(np.fmin(low, high), mid),
+            "swing": np.abs(high - low), "low": low, "high": high, "nominal": nom,
             "delta_low": low - nom, "delta_high": high - nom,
             "x_low": [rows[n].iloc[i] for n, i in zip(names, lo_idx)],
             "x_high": [rows[n].iloc[i] for n, i in zip(names, hi_idx)],
-            "x_nominal": [rows[n].iloc[0] for n in names],
+            "x_nominal": [rows[n].iloc[0] for n in names], "nominal_inside": inside,
             "status_low": status[lo_idx], "status_high": status[hi_idx],
         })
-        tables[out] = rank_table(t, key="swing", by_abs=False)
+        # a failed low or high run leaves the factor unmeasured: NaN, not the range of what is left
+        t.loc[~(ok[lo_idx] & ok[hi_idx]), "range"] = np.nan
+        tables[out] = rank_table(t, key="range", by_abs=False)
     n_failed = int((~ok).sum())
     meta = {"method": "oat", "q_low": q_low, "q_high": q_high, "n_runs": int(len(table)),
             "n_failed_runs": n_failed,

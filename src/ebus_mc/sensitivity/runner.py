@@ -121,7 +121,7 @@ def save_results(results: Mapping[str, SensitivityResult], out_dir: str | Path, 
 _VALUE_COLUMNS = {
     "sobol": ("ST", "ST_conf", "S1", "S1_conf"),
     "morris": ("mu_star", "mu_star_conf", "mu", "sigma"),
-    "oat": ("swing", "low", "high", "nominal"),
+    "oat": ("range", "swing", "low", "high", "nominal"),
     "grad": ("elasticity", "derivative", "parameter_value"),
     "corr": ("spearman", "src", "r2"),
 }

@@ -1,0 +1,255 @@
+"""Batched runs: one jitted, vmapped call per chunk, the sample axis sharded over the CPU devices.
+
+Only this module knows about chunks, devices and resuming. The model is
+``vmap``-ed over the leaves a noise spec batches (``noise.apply.batch_axes``)
+and, for stochastic missions, over per-sample cycles padded to one grid;
+``shard_map`` puts one slice of every chunk on each host device (one per core,
+see ``ebus_mc/__init__.py``). Every chunk has the same shape (the last one is
+padded with copies of its last sample and trimmed), so a sweep compiles once.
+
+A sample's results do not depend on the chunk it ran in: the computation is
+elementwise over the sample axis.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from functools import lru_cache
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+from jax.sharding import Mesh, PartitionSpec as P
+
+from . import model
+from .cycles.core import Cycle
+from .model import ModelInputs, SimConfig
+from .params import BusParams, load_params
+
+#: Per-sample status flags (``;``-joined in the ``status`` column; ``ok`` when none).
+STATUS_RULES = {
+    "nan": "an output is NaN or infinite (the sample diverged)",
+    "energy_imbalance": "|energy balance residual| > 1 % (the integration went wrong)",
+    "tracking": "speed RMSE > 2 km/h (the bus could not follow the speed command)",
+    "voltage_limit": "the battery could not deliver the demanded power or fell below its cut-off voltage",
+}
+RESIDUAL_LIMIT = 0.01
+TRACKING_LIMIT_KMH = 2.0
+
+
+def n_devices() -> int:
+    return len(jax.devices())
+
+
+def default_chunk_size(n: int, per_sample_bytes: int = 4096, budget_bytes: int | None = None) -> int:
+    """Samples per call: bounded by a memory budget (a quarter of free RAM, at most 2 GiB), a multiple
+    of the device count, and no larger than needed."""
+    if budget_bytes is None:
+        try:
+            free = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            free = 4 << 30
+        budget_bytes = min(free // 4, 2 << 30)
+    nd = n_devices()
+    by_memory = max(budget_bytes // max(per_sample_bytes, 1), nd)
+    chunk = int(min(by_memory, 4096, max(n, 1)))
+    return max(nd, -(-chunk // nd) * nd)
+
+
+def _mesh() -> Mesh:
+    return Mesh(np.array(jax.devices()), ("samples",))
+
+
+def _spec_tree(axes_tree):
+    return jax.tree_util.tree_map(lambda a: P("samples") if a == 0 else P(), axes_tree,
+                                  is_leaf=lambda x: x is None or isinstance(x, int))
+
+
+@lru_cache(maxsize=32)
+def _batched_fn(config: SimConfig, axes_key, inputs_batched: bool, ndev: int):
+    axes = _AXES[axes_key]
+    inputs_axes = 0 if inputs_batched else None
+    body = jax.vmap(lambda p, inp: model.simulate.__wrapped__(p, inp, config), in_axes=(axes, inputs_axes))
+    in_specs = (_spec_tree(axes), P("samples") if inputs_batched else P())
+    out_specs = P("samples")
+    return jax.jit(jax.shard_map(body, mesh=_mesh(), in_specs=in_specs, out_specs=out_specs, check_vma=False))
+
+
+_AXES: dict = {}
+
+
+def _axes_key(axes) -> tuple:
+    leaves, treedef = jax.tree_util.tree_flatten(axes, is_leaf=lambda x: x is None)
+    key = (str(treedef), tuple(leaves))
+    _AXES[key] = axes
+    return key
+
+
+def _batch_axes(params_batched: BusParams):
+    from .noise.apply import batch_axes
+
+    return batch_axes(params_batched)
+
+
+def _slice_params(params_batched: BusParams, axes, idx: np.ndarray) -> BusParams:
+    return jax.tree_util.tree_map(lambda leaf, a: leaf[idx] if a == 0 else leaf, params_batched, axes,
+                                  is_leaf=lambda x: x is None)
+
+
+def _ensure_batched(params: BusParams, n: int) -> BusParams:
+    """Give the (always varied-friendly) mass leaf a batch axis when nothing is batched, so one
+    compiled function serves every spec shape (a no-op value-wise)."""
+    axes = _batch_axes(params)
+    if any(a == 0 for a in jax.tree_util.tree_leaves(axes)):
+        return params
+    from .params import get_path, replace_path
+
+    return replace_path(params, "vehicle.mass_kg", jnp.full((n,), get_path(params, "vehicle.mass_kg")))
+
+
+def run_batch(params_batched: BusParams, inputs: ModelInputs, config: SimConfig, *, inputs_batched: bool = False,
+              chunk_size: int | None = None, on_chunk: Callable[[int, int], None] | None = None) -> dict:
+    """Scalar outputs of every sample, as NumPy arrays (n,), computed chunk by chunk."""
+    from .noise.apply import batch_size
+
+    n = batch_size(params_batched)
+    if n is None:
+        raise ValueError("run_batch needs parameters with a batch axis (noise.apply.apply_factors)")
+    axes = _batch_axes(params_batched)
+    nd = n_devices()
+    chunk = chunk_size or default_chunk_size(n)
+    chunk = max(nd, -(-chunk // nd) * nd)
+    fn = _batched_fn(config, _axes_key(axes), inputs_batched, nd)
+    parts: list[dict] = []
+    for start in range(0, n, chunk):
+        idx = np.arange(start, min(start + chunk, n))
+        pad = np.concatenate([idx, np.full(chunk - idx.size, idx[-1])])
+        p_chunk = _slice_params(params_batched, axes, pad)
+        inp = jax.tree_util.tree_map(lambda x: x[pad], inputs) if inputs_batched else inputs
+        out = fn(p_chunk, inp)
+        scalars = {k: np.asarray(v)[: idx.size] for k, v in out.scalars.items()}
+        parts.append(scalars)
+        if on_chunk:
+            on_chunk(start, idx.size)
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def status_column(outputs: dict, params_batched: BusParams) -> np.ndarray:
+    """Per-sample status: ``ok`` or the ``;``-joined reasons of STATUS_RULES."""
+    n = len(next(iter(outputs.values())))
+    names = model.SCALAR_OUTPUTS
+    finite = np.all([np.isfinite(np.asarray(outputs[k], dtype=float)) for k in names], axis=0)
+    b = params_batched.battery
+    cutoff = np.broadcast_to(np.asarray(b.cells_series) * np.asarray(b.min_cell_voltage_v), (n,))
+    with np.errstate(invalid="ignore"):
+        flags = {
+            "nan": ~finite,
+            "energy_imbalance": finite & (np.abs(outputs["energy_balance_residual"]) > RESIDUAL_LIMIT),
+            "tracking": finite & (outputs["speed_rmse_kmh"] > TRACKING_LIMIT_KMH),
+            "voltage_limit": finite & ((outputs["infeasible_steps"] > 0) | (outputs["min_voltage_v"] < cutoff)),
+        }
+    status = np.full(n, "", dtype=object)
+    for name, bad in flags.items():
+        status = np.where(bad, np.where(status == "", name, status + ";" + name), status)
+    return np.where(status == "", "ok", status).astype(str)
+
+
+def prepare_batch_inputs(cycles: list[Cycle], config: SimConfig, n_steps: int | None = None) -> ModelInputs:
+    """Per-sample cycles on one grid: padded with standstill (inactive) to the longest, stacked.
+
+    The grade tables are padded (with their last value) to the longest too.
+    """
+    steps = [int(math.floor(c.duration_s / config.dt + 1e-9)) for c in cycles]
+    n_steps = max(steps) if n_steps is None else n_steps
+    prepared = [model.prepare_inputs(c, config, n_steps=n_steps) for c in cycles]
+    m = max(p.grade.shape[0] for p in prepared)
+    dx = max(float(p.grade_dx) for p in prepared)
+    tables = []
+    for c in cycles:
+        g, e, _ = model.grade_table(c, fixed_dx=dx, n_points=m)
+        tables.append((g, e))
+    dtype = prepared[0].speed_cmd.dtype
+    stack = lambda xs: jnp.asarray(np.stack([np.asarray(x) for x in xs]), dtype=dtype)
+    return ModelInputs(speed_cmd=stack([p.speed_cmd for p in prepared]),
+                       accel_cmd=stack([p.accel_cmd for p in prepared]),
+                       aux_base_w=stack([p.aux_base_w for p in prepared]),
+                       active=stack([p.active for p in prepared]),
+                       grade=stack([t[0] for t in tables]), elevation=stack([t[1] for t in tables]),
+                       grade_dx=jnp.full((len(cycles),), dx, dtype=dtype))
+
+
+def evaluate(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | None = None,
+             config: SimConfig | None = None, seed: int = 0, chunk_size: int | None = None,
+             check: bool = True, on_chunk=None) -> pd.DataFrame:
+    """Run the bus model for each row of a factor table; returns the table + outputs + ``status``.
+
+    Mission factors (when the spec has them) synthesize one cycle per sample
+    (seeded by ``seed`` and the sample number) instead of ``cycle``.
+    """
+    from .noise.apply import apply_factors, mission_cycles
+
+    params = load_params() if params is None else params
+    config = config or SimConfig()
+    table = table.reset_index(drop=True) if "sample" not in table.columns else table
+    n = len(table)
+    pb = _ensure_batched(apply_factors(params, table, spec, check=check), n)
+    cycles = mission_cycles(table, spec, base_seed=seed)
+    if cycles is None:
+        inputs = model.prepare_inputs(cycle, config)
+        outputs = run_batch(pb, inputs, config, chunk_size=chunk_size, on_chunk=on_chunk)
+    else:
+        per_sample = inputs_bytes_per_sample(cycles, config)
+        chunk = chunk_size or default_chunk_size(n, per_sample_bytes=per_sample)
+        outputs = {}
+        axes = _batch_axes(pb)
+        n_steps = _round_steps(max(c.duration_s for c in cycles), config)
+        parts = []
+        for start in range(0, n, chunk):
+            idx = np.arange(start, min(start + chunk, n))
+            inp = prepare_batch_inputs([cycles[i] for i in idx], config, n_steps=n_steps)
+            parts.append(run_batch(_slice_params(pb, axes, idx), inp, config, inputs_batched=True,
+                                   chunk_size=chunk))
+            if on_chunk:
+                on_chunk(start, idx.size)
+        outputs = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    df = table.copy()
+    for k in model.SCALAR_OUTPUTS:
+        df[k] = outputs[k].astype(np.float64)
+    df["status"] = status_column(outputs, pb)
+    return df
+
+
+def _round_steps(duration_s: float, config: SimConfig, quantum_s: float = 300.0) -> int:
+    """Pad mission batches to a multiple of 5 min so chunks share a compiled shape."""
+    padded = math.ceil(duration_s / quantum_s) * quantum_s
+    return int(math.floor(padded / config.dt + 1e-9))
+
+
+def inputs_bytes_per_sample(cycles: list[Cycle], config: SimConfig) -> int:
+    longest = max(c.duration_s for c in cycles)
+    return int(longest / config.dt) * 4 * 4 + 200_000
+
+
+def trace_samples(spec, table: pd.DataFrame, rows: dict[str, int], *, cycle: Cycle, params: BusParams | None = None,
+                  config: SimConfig | None = None, seed: int = 0) -> dict[str, pd.DataFrame]:
+    """Re-run chosen samples (label -> row position in ``table``) with 1 Hz traces."""
+    from .noise.apply import apply_factors, mission_cycles
+
+    params = load_params() if params is None else params
+    config = dataclasses.replace(config or SimConfig(), trace=True)
+    out = {}
+    for label, row in rows.items():
+        sub = table.iloc[[row]]
+        pb = apply_factors(params, sub, spec, check=False)
+        p1 = jax.tree_util.tree_map(lambda leaf, a: leaf[0] if a == 0 else leaf, pb, _batch_axes(pb),
+                                    is_leaf=lambda x: x is None)
+        cyc = mission_cycles(sub, spec, base_seed=seed)
+        cyc = cycle if cyc is None else cyc[0]
+        _, df = model.run(cyc, p1, config, trace=True)
+        df.insert(0, "sample", int(sub["sample"].iloc[0]) if "sample" in sub.columns else int(row))
+        out[label] = df
+    return out
