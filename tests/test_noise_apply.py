@@ -114,3 +114,81 @@ def test_missing_column_is_named(spec, table):
 
 def test_no_mission_factors_no_cycles(spec, table):
     assert mission_cycles(table, spec, base_seed=0) is None
+
+
+# --------------------------------------------------------------- mission factors
+
+synth = pytest.importorskip("ebus_mc.cycles.synth")
+
+
+@pytest.fixture(scope="module")
+def mission_spec():
+    return load_spec("paper-2018-missions")
+
+
+def test_mission_spec_extends_the_default(spec, mission_spec):
+    assert mission_spec.factor_names[:spec.d] == spec.factor_names
+    fields = {f.name for f in dataclasses.fields(synth.MissionFactors)}
+    assert mission_spec.has_mission and all(f.mission_field in fields for f in mission_spec.mission_factors)
+    nominal = mission_spec.nominal_row()
+    defaults = synth.MissionFactors()
+    for f in mission_spec.mission_factors:
+        expected = 1.0 if f.mode == "relative" else getattr(defaults, f.mission_field)
+        assert nominal[f.name] == pytest.approx(expected), f.name
+
+
+def test_mission_cycles_seeded_per_sample(mission_spec):
+    table = mission_spec.ppf(sample_unit(mission_spec.d, 5, "lhs", seed=9))
+    cycles = mission_cycles(table, mission_spec, base_seed=40)
+    assert len(cycles) == 5
+    base = synth.MissionFactors()
+    for i, c in enumerate(cycles):
+        kwargs = {}
+        for f in mission_spec.mission_factors:
+            x = table[f.name].iloc[i]
+            kwargs[f.mission_field] = x * getattr(base, f.mission_field) if f.mode == "relative" else x
+        want = synth.synthesize(synth.MissionFactors(**kwargs), seed=40 + i)
+        np.testing.assert_array_equal(c.speed_mps, want.speed_mps)
+        np.testing.assert_array_equal(c.grade, want.grade)
+    # a chunk of the table (index labels = sample numbers) gets the same cycles as the whole table
+    chunk = mission_cycles(table.iloc[3:5], mission_spec, base_seed=40)
+    for a, b in zip(chunk, cycles[3:5]):
+        np.testing.assert_array_equal(a.speed_mps, b.speed_mps)
+    # parameters are batched as for the default spec; mission columns do not touch them
+    batched = apply_factors(P.load_params(), table, mission_spec)
+    assert batch_size(batched) == 5
+
+
+def test_nominal_mission_row_is_the_reference_route(mission_spec):
+    factors, seed = synth.PRESETS["reference"]
+    cycles = mission_cycles(pd.DataFrame([mission_spec.nominal_row()]), mission_spec, base_seed=seed)
+    ref = synth.synthesize(factors, seed)
+    np.testing.assert_array_equal(cycles[0].speed_mps, ref.speed_mps)
+    np.testing.assert_array_equal(cycles[0].grade, ref.grade)
+
+
+def test_bad_mission_sample_names_the_sample(mission_spec):
+    table = pd.DataFrame([mission_spec.nominal_row()] * 3, index=[7, 8, 9])
+    table.loc[8, "traffic_level"] = 1.5
+    with pytest.raises(SpecError, match=r"sample 8: mission factors .*traffic_level"):
+        mission_cycles(table, mission_spec, base_seed=0)
+
+
+@pytest.mark.parametrize("fields, field, value", [
+    ({"target": "mission.traffic_pattern", "distribution": "uniform", "lower": 0.0, "upper": 1.0},
+     "target", "'mission.traffic_pattern'"),
+    ({"target": "mission.target_mean_speed_kmh", "mode": "relative", "distribution": "uniform", "lower": 0.9,
+      "upper": 1.1}, "mode", "'relative'"),
+    ({"target": "mission.accel_mps2", "distribution": "uniform", "lower": 0.01, "upper": 1.0}, "lower", "0.01"),
+    ({"target": "mission.max_grade", "distribution": "normal", "mean": 0.0, "sigma": 0.05}, "distribution",
+     "'normal'"),
+])
+def test_bad_mission_factor(tmp_path, fields, field, value):
+    lines = ["[factors.m]", 'kind = "mission"', 'why = "test"']
+    lines += [f"{k} = {v!r}".replace("'", '"') for k, v in fields.items()]
+    path = tmp_path / "m.toml"
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(SpecError) as info:
+        load_spec(path)
+    msg = str(info.value)
+    assert str(path.resolve()) in msg and "factor 'm'" in msg and f"field '{field}' = {value}" in msg, msg

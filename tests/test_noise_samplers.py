@@ -30,7 +30,10 @@ SPEC_DIR = Path(spec_mod.__file__).resolve().parents[3] / "noise_specs"
 
 
 def _raw_factors(name: str) -> dict:
-    return tomllib.loads((SPEC_DIR / f"{name}.toml").read_text())["factors"]
+    """The factor tables as written, the parent's first where a spec extends another."""
+    raw = tomllib.loads((SPEC_DIR / f"{name}.toml").read_text())
+    parent = raw.get("meta", {}).get("extends")
+    return {**(_raw_factors(parent) if parent else {}), **raw["factors"]}
 
 
 def reference(entry: dict) -> dict:
@@ -110,10 +113,12 @@ def test_sampler_arguments_are_checked():
 
 # --------------------------------------------------------------- factor moments
 
+@pytest.mark.parametrize("spec_name", ["paper-2018", "paper-2018-missions"])
 @pytest.mark.parametrize("sampler", SAMPLERS)
-def test_default_spec_moments_and_bounds(sampler):
-    spec = load_spec("paper-2018")
-    raw = _raw_factors("paper-2018")
+def test_spec_moments_and_bounds(sampler, spec_name):
+    spec = load_spec(spec_name)
+    raw = _raw_factors(spec_name)
+    assert set(raw) == set(spec.factor_names)
     table = spec.ppf(sample_unit(spec.d, N, sampler, seed=2024))
     assert list(table.columns) == spec.factor_names
     for name in spec.factor_names:

@@ -330,3 +330,27 @@ def test_oat_ranks_a_two_sided_factor_by_its_range():
     assert t.at["a", "value"] == pytest.approx(0.9**2)
     assert t.at["b", "value"] == pytest.approx(t.at["b", "swing"]) == pytest.approx(0.18)
     assert list(res.tables["y"]["factor"]) == ["a", "b", "c"]
+
+
+def test_accepted_physical_flags_count_as_runs_but_nonfinite_never_does():
+    """``accept`` keeps rows flagged e.g. voltage_limit when their outputs are finite, and says how many."""
+
+    def evaluate(table):
+        out = evaluate_ishigami(table)
+        x1 = table["x1"].to_numpy()
+        out.loc[x1 < -0.9 * np.pi, "status"] = "voltage_limit"          # 5 % of the runs, finite outputs
+        nan_rows = x1 > 0.995 * np.pi
+        out.loc[nan_rows, "status"] = "voltage_limit;nan"
+        out.loc[nan_rows, "y"] = np.nan
+        return out
+
+    with pytest.raises(SensitivityError, match="voltage_limit"):
+        sobol_indices(Ishigami(), evaluate, 512, seed=0, outputs=["y"])
+    res = sobol_indices(Ishigami(), evaluate, 1024, seed=0, outputs=["y"], accept=("voltage_limit",))
+    m = res.meta
+    assert m["n_accepted_flagged"] > 0.03 * m["n_runs"]
+    assert m["n_failed_runs"] == m["failure_reasons"]["nan"] > 0  # the NaN rows stay failed
+    assert m["failed_mean_quantile"]["x1"] > 0.99  # failures sit at x1's top end
+    assert abs(m["failed_mean_quantile"]["x2"] - 0.5) < 0.2
+    _, st = ishigami_indices()
+    assert by_factor(res.tables["y"], "ST")[Ishigami.factor_names].to_numpy() == pytest.approx(st, abs=0.05)

@@ -179,7 +179,8 @@ def prepare_batch_inputs(cycles: list[Cycle], config: SimConfig, n_steps: int | 
                        aux_base_w=stack([p.aux_base_w for p in prepared]),
                        active=stack([p.active for p in prepared]),
                        grade=stack([t[0] for t in tables]), elevation=stack([t[1] for t in tables]),
-                       grade_dx=jnp.full((len(cycles),), dx, dtype=dtype))
+                       grade_dx=jnp.full((len(cycles),), dx, dtype=dtype),
+                       initial_speed=stack([p.initial_speed for p in prepared]))
 
 
 def evaluate(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | None = None,

@@ -102,6 +102,7 @@ class ModelInputs(NamedTuple):
     grade: Any          # (m,) grade on a uniform distance grid
     elevation: Any      # (m,) elevation on the same grid
     grade_dx: Any       # grid spacing (m)
+    initial_speed: Any  # m/s, the cycle's first speed (0 for a cycle from standstill)
 
 
 class State(NamedTuple):
@@ -188,6 +189,10 @@ def prepare_inputs(cycle: Cycle, config: SimConfig, n_steps: int | None = None) 
     speed[n_cycle:] = 0.0
     accel = np.diff(speed) / dt
     speed = speed[:-1]
+    if cycle.coast is not None:  # coasting: command -1 m/s is the model's "no driver" marker
+        coast = np.interp(t[:-1], cycle.time_s, np.asarray(cycle.coast, float)) > 0.5
+        speed = np.where(coast, -1.0, speed)
+        accel = np.where(coast, 0.0, accel)
     active = (np.arange(total) < n_cycle).astype(np.float32)
     if cycle.aux_power_w is not None:
         aux = np.interp(t[:-1], cycle.time_s, cycle.aux_power_w)
@@ -199,7 +204,8 @@ def prepare_inputs(cycle: Cycle, config: SimConfig, n_steps: int | None = None) 
     f32 = lambda a: jnp.asarray(np.asarray(a), dtype=float_dtype())
     return ModelInputs(speed_cmd=f32(speed.reshape(shape)), accel_cmd=f32(accel.reshape(shape)),
                        aux_base_w=f32(aux.reshape(shape)), active=f32(active.reshape(shape)),
-                       grade=f32(grade), elevation=f32(elevation), grade_dx=f32(dx))
+                       grade=f32(grade), elevation=f32(elevation), grade_dx=f32(dx),
+                       initial_speed=f32(float(cycle.speed_mps[0])))
 
 
 def grade_table(cycle: Cycle, max_points: int = 20000, fixed_dx: float | None = None, n_points: int | None = None):
@@ -253,7 +259,7 @@ def _hold_values(p: BusParams, pl: Plant, s: State, x, inputs: ModelInputs):
     aux_base = jnp.where(jnp.isnan(aux_base), p.auxiliary.constant_power_w, aux_base)
     aux_w = auxiliary.aux_power(p.auxiliary, aux_base, pl.hvac_offset_w) * active
     regen_ok = braking.regen_allowed(p.braking, soc, s.speed, jnp.maximum(-a_cmd, 0.0))
-    hold = (v_cmd <= 0.0) & (a_cmd <= 0.0) & (s.speed < p.control.standstill_speed_mps)
+    hold = (v_cmd == 0.0) & (a_cmd <= 0.0) & (s.speed < p.control.standstill_speed_mps)
     grade = _lookup(inputs.grade, inputs.grade_dx, pos_total)
     sin_t, cos_t = road.grade_trig(grade)
     u_max = p.motor.voltage_utilisation * s.u_b
@@ -268,12 +274,13 @@ def _driver(p: BusParams, pl: Plant, h: Held, speed, force_cmd, xi_speed, tau):
     veh = p.vehicle
     v_cmd = h.speed_cmd + h.accel_cmd * tau
     moving_cmd = v_cmd > 0.0
+    coast = h.speed_cmd < 0.0
     ff = (pl.m_eq * h.accel_cmd
           + road.rolling_force(veh.rolling_resistance, veh.mass_kg, veh.gravity_mps2, h.cos_t, moving_cmd)
           + road.aero_force(pl.aero_k, v_cmd, p.environment.headwind_mps)
           + road.grade_force(veh.mass_kg, veh.gravity_mps2, h.sin_t))
-    error = v_cmd - speed
-    demand = jnp.where(h.hold, 0.0, ff + pl.kp_v * error + xi_speed)
+    error = jnp.where(coast, 0.0, v_cmd - speed)
+    demand = jnp.where(h.hold | coast, 0.0, ff + pl.kp_v * error + xi_speed)
     dforce = control.force_filter_derivative(p.control, demand, force_cmd)
     omega_r = speed * pl.gear
     t_lim = jnp.minimum(motor.torque_limit(p.motor, omega_r),
@@ -283,7 +290,7 @@ def _driver(p: BusParams, pl: Plant, h: Held, speed, force_cmd, xi_speed, tau):
     torque_ref, brake_force = braking.split_force_demand(force_cmd, pl.gear, veh.gear_efficiency, t_lim, t_regen,
                                                          h.regen_ok)
     at_limit = (force_cmd > 0.0) & (force_cmd / (pl.gear * veh.gear_efficiency) >= t_lim) & (error > 0.0)
-    dxi = jnp.where(h.hold | at_limit, 0.0, pl.ki_v * error)
+    dxi = jnp.where(h.hold | at_limit | coast, 0.0, pl.ki_v * error)
     return torque_ref, brake_force, dforce, dxi, error
 
 
@@ -448,10 +455,10 @@ class Outputs(NamedTuple):
     traces: dict | None
 
 
-def initial_state(p: BusParams, pl: Plant) -> State:
+def initial_state(p: BusParams, pl: Plant, initial_speed=0.0) -> State:
     ocv_pack = p.battery.cells_series * battery.ocv_cell(p.battery.ocv_coefficients, p.battery.initial_soc)
     z = jnp.zeros_like(ocv_pack)
-    return State(speed=z, force_cmd=z, xi_speed=z, i_d=z, i_q=z, xi_d=z, xi_q=z, u_tau=z, u_b=ocv_pack,
+    return State(speed=z + initial_speed, force_cmd=z, xi_speed=z, i_d=z, i_q=z, xi_d=z, xi_q=z, u_tau=z, u_b=ocv_pack,
                  accel=z, position=z, charge=z)
 
 
@@ -469,7 +476,7 @@ def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig) -> Outpu
     pl = make_plant(p)
     pl = pl._replace(rc_decay=jnp.exp(-dt / pl.tau))
     step = _step_rk4 if config.integrator == "rk4" else _step_semi_implicit
-    s0 = initial_state(p, pl)
+    s0 = initial_state(p, pl, inputs.initial_speed)
     soc0 = p.battery.initial_soc
 
     big = _f(3.0e38)

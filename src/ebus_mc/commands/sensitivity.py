@@ -38,6 +38,10 @@ def sensitivity(
     max_failed_fraction: float = typer.Option(
         0.05, "--max-failed-fraction",
         help="Sobol'/Morris: stop if more than this share of blocks/trajectories holds a failed run."),
+    accept: list[str] = typer.Option(
+        [], "--accept",
+        help="Status reason to count as a valid run when its outputs are finite (repeatable), e.g. "
+             "voltage_limit: the battery hit its cut-off and derated power."),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Write a PNG per method and output."),
     json_out: bool = typer.Option(False, "--json", help="Print the rankings as one JSON object (only that)."),
 ) -> None:
@@ -71,14 +75,14 @@ def sensitivity(
         results = sens.run_methods(
             methods, problem=problem, cycle=cyc, params=bus_params, sweep=sweep, n=n,
             trajectories=trajectories, levels=levels, seed=seed, q_low=q_low, q_high=q_high,
-            max_failed_fraction=max_failed_fraction, log=lambda msg: console.print(f"[dim]{msg}[/dim]"))
+            max_failed_fraction=max_failed_fraction, accept=tuple(accept), log=lambda msg: console.print(f"[dim]{msg}[/dim]"))
     except (sens.SensitivityError, ValueError, FileNotFoundError) as e:
         console.print(f"[red]sensitivity: {e}[/red]")
         raise typer.Exit(2)
 
     run_meta = {"methods": methods, "spec": spec if needs_spec else None, "cycle": cycle if needs_model else None,
                 "params": str(params) if params else "nominal", "sweep": str(sweep) if sweep else None,
-                "n": n, "trajectories": trajectories, "levels": levels, "seed": seed, "q": [q_low, q_high],
+                "accept": list(accept), "n": n, "trajectories": trajectories, "levels": levels, "seed": seed, "q": [q_low, q_high],
                 "argv": sys.argv[1:]}
     folder = sens.save_results(results, out, plots=plots, problem=problem, extra_meta=run_meta)
     if json_out:

@@ -29,6 +29,8 @@ class Cycle:
     grade: np.ndarray             # (m,) road grade rise/run at those positions
     aux_power_w: np.ndarray | None = None  # (n,) auxiliary power on time_s, or None (use parameters)
     stop: np.ndarray | None = None         # (n,) bool, True where a planned stop (dwell) begins
+    coast: np.ndarray | None = None        # (n,) bool, True where the driver neither drives nor brakes
+                                           # (coast-down tests); the speed command is then ignored
     source: str = ""                        # file path, or how it was synthesized
     synthesized: bool = False
     meta: dict[str, Any] = dataclasses.field(default_factory=dict)

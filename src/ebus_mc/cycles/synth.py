@@ -241,12 +241,13 @@ class MissionFactors:
 # Presets: the built-in cycles
 # ---------------------------------------------------------------------------
 
-#: Net elevation change of the synthetic extremes (m). Not published: the paper
-#: says only "extreme road-grade -15 % / +15 %" and that the best case mirrors
-#: the worst case's hills downhill (Sec. 4.2). The lead calibrates these two
-#: against the model's energy (targets: best 0.19, worst 1.34 kWh/km).
-WORST_NET_RISE_M = 60.0
-BEST_NET_RISE_M = -60.0
+#: Net elevation change of the synthetic extremes (m): the calibration knobs.
+#: Not published: the paper says only "extreme road-grade -15 % / +15 %" and
+#: that the best case turns the worst case's hills downhill (Sec. 4.2). Chosen
+#: against the model's energy with nominal parameters (targets: best 0.19,
+#: worst 1.34 kWh/km); see cycles/README.md for the numbers they gave.
+WORST_NET_RISE_M = 170.0
+BEST_NET_RISE_M = -130.0
 #: Seeds of the built-ins; best and worst share one so that their hills are mirror images.
 REFERENCE_SEED = 11
 EXTREMES_SEED = 2018
@@ -256,12 +257,13 @@ _EXTREMES_COMMON = dict(
     stop_spacing_cv=0.35,                 # assumption: synthetic, more regular spacing
     dwell_cv=0.3,
     target_mean_speed_kmh=None,           # set per preset below (Table 6)
-    cruise_fraction=0.98, cruise_spread=0.0,
+    zone_length_km=0.0,                   # Sec. 4.2: 20 km/h is "half of the nominal speed limit": 40 km/h
+    cruise_fraction=1.0, cruise_spread=0.0,  # synthetic: at the limit
     slowdowns_per_km=0.0,                 # Fig 11: clean stop-to-stop profiles
     accel_spread=0.0, decel_spread=0.0,   # Sec. 4.2: constant accelerations and decelerations
     jerk_mps3=1.0,
     max_grade=0.15,                       # Table 6: extreme road grade +-15 %
-    counter_grade_ratio=1.0 / 3.0,        # assumption: the other sides at 5 %
+    counter_grade_ratio=0.2,              # assumption: the other sides at 3 %
     hills_per_km=0.5, hill_length_m=350.0,  # assumption
     elevation_band_m=None,
 )
@@ -274,12 +276,14 @@ PRESETS: dict[str, tuple[MissionFactors, int]] = {
                                 "traffic_level": 0.5, "traffic_pattern": "periodic",  # every other acceleration
                                 "traffic_speed_kmh": 20.0, "traffic_length_m": None,  # ... limited to 20 km/h
                                 "accel_mps2": 1.0, "decel_mps2": 1.0,                 # Table 6
+                                "power_to_mass_w_per_kg": 14.0,     # Sec. 4.2: at the bus's performance limit
                                 "net_rise_m": WORST_NET_RISE_M}), EXTREMES_SEED),
     "best": (MissionFactors(**{**_EXTREMES_COMMON,
                                "stops_per_km": 9 / 10.4,            # Table 6: 0.85 per km (9 on 10.4 km)
                                "target_mean_speed_kmh": 31.2,       # Table 6
                                "traffic_level": 0.0,
                                "accel_mps2": 0.5, "decel_mps2": 0.5,                  # Table 6
+                               "power_to_mass_w_per_kg": 11.0,      # steady driver (as the reference's)
                                "max_grade": -0.15,                  # the worst case's hills, downhill
                                "net_rise_m": BEST_NET_RISE_M}), EXTREMES_SEED),
 }

@@ -21,8 +21,7 @@ import numpy as np
 import pandas as pd
 
 from .. import params as _params
-from .spec import (INTEGER_FIELDS, Spec, SpecError, _inside, _interval_text, param_limits,
-                   to_parameter)
+from .spec import INTEGER_FIELDS, Spec, SpecError, _interval_text, inside, param_limits, to_parameter
 
 
 def _sample_ids(table: pd.DataFrame) -> np.ndarray:
@@ -58,7 +57,7 @@ def parameter_values(params: _params.BusParams, table: pd.DataFrame, spec: Spec,
         values = to_parameter(f.mode, nominal, _column(table, spec, f.name))
         if check:
             lim = param_limits(f.target)
-            ok = np.array([_inside(v, lim) for v in values], dtype=bool)
+            ok = inside(values, lim)
             if not ok.all():
                 s, v = _first_bad(values, ok, ids)
                 raise SpecError(f"{f.origin}: factor '{f.name}': sample {s} gives {f.target} = {v:g}, "

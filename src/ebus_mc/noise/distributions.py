@@ -81,8 +81,11 @@ class TruncNormal:
         return float(m), float(np.sqrt(v))
 
     def to_dict(self) -> dict:
-        d = {"distribution": "truncnormal", "mean": self.mean, "sigma": self.sigma,
-             "lower": self.lower, "upper": self.upper}
+        d: dict[str, Any] = {"distribution": "truncnormal", "mean": self.mean, "sigma": self.sigma}
+        if np.isfinite(self.lower):  # infinite bounds are left out: manifests are strict JSON
+            d["lower"] = self.lower
+        if np.isfinite(self.upper):
+            d["upper"] = self.upper
         if self.clip_sigmas is not None:
             d["clip_sigmas"] = self.clip_sigmas
         return d
@@ -100,7 +103,7 @@ class Uniform:
         return self.lower, self.upper
 
     def moments(self) -> tuple[float, float]:
-        return 0.5 * (self.lower + self.upper), (self.upper - self.lower) / np.sqrt(12.0)
+        return 0.5 * (self.lower + self.upper), float((self.upper - self.lower) / np.sqrt(12.0))
 
     def to_dict(self) -> dict:
         return {"distribution": "uniform", "lower": self.lower, "upper": self.upper}

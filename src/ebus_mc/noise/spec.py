@@ -120,13 +120,17 @@ def _interval_text(lim: tuple[float, float, bool, bool]) -> str:
     return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
 
 
-def _inside(x: float, lim: tuple[float, float, bool, bool]) -> bool:
+def inside(x, lim: tuple[float, float, bool, bool]) -> np.ndarray:
+    """Elementwise: x lies in the interval ``lim`` (NaN never does)."""
+    x = np.asarray(x, dtype=np.float64)
     lo, hi, lo_open, hi_open = lim
-    if np.isnan(x):
-        return False
     ok_lo = x > lo if lo_open else x >= lo
     ok_hi = x < hi if hi_open else x <= hi
-    return bool(ok_lo and ok_hi)
+    return ok_lo & ok_hi
+
+
+def _inside(x: float, lim: tuple[float, float, bool, bool]) -> bool:
+    return bool(inside(x, lim))
 
 
 def mission_defaults() -> dict[str, Any] | None:

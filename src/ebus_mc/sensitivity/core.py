@@ -16,7 +16,11 @@ functions into exactly the same code.
 A row *fails* when its ``status`` is not ``"ok"`` or any requested output is
 not finite. Failed rows are never averaged in: each method says what it does
 with them (Sobol' and Morris drop whole blocks/trajectories and report how
-many, or raise past a threshold).
+many, or raise past a threshold). ``accept`` names status reasons to count
+as valid when the outputs are finite, e.g. ``("voltage_limit",)``: the bus
+drove the cycle but its battery reached the cut-off and derated power, a
+physical outcome rather than a numerical failure. Accepted rows are counted
+in ``meta["n_accepted_flagged"]``; a non-finite output is never accepted.
 """
 
 from __future__ import annotations
@@ -159,12 +163,19 @@ def design_table(problem, u: np.ndarray) -> pd.DataFrame:
     return table
 
 
+def status_ok(status: pd.Series, accept: Sequence[str] = ()) -> np.ndarray:
+    """True where every ``;``-joined reason of ``status`` is ``ok`` or in ``accept``."""
+    allowed = {"ok", *accept}
+    return np.array([all(r in allowed for r in str(s).split(";")) for s in status], dtype=bool)
+
+
 def run_evaluator(evaluate: Evaluator, table: pd.DataFrame, outputs: Sequence[str],
-                  batch_rows: int | None = None) -> tuple[pd.DataFrame, np.ndarray]:
+                  batch_rows: int | None = None, accept: Sequence[str] = ()) -> tuple[pd.DataFrame, np.ndarray]:
     """Evaluate ``table`` (in batches of ``batch_rows`` if given).
 
     Returns (results with the output columns and ``status``, boolean mask of
-    rows that are ok: status ``"ok"`` and every requested output finite).
+    rows that are valid: status ``"ok"`` or only ``accept``-ed reasons, and
+    every requested output finite).
     """
     if batch_rows is None or batch_rows >= len(table):
         chunks = [table]
@@ -189,7 +200,7 @@ def run_evaluator(evaluate: Evaluator, table: pd.DataFrame, outputs: Sequence[st
     # a row whose status says ok but whose output is not finite is failed too, and says why
     status = status.where(finite | (status != "ok"), "nonfinite_output")
     res = res.assign(status=status.to_numpy())
-    ok = (status == "ok").to_numpy() & finite
+    ok = status_ok(status, accept) & finite
     return res, ok
 
 
@@ -214,6 +225,22 @@ def failure_summary(res: pd.DataFrame, ok: np.ndarray) -> dict[str, int]:
     return reasons
 
 
+def failure_meta(names: Sequence[str], u: np.ndarray | None, res: pd.DataFrame, ok: np.ndarray,
+                 accept: Sequence[str]) -> dict[str, Any]:
+    """Failure counts, and where failures sit: each factor's mean quantile level over failed rows.
+
+    A mean level far from 0.5 (the design's mean) points at the factor's end
+    that breaks the model, e.g. 0.1 = its low end.
+    """
+    flagged = (res["status"].astype(str) != "ok").to_numpy()
+    meta: dict[str, Any] = {"n_failed_runs": int((~ok).sum()), "failure_reasons": failure_summary(res, ok),
+                            "accept": list(accept), "n_accepted_flagged": int((flagged & ok).sum())}
+    if u is not None and (~ok).any():
+        uu = np.asarray(u, float)[~ok]
+        meta["failed_mean_quantile"] = {n: float(v) for n, v in zip(names, uu.mean(axis=0))}
+    return meta
+
+
 def block_mask(ok: np.ndarray, block: int) -> np.ndarray:
     """Per block of ``block`` consecutive rows: True when every row of the block is ok."""
     if ok.size % block:
@@ -232,8 +259,10 @@ def check_failed_blocks(method: str, n_bad: int, n_blocks: int, n_failed_rows: i
             f"{method}: {n_failed_rows} run(s) failed ({reasons}), spoiling {n_bad} of {n_blocks} {unit} "
             f"({frac:.1%}); more than max_failed_fraction = {max_failed_fraction:.1%}. The estimators "
             f"need complete {unit}, and dropping this many would condition the indices on where the "
-            f"model works. Inspect the failed rows (status column), narrow the spec, or raise "
-            f"max_failed_fraction knowingly.")
+            f"model works. Inspect the failed rows (status column; failed_mean_quantile in the meta of a "
+            f"run with max_failed_fraction=1 shows which factor ends fail), narrow the spec, accept a "
+            f"physical flag with finite outputs (accept=('voltage_limit',), CLI --accept voltage_limit), "
+            f"or raise max_failed_fraction knowingly.")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from .core import DEFAULT_OUTPUTS, SensitivityError, SensitivityResult, rank_table
+from .core import DEFAULT_OUTPUTS, SensitivityError, SensitivityResult, rank_table, status_ok
 
 #: Columns of samples.parquet that are not factors (besides the model outputs).
 NON_FACTOR_COLUMNS = {"sample", "status", "seed", "chunk"}
@@ -60,12 +60,14 @@ def sweep_factor_columns(samples: pd.DataFrame, outputs: Sequence[str] = ()) -> 
 
 
 def correlation_ranking(sweep: str | Path | pd.DataFrame, *, outputs: Sequence[str] = DEFAULT_OUTPUTS,
-                        factors: Sequence[str] | None = None) -> SensitivityResult:
+                        factors: Sequence[str] | None = None, accept: Sequence[str] = ()) -> SensitivityResult:
     """Spearman rho (ranked by |rho|) and SRC of each factor, per output.
 
     ``sweep`` is a sweep folder, its ``samples.parquet`` or the samples
     DataFrame. Table columns: ``value`` (= spearman), ``spearman``,
     ``spearman_p``, ``src``, ``r2`` (of the linear fit of that output).
+    Rows count when their status is ``ok`` (or only ``accept``-ed reasons)
+    and their values are finite.
     """
     samples = sweep if isinstance(sweep, pd.DataFrame) else load_sweep_samples(sweep)
     missing = [o for o in outputs if o not in samples.columns]
@@ -78,7 +80,7 @@ def correlation_ranking(sweep: str | Path | pd.DataFrame, *, outputs: Sequence[s
     n_total = len(samples)
     ok = np.ones(n_total, bool)
     if "status" in samples.columns:
-        ok &= (samples["status"].astype(str) == "ok").to_numpy()
+        ok &= status_ok(samples["status"], accept)
     n_status_failed = int((~ok).sum())
     values = samples[list(factors) + list(outputs)].to_numpy(dtype=float)
     ok &= np.all(np.isfinite(values), axis=1)
@@ -121,7 +123,7 @@ def correlation_ranking(sweep: str | Path | pd.DataFrame, *, outputs: Sequence[s
         rows = pd.DataFrame({"factor": used, "spearman": rho, "spearman_p": pval, "src": src, "r2": r2})
         tables[out] = rank_table(rows, key="spearman", by_abs=True)
     meta = {"method": "corr", "source": None if isinstance(sweep, pd.DataFrame) else str(sweep),
-            "n_rows": n_total, "n_used": int(ok.sum()), "n_failed_status": n_status_failed,
+            "n_rows": n_total, "n_used": int(ok.sum()), "n_failed_status": n_status_failed, "accept": list(accept),
             "n_nonfinite": int(n_total - n_status_failed - ok.sum()), "factors": used, "r2": r2s,
             "notes": notes}
     return SensitivityResult("corr", tables, meta, None)

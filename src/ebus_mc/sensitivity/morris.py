@@ -36,7 +36,7 @@ from SALib.analyze import morris as salib_morris_analyze
 from SALib.sample import morris as salib_morris_sample
 
 from .core import (DEFAULT_OUTPUTS, Evaluator, SensitivityError, SensitivityResult, block_mask,
-                   check_failed_blocks, design_table, evaluations_frame, factor_names, failure_summary,
+                   check_failed_blocks, design_table, evaluations_frame, factor_names, failure_meta,
                    rank_table, run_evaluator, salib_problem)
 
 
@@ -70,7 +70,7 @@ def morris_design(problem, trajectories: int, levels: int = 4, seed: int = 0) ->
 def morris_screening(problem, evaluate: Evaluator, trajectories: int = 40, *, levels: int = 4,
                      margin: float | None = None, seed: int = 0, outputs: Sequence[str] = DEFAULT_OUTPUTS, num_resamples: int = 200,
                      conf_level: float = 0.95, max_failed_fraction: float = 0.05,
-                     batch_rows: int | None = None) -> SensitivityResult:
+                     batch_rows: int | None = None, accept: Sequence[str] = ()) -> SensitivityResult:
     """Morris mu*, mu, sigma and mu*_conf (ranked by mu*) for each output.
 
     Effects are per unit of quantile level (see the module docstring). Table
@@ -83,12 +83,13 @@ def morris_screening(problem, evaluate: Evaluator, trajectories: int = 40, *, le
     u = to_unit_levels(x_salib, levels, margin)
     slope = 1.0 - 2.0 * grid_margin(levels, margin)  # du'/du: SALib's effects are per unit of u, ours of u'
     table = design_table(problem, u)
-    res, ok = run_evaluator(evaluate, table, outputs, batch_rows=batch_rows)
+    res, ok = run_evaluator(evaluate, table, outputs, batch_rows=batch_rows, accept=accept)
 
     good = block_mask(ok, d + 1)
     n_bad = int((~good).sum())
-    reasons = failure_summary(res, ok)
-    check_failed_blocks("Morris", n_bad, good.size, int((~ok).sum()), reasons, max_failed_fraction,
+    fmeta = failure_meta(names, u, res, ok, accept)
+    check_failed_blocks("Morris", n_bad, good.size, fmeta["n_failed_runs"], fmeta["failure_reasons"],
+                        max_failed_fraction,
                         "trajectories")
     keep_rows = np.repeat(good, d + 1)
     if good.sum() < 2:
@@ -116,8 +117,8 @@ def morris_screening(problem, evaluate: Evaluator, trajectories: int = 40, *, le
         "margin": grid_margin(levels, margin),
         "grid": [float(v) for v in to_unit_levels(np.linspace(0, 1, levels), levels, margin)],
         "step": float(slope * levels / (2 * (levels - 1))), "n_runs": int(len(u)), "seed": seed,
-        "num_resamples": num_resamples, "conf_level": conf_level, "n_failed_runs": int((~ok).sum()),
-        "failure_reasons": reasons, "n_trajectories_dropped": n_bad,
+        "num_resamples": num_resamples, "conf_level": conf_level, **fmeta,
+        "n_trajectories_dropped": n_bad,
         "max_failed_fraction": max_failed_fraction,
         "units": "output change per unit change of the factor's quantile level",
         "notes": ([f"{n_bad} of {good.size} trajectories held a failed run and were dropped whole"]

@@ -34,7 +34,7 @@ import numpy as np
 import pandas as pd
 
 from .core import (DEFAULT_OUTPUTS, Evaluator, SensitivityError, SensitivityResult, evaluations_frame,
-                   factor_names, rank_table, run_evaluator)
+                   factor_names, failure_meta, rank_table, run_evaluator)
 
 
 def _number(x) -> float:
@@ -77,7 +77,7 @@ def oat_rows(problem, q_low: float = 0.05, q_high: float = 0.95, params=None) ->
 
 
 def oat_tornado(problem, evaluate: Evaluator, *, q_low: float = 0.05, q_high: float = 0.95, params=None,
-                outputs: Sequence[str] = DEFAULT_OUTPUTS) -> SensitivityResult:
+                outputs: Sequence[str] = DEFAULT_OUTPUTS, accept: Sequence[str] = ()) -> SensitivityResult:
     """OAT swings for each output, ranked by range (see the module docstring).
 
     Table columns: ``value`` (= range = max - min of low, high and, where it
@@ -90,7 +90,7 @@ def oat_tornado(problem, evaluate: Evaluator, *, q_low: float = 0.05, q_high: fl
     names = factor_names(problem)
     rows = oat_rows(problem, q_low, q_high, params)
     table = rows[names].reset_index(drop=True)
-    res, ok = run_evaluator(evaluate, table, outputs)
+    res, ok = run_evaluator(evaluate, table, outputs, accept=accept)
     if not ok[0]:
         raise SensitivityError(f"OAT: the nominal run failed (status {res['status'].iloc[0]!r}); "
                                f"nothing to measure the swings against")
@@ -120,9 +120,9 @@ def oat_tornado(problem, evaluate: Evaluator, *, q_low: float = 0.05, q_high: fl
         # a failed low or high run leaves the factor unmeasured: NaN, not the range of what is left
         t.loc[~(ok[lo_idx] & ok[hi_idx]), "range"] = np.nan
         tables[out] = rank_table(t, key="range", by_abs=False)
-    n_failed = int((~ok).sum())
-    meta = {"method": "oat", "q_low": q_low, "q_high": q_high, "n_runs": int(len(table)),
-            "n_failed_runs": n_failed,
+    fmeta = failure_meta(names, None, res, ok, accept)
+    n_failed = fmeta["n_failed_runs"]
+    meta = {"method": "oat", "q_low": q_low, "q_high": q_high, "n_runs": int(len(table)), **fmeta,
             "nominal_from": "problem.nominal_row/quantile_row" if hasattr(problem, "quantile_row")
             else "median (ppf(0.5)): the problem has no nominal_row",
             "notes": [f"{n_failed} OAT run(s) failed; their factors have value NaN"] if n_failed else []}

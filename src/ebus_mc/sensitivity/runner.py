@@ -32,7 +32,8 @@ def run_methods(methods: Sequence[str], *, problem=None, evaluate=None, cycle=No
                 sweep=None, grad_fn: tuple[Callable, tuple] | None = None, n: int = 1024, trajectories: int = 40,
                 levels: int = 4, seed: int = 0, q_low: float = 0.05, q_high: float = 0.95,
                 outputs: Sequence[str] = DEFAULT_OUTPUTS, max_failed_fraction: float = 0.05,
-                batch_rows: int | None = None, log: Callable[[str], None] | None = None
+                batch_rows: int | None = None, accept: Sequence[str] = (),
+                log: Callable[[str], None] | None = None
                 ) -> dict[str, SensitivityResult]:
     """Run ``methods`` (names of :data:`METHODS`) and return {method: result}.
 
@@ -59,15 +60,17 @@ def run_methods(methods: Sequence[str], *, problem=None, evaluate=None, cycle=No
             d = len(problem.factor_names)
             log(f"sobol: n = {n} base samples, about {n * (d + 2)} runs")
             res = sobol_indices(problem, evaluate, n, seed=seed, outputs=outputs,
-                                max_failed_fraction=max_failed_fraction, batch_rows=batch_rows)
+                                max_failed_fraction=max_failed_fraction, batch_rows=batch_rows, accept=accept)
         elif m == "morris":
             d = len(problem.factor_names)
             log(f"morris: {trajectories} trajectories x {d + 1} = {trajectories * (d + 1)} runs")
             res = morris_screening(problem, evaluate, trajectories, levels=levels, seed=seed, outputs=outputs,
-                                   max_failed_fraction=max_failed_fraction, batch_rows=batch_rows)
+                                   max_failed_fraction=max_failed_fraction, batch_rows=batch_rows,
+                                   accept=accept)
         elif m == "oat":
             log(f"oat: {2 * len(problem.factor_names) + 1} runs at q = {q_low}, {q_high}")
-            res = oat_tornado(problem, evaluate, q_low=q_low, q_high=q_high, params=params, outputs=outputs)
+            res = oat_tornado(problem, evaluate, q_low=q_low, q_high=q_high, params=params, outputs=outputs,
+                              accept=accept)
         elif m == "grad":
             if grad_fn is not None:
                 fn, args = grad_fn
@@ -80,7 +83,7 @@ def run_methods(methods: Sequence[str], *, problem=None, evaluate=None, cycle=No
         elif m == "corr":
             if sweep is None:
                 raise SensitivityError("corr needs an existing sweep folder (--sweep DIR)")
-            res = correlation_ranking(sweep, outputs=outputs)
+            res = correlation_ranking(sweep, outputs=outputs, accept=accept)
         res.meta["wall_s"] = time.perf_counter() - t0
         for note in res.meta.get("notes", []):
             log(f"{m}: {note}")

@@ -29,7 +29,7 @@ from SALib.analyze import sobol as salib_sobol_analyze
 from SALib.sample import sobol as salib_sobol_sample
 
 from .core import (DEFAULT_OUTPUTS, Evaluator, SensitivityResult, block_mask, check_failed_blocks,
-                   design_table, evaluations_frame, factor_names, failure_summary, rank_table,
+                   design_table, evaluations_frame, factor_names, failure_meta, rank_table,
                    run_evaluator, salib_problem)
 
 
@@ -56,27 +56,29 @@ def sobol_design(problem, n: int, seed: int = 0, second_order: bool = False) -> 
 def sobol_indices(problem, evaluate: Evaluator, n: int = 1024, *, seed: int = 0,
                   outputs: Sequence[str] = DEFAULT_OUTPUTS, second_order: bool = False,
                   num_resamples: int = 200, conf_level: float = 0.95, max_failed_fraction: float = 0.05,
-                  batch_rows: int | None = None) -> SensitivityResult:
+                  batch_rows: int | None = None, accept: Sequence[str] = ()) -> SensitivityResult:
     """Sobol' S1 and ST (ranked by ST) for each output.
 
     ``n`` is the number of base samples (rounded up to a power of 2); the
     model runs ``n (d + 2)`` times in one ``evaluate`` call (or batches of
     ``batch_rows``). Table columns: ``value`` (= ST), ``ST``, ``ST_conf``,
     ``S1``, ``S1_conf`` (conf = half-width of the ``conf_level`` bootstrap
-    interval), ``interaction`` (= ST - S1).
+    interval), ``interaction`` (= ST - S1). ``accept``: status reasons
+    counted as valid when the outputs are finite (see ``sensitivity.core``).
     """
     names = factor_names(problem)
     d = len(names)
     n_base = _power_of_two(n)
     u = sobol_design(problem, n_base, seed=seed, second_order=second_order)
     table = design_table(problem, u)
-    res, ok = run_evaluator(evaluate, table, outputs, batch_rows=batch_rows)
+    res, ok = run_evaluator(evaluate, table, outputs, batch_rows=batch_rows, accept=accept)
 
     block = (2 * d + 2) if second_order else (d + 2)
     good = block_mask(ok, block)
     n_bad = int((~good).sum())
-    reasons = failure_summary(res, ok)
-    check_failed_blocks("Sobol'", n_bad, good.size, int((~ok).sum()), reasons, max_failed_fraction,
+    fmeta = failure_meta(names, u, res, ok, accept)
+    check_failed_blocks("Sobol'", n_bad, good.size, fmeta["n_failed_runs"], fmeta["failure_reasons"],
+                        max_failed_fraction,
                         "Saltelli blocks")
     keep_rows = np.repeat(good, block)
 
@@ -106,7 +108,7 @@ def sobol_indices(problem, evaluate: Evaluator, n: int = 1024, *, seed: int = 0,
     meta = {
         "method": "sobol", "n_base": n_base, "n_requested": int(n), "n_runs": int(len(u)),
         "second_order": second_order, "seed": seed, "num_resamples": num_resamples,
-        "conf_level": conf_level, "n_failed_runs": int((~ok).sum()), "failure_reasons": reasons,
+        "conf_level": conf_level, **fmeta,
         "n_blocks": int(good.size), "n_blocks_dropped": n_bad, "max_failed_fraction": max_failed_fraction,
         "estimator": "SALib.analyze.sobol (Saltelli 2010 first order, Jansen total order)",
         "notes": notes + ([f"n rounded up to {n_base} (a power of 2, for the Sobol' sequence's balance)"]
