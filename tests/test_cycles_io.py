@@ -119,9 +119,10 @@ def test_bad_values_name_file_column_row_value(tmp_path, case):
 
 
 def test_elevation_jump_is_a_grade_beyond_30_percent(tmp_path):
-    rows = "\n".join(f"{i},{36 if 0 < i < 20 else 0},{0 if i < 10 else 20}" for i in range(21))
-    f = write(tmp_path / "jump.csv", "time_s,speed_kmh,elevation_m\n" + rows + "\n")
-    with pytest.raises(CycleError, match=r"jump\.csv, column 'elevation_m': row \d+ .*elevation 20 m .*beyond \+-30 %"):
+    rows = "\n".join(f"{i},{4 if 0 < i < 20 else 0},{0 if i < 10 else 20}" for i in range(21))
+    f = write(tmp_path / "jump.csv", "time_s,speed_mps,elevation_m\n" + rows + "\n")
+    with pytest.raises(CycleError, match=r"jump\.csv, column 'elevation_m': row 1[01] \(line 1[12]\): elevation "
+                                         r"\S+ m near position \S+ m gives a grade of \S+ %.*beyond \+-30 %"):
         load_cycle(f)
 
 
@@ -189,7 +190,10 @@ HILL = "distance_m,elevation_m\n0,0\n500,0\n550,5\n600,10\n2000,10\n"
 
 
 def constant_speed_file(path: Path, speed_kmh: float, seconds: int) -> Path:
-    rows = ["0,0"] + [f"{t},{speed_kmh}" for t in range(1, seconds)] + [f"{seconds},0"]
+    """Ramp up over 3 s, hold, ramp down over 3 s (every step within the 5 m/s2 limit)."""
+    ramp = [speed_kmh / 3, 2 * speed_kmh / 3]
+    speeds = [0.0] + ramp + [speed_kmh] * (seconds - 5) + ramp[::-1] + [0.0]
+    rows = [f"{t},{v:.4f}" for t, v in enumerate(speeds)]
     return write(path, "time_s,speed_kmh\n" + "\n".join(rows) + "\n")
 
 
@@ -200,10 +204,10 @@ def test_distance_based_grade_is_met_at_its_position_when_the_bus_is_slowed(tmp_
     for c in (fast, slow):
         x = np.array([400.0, 520.0, 580.0, 700.0])
         np.testing.assert_allclose(elevation_at(c, x), [0.0, 2.0, 8.0, 10.0], atol=0.15)
-    # in time, the slowed bus meets the hill twice as late: the hill top (600 m) is at 60 s vs 120 s
-    t_top_fast = fast.time_s[np.searchsorted(position_m(fast), 600.0)]
-    t_top_slow = slow.time_s[np.searchsorted(position_m(slow), 600.0)]
-    assert t_top_fast == pytest.approx(60.5, abs=1.0) and t_top_slow == pytest.approx(120.5, abs=1.0)
+    # in time, the slowed bus meets the hill top (600 m) about twice as late: 61.5 s vs 121.5 s
+    t_top_fast = np.interp(600.0, position_m(fast), fast.time_s)
+    t_top_slow = np.interp(600.0, position_m(slow), slow.time_s)
+    assert t_top_fast == pytest.approx(61.5, abs=0.01) and t_top_slow == pytest.approx(121.5, abs=0.01)
 
 
 def test_sidecar_is_found_and_must_cover_the_route(tmp_path):
@@ -212,21 +216,22 @@ def test_sidecar_is_found_and_must_cover_the_route(tmp_path):
     c = load_cycle(tmp_path / "route.csv")
     assert elevation_at(c, 700.0) == pytest.approx(10.0, abs=0.15)
     write(tmp_path / "short.csv", HILL.replace("2000,10", "700,10"))
-    with pytest.raises(CycleError, match=r"short\.csv, column 'distance_m': covers 0-700 m but .* drives 1490 m"):
+    with pytest.raises(CycleError, match=r"short\.csv, column 'distance_m': covers 0-700 m but cycle file .*route\.csv drives 1470 m"):
         load_cycle(tmp_path / "route.csv", grade_path=tmp_path / "short.csv")
 
 
 def test_time_based_grade_maps_to_commanded_position(tmp_path):
-    # 10 m/s after a 1 s ramp; grade 0.05 from t = 50 s on, i.e. from x = 5 + 10 (50 - 1) = 495 m
-    rows = ["0,0,0"] + [f"{t},10,{0.05 if t >= 50 else 0.0}" for t in range(1, 100)]
+    # 0, 4, 8 m/s, then 10 m/s; grade 0.05 from t = 50 s on, i.e. from x = 2 + 6 + 9 + 10 (50 - 3) = 487 m
+    speeds = [0, 4, 8] + [10] * 97
+    rows = [f"{t},{v},{0.05 if t >= 50 else 0.0}" for t, v in enumerate(speeds)]
     c = load_cycle(write(tmp_path / "g.csv", "time_s,speed_mps,grade\n" + "\n".join(rows) + "\n"))
     x = c.grade_distance_m[np.argmax(c.grade > 0.01)]
-    assert x == pytest.approx(495.0, abs=0.01)
+    assert x == pytest.approx(487.0, abs=0.01)
 
 
 def test_inline_distance_column_overrides_integrated_position(tmp_path):
     # the odometer says the rows are 20 m apart although the speed integrates to 10 m
-    rows = ["0,0,0,0"] + [f"{t},10,{20 * t},{0.04 if 20 * t >= 1000 else 0}" for t in range(1, 100)]
+    rows = ["0,0,0,0"] + [f"{t},4,{20 * t},{0.04 if 20 * t >= 1000 else 0}" for t in range(1, 100)]
     c = load_cycle(write(tmp_path / "odo.csv", "time_s,speed_mps,distance_m,grade\n" + "\n".join(rows) + "\n"))
     assert c.grade_distance_m[np.argmax(c.grade > 0.01)] == pytest.approx(1000.0)
 

@@ -50,9 +50,37 @@ def test_apply_factors_batches_the_varied_leaves(spec, table):
         np.testing.assert_allclose(np.asarray(leaf), expected, rtol=2e-7, err_msg=path)
     # spot checks that spell out the three modes
     np.testing.assert_allclose(batched.motor.stator_resistance_ohm, 0.06 * table["motor_resistance"], rtol=2e-7)
-    np.testing.assert_allclose(batched.vehicle.mass_kg, 12400.0 + table["payload"], rtol=2e-7)
+    np.testing.assert_allclose(batched.vehicle.mass_kg, table["payload"], rtol=2e-7)
     np.testing.assert_allclose(batched.environment.ambient_temperature_c, table["ambient_temperature"], rtol=2e-7)
     assert batch_size(batched) == len(table) and batch_size(params) is None
+
+
+def test_additive_and_relative_follow_the_given_params(tmp_path):
+    (tmp_path / "s.toml").write_text("""
+[factors.passengers]
+kind = "extensive"
+target = "vehicle.mass_kg"
+mode = "additive"
+distribution = "uniform"
+lower = 0.0
+upper = 6750.0
+why = "passengers on an empty bus"
+
+[factors.drag]
+kind = "tolerance"
+target = "vehicle.drag_coefficient"
+mode = "relative"
+distribution = "uniform"
+lower = 0.9
+upper = 1.1
+why = "test"
+""")
+    spec = load_spec(tmp_path / "s.toml")
+    params = P.load_params(overrides={"vehicle.mass_kg": 11500.0, "vehicle.drag_coefficient": 0.7})
+    table = pd.DataFrame({"passengers": [0.0, 750.0, 6750.0], "drag": [0.9, 1.0, 1.1]})
+    batched = apply_factors(params, table, spec)
+    np.testing.assert_allclose(batched.vehicle.mass_kg, [11500.0, 12250.0, 18250.0], rtol=1e-7)
+    np.testing.assert_allclose(batched.vehicle.drag_coefficient, [0.63, 0.7, 0.77], rtol=1e-6)
 
 
 def test_nominal_row_reproduces_the_nominal_parameters(spec):

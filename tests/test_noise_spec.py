@@ -308,7 +308,7 @@ def test_nominal_row_and_quantile_row():
     params = load_params(overrides={"battery.initial_soc": 0.8, "environment.ambient_temperature_c": -5.0})
     row = spec.nominal_row(params)
     assert row["motor_resistance"] == 1.0 and row["aux_power"] == 1.0  # relative
-    assert row["payload"] == 0.0                                       # additive: no passengers
+    assert row["payload"] == pytest.approx(12400.0)                    # absolute: the bus's own mass
     assert row["initial_soc"] == pytest.approx(0.8)                     # absolute: the given params
     assert row["ambient_temperature"] == pytest.approx(-5.0)
     assert spec.nominal_row()["initial_soc"] == pytest.approx(0.89)    # nominal.toml when params is None
@@ -323,6 +323,19 @@ def test_nominal_row_and_quantile_row():
     lo, hi = lh["battery_age"]
     assert (lo, hi) == pytest.approx((150.0, 2850.0))  # uniform [0, 3000]
     assert lh["cells_parallel"] == (2.0, 2.0)           # 98 % at 2 strings
+
+
+def test_additive_mode(tmp_path):
+    path = write_spec(tmp_path, factor_block("passengers", kind="extensive", target="vehicle.mass_kg",
+                                             mode="additive", distribution="uniform", lower=0.0, upper=6750.0,
+                                             unit="kg", why="passengers on top of an empty bus"))
+    spec = load_spec(path)
+    params = load_params(overrides={"vehicle.mass_kg": 11500.0})
+    assert spec.nominal_row(params) == {"passengers": 0.0}
+    with pytest.raises(SpecError, match=r"field 'upper' = 40000.0: lets vehicle.mass_kg reach 52400"):
+        load_spec(write_spec(tmp_path, factor_block("passengers", kind="extensive", target="vehicle.mass_kg",
+                                                    mode="additive", distribution="uniform", lower=0.0,
+                                                    upper=40000.0, why="x"), "too_heavy.toml"))
 
 
 def test_ppf_checks_its_input():

@@ -124,3 +124,19 @@ def test_scan_model_elasticities_match_central_differences(params):
     assert fd.at["environment.ambient_temperature_c", "energy_per_km_kwh"] == pytest.approx(
         res.tables["energy_per_km_kwh"].set_index("factor").at["environment.ambient_temperature_c", "value"],
         rel=5e-3)
+
+
+def test_nonfinite_derivatives_are_reported(params):
+    """sqrt(max(x, 0)) clamped at 0 has tangent 0/0: the result says so instead of ranking NaN silently."""
+
+    def fn(p):
+        clamped = jnp.sqrt(jnp.maximum(p.vehicle.mass_kg - 1e6, 0.0))
+        e = p.vehicle.rolling_resistance * (1.0 + clamped)
+        return {"energy_per_km_kwh": e, "peak_power_kw": p.vehicle.mass_kg, "min_soc": p.battery.initial_soc}
+
+    res = elasticities(fn, params, paths=["vehicle.mass_kg", "vehicle.rolling_resistance"])
+    assert res.meta["n_nonfinite"] > 0
+    assert any("non-finite derivatives" in n and "sqrt" in n for n in res.meta["notes"])
+    # 0/0 poisons every tangent through that node, not only the clamped parameter's
+    assert res.tables["energy_per_km_kwh"]["value"].isna().all()
+    assert res.tables["peak_power_kw"].set_index("factor").at["vehicle.mass_kg", "value"] == pytest.approx(1.0)

@@ -183,17 +183,17 @@ def prepare_inputs(cycle: Cycle, config: SimConfig, n_steps: int | None = None) 
     n_blocks = -(-n // spb)
     total = n_blocks * spb
     t = cycle.time_s[0] + dt * np.arange(total + 1)
-    speed = np.interp(t, cycle.time_s, cycle.speed_mps)
-    inside = np.arange(total + 1) < n_cycle
-    speed = np.where(inside, speed, 0.0)
-    speed[n_cycle:] = 0.0
+    speed = np.interp(t, cycle.time_s, cycle.speed_mps)  # held at its last value past the end
     accel = np.diff(speed) / dt
     speed = speed[:-1]
+    inside = np.arange(total) < n_cycle
+    speed = np.where(inside, speed, 0.0)  # padding: standstill, inactive
+    accel = np.where(inside, accel, 0.0)
     if cycle.coast is not None:  # coasting: command -1 m/s is the model's "no driver" marker
         coast = np.interp(t[:-1], cycle.time_s, np.asarray(cycle.coast, float)) > 0.5
         speed = np.where(coast, -1.0, speed)
         accel = np.where(coast, 0.0, accel)
-    active = (np.arange(total) < n_cycle).astype(np.float32)
+    active = inside.astype(np.float32)
     if cycle.aux_power_w is not None:
         aux = np.interp(t[:-1], cycle.time_s, cycle.aux_power_w)
     else:

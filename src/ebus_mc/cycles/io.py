@@ -186,6 +186,11 @@ def _read_csv(path: Path) -> _Table:
                 if not line.strip():
                     n_comment += 1
                     continue
+                names = [c.strip() for c in line.rstrip("\r\n").split(",")]
+                dup = sorted({c for c in names if names.count(c) > 1})
+                if dup:
+                    raise CycleError(f"cycle file {path}, column '{dup[0]}': the column appears more than once "
+                                     f"in the header (line {n_comment + 1})")
                 break
     except UnicodeDecodeError as e:
         raise CycleError(f"cycle file {path}: not a UTF-8 text CSV ({e})") from None

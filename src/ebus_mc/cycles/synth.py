@@ -40,19 +40,23 @@ hills, mirrored):
    (jerk about ``jerk_mps3``) so that a speed controller can follow; it keeps
    the distance and the stop positions, and the dwells are lengthened
    beforehand by exactly the standstill the filter takes away.
-4. Elevation (stream ``elevation``): ``round(hills_per_km * L)`` hills, each an
-   up side and a down side of about ``hill_length_m``. The steep sides have
-   the grade ``|max_grade|`` at the peak (the steepest exactly, the others
-   lower by up to ``hill_grade_spread``), the other sides
-   ``counter_grade_ratio`` times that; a negative ``max_grade`` makes the
-   steep sides downhill (mirrored hills). Each side's grade is a Tukey window
-   (``hill_taper`` = 1: a smooth raised cosine; 0: a constant ramp). The hill
-   heights follow from grade x length, so ``max_grade`` is a true grade
-   amplitude; then the up (or down) sides are lengthened so the end elevation
-   is exactly ``net_rise_m`` (and the climb ``total_climb_m`` if given). The
-   order of the sides is drawn so that the elevation stays inside
-   ``elevation_band_m`` when one is given and possible. Flat stretches fill
-   the rest of the route.
+4. Elevation (stream ``elevation``): ``hills_per_km * L`` hills (unbiased
+   rounding), each an up side and a down side of one height, the whole hill
+   about ``hill_length_m`` long (x U(0.5, 1.5)). The steep sides have the
+   grade ``|max_grade|`` at the peak (the steepest exactly, the others lower
+   by up to ``hill_grade_spread``), the other sides ``counter_grade_ratio``
+   times that; a negative ``max_grade`` makes the steep sides downhill
+   (mirrored hills). Each side's grade is a Tukey window (``hill_taper`` = 1:
+   a smooth raised cosine; 0: a constant ramp). A hill's height follows from
+   its grades and length, so ``max_grade`` is a true grade amplitude (heights
+   scale with it; with ``total_climb_m`` given the heights are scaled to that
+   climb instead). The net rise ``net_rise_m`` is then added, exactly, to the
+   sides that go its way (lengthening them at their grades). The order of
+   the sides is drawn so that the elevation stays inside
+   ``elevation_band_m`` when one is given and possible (``meta
+   ["elevation_band_met"]`` says whether it was). Flat stretches fill the
+   rest of the route; hills that would not fit are made lower (not steeper)
+   to fill 90 % of it (``meta["hills_scaled"]`` < 1).
 5. Auxiliary power (stream ``aux``): a stationary Gauss-Markov process
    (correlation time ``aux_correlation_s``) mapped through the piecewise
    linear quantile function through (0, ``aux_min_kw``), (0.05, ``aux_p5_kw``),
@@ -149,7 +153,7 @@ class MissionFactors:
     counter_grade_ratio: float = 0.048 / 0.045  # -4.8 % on the other sides
     net_rise_m: float = -1.0                  # validation-route-facts.md
     hills_per_km: float = 1.1                 # tuned: total climb about 60 m
-    hill_length_m: float = 270.0              # tuned: total climb about 60 m
+    hill_length_m: float = 600.0              # tuned: total climb about 60 m (a whole hill, up + down)
     hill_grade_spread: float = 0.6            # assumption
     hill_taper: float = 1.0                   # smooth raised-cosine hills
     total_climb_m: float | None = None        # None: climb follows from grade x hill length
@@ -211,8 +215,8 @@ class MissionFactors:
         if self.force_to_mass_n_per_kg is not None:
             need("force_to_mass_n_per_kg", 0.5 <= num("force_to_mass_n_per_kg") <= 10, "None or 0.5 to 10 N/kg")
         need("max_grade", abs(num("max_grade")) <= 0.3, "-0.3 to 0.3 (rise/run)")
-        need("counter_grade_ratio", 0 <= num("counter_grade_ratio") and
-             abs(self.max_grade) * self.counter_grade_ratio <= 0.3, ">= 0 with |max_grade| x ratio <= 0.3")
+        need("counter_grade_ratio", 0 < num("counter_grade_ratio") and
+             abs(self.max_grade) * self.counter_grade_ratio <= 0.3, "> 0 with |max_grade| x ratio <= 0.3")
         num("net_rise_m")
         need("hills_per_km", 0 <= num("hills_per_km") <= 20, "0 to 20 per km")
         need("hill_length_m", 1 <= num("hill_length_m"), ">= 1 m")
@@ -246,8 +250,8 @@ class MissionFactors:
 #: that the best case turns the worst case's hills downhill (Sec. 4.2). Chosen
 #: against the model's energy with nominal parameters (targets: best 0.19,
 #: worst 1.34 kWh/km); see cycles/README.md for the numbers they gave.
-WORST_NET_RISE_M = 170.0
-BEST_NET_RISE_M = -130.0
+WORST_NET_RISE_M = 174.0
+BEST_NET_RISE_M = -125.0
 #: Seeds of the built-ins; best and worst share one so that their hills are mirror images.
 REFERENCE_SEED = 11
 EXTREMES_SEED = 2018
@@ -264,7 +268,7 @@ _EXTREMES_COMMON = dict(
     jerk_mps3=1.0,
     max_grade=0.15,                       # Table 6: extreme road grade +-15 %
     counter_grade_ratio=0.2,              # assumption: the other sides at 3 %
-    hills_per_km=0.5, hill_length_m=350.0,  # assumption
+    hills_per_km=0.5, hill_length_m=600.0,  # assumption
     elevation_band_m=None,
 )
 
@@ -462,38 +466,47 @@ def elevation_profile(f: MissionFactors, length_m: float, rng: np.random.Generat
             raise MissionFactorError(f"mission factor 'net_rise_m' = {f.net_rise_m!r}: a grade of "
                                      f"{100 * g[0]:.1f} % on {length_m:.0f} m is beyond +-30 %")
         return x, g, info
+    ratio = f.counter_grade_ratio
     k_up = k_dn = k
     if k == 0:  # no hills, but a net rise: one side in its direction
         k_up, k_dn = (1, 0) if net > 0 else (0, 1)
     peaks_up = amp * (1.0 - f.hill_grade_spread * rng.random(k_up))
-    peaks_dn = amp * f.counter_grade_ratio * (1.0 - f.hill_grade_spread * rng.random(k_dn))
+    peaks_dn = amp * ratio * (1.0 - f.hill_grade_spread * rng.random(k_dn))
     if k_up:
         peaks_up[int(rng.integers(k_up))] = amp
     if k_dn:
-        peaks_dn[int(rng.integers(k_dn))] = amp * f.counter_grade_ratio
-    len_up = f.hill_length_m * rng.uniform(0.5, 1.5, k_up)
-    len_dn = f.hill_length_m * rng.uniform(0.5, 1.5, k_dn)
-    h_up, h_dn = peaks_up * len_up * taper_mean, peaks_dn * len_dn * taper_mean
-    s_up, s_dn = h_up.sum(), h_dn.sum()
-    if f.total_climb_m is not None:
-        climb = f.total_climb_m if sign > 0 else f.total_climb_m + net
-        a = climb / s_up if s_up > 0 else 0.0
-        b = (climb - net) / s_dn if s_dn > 0 else 0.0
-    elif s_up - s_dn < net:
-        a, b = ((net + s_dn) / s_up if s_up > 0 else 0.0), 1.0
-    else:
-        a, b = 1.0, ((s_up - net) / s_dn if s_dn > 0 else 0.0)
-    if (k_up == 0 and net > 0) or (k_dn == 0 and net < 0) or \
-            (k_dn == 0 and abs(a * s_up - net) > 1e-6) or (k_up == 0 and abs(b * s_dn + net) > 1e-6):
-        raise MissionFactorError(f"mission factor 'net_rise_m' = {f.net_rise_m!r}: cannot be reached with "
-                                 f"{k_up} up and {k_dn} down hill sides")
-    len_up, len_dn, h_up, h_dn = len_up * a, len_dn * b, h_up * a, h_dn * b
-    total_len = len_up.sum() + len_dn.sum()
-    if total_len > 0.98 * length_m:
+        peaks_dn[int(rng.integers(k_dn))] = amp * ratio
+    # hill i: an up and a down side of one height H_i over a whole-hill length l_i:
+    # l_i = H_i / (taper_mean p_up) + H_i / (taper_mean p_dn)
+    hill_len = f.hill_length_m * rng.uniform(0.5, 1.5, k)
+    heights = (hill_len * taper_mean / (1.0 / peaks_up[:k] + 1.0 / peaks_dn[:k])) if k else np.zeros(0)
+    if f.total_climb_m is not None and k:
+        climb = f.total_climb_m if sign > 0 else f.total_climb_m + net   # in the internal orientation
+        hill_climb = climb - max(net, 0.0)
+        heights = heights * (hill_climb / heights.sum()) if heights.sum() > 0 else np.full(k, hill_climb / k)
+    # the net rise goes onto the sides in its direction, in proportion to the hill heights
+    net_up, net_dn = np.zeros(k_up), np.zeros(k_dn)
+    share = (heights / heights.sum() if heights.sum() > 0 else np.full(k, 1.0 / k)) if k else np.ones(1)
+    if net > 0:
+        net_up = net * share
+    elif net < 0:
+        net_dn = -net * share
+    hill_part = float((heights / (taper_mean * peaks_up[:k])).sum() + (heights / (taper_mean * peaks_dn[:k])).sum())
+    net_part = float((net_up / (taper_mean * peaks_up)).sum() + (net_dn / (taper_mean * peaks_dn)).sum())
+    if net_part > 0.9 * length_m:
         raise MissionFactorError(
-            f"mission factor 'net_rise_m' = {f.net_rise_m!r} with max_grade = {f.max_grade!r}, hills_per_km = "
-            f"{f.hills_per_km!r}, hill_length_m = {f.hill_length_m!r}: the hills need {total_len:.0f} m of a "
-            f"{length_m:.0f} m route (steeper grades or a smaller net rise make it fit)")
+            f"mission factor 'net_rise_m' = {f.net_rise_m!r} with max_grade = {f.max_grade!r} and "
+            f"counter_grade_ratio = {ratio!r}: the net rise alone needs {net_part:.0f} m of a {length_m:.0f} m "
+            f"route at those grades (steeper grades or a smaller net rise make it fit)")
+    info["hills_scaled"] = 1.0
+    if hill_part + net_part > 0.98 * length_m:  # the drawn hills do not fit: make them smaller, not steeper
+        info["hills_scaled"] = (0.9 * length_m - net_part) / hill_part
+        heights = heights * info["hills_scaled"]
+    h_up = (heights if k else np.zeros(k_up)) + net_up
+    h_dn = (heights if k else np.zeros(k_dn)) + net_dn
+    len_up = h_up / (taper_mean * peaks_up)
+    len_dn = h_dn / (taper_mean * peaks_dn)
+    total_len = float(len_up.sum() + len_dn.sum())
     band = None
     if f.elevation_band_m is not None:
         lo, hi = (float(v) for v in f.elevation_band_m)
@@ -509,7 +522,7 @@ def elevation_profile(f: MissionFactors, length_m: float, rng: np.random.Generat
             inside = (x >= cursor) & (x <= cursor + ln)
             g[inside] += direction * pk * _tukey((x[inside] - cursor) / ln, f.hill_taper)
         cursor += ln
-    info = {"hill_sides": len(seq), "elevation_band_met": bool(band_met) if band is not None else None}
+    info.update({"hill_sides": len(seq), "elevation_band_met": bool(band_met) if band is not None else None})
     return x, sign * g, info
 
 

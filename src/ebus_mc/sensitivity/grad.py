@@ -154,12 +154,20 @@ def elasticities(fn: Callable[..., Mapping[str, Any]], params: BusParams | None 
             "output_value": y[j],
         })
         tables[out] = rank_table(rows, key="elasticity", by_abs=True)
-    meta = {"method": "grad", "n_parameters": len(paths), "skipped": skipped,
+    notes = ["forward-mode autodiff (vmap of jax.jvp over the tangent basis); thresholds "
+             "(mode switches) contribute 0, see docs/sensitivity.md"]
+    bad = ~np.isfinite(dy)
+    if bad.any():
+        notes.append(
+            f"autodiff gave non-finite derivatives for {int(bad.any(axis=1).sum())} of {len(paths)} parameters "
+            f"(outputs {[o for j, o in enumerate(outputs) if bad[:, j].any()]}) although the outputs are finite: "
+            "typically sqrt(max(x, 0)) clamped at 0 inside the model, whose tangent is 0/0 = NaN and spreads "
+            "through every later min/max/where; a sqrt with a finite derivative at 0 (jax.custom_jvp) fixes it")
+    meta = {"method": "grad", "n_parameters": len(paths), "skipped": skipped, "n_nonfinite": int(bad.sum()),
             "outputs_at_nominal": {o: float(v) for o, v in zip(outputs, y)},
             "wall_s_compile_and_run": wall, "include_arrays": include_arrays,
             "definition": "d ln(output) / d ln(parameter) at nominal; temperatures in kelvin",
-            "notes": ["forward-mode autodiff (vmap of jax.jvp over the tangent basis); thresholds "
-                      "(mode switches) contribute 0, see docs/sensitivity.md"]}
+            "notes": notes}
     return SensitivityResult("grad", tables, meta, None)
 
 

@@ -1,0 +1,73 @@
+"""Sensitivity on the bus model itself (skipped until the model, engine and default spec import).
+
+A short stop-and-go cycle (2 x 60 s, 0 -> 40 km/h -> 0, flat) keeps these
+fast; the default integrator and time step are used, as in production.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ebus_mc.cycles.core import Cycle
+from ebus_mc.params import load_params
+
+model = pytest.importorskip("ebus_mc.model")
+
+
+@pytest.fixture(scope="module")
+def short_cycle() -> Cycle:
+    t = np.arange(0.0, 121.0, 1.0)
+    v = np.interp(t, [0, 12, 40, 51, 60, 72, 100, 111, 120], [0, 11.1, 11.1, 0, 0, 11.1, 11.1, 0, 0])
+    return Cycle("sensitivity-test", t, v, np.array([0.0, 2000.0]), np.array([0.0, 0.0]),
+                 source="tests/test_sensitivity_bus.py", synthesized=True)
+
+
+@pytest.fixture(scope="module")
+def grad_result(short_cycle):
+    from ebus_mc.sensitivity import bus_elasticities
+    return bus_elasticities(short_cycle)
+
+
+@pytest.mark.slow
+def test_bus_elasticities_match_central_differences(short_cycle, grad_result):
+    """Autodiff through the whole simulation vs central differences of it: within 2 % for the top parameters."""
+    from ebus_mc.sensitivity import bus_model_fn, check_against_finite_differences
+
+    assert grad_result.meta["n_nonfinite"] == 0, grad_result.meta["notes"]
+    top = grad_result.tables["energy_per_km_kwh"]
+    # physics sanity: more mass or rolling resistance costs energy, better gears save it
+    e = top.set_index("factor")["value"]
+    assert e["vehicle.mass_kg"] > 0 and e["vehicle.rolling_resistance"] > 0 and e["vehicle.gear_efficiency"] < 0
+    fn, args = bus_model_fn(short_cycle)
+    check = check_against_finite_differences(grad_result, fn, load_params(), output="energy_per_km_kwh", top=8,
+                                             h=0.01, args=args)
+    assert (check["rel_error"] < 0.02).all(), check.to_string()
+
+
+@pytest.mark.slow
+def test_bus_rankings_agree_across_methods(short_cycle, grad_result):
+    """Sobol' ST, Morris mu*, OAT range and the spread-weighted elasticity name the same top factors.
+
+    Raw |elasticity| is not expected to agree: it is per percent of a
+    parameter whatever that parameter's spread (gear efficiency and
+    temperature in kelvin rank high by it), see docs/sensitivity.md.
+    """
+    noise = pytest.importorskip("ebus_mc.noise.spec")
+    pytest.importorskip("ebus_mc.engine")
+    from ebus_mc.sensitivity import compare_rankings, run_methods
+
+    spec = noise.load_spec("paper-2018")
+    results = run_methods(["sobol", "morris", "oat"], problem=spec, cycle=short_cycle, n=128, trajectories=16,
+                          accept=("voltage_limit", "tracking"), max_failed_fraction=0.25)
+    results["grad"] = grad_result
+    table, summary = compare_rankings(results, "energy_per_km_kwh", problem=spec, top=3)
+    tops = summary["top"]
+    assert tops["sobol"][0] == tops["oat"][0] == tops["morris"][0], summary
+    assert len(set(tops["sobol"]) & set(tops["oat"])) >= 2, summary
+    assert len(set(tops["sobol"]) & set(tops["morris"])) >= 2, summary
+    if grad_result.meta["n_nonfinite"] == 0:
+        assert tops["grad_linear_swing"][0] == tops["oat"][0], summary
+    # the OAT tornado and the Sobol' intervals are in the results as promised
+    assert {"ST_conf", "S1_conf"} <= set(results["sobol"].tables["energy_per_km_kwh"].columns)
+    assert results["sobol"].meta["n_runs"] == 128 * (len(spec.factor_names) + 2)
