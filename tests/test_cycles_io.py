@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from ebus_mc.cycles.core import (Cycle, CycleError, elevation_at, pad_cycles, position_m, resample)
+from ebus_mc.cycles.core import CycleError, elevation_at, pad_cycles, position_m, resample
 from ebus_mc.cycles.io import list_cycles, load_cycle, load_grade_file, save_cycle
 from ebus_mc.cycles.stats import cycle_stats
 

@@ -24,7 +24,8 @@ def same(a, b) -> bool:
 def test_deterministic_for_a_seed_and_different_across_seeds():
     a, b, c = synthesize(SHORT, 7), synthesize(SHORT, 7), synthesize(SHORT, 8)
     assert same(a, b)
-    assert not np.array_equal(a.speed_mps, c.speed_mps[: a.speed_mps.size]) or a.time_s.size != c.time_s.size
+    assert a.time_s.size != c.time_s.size or not np.array_equal(a.speed_mps, c.speed_mps)
+    assert a.meta["stop_positions_m"] != c.meta["stop_positions_m"]
     assert a.meta["seed"] == 7 and a.meta["factors"]["route_length_km"] == 2.0
 
 

@@ -66,8 +66,15 @@ def test_bus_rankings_agree_across_methods(short_cycle, grad_result):
     assert tops["sobol"][0] == tops["oat"][0] == tops["morris"][0], summary
     assert len(set(tops["sobol"]) & set(tops["oat"])) >= 2, summary
     assert len(set(tops["sobol"]) & set(tops["morris"])) >= 2, summary
-    if grad_result.meta["n_nonfinite"] == 0:
-        assert tops["grad_linear_swing"][0] == tops["oat"][0], summary
+    if grad_result.meta["n_nonfinite"] == 0:  # (needs a differentiable model: see the FD test)
+        assert set(tops["grad_linear_swing"]) == set(tops["oat"]), summary
+        t = table.set_index("factor")
+        # where the model is smooth over a factor's p5-p95 band, elasticity x spread = OAT swing
+        for name in ("rolling_resistance", "payload", "aux_power"):
+            assert t.at[name, "grad_linear_swing"] == pytest.approx(t.at[name, "oat_value"], rel=0.10), name
+        # ambient temperature is not: HVAC heating (400 W/K at nominal 5 C) stops at the 18 C comfort point,
+        # inside its band, so the local slope overstates the swing
+        assert t.at["ambient_temperature", "grad_linear_swing"] > 1.2 * t.at["ambient_temperature", "oat_value"]
     # the OAT tornado and the Sobol' intervals are in the results as promised
     assert {"ST_conf", "S1_conf"} <= set(results["sobol"].tables["energy_per_km_kwh"].columns)
     assert results["sobol"].meta["n_runs"] == 128 * (len(spec.factor_names) + 2)

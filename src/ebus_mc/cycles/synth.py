@@ -37,9 +37,12 @@ hills, mirrored):
    cell) and, after the dwells are inserted, sampled at ``dt_s`` (0.1 s by
    default, the 10 Hz of the measured route). Finally a centred moving average
    of width ``max(accel, decel) / jerk_mps3`` makes the acceleration ramp
-   (jerk about ``jerk_mps3``) so that a speed controller can follow; it keeps
+   (jerk at most ``jerk_mps3``, twice that where full acceleration turns
+   straight into full braking) so that a speed controller can follow; it keeps
    the distance and the stop positions, and the dwells are lengthened
-   beforehand by exactly the standstill the filter takes away.
+   beforehand by exactly the standstill the filter takes away. Plateaus of
+   acceleration longer than the window keep their full level, so the
+   statistics' maximum acceleration and deceleration are the factor values.
 4. Elevation (stream ``elevation``): ``hills_per_km * L`` hills (unbiased
    rounding), each an up side and a down side of one height, the whole hill
    about ``hill_length_m`` long (x U(0.5, 1.5)). The steep sides have the
