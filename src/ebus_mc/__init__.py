@@ -4,6 +4,9 @@ Importing the package makes JAX expose one CPU device per core (set before
 JAX is imported; an XLA_FLAGS already naming a device count is respected),
 because sharding the sample axis over host devices is 2-4x faster than one
 device splitting each kernel across threads (shared/PERFORMANCE.md).
+``--xla_cpu_prefer_vector_width=512`` measured within noise here, so it is
+left to the user; fast-math is not enabled: it assumes no NaN, which
+per-sample NaN flagging needs.
 """
 
 import os as _os

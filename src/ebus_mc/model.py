@@ -249,6 +249,7 @@ class Held(NamedTuple):
     hold: Any
     u_max: Any          # phase-voltage limit from the last terminal voltage
     p_batt_max: Any     # BMS discharge-power limit (terminal voltage >= derating voltage)
+    ocv_pack: Any       # open-circuit voltage at the step's start SOC
     grade: Any
     sin_t: Any
     cos_t: Any
@@ -263,10 +264,10 @@ def _hold_values(p: BusParams, pl: Plant, s: State, x, inputs: ModelInputs):
     grade = _lookup(inputs.grade, inputs.grade_dx, pos_total)
     sin_t, cos_t = road.grade_trig(grade)
     u_max = p.motor.voltage_utilisation * s.u_b
-    source = p.battery.cells_series * battery.ocv_cell(p.battery.ocv_coefficients, soc) - s.u_tau
+    ocv_pack = p.battery.cells_series * battery.ocv_cell(p.battery.ocv_coefficients, soc)
     u_derate = p.battery.cells_series * p.battery.derate_cell_voltage_v
-    p_batt_max = u_derate * jnp.maximum(source - u_derate, 0.0) / pl.r_ss
-    return Held(v_cmd, a_cmd, aux_w, active, regen_ok, hold, u_max, p_batt_max, grade, sin_t, cos_t)
+    p_batt_max = u_derate * jnp.maximum(ocv_pack - s.u_tau - u_derate, 0.0) / pl.r_ss
+    return Held(v_cmd, a_cmd, aux_w, active, regen_ok, hold, u_max, p_batt_max, ocv_pack, grade, sin_t, cos_t)
 
 
 def _driver(p: BusParams, pl: Plant, h: Held, speed, force_cmd, xi_speed, tau):
@@ -315,8 +316,9 @@ def _electrical_power(p: BusParams, pl: Plant, torque, omega_r, u_d, u_q, i_d, i
     return p_ac, p_dc, p_dc + aux_w
 
 
-def _battery_powers(p: BusParams, pl: Plant, soc, u_tau, p_term):
-    ocv_pack = p.battery.cells_series * battery.ocv_cell(p.battery.ocv_coefficients, soc)
+def _battery_powers(p: BusParams, pl: Plant, soc, u_tau, p_term, ocv_pack=None):
+    if ocv_pack is None:
+        ocv_pack = p.battery.cells_series * battery.ocv_cell(p.battery.ocv_coefficients, soc)
     source = ocv_pack - u_tau
     i_b, feasible = battery.current_for_power(source, pl.r_ss, p_term)
     u_b = source - pl.r_ss * i_b
@@ -423,8 +425,7 @@ def _step_semi_implicit(p, pl, s: State, h: Held, dt, soc_of):
     v_mid = 0.5 * (s.speed + speed_unclamped)  # makes sum(F v_mid dt) = delta KE exactly
     omega_mid = v_mid * pl.gear
     p_ac, p_dc, p_term = _electrical_power(p, pl, torque, omega_mid, u_ds, u_qs, i_d, i_q, h.aux_w)
-    soc = soc_of(s.charge)
-    i_b, u_b, ocv_pack, feasible = _battery_powers(p, pl, soc, s.u_tau, p_term)
+    i_b, u_b, ocv_pack, feasible = _battery_powers(p, pl, None, s.u_tau, p_term, h.ocv_pack)
     decay = pl.rc_decay
     u_tau = battery.rc_exact_step(s.u_tau, i_b, pl.r_tau, decay)
     rc_loss = battery.rc_exact_loss(s.u_tau, i_b, pl.r_tau, pl.tau, dt, decay)

@@ -62,7 +62,10 @@ def efficiency(table: Table, torque_nm, speed_rad_s):
         for j, b in enumerate(ws):
             row = row + b * table.efficiency[i, j]
         out = out + a * row
-    return out
+    # The hat weights sum to 1 (a partition of unity), so this division changes nothing numerically
+    # but marks the value "expensive": XLA then computes it once instead of duplicating the whole
+    # map into each consumer fusion (measured: 3 copies, a third of the step's arithmetic).
+    return out / (sum(wt) * sum(ws))
 
 
 def dc_power(ac_power_w, eta):
