@@ -15,6 +15,7 @@ import shutil
 import subprocess
 import tempfile
 from pathlib import Path
+from urllib.parse import unquote
 
 import matplotlib
 
@@ -111,7 +112,8 @@ def write_sensitivity(folder: Path) -> Path:
     fig = Figure(figsize=(3, 2))
     FigureCanvasAgg(fig)
     fig.subplots().bar(["a", "b"], [0.7, 0.2])
-    fig.savefig(folder / "sobol_indices.png")
+    (folder / "sobol").mkdir()
+    fig.savefig(folder / "sobol" / "first order.png")  # a sub-folder and a space: the URL must be encoded
     pd.DataFrame({"factor": ["vehicle.mass_kg", "auxiliary.base_power_w"], "S1": [0.7, 0.2],
                   "ST": [0.75, 0.22]}).to_csv(folder / "ranking.csv", index=False)
     return folder
@@ -128,7 +130,7 @@ def check_report(index: Path, expected: list[str]) -> list[str]:
         data = (out / name).read_bytes()
         assert data.startswith(PNG_MAGIC) and len(data) > 2000, f"{name} is not a non-empty PNG"
         assert name in srcs, f"index.html does not show {name}"
-    links = srcs + re.findall(r"href=['\"]([^'\"#]+)['\"]", text)
+    links = srcs + [unquote(h) for h in re.findall(r"href=['\"]([^'\"#]+)['\"]", text)]
     for ref in links:
         assert "://" not in ref and not ref.startswith(("/", "file:")), f"not a relative path: {ref}"
         assert (out / ref).is_file(), f"index.html refers to a missing file: {ref}"
@@ -149,7 +151,7 @@ def synthetic_report(tmp_path_factory):
 
 
 def test_synthetic_report_has_every_figure_and_no_missing_files(synthetic_report):
-    srcs = check_report(synthetic_report, EXPECTED_FIGURES + ["sensitivity/sobol_indices.png"])
+    srcs = check_report(synthetic_report, EXPECTED_FIGURES + ["sensitivity/sobol/first order.png"])
     assert len(srcs) == len(EXPECTED_FIGURES) + 1
 
 
@@ -171,7 +173,7 @@ def test_synthetic_report_shows_the_numbers_and_labels(synthetic_report):
     assert table.loc["average speed (km/h)", "best (paper)"] == pytest.approx(31.2)
 
 
-def test_convergence_uses_ok_rows_in_sample_order(tmp_path):
+def test_load_sweep_sorts_by_sample_and_keeps_ok_rows(tmp_path):
     sweep = report.load_sweep(write_synthetic_sweep(tmp_path / "s", n=20, failed=2))
     assert list(sweep.samples["sample"]) == list(range(20))
     assert (sweep.ok["status"] == "ok").all() and len(sweep.ok) == 18
@@ -209,11 +211,12 @@ def test_cli_report_writes_into_out(tmp_path, monkeypatch):
     sweep = write_synthetic_sweep(tmp_path / "cli-sweep", n=16)
     nominal = synthetic_nominal()
     monkeypatch.setattr(report, "nominal_runs", lambda *a, **k: nominal)
-    monkeypatch.setattr(report, "load_cycles", lambda names: {n: synthetic_cycle(n) for n in names
-                                                              if n in report.NOMINAL_CYCLES})
+    monkeypatch.setattr(report, "load_cycles", lambda names, fallbacks=None: {
+        n: synthetic_cycle(n) for n in names if n in report.NOMINAL_CYCLES})
     res = CliRunner().invoke(app, ["report", str(sweep), "--out", str(tmp_path / "r")])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "r" / "index.html").is_file() and "report written" in res.output
+    assert "Not in this report" not in (tmp_path / "r" / "index.html").read_text()
     res = CliRunner().invoke(app, ["report", str(tmp_path / "missing")])
     assert res.exit_code == 2 and "not a folder" in res.output
 
@@ -331,10 +334,47 @@ def short_cycles(duration_s=150.0) -> dict[str, Cycle]:
     return out
 
 
-def test_nominal_runs_give_documented_traces():
-    pytest.importorskip("ebus_mc.model", reason="the model is not there yet")
-    runs = report.nominal_runs(cycles=list(short_cycles(60.0).values()))
-    assert set(runs) == set(report.NOMINAL_CYCLES)
-    for scalars, traces in runs.values():
-        assert set(TRACE_COLUMNS) <= set(traces.columns)
-        assert np.isfinite(scalars["energy_per_km_kwh"]) and scalars["energy_per_km_kwh"] > 0
+@pytest.fixture(scope="module")
+def real_report(tmp_path_factory):
+    """A real sweep (n=32, LHS, paper-2018 spec, 150 s cycle), its corr sensitivity, real nominal runs."""
+    sweep_mod = pytest.importorskip("ebus_mc.sweep", reason="the sweep is not there yet")
+    from ebus_mc import sensitivity as sens
+    from ebus_mc.noise.spec import load_spec
+
+    root = tmp_path_factory.mktemp("real")
+    cycles = short_cycles(150.0)
+    folder = sweep_mod.sweep(load_spec("paper-2018"), cycles["reference"], n=32, sampler="lhs", seed=0,
+                             out_dir=root / "small-lhs-32", progress=False)
+    sens_dir = sens.save_results(sens.run_methods(["corr"], sweep=folder), root / "sens-corr")
+    return report.build_report(folder, root / "report", sens_dir, nominal_cycles=list(cycles.values()),
+                               strict=True, dpi=60)
+
+
+def test_real_report_has_every_figure_and_no_missing_files(real_report):
+    sens_pngs = [p.relative_to(real_report.parent).as_posix()
+                 for p in (real_report.parent / "sensitivity").rglob("*.png")]
+    assert sens_pngs, "the sensitivity run's PNGs were not copied"
+    check_report(real_report, EXPECTED_FIGURES + sens_pngs)
+    text = real_report.read_text(encoding="utf-8")
+    summary = json.loads((real_report.parent.parent / "small-lhs-32" / "summary.json").read_text())
+    assert report._fmt(summary["outputs"]["energy_per_km_kwh"]["mean"]) in text
+    assert "paper-2018" in text and "Not in this report" not in text
+    assert "the same cycle as the one above" in text  # sweep cycle identified by sha256
+    nominal = pd.read_csv(real_report.parent / "nominal_runs.csv", index_col=0)
+    assert (nominal.loc["energy_per_km_kwh"] > 0).all()
+
+
+def test_real_report_images_load_in_headless_chromium(real_report, chromium):
+    result = images_loaded_in_browser(chromium, real_report)
+    assert result["bad"] == [] and result["total"] == len(report.figures_in(real_report))
+
+
+def test_built_in_nominal_cycles_load_and_the_reference_is_synthesized():
+    pytest.importorskip("ebus_mc.cycles.io")
+    cycles = report.load_cycles(list(report.NOMINAL_CYCLES))
+    assert set(cycles) == set(report.NOMINAL_CYCLES)
+    assert cycles["reference"].synthesized
+    table = report.cycle_inputs_table(cycles)
+    # the synthesized reference reproduces the paper's route statistics it was built from (Table 2)
+    assert table.loc["distance (km)", "reference"] == pytest.approx(10.4, abs=0.1)
+    assert table.loc["number of stops", "reference"] == 18

@@ -34,7 +34,8 @@ def test_bus_elasticities_match_central_differences(short_cycle, grad_result):
     """Autodiff through the whole simulation vs central differences of it: within 2 % for the top parameters."""
     from ebus_mc.sensitivity import bus_model_fn, check_against_finite_differences
 
-    assert grad_result.meta["n_nonfinite"] == 0, grad_result.meta["notes"]
+    if grad_result.meta["n_nonfinite"]:
+        pytest.fail("the model is not differentiable at nominal: " + grad_result.meta["notes"][-1])
     top = grad_result.tables["energy_per_km_kwh"]
     # physics sanity: more mass or rolling resistance costs energy, better gears save it
     e = top.set_index("factor")["value"]
@@ -78,3 +79,30 @@ def test_bus_rankings_agree_across_methods(short_cycle, grad_result):
     # the OAT tornado and the Sobol' intervals are in the results as promised
     assert {"ST_conf", "S1_conf"} <= set(results["sobol"].tables["energy_per_km_kwh"].columns)
     assert results["sobol"].meta["n_runs"] == 128 * (len(spec.factor_names) + 2)
+
+
+@pytest.mark.slow
+def test_cli_oat_on_a_cycle_file(tmp_path, short_cycle):
+    """The CLI's model path: spec + cycle file -> one batched OAT evaluation -> files and JSON."""
+    import json
+
+    import pandas as pd
+    from typer.testing import CliRunner
+
+    from ebus_mc.cli import app
+
+    pytest.importorskip("ebus_mc.engine")
+    pytest.importorskip("ebus_mc.cycles.io")
+    path = tmp_path / "short.csv"
+    pd.DataFrame({"time_s": short_cycle.time_s, "speed_mps": short_cycle.speed_mps}).to_csv(path, index=False)
+    out = tmp_path / "sens"
+    result = CliRunner().invoke(app, ["sensitivity", "--method", "oat", "--cycle", str(path), "--out", str(out),
+                                      "--json", "--accept", "voltage_limit"])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    rows = data["oat"]["energy_per_km_kwh"]
+    assert rows[0]["rank"] == 1 and rows[0]["value"] >= rows[-1]["value"]
+    assert {"range", "swing", "low", "high", "nominal", "x_low", "x_high"} <= set(rows[0])
+    assert (out / "oat" / "energy_per_km_kwh.png").stat().st_size > 0
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["oat"]["n_runs"] == 2 * len(rows) + 1 and meta["run"]["accept"] == ["voltage_limit"]

@@ -54,10 +54,19 @@ def default_chunk_size(n: int, per_sample_bytes: int = 4096, budget_bytes: int |
         except (ValueError, OSError, AttributeError):
             free = 4 << 30
         budget_bytes = min(free // 4, 2 << 30)
-    nd = n_devices()
-    by_memory = max(budget_bytes // max(per_sample_bytes, 1), nd)
-    chunk = int(min(by_memory, 4096, max(n, 1)))
-    return max(nd, -(-chunk // nd) * nd)
+    by_memory = max(budget_bytes // max(per_sample_bytes, 1), 1)
+    return _round_chunk(int(min(by_memory, 4096, max(n, 1))))
+
+
+#: Samples per device are padded to a multiple of this (the widest SIMD width in float32 lanes), so
+#: every sample runs through the same vectorised code path: results then do not depend on the chunk size
+#: (a remainder loop compiled differently, e.g. without FMA contraction, changed them by ~1e-5).
+LANES = 16
+
+
+def _round_chunk(chunk: int) -> int:
+    quantum = LANES * n_devices()
+    return max(quantum, -(-int(chunk) // quantum) * quantum)
 
 
 def _mesh() -> Mesh:
@@ -121,8 +130,7 @@ def run_batch(params_batched: BusParams, inputs: ModelInputs, config: SimConfig,
         raise ValueError("run_batch needs parameters with a batch axis (noise.apply.apply_factors)")
     axes = _batch_axes(params_batched)
     nd = n_devices()
-    chunk = chunk_size or default_chunk_size(n)
-    chunk = max(nd, -(-chunk // nd) * nd)
+    chunk = _round_chunk(chunk_size or default_chunk_size(n))
     fn = _batched_fn(config, _axes_key(axes), inputs_batched, nd)
     parts: list[dict] = []
     for start in range(0, n, chunk):

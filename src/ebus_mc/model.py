@@ -40,6 +40,7 @@ import pandas as pd
 from .cycles.core import Cycle
 from .params import BusParams, float_dtype, load_params
 from .physics import auxiliary, battery, braking, control, inverter, motor, road
+from .physics.mathops import safe_sqrt
 
 INTEGRATORS = ("semi-implicit", "rk4")
 
@@ -549,7 +550,7 @@ def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig) -> Outpu
         loss_battery_kwh=kwh(tot["battery_loss"]), loss_brake_kwh=kwh(tot["brake"]),
         peak_power_kw=ext["p_max"] / 1000.0, peak_regen_power_kw=jnp.maximum(-ext["p_min"], 0.0) / 1000.0,
         min_soc=jnp.minimum(ext["soc_min"], soc0), final_soc=soc_final, min_voltage_v=ext["u_min"],
-        speed_rmse_kmh=3.6 * jnp.sqrt(tot["sq_err"] / jnp.maximum(duration, 1e-9)),
+        speed_rmse_kmh=3.6 * safe_sqrt(tot["sq_err"] / jnp.maximum(duration, 1e-9)),
         energy_balance_residual=residual,
         infeasible_steps=ext["infeasible"],
         kinetic_energy_end_kwh=kwh(0.5 * pl.m_eq * s_end.speed**2),

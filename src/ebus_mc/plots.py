@@ -197,7 +197,7 @@ def consumption_bars(simulated: Mapping[str, float], ax=None, *,
         bars = ax.bar(pos, vals, width * 0.95, label=s, color=colors.get(s, f"C{j}"))
         for b, v in zip(bars, vals):
             if np.isfinite(v):
-                ax.annotate(f"{v:.3f}" if v < 1 else f"{v:.2f}", (b.get_x() + b.get_width() / 2, v),
+                ax.annotate(f"{v:.4g}", (b.get_x() + b.get_width() / 2, v),
                             ha="center", va="bottom", fontsize="x-small", xytext=(0, 2),
                             textcoords="offset points")
     ax.set_xticks(x, cases)

@@ -4,7 +4,7 @@ Data flow::
 
     sweep_dir/ samples.parquet, summary.json, manifest.json, traces/*.parquet
         --load_sweep--> SweepData
-    reference / best / worst cycles --nominal_runs(params, config)--> {name: (scalars, traces)}
+    reference / best / worst cycles --nominal_runs(params, config, cycles)--> {name: (scalars, traces)}
     SweepData + nominal runs + cycles --build_report--> out_dir/ *.png, *.csv, index.html
 
 Everything here is plain Python, pandas and matplotlib (Agg canvases, no
@@ -21,6 +21,7 @@ import html
 import json
 import math
 import shutil
+import urllib.parse
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -169,16 +170,23 @@ def nominal_runs(params=None, config=None, cycles: Sequence[str | Cycle] = NOMIN
     return out
 
 
-def load_cycles(names: Sequence[str]) -> dict[str, Cycle]:
-    """Built-in or file cycles by name; names that cannot be loaded are left out."""
+def load_cycles(names: Sequence[str], fallbacks: Mapping[str, str] | None = None) -> dict[str, Cycle]:
+    """Built-in or file cycles by name (or by ``fallbacks[name]``, e.g. a file path); others are left out."""
     from .cycles.io import load_cycle
 
     out = {}
     for name in names:
-        try:
-            out[name] = load_cycle(name)
-        except Exception as e:  # noqa: BLE001 - a sweep may name a cycle that is not on this machine
-            warnings.warn(f"report: cycle '{name}' not loaded for the inputs table: {e}", stacklevel=2)
+        tries = [name] + ([fallbacks[name]] if fallbacks and fallbacks.get(name) else [])
+        errors = []
+        for t in tries:
+            try:
+                out[name] = load_cycle(t)
+                break
+            except Exception as e:  # noqa: BLE001 - a sweep may name a cycle that is not on this machine
+                errors.append(f"{t}: {e}")
+        else:
+            warnings.warn(f"report: cycle '{name}' not loaded for the inputs table: {'; '.join(errors)}",
+                          stacklevel=2)
     return out
 
 
@@ -481,9 +489,14 @@ def _html_table(df: pd.DataFrame, index: bool = True, max_rows: int | None = Non
     return text
 
 
+def _url(rel_path: str) -> str:
+    """A relative file path as an attribute-safe relative URL (spaces and the like percent-encoded)."""
+    return html.escape(urllib.parse.quote(rel_path), quote=True)
+
+
 def _figure_html(f: FigureEntry) -> str:
     numbers = f"<div class='numbers'>{f.numbers}</div>" if f.numbers else ""
-    return (f"<figure><img src=\"{html.escape(f.file, quote=True)}\" alt=\"{html.escape(f.title, quote=True)}\">"
+    return (f"<figure><img src=\"{_url(f.file)}\" alt=\"{html.escape(f.title, quote=True)}\">"
             f"<figcaption><b>{html.escape(f.title)}.</b> {html.escape(f.caption)}{numbers}</figcaption></figure>")
 
 
@@ -533,22 +546,45 @@ def _cycle_note(cycles: Mapping[str, Cycle], manifest: Mapping[str, Any]) -> str
     mc = manifest.get("cycle", {}) if isinstance(manifest.get("cycle"), Mapping) else {}
     if mc:
         syn = mc.get("synthesized")
+        sha = str(mc.get("sha256", "-"))
+        same = ""
+        if mc.get("name") in cycles and sha != "-":
+            try:
+                from .results import cycle_hash
+
+                same = (" - the same cycle as the one above" if cycle_hash(cycles[mc["name"]]) == sha else
+                        " - <b>not</b> the cycle of that name above (different sha256): the paper figures and "
+                        "the inputs table use the built-in one")
+            except ImportError:
+                pass
         lines.append(f"Sweep cycle <b>{html.escape(str(mc.get('name', '?')))}</b>: "
                      f"{'SYNTHESIZED' if syn else 'from a file' if syn is not None else 'origin not recorded'}"
-                     f" (sha256 {html.escape(str(mc.get('sha256', '-'))[:16])}...).")
+                     f" (sha256 {html.escape(sha[:16])}...){same}.")
     return "<div class='note'>" + "<br>".join(lines) + "</div>"
 
 
-def _manifest_html(manifest: Mapping[str, Any]) -> str:
+def _manifest_html(manifest: Mapping[str, Any], timings: Mapping[str, Any] | None = None) -> str:
     rows = []
     for key, value in manifest.items():
-        if key == "params":
+        if key == "params" or (key == "spec" and isinstance(value, Mapping)):
             continue
         text = value if isinstance(value, str) else json.dumps(value, default=str)
         if len(text) > 400:
             text = text[:400] + " ..."
         rows.append({"field": key, "value": text})
+    spec = manifest.get("spec")
+    if isinstance(spec, Mapping):
+        rows.insert(0, {"field": "spec", "value": f"{spec.get('name', '?')} ({spec.get('path', '-')}): "
+                                                   f"{spec.get('description', '')}"})
+    if timings:
+        rows.append({"field": "timings (timings.json)", "value": json.dumps(timings, default=str)})
     out = _html_table(pd.DataFrame(rows, columns=["field", "value"]), index=False, css="left")
+    if isinstance(spec, Mapping) and isinstance(spec.get("factors"), Mapping):
+        frows = [{"factor": name, **{k: (v if isinstance(v, (str, int, float)) or v is None else json.dumps(v))
+                                     for k, v in f.items()}} if isinstance(f, Mapping) else
+                 {"factor": name, "definition": json.dumps(f)} for name, f in spec["factors"].items()]
+        out += (f"<details><summary>noise factors of the spec ({len(frows)})</summary>"
+                f"{_html_table(pd.DataFrame(frows), index=False, css='left')}</details>")
     params = manifest.get("params")
     if isinstance(params, Mapping) and params:
         ptab = pd.DataFrame({"parameter": list(params), "value": [json.dumps(v) for v in params.values()]})
@@ -611,15 +647,17 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
                  sensitivity_dir: str | Path | None = None, *,
                  nominal: Mapping[str, tuple[dict, pd.DataFrame]] | None = None,
                  cycles: Mapping[str, Cycle] | None = None,
+                 nominal_cycles: Sequence[str | Cycle] = NOMINAL_CYCLES,
                  params=None, config=None, dpi: int = 110, strict: bool = False) -> Path:
     """Write the report of a sweep folder; return the path of its index.html.
 
     ``out_dir`` defaults to ``reports/<sweep folder name>``. ``sensitivity_dir``
     (its PNGs and CSV tables are included) defaults to ``sweep_dir/sensitivity``
     when that exists. ``nominal`` ({name: (scalars, traces)} for ``reference``,
-    ``best``, ``worst``) defaults to ``nominal_runs(params, config)`` with the
-    manifest's parameters; ``cycles`` ({name: Cycle}, for the inputs table)
-    defaults to the built-in cycles of the nominal runs and the sweep's cycle.
+    ``best``, ``worst``) defaults to ``nominal_runs(params, config, nominal_cycles)``
+    with the manifest's parameters and simulation settings; ``cycles`` ({name:
+    Cycle}, for the inputs table) defaults to ``nominal_cycles`` and the sweep's
+    cycle.
     Parts that cannot be made are listed at the top of the page and warned
     about; with ``strict=True`` they raise instead.
     """
@@ -642,14 +680,20 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
     if nominal is None:
         def _run():
             p, c = _nominal_params_config(sweep.manifest, params, config)
-            return nominal_runs(p, c)
+            return nominal_runs(p, c, nominal_cycles)
         nominal = _attempt("nominal runs (paper figures 7-13)", _run)
     if cycles is None:
-        names = list(nominal) if nominal else list(NOMINAL_CYCLES)
+        given = {c.name: c for c in nominal_cycles if isinstance(c, Cycle)}
+        names = [str(c) for c in nominal_cycles if not isinstance(c, Cycle)]
         sweep_cycle = sweep.manifest.get("cycle", {})
-        if isinstance(sweep_cycle, Mapping) and sweep_cycle.get("name") and sweep_cycle["name"] not in names:
-            names.append(str(sweep_cycle["name"]))
-        cycles = _attempt("cycles for the inputs table", lambda: load_cycles(names)) or {}
+        fallbacks = {}
+        if isinstance(sweep_cycle, Mapping) and sweep_cycle.get("name"):
+            sname = str(sweep_cycle["name"])
+            if sname not in names and sname not in given:
+                names.append(sname)
+                fallbacks[sname] = str(sweep_cycle.get("source") or "")
+        cycles = {**given, **(_attempt("cycles for the inputs table",
+                                       lambda: load_cycles(names, fallbacks)) or {})}
 
     _clear_previous_report(out)
     sweep_figs = []
@@ -726,9 +770,10 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
         parts.extend(_figure_html(f) for f in sens_figs)
         for rel, df in sens_tables:
             parts.append(f"<h3>{html.escape(rel)}</h3>" + _html_table(df, index=False, max_rows=40) +
-                         f"<p><a href=\"{html.escape(rel, quote=True)}\">{html.escape(rel)}</a></p>")
+                         f"<p><a href=\"{_url(rel)}\">{html.escape(rel)}</a></p>")
     parts.append("<h2 id='manifest'>Manifest (manifest.json)</h2>")
-    parts.append(_manifest_html(man))
+    timings = _read_json(Path(sweep_dir) / "timings.json") if (Path(sweep_dir) / "timings.json").is_file() else None
+    parts.append(_manifest_html(man, timings))
     parts.append("</body></html>")
     index = out / "index.html"
     index.write_text("\n".join(parts), encoding="utf-8")
@@ -743,7 +788,8 @@ def _spec_name(manifest: Mapping[str, Any]) -> str:
 
 
 def figures_in(index_html: str | Path) -> list[str]:
-    """The image paths an index.html references, in page order."""
+    """The image files an index.html references (paths relative to its folder), in page order."""
     import re
 
-    return re.findall(r"<img[^>]*\bsrc=\"([^\"]+)\"", Path(index_html).read_text(encoding="utf-8"))
+    text = Path(index_html).read_text(encoding="utf-8")
+    return [urllib.parse.unquote(html.unescape(m)) for m in re.findall(r"<img[^>]*\bsrc=\"([^\"]+)\"", text)]

@@ -89,7 +89,7 @@ def sweep(spec, cycle: Cycle, *, n: int = 4096, sampler: str = "sobol", seed: in
     if spec.has_mission:
         per_sample = int(1.5 * 3600 / config.dt) * 16 + 200_000  # bound for a 1.5 h synthesized mission
     chunk = chunk_size or engine.default_chunk_size(n, per_sample_bytes=per_sample)
-    chunk = max(engine.n_devices(), -(-chunk // engine.n_devices()) * engine.n_devices())
+    chunk = engine._round_chunk(chunk)
     settings = _settings(spec, cycle, n, sampler, seed, params, config, chunk)
     key = _hash(settings)
     settings_file = chunks_dir / "settings.json"

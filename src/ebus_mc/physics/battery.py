@@ -13,6 +13,8 @@ strings do the opposite, so tau = R_tau C_tau is the cell's.
 
 import jax.numpy as jnp
 
+from .mathops import safe_sqrt
+
 
 def ocv_cell(coefficients, soc):
     """Eq 7 by Horner's rule in (1 - SOC) (V per cell)."""
@@ -55,7 +57,7 @@ def current_for_power(source_v, r_ss, power_w):
     """
     disc = source_v * source_v - 4.0 * r_ss * power_w
     feasible = disc >= 0.0
-    root = jnp.sqrt(jnp.maximum(disc, 0.0))
+    root = safe_sqrt(disc)
     current = 2.0 * power_w / (source_v + root)
     return current, feasible
 

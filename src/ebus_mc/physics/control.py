@@ -10,6 +10,8 @@ integration (anti-windup).
 
 import jax.numpy as jnp
 
+from .mathops import safe_sqrt
+
 
 def speed_gains(control, equivalent_mass):
     kp = equivalent_mass * control.speed_bandwidth_rad_s
@@ -29,7 +31,7 @@ def force_filter_derivative(control, force_demand, force_state):
 
 def saturate_voltage(u_d, u_q, u_max):
     """Scale (u_d, u_q) onto the circle |u| <= u_max; returns (u_d, u_q, saturated)."""
-    mag = jnp.sqrt(u_d * u_d + u_q * u_q)
+    mag = safe_sqrt(u_d * u_d + u_q * u_q)
     saturated = mag > u_max
     scale = jnp.where(saturated, u_max / jnp.maximum(mag, 1e-9), 1.0)
     return u_d * scale, u_q * scale, saturated

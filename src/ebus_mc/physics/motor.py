@@ -11,6 +11,8 @@ Amplitude-invariant dq: electrical power is 3/2 (u_d i_d + u_q i_q).
 
 import jax.numpy as jnp
 
+from .mathops import safe_sqrt
+
 
 def torque_constant(motor):
     """k_t = 3/2 p psi_f (N m / A)."""
@@ -40,10 +42,10 @@ def current_references(motor, torque_ref, omega_e, max_phase_v):
     L, psi_f, i_max = motor.inductance_h, motor.magnet_flux_vs, motor.max_current_a
     psi_max = motor.field_weakening_margin * max_phase_v / jnp.maximum(jnp.abs(omega_e), 1.0)
     i_q = torque_ref / torque_constant(motor)
-    flux_room = jnp.sqrt(jnp.maximum(psi_max * psi_max - (L * i_q) ** 2, 0.0))
+    flux_room = safe_sqrt(psi_max * psi_max - (L * i_q) ** 2)
     i_d = jnp.clip((flux_room - psi_f) / L, -jnp.minimum(i_max, psi_f / L), 0.0)
-    iq_current_max = jnp.sqrt(jnp.maximum(i_max * i_max - i_d * i_d, 0.0))
-    iq_voltage_max = jnp.sqrt(jnp.maximum(psi_max * psi_max - (psi_f + L * i_d) ** 2, 0.0)) / L
+    iq_current_max = safe_sqrt(i_max * i_max - i_d * i_d)
+    iq_voltage_max = safe_sqrt(psi_max * psi_max - (psi_f + L * i_d) ** 2) / L
     iq_max = jnp.minimum(iq_current_max, iq_voltage_max)
     return i_d, jnp.clip(i_q, -iq_max, iq_max)
 

@@ -16,7 +16,6 @@ import time
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
-import pandas as pd
 
 from .compare import compare_rankings
 from .core import DEFAULT_OUTPUTS, METHODS, SensitivityError, SensitivityResult, bus_evaluator, jsonable, \
@@ -141,7 +140,7 @@ def print_results(results: Mapping[str, SensitivityResult], console=None, top: i
         for output, t in res.tables.items():
             table = Table(title=f"{method}: {output}" + (f" (top {top} of {len(t)})" if len(t) > top else ""))
             table.add_column("rank", justify="right")
-            table.add_column("factor")
+            table.add_column("factor", overflow="fold")
             for c in cols:
                 if c in t.columns:
                     table.add_column(c, justify="right")

@@ -1,0 +1,183 @@
+"""The Monte Carlo engine and sweep folder: determinism, resuming, failure flagging, bias."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from ebus_mc import engine, model
+from ebus_mc.cycles.core import Cycle
+from ebus_mc.cycles.io import load_cycle
+from ebus_mc.noise.spec import load_spec
+from ebus_mc.params import load_params
+from ebus_mc.sweep import draw_table, sweep
+
+
+@pytest.fixture(scope="module")
+def short_cycle():
+    """The first 240 s of the reference cycle (two stops, a hill), for fast sweeps."""
+    ref = load_cycle("reference")
+    keep = ref.time_s <= 240.0
+    return Cycle("ref240", ref.time_s[keep], ref.speed_mps[keep], ref.grade_distance_m, ref.grade,
+                 aux_power_w=ref.aux_power_w[keep], source="first 240 s of reference", synthesized=True)
+
+
+@pytest.fixture(scope="module")
+def spec():
+    return load_spec("paper-2018")
+
+
+def test_chunk_size_does_not_change_results(spec, short_cycle):
+    table = draw_table(spec, 40, "lhs", 3)
+    a = engine.evaluate(spec, table, cycle=short_cycle, chunk_size=8)
+    b = engine.evaluate(spec, table, cycle=short_cycle, chunk_size=40)
+    for k in model.SCALAR_OUTPUTS:
+        np.testing.assert_allclose(a[k], b[k], rtol=1e-6, atol=1e-9, err_msg=k)
+    assert (a.status == b.status).all()
+
+
+DEVICE_SCRIPT = textwrap.dedent('''
+    import sys, json
+    import numpy as np
+    from ebus_mc import engine
+    from ebus_mc.cycles.core import Cycle
+    from ebus_mc.cycles.io import load_cycle
+    from ebus_mc.noise.spec import load_spec
+    from ebus_mc.sweep import draw_table
+    import jax
+    ref = load_cycle("reference"); keep = ref.time_s <= 120.0
+    cyc = Cycle("ref120", ref.time_s[keep], ref.speed_mps[keep], ref.grade_distance_m, ref.grade,
+                aux_power_w=ref.aux_power_w[keep])
+    spec = load_spec("paper-2018")
+    df = engine.evaluate(spec, draw_table(spec, 12, "lhs", 5), cycle=cyc, chunk_size=4)
+    print(json.dumps({"devices": len(jax.devices()), "e": df.energy_per_km_kwh.tolist(),
+                      "p": df.peak_power_kw.tolist(), "s": df.min_soc.tolist()}))
+''')
+
+
+def test_device_count_does_not_change_results():
+    out = {}
+    for n in (1, 2):
+        env = dict(os.environ, EBUS_MC_DEVICES=str(n))
+        env.pop("XLA_FLAGS", None)
+        res = subprocess.run([sys.executable, "-c", DEVICE_SCRIPT], capture_output=True, text=True, env=env,
+                             timeout=600)
+        assert res.returncode == 0, res.stderr[-2000:]
+        out[n] = json.loads(res.stdout.strip().splitlines()[-1])
+        assert out[n]["devices"] == n
+    np.testing.assert_allclose(out[1]["e"], out[2]["e"], rtol=1e-6)
+    np.testing.assert_allclose(out[1]["s"], out[2]["s"], rtol=1e-6)
+    # Peak power is a maximum over one 10 ms step of a sharp transient: the 1- and 2-device programs are
+    # compiled separately and differ by a few float32 ulps there (measured 1.2e-6 relative, README).
+    np.testing.assert_allclose(out[1]["p"], out[2]["p"], rtol=5e-6)
+
+
+def _read(folder):
+    return {name: (folder / name).read_bytes() for name in ("samples.parquet", "summary.json", "manifest.json")}
+
+
+def test_kill_and_resume_gives_identical_files(spec, short_cycle, tmp_path):
+    full = sweep(spec, short_cycle, n=80, sampler="lhs", seed=1, out_dir=tmp_path / "full", chunk_size=32,
+                 progress=False, traces=False)
+
+    class Killed(Exception):
+        pass
+
+    def die_after_first(start, size):
+        raise Killed
+
+    with pytest.raises(Killed):
+        sweep(spec, short_cycle, n=80, sampler="lhs", seed=1, out_dir=tmp_path / "cut", chunk_size=32,
+              progress=False, traces=False, on_chunk=die_after_first)
+    chunks = sorted((tmp_path / "cut" / "chunks").glob("chunk_*.parquet"))
+    assert len(chunks) == 1
+    assert not (tmp_path / "cut" / "samples.parquet").exists()
+    calls = []
+    resumed = sweep(spec, short_cycle, n=80, sampler="lhs", seed=1, out_dir=tmp_path / "cut", chunk_size=32,
+                    progress=False, traces=False, on_chunk=lambda s, k: calls.append(s))
+    assert calls == [32, 64]  # only the missing chunks ran
+    assert _read(full) == _read(resumed)
+    df = pd.read_parquet(resumed / "samples.parquet")
+    assert df["sample"].tolist() == list(range(80))
+
+
+def test_resume_refuses_a_different_sweep(spec, short_cycle, tmp_path):
+    from ebus_mc.sweep import SweepError
+
+    sweep(spec, short_cycle, n=8, seed=1, out_dir=tmp_path / "s", chunk_size=8, progress=False, traces=False)
+    with pytest.raises(SweepError, match="different sweep"):
+        sweep(spec, short_cycle, n=8, seed=2, out_dir=tmp_path / "s", chunk_size=8, progress=False, traces=False)
+
+
+def test_nan_sample_is_flagged_and_others_unaffected(spec, short_cycle):
+    table = draw_table(spec, 8, "mc", 0)
+    clean = engine.evaluate(spec, table, cycle=short_cycle, chunk_size=8)
+    bad = table.copy()
+    bad.loc[3, "motor_resistance"] = np.nan  # an absurd (NaN) stator resistance for one sample
+    out = engine.evaluate(spec, bad, cycle=short_cycle, chunk_size=8, check=False)
+    assert "nan" in out.loc[3, "status"]
+    others = out.index != 3
+    assert (out.loc[others, "status"] == clean.loc[others, "status"]).all()
+    for k in ("energy_per_km_kwh", "peak_power_kw", "min_soc"):
+        np.testing.assert_allclose(out.loc[others, k], clean.loc[others, k], rtol=1e-6)
+    # the summary leaves it out
+    from ebus_mc.results import summarize
+
+    s = summarize(out)
+    assert s["failed"] >= 1 and s["ok"] == int((out.status == "ok").sum())
+    assert np.isfinite(s["outputs"]["energy_per_km_kwh"]["mean"])
+
+
+def test_divergent_integrator_is_flagged(spec, short_cycle):
+    """RK4 at 10 ms is unstable on the stiff current loop: every sample must be flagged, none averaged."""
+    table = draw_table(spec, 4, "mc", 0)
+    out = engine.evaluate(spec, table, cycle=short_cycle, config=model.SimConfig(dt=0.01, integrator="rk4"),
+                          chunk_size=4)
+    assert (out.status != "ok").all()
+
+
+def test_sweep_folder_and_median_near_nominal(spec, tmp_path):
+    """The default spec on the reference cycle: the sweep's median energy lies near the nominal run.
+
+    Exact agreement is not expected: several factors act asymmetrically (heating rises below 18 C but
+    cannot go negative above it; a rolling-resistance winter tail), so the median sits a few percent
+    above nominal. With every factor at its own median the model gives the nominal value (checked to 1 %).
+    """
+    cyc = load_cycle("reference")
+    folder = sweep(spec, cyc, n=128, sampler="sobol", seed=0, out_dir=tmp_path / "sw", progress=False)
+    nominal, _ = model.run(cyc)
+    summary = json.loads((folder / "summary.json").read_text())
+    e = summary["outputs"]["energy_per_km_kwh"]
+    assert abs(e["p50"] / nominal["energy_per_km_kwh"] - 1.0) < 0.10
+    assert e["p5"] < nominal["energy_per_km_kwh"] < e["p95"]
+    for key in ("mean", "std", "p1", "p5", "p50", "p95", "p99", "mean_ci", "p95_ci"):
+        assert key in e
+    assert e["mean_ci"][0] <= e["mean"] <= e["mean_ci"][1]
+    medians = pd.DataFrame([{f.name: float(f.ppf(np.array([0.5]))[0]) for f in spec.factors}])
+    med = engine.evaluate(spec, medians, cycle=cyc)
+    assert abs(med.energy_per_km_kwh.iloc[0] / nominal["energy_per_km_kwh"] - 1.0) < 0.01
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert manifest["cycle"]["synthesized"] is True and len(manifest["cycle"]["sha256"]) == 64
+    assert manifest["spec"]["name"] == "paper-2018" and manifest["sampler"] == "sobol"
+    for label in ("best", "worst", "p05", "p50", "p95"):
+        tr = pd.read_parquet(folder / "traces" / f"{label}.parquet")
+        assert list(tr.columns[1:]) == model.TRACE_COLUMNS and len(tr) > 1000
+    samples = pd.read_parquet(folder / "samples.parquet")
+    assert set(spec.factor_names) <= set(samples.columns) and "status" in samples.columns
+    best = pd.read_parquet(folder / "traces" / "best.parquet")["sample"].iloc[0]
+    assert samples.loc[samples["sample"] == best, "energy_per_km_kwh"].iloc[0] == pytest.approx(
+        samples.loc[samples.status == "ok", "energy_per_km_kwh"].min())
+
+
+def test_mission_spec_runs_per_sample_cycles(short_cycle):
+    spec = load_spec("paper-2018-missions")
+    table = draw_table(spec, 4, "lhs", 0)
+    out = engine.evaluate(spec, table, cycle=short_cycle, seed=7, chunk_size=4)
+    assert out.distance_km.nunique() == 4  # each sample drove its own synthesized mission
+    again = engine.evaluate(spec, table, cycle=short_cycle, seed=7, chunk_size=2)
+    np.testing.assert_allclose(out.energy_per_km_kwh, again.energy_per_km_kwh, rtol=1e-6)
