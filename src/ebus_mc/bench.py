@@ -879,7 +879,7 @@ def fastsim_inputs(cycle, params, ours: dict | None) -> dict:
                     "rolling_resistance": "vehicle.rolling_resistance", "tyre_radius_m": "vehicle.tyre_radius_m",
                     "wheel_inertia": "vehicle.inertia_kgm2 (i/r)^2 as 4 wheels' inertia", "gear_efficiency":
                     "vehicle.gear_efficiency (transmission)", "motor_efficiency": em_src, "battery_efficiency": batt_src,
-                    "aux_power_w": aux_src, "motor_power_w": "motor.max_power_w",
+                    "aux_power_w": aux_src, "motor_power_w": "motor.max_power_w, raised to 1 MW in FASTSim (see the note)",
                     "battery_energy_j": "cells_series x cells_parallel x Ah x nominal cell voltage",
                     "grade": "grade by position looked up at the commanded position of each time sample"},
     }
@@ -897,10 +897,17 @@ def _fastsim_main() -> None:
     fromdict = lambda cls, d: cls.from_dict(d)
     veh_d = todict(fsim.Vehicle.from_resource("2022_Renault_Zoe_ZE50_R135.yaml"))
     bev = veh_d["pt_type"]["BEV"]
-    for name in ("eff_interp_achieved", "eff_interp_at_max_input"):  # a flat curve: constant efficiency
-        vals = bev["em"][name]["data"]["values"]
-        bev["em"][name]["data"]["values"] = [pay["motor_efficiency"]] * len(vals)
-    bev["em"]["pwr_out_max_watts"] = pay["motor_power_w"]
+    # a flat efficiency curve: constant motor+inverter efficiency (the input-side grid is output / eta)
+    eta = pay["motor_efficiency"]
+    em = bev["em"]
+    grid = list(em["eff_interp_achieved"]["data"]["grid"][0]["data"])
+    em["eff_interp_achieved"]["data"]["values"]["data"] = [eta] * len(grid)
+    em["eff_interp_at_max_input"]["data"]["grid"][0]["data"] = [x / eta for x in grid]
+    em["eff_interp_at_max_input"]["data"]["values"]["data"] = [eta] * len(grid)
+    # FASTSim 3.1 stops with "edrv charge power exceeds max charge power" when braking asks more than the
+    # motor's rating instead of sending the rest to the friction brakes, so the rating is raised until it
+    # never binds (the reference cycle stays inside the bus's limits in our model too)
+    em["pwr_out_max_watts"] = max(pay["motor_power_w"], pay.get("fastsim_motor_power_w", 1.0e6))
     bev["res"]["eff_interp"] = {"Constant": pay["battery_efficiency"]}
     bev["res"]["energy_capacity_joules"] = pay["battery_energy_j"]
     bev["res"]["state"]["soc"] = pay["initial_soc"]

@@ -39,9 +39,10 @@ def sensitivity(
         0.05, "--max-failed-fraction",
         help="Sobol'/Morris: stop if more than this share of blocks/trajectories holds a failed run."),
     accept: list[str] = typer.Option(
-        [], "--accept",
-        help="Status reason to count as a valid run when its outputs are finite (repeatable), e.g. "
-             "voltage_limit: the battery hit its cut-off and derated power."),
+        ["voltage_limit"], "--accept",
+        help="Status reason to count as a valid run when its outputs are finite (repeatable). Default: "
+             "voltage_limit (the BMS derated power: a physical outcome, e.g. one battery string in the cold); "
+             "pass --accept none to be strict."),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Write a PNG per method and output."),
     json_out: bool = typer.Option(False, "--json", help="Print the rankings as one JSON object (only that)."),
 ) -> None:
@@ -75,7 +76,7 @@ def sensitivity(
         results = sens.run_methods(
             methods, problem=problem, cycle=cyc, params=bus_params, sweep=sweep, n=n,
             trajectories=trajectories, levels=levels, seed=seed, q_low=q_low, q_high=q_high,
-            max_failed_fraction=max_failed_fraction, accept=tuple(accept), log=lambda msg: console.print(f"[dim]{msg}[/dim]"))
+            max_failed_fraction=max_failed_fraction, accept=tuple(a for a in accept if a != "none"), log=lambda msg: console.print(f"[dim]{msg}[/dim]"))
     except (sens.SensitivityError, ValueError, FileNotFoundError) as e:
         console.print(f"[red]sensitivity: {e}[/red]")
         raise typer.Exit(2)
