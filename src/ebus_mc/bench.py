@@ -111,6 +111,7 @@ class ConfigPlan:
     expect_nan: bool = False      # a configuration known to diverge: measured to show it is flagged
     default: bool = False         # the project's default configuration
     max_run_s: float | None = None  # overrides the mode's limit for one timed run
+    scale_factor: float = 1.0     # its points start from this fraction of the mode's cycle
 
     @property
     def label(self) -> str:
@@ -135,6 +136,7 @@ class Mode:
     sweep_n: tuple                # sweep sizes run end to end
     sweep_scale: float            # cycle of those sweeps (fraction of the reference; 1 = `reference`)
     min_scale: float = 1.0 / 64   # shortest crop an expensive point may use
+    share_worker: bool = False    # the non-default configurations share one process (saves start-ups)
     worker_timeout_s: float = 1800.0
     sweep_timeout_s: float = 900.0
 
@@ -155,10 +157,10 @@ FULL = Mode(name="full", cycle_scale=1.0, configs=_default_configs_full(), repea
 
 QUICK = Mode(name="quick", cycle_scale=0.25,
              configs=(ConfigPlan("semi-implicit", 0.01, (1, 64, 1024), default=True),
-                      ConfigPlan("rk4", 0.001, (64,), max_run_s=3.0),
-                      ConfigPlan("rk4", 0.01, (2,), one_sample=True, expect_nan=True)),
-             repeats=2, repeat_budget_s=3.0, max_run_s=4.0, scaling_n=256, scaling_scales=(0.0625, 0.125, 0.25),
-             sweep_n=(256,), sweep_scale=0.125, worker_timeout_s=300.0, sweep_timeout_s=300.0)
+                      ConfigPlan("rk4", 0.001, (), scale_factor=0.125),
+                      ConfigPlan("rk4", 0.01, (), expect_nan=True)),
+             repeats=2, repeat_budget_s=3.0, max_run_s=4.0, scaling_n=64, scaling_scales=(0.0625, 0.125, 0.25),
+             sweep_n=(256,), sweep_scale=0.125, worker_timeout_s=300.0, sweep_timeout_s=300.0, share_worker=True)
 
 
 def parse_configs(text: str | None) -> tuple | None:
@@ -463,6 +465,8 @@ class _Worker:
         row.update(cycle_s=round(cyc.duration_s, 3), steps=steps)
         if kind == "one-sample":
             p = self.params
+
+            row["device"]["count"] = 1  # unbatched: model.simulate runs on the first device
 
             def call():
                 return self.jax.block_until_ready(model.simulate(p, inputs, cfg))
@@ -1041,19 +1045,27 @@ def run_benchmark(*, quick: bool = False, out_dir: str | Path | None = DEFAULT_O
     progress(f"ebus-mc bench ({mode.name}): {len(plans)} configuration(s), cycle "
              f"{ref_s * mode.cycle_scale:.0f} s of the {ref_s:.0f} s reference")
 
-    # one subprocess per configuration; the default one also measures the cycle-length scaling
+    # one subprocess per configuration (quick mode: the non-default ones share one); the default one also
+    # measures the cycle-length scaling
+    groups: list[tuple[str, list[dict]]] = []
     for plan in plans:
-        jobs = _jobs_for(plan, mode, n_values, mode.cycle_scale)
+        jobs = _jobs_for(plan, mode, n_values, mode.cycle_scale * plan.scale_factor)
         if plan.default and mode.scaling_scales:
             have = {j["scale"] for j in jobs if j["kind"] == "batched" and j["n"] == mode.scaling_n}
             jobs += _scaling_jobs(plan, mode, tuple(s for s in mode.scaling_scales
                                                     if all(abs(s - h) > 1e-9 for h in have)), mode.scaling_n)
-        progress(f"{plan.label}: {len(jobs)} point(s) in a fresh process")
+        if mode.share_worker and not plan.default and groups and groups[-1][0] != "default":
+            groups[-1] = (groups[-1][0] + " + " + plan.label, groups[-1][1] + jobs)
+        else:
+            groups.append(("default" if plan.default else plan.label, jobs))
+    for name, jobs in groups:
+        label = next((p.label for p in plans if p.default), name) if name == "default" else name
+        progress(f"{label}: {len(jobs)} point(s) in a fresh process")
         rows, info = run_worker(jobs, mode.worker_timeout_s, progress)
-        info["config"] = plan.label
+        info["configs"] = label
         result["workers"].append(info)
         result["rows"].extend(rows)
-        if "devices" in info and "devices" not in result["machine"]:
+        if "devices" in info and "jax_devices" not in result["machine"]:
             result["machine"]["jax_devices"] = info["device"] | {"count": info["devices"]}
             result["machine"]["xla_flags_workers"] = info.get("xla_flags")
     # the length scaling reuses the N-series point at the scaling N and the full length
@@ -1200,7 +1212,8 @@ def plot_rtf(result: dict, ax=None):
         refs.append((run["rtf"], f"FASTSim {peers.get('version', '')} measured here ({run['label']}), one run"))
     styles = [":", "--", "-.", (0, (1, 1)), (0, (5, 1))]
     for j, (rtf, label) in enumerate(refs):
-        ax.axhline(rtf, color="grey" if j < 3 else "black", ls=styles[j % len(styles)], lw=1.2, label=f"{label}: {rtf:,.0f}x")
+        ax.axhline(rtf, color="grey" if j < 3 else "black", ls=styles[j % len(styles)], lw=1.2,
+                   label=f"{label}: {rtf:,.4g}x")
     ax.axhline(1e6, color="tab:red", lw=0.8, alpha=0.5, label="target: default, N=4096, 1,000,000x")
     ax.set_xscale("log")
     ax.set_yscale("log")
@@ -1224,7 +1237,7 @@ def print_tables(result: dict, console=None) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    c = console or Console()
+    c = console or Console(width=None if sys.stdout.isatty() else 160)
     m = result["machine"]
     dev = m.get("jax_devices", {})
     c.print(f"[bold]ebus-mc bench ({result['mode']})[/bold]  {m['cpu_model']}, {m['cores']} cores, "
@@ -1234,7 +1247,8 @@ def print_tables(result: dict, console=None) -> None:
     t = Table(title="speed (RTF = samples x simulated s / wall s)")
     for col in ("configuration", "kind", "N", "cycle s", "device", "compile s", "run s", "RTF", "sample-steps/s",
                 "peak MiB", "status"):
-        t.add_column(col, justify="left" if col in ("configuration", "kind", "status", "device") else "right")
+        t.add_column(col, justify="left" if col in ("configuration", "kind", "status", "device") else "right",
+                     no_wrap=col != "status")
     for r in result["rows"]:
         if r.get("group") == "length" and r.get("reused"):
             continue
@@ -1246,7 +1260,8 @@ def print_tables(result: dict, console=None) -> None:
             status += f", est. {_fmt(r.get('rtf_estimate'))}x"
         if r.get("group") == "length":
             status += " [length scaling]"
-        t.add_row(r["config"], r["kind"], str(r["n"]), _fmt(r.get("cycle_s")), f"{d.get('platform', '')}x{d.get('count', '')}",
+        kind = {"one-sample": "one", "batched": "batch"}.get(r["kind"], r["kind"])
+        t.add_row(r["config"], kind, str(r["n"]), _fmt(r.get("cycle_s")), f"{d.get('platform', '')} x{d.get('count', '')}",
                   _fmt(r.get("compile_s"), ".2f"), _fmt(r.get("run_s"), ".3f"), _fmt(r.get("rtf")),
                   _fmt(r.get("sample_steps_per_s"), ".3g"), _fmt(r.get("peak_rss_mib")), status)
     c.print(t)

@@ -122,6 +122,8 @@ def _print_run(cyc, s: dict, cfg) -> None:
                                              "loss_copper_kwh", "loss_inverter_kwh", "loss_gear_kwh",
                                              "loss_battery_kwh", "loss_brake_kwh", "aux_energy_kwh")])
     c = Console()
+    if not c.is_terminal:
+        c = Console(width=150)
     c.print(t)
     c.print(losses)
 
@@ -194,7 +196,10 @@ def summary_cmd(folder: Path = typer.Argument(..., help="a sweep output folder")
         t.add_row(name, f"{d['mean']:.4g} [{d['mean_ci'][0]:.4g}, {d['mean_ci'][1]:.4g}]", f"{d['std']:.3g}",
                   f"{d['p1']:.4g}", f"{d['p5']:.4g}", f"{d['p50']:.4g}",
                   f"{d['p95']:.4g} [{d['p95_ci'][0]:.4g}, {d['p95_ci'][1]:.4g}]", f"{d['p99']:.4g}")
-    Console().print(t)
+    console = Console()
+    if not console.is_terminal:
+        console = Console(width=150)  # pipes and files get full column names
+    console.print(t)
     if s.get("failed_by_reason"):
         typer.echo("flagged (left out of the statistics): "
                    + ", ".join(f"{k}: {v}" for k, v in s["failed_by_reason"].items()))
@@ -221,6 +226,28 @@ def run(
         return
     index = build_report(folder, out_dir=report_out)
     typer.echo(f"results: {folder}\nreport: open {index}")
+
+
+@app.command()
+def bench(
+    quick: bool = typer.Option(False, "--quick", help="a subset on a shorter cycle (about a minute on 2 cores)"),
+    as_json: bool = typer.Option(False, "--json", help="print the results as one JSON object"),
+    out: Path = typer.Option(Path("benchmarks/results"), "--out", help="folder for the JSON and the PNG"),
+    peers: bool = typer.Option(False, "--peers", help="also run FASTSim on the same cycle (needs the peers extra: fastsim)"),
+    big: bool = typer.Option(False, "--big", help="also run a 100,000-sample sweep to measure its memory (long)"),
+    n: Optional[str] = typer.Option(None, "--n", help="batch sizes instead of the mode's, e.g. 64,4096"),
+    configs: Optional[str] = typer.Option(None, "--configs", help="INTEGRATOR:DT list, e.g. semi-implicit:0.01,rk4:0.001"),
+    cycle_s: Optional[float] = typer.Option(None, "--cycle-s", help="crop (or repeat) the reference cycle to this length"),
+    no_sweep: bool = typer.Option(False, "--no-sweep", help="skip the end-to-end sweeps"),
+):
+    """Benchmark speed against real time (compile, one sample, batches, memory, sweeps); see benchmarks/README.md."""
+    from .bench import BenchError, main as bench_main
+
+    try:
+        bench_main(quick=quick, as_json=as_json, out_dir=out, peers=peers, big=big, sweep=not no_sweep,
+                   configs=configs, n_values=n, cycle_seconds=cycle_s)
+    except BenchError as e:
+        fail(str(e))
 
 
 if __name__ == "__main__":
