@@ -10,6 +10,7 @@ import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
 from ebus_mc import plots  # noqa: E402
+from test_report import synthetic_traces  # noqa: E402  (one synthetic-trace generator for both files)
 
 TRACE_COLUMNS = ["time_s", "speed_kmh", "speed_cmd_kmh", "position_m", "elevation_m", "battery_power_kw",
                  "battery_current_a", "battery_voltage_v", "soc", "motor_torque_nm", "motor_speed_rpm",
@@ -17,17 +18,7 @@ TRACE_COLUMNS = ["time_s", "speed_kmh", "speed_cmd_kmh", "position_m", "elevatio
 
 
 def _traces(duration_s=400.0, scale=1.0):
-    t = np.arange(0.0, duration_s + 1.0)
-    cmd = 40 * np.clip(np.sin(2 * np.pi * t / 120.0), 0, None)
-    v = np.convolve(cmd, np.ones(5) / 5, mode="same")
-    pos = np.cumsum(v / 3.6)
-    p = scale * (0.05 * v * np.gradient(v) * 20 + 0.02 * v**1.5) + 3.0
-    volt = 650.0 - 0.05 * p
-    return pd.DataFrame({"time_s": t, "speed_kmh": v, "speed_cmd_kmh": cmd, "position_m": pos,
-                         "elevation_m": 4 * np.sin(pos / 800.0), "battery_power_kw": p,
-                         "battery_current_a": p * 1000 / volt, "battery_voltage_v": volt,
-                         "soc": 0.9 - np.cumsum(p) / 3.6e6, "motor_torque_nm": p * 10,
-                         "motor_speed_rpm": v * 40, "aux_power_kw": np.full_like(t, 3.0)})[TRACE_COLUMNS]
+    return synthetic_traces(duration_s, scale)
 
 
 TR = _traces()

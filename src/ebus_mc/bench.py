@@ -1011,7 +1011,7 @@ def _stderr_progress(msg: str) -> None:
 def run_benchmark(*, quick: bool = False, out_dir: str | Path | None = DEFAULT_OUT, peers: bool = False,
                   big: bool = False, sweep: bool = True, configs: tuple | None = None,
                   n_values: tuple | None = None, cycle_seconds: float | None = None,
-                  scaling_seconds: tuple | None = None, sweep_n: tuple | None = None,
+                  scaling_seconds: tuple | None = None, scaling_n: int | None = None, sweep_n: tuple | None = None,
                   sweep_seconds: float | None = None, repeats: int | None = None,
                   progress: Callable[[str], None] | None = _stderr_progress) -> dict:
     """Run the benchmark; returns the result dict (also written as JSON, with the PNG, to ``out_dir``).
@@ -1019,7 +1019,7 @@ def run_benchmark(*, quick: bool = False, out_dir: str | Path | None = DEFAULT_O
     ``quick`` is a subset on a shorter cycle (about a minute on 2 cores). The
     keyword overrides shrink or change any mode (tests use a few seconds of
     cycle): ``cycle_seconds`` the cycle every point starts from,
-    ``scaling_seconds`` the cycle lengths of the length scaling (empty: none),
+    ``scaling_seconds`` / ``scaling_n`` the cycle lengths (empty: none) and N of the length scaling,
     ``sweep_n`` / ``sweep_seconds`` the end-to-end sweeps (``sweep=False``: none).
     """
     progress = progress or (lambda m: None)
@@ -1030,6 +1030,8 @@ def run_benchmark(*, quick: bool = False, out_dir: str | Path | None = DEFAULT_O
         mode = dataclasses.replace(mode, cycle_scale=float(cycle_seconds) / ref_s)
     if scaling_seconds is not None:
         mode = dataclasses.replace(mode, scaling_scales=tuple(float(s) / ref_s for s in scaling_seconds))
+    if scaling_n is not None:
+        mode = dataclasses.replace(mode, scaling_n=int(scaling_n))
     if sweep_n is not None:
         mode = dataclasses.replace(mode, sweep_n=tuple(sweep_n))
     if sweep_seconds is not None:
@@ -1118,7 +1120,8 @@ def run_benchmark(*, quick: bool = False, out_dir: str | Path | None = DEFAULT_O
     result["notes"] += [
         "RTF = samples x simulated seconds / wall seconds, after compilation (median of the timed runs).",
         "Batched rows run engine.run_batch (vmap, sample axis sharded over the devices, chunks as in a sweep; "
-        "results copied to the host); N=1 is padded to one lane per device.",
+        "results copied to the host); a batch is padded to whole chunks of the engine's lane quantum ('lanes'), "
+        "the RTF counts only the N real samples.",
         "Peak memory = ru_maxrss of the configuration's own process after the point (points run N ascending).",
         "The machine may be shared: see load_average_start/end; timings vary 25-30 % run to run.",
     ]
@@ -1261,7 +1264,8 @@ def print_tables(result: dict, console=None) -> None:
         if r.get("group") == "length":
             status += " [length scaling]"
         kind = {"one-sample": "one", "batched": "batch"}.get(r["kind"], r["kind"])
-        t.add_row(r["config"], kind, str(r["n"]), _fmt(r.get("cycle_s")), f"{d.get('platform', '')} x{d.get('count', '')}",
+        n_text = str(r["n"]) + (f" ({r['lanes']} lanes)" if r.get("lanes") and r["lanes"] != r["n"] else "")
+        t.add_row(r["config"], kind, n_text, _fmt(r.get("cycle_s")), f"{d.get('platform', '')} x{d.get('count', '')}",
                   _fmt(r.get("compile_s"), ".2f"), _fmt(r.get("run_s"), ".3f"), _fmt(r.get("rtf")),
                   _fmt(r.get("sample_steps_per_s"), ".3g"), _fmt(r.get("peak_rss_mib")), status)
     c.print(t)

@@ -81,35 +81,33 @@ def speed_tracking(traces: pd.DataFrame, ax=None, *, label: str = "simulated"):
     return ax
 
 
-def battery_voltage(traces: pd.DataFrame, ax=None):
-    """Fig. 8, top: battery terminal voltage against time."""
+def _time_series(traces: pd.DataFrame, column: str, ylabel: str, color: str, lw: float, ax=None,
+                 transform=None, zero_line: bool = False):
+    """One trace column against time (the Fig 8 panels share this shape)."""
     ax = _axes(ax)
-    ax.plot(_column(traces, "time_s"), _column(traces, "battery_voltage_v"), color="tab:purple", lw=0.8)
+    y = _column(traces, column)
+    ax.plot(_column(traces, "time_s"), transform(y) if transform else y, color=color, lw=lw)
+    if zero_line:
+        ax.axhline(0.0, color="k", lw=0.5)
     ax.set_xlabel("time (s)")
-    ax.set_ylabel("voltage (V)")
+    ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
     return ax
+
+
+def battery_voltage(traces: pd.DataFrame, ax=None):
+    """Fig. 8, top: battery terminal voltage against time."""
+    return _time_series(traces, "battery_voltage_v", "voltage (V)", "tab:purple", 0.8, ax)
 
 
 def battery_current(traces: pd.DataFrame, ax=None):
     """Fig. 8, middle: battery current against time (positive = discharge)."""
-    ax = _axes(ax)
-    ax.plot(_column(traces, "time_s"), _column(traces, "battery_current_a"), color="tab:orange", lw=0.6)
-    ax.axhline(0.0, color="k", lw=0.5)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("current (A)")
-    ax.grid(alpha=0.3)
-    return ax
+    return _time_series(traces, "battery_current_a", "current (A)", "tab:orange", 0.6, ax, zero_line=True)
 
 
 def battery_soc(traces: pd.DataFrame, ax=None):
     """Fig. 8, bottom: battery state of charge against time."""
-    ax = _axes(ax)
-    ax.plot(_column(traces, "time_s"), soc_percent(_column(traces, "soc")), color="tab:green", lw=1.0)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("SOC (%)")
-    ax.grid(alpha=0.3)
-    return ax
+    return _time_series(traces, "soc", "SOC (%)", "tab:green", 1.0, ax, transform=soc_percent)
 
 
 def aux_power(traces: pd.DataFrame, ax=None):

@@ -1,0 +1,131 @@
+"""The benchmark runs and writes a well-formed result (speed itself is never asserted).
+
+One very short run (a 20 s crop of the reference cycle, tiny batches) goes
+through every part: worker subprocesses, compile/run split, the RK4-at-10-ms
+divergence check, the length scaling, an end-to-end sweep, targets, JSON and
+PNG. The rest are fast unit tests of the helpers.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from ebus_mc import bench
+from ebus_mc.cli import app
+
+
+def _positive(x) -> bool:
+    return isinstance(x, (int, float)) and math.isfinite(x) and x > 0
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    configs = (bench.ConfigPlan("semi-implicit", 0.01, (2,), default=True),
+               bench.ConfigPlan("rk4", 0.01, (), expect_nan=True, scale_factor=20.0))  # diverges within 400 s
+    result = bench.run_benchmark(quick=True, out_dir=out, configs=configs, cycle_seconds=20.0,
+                                 scaling_seconds=(10.0, 20.0), scaling_n=2, sweep_n=(4,), sweep_seconds=20.0,
+                                 repeats=1, progress=None)
+    return result, out
+
+
+def test_structure_and_files(tiny):
+    result, out = tiny
+    assert result["schema"] == bench.SCHEMA and result["mode"] == "quick"
+    for key in ("machine", "rows", "workers", "sweeps", "scaling", "targets", "peers", "reference_points", "files"):
+        assert key in result
+    m = result["machine"]
+    assert m["cpu_model"] and m["cores"] >= 1 and "jax" in m["versions"]
+    assert m["jax_devices"]["count"] >= 1
+    on_disk = json.loads(open(result["files"]["json"]).read())  # strict JSON (no NaN)
+    assert on_disk["rows"] == json.loads(json.dumps(bench._nan_to_none(result["rows"])))
+    assert open(result["files"]["png"], "rb").read(8) == b"\x89PNG\r\n\x1a\n"
+    assert {p["rtf"] for p in result["reference_points"]} == {20.7, 50_000.0, 60_000.0}
+
+
+def test_rows_positive_and_finite(tiny):
+    result, _ = tiny
+    rows = [r for r in result["rows"] if r["config"] == "semi-implicit 10 ms"]
+    kinds = {(r["kind"], r["group"]) for r in rows}
+    assert ("one-sample", "one") in kinds and ("batched", "n") in kinds and ("batched", "length") in kinds
+    for r in rows:
+        assert r["status"] == "ok", r
+        for k in ("compile_s", "first_call_s", "run_s", "rtf", "sample_steps_per_s", "peak_rss_mib", "cycle_s"):
+            assert _positive(r[k]), (k, r[k])
+        assert r["first_call_s"] >= r["compile_s"] * 0.5  # the compile is part of the first call
+        assert r["device"]["platform"] and r["device"]["count"] >= 1
+        assert _positive(r["energy_per_km_kwh"])
+        assert r["nan_samples"] == 0
+        assert r["lanes"] >= r["n"]
+
+
+def test_rk4_at_10ms_is_flagged(tiny):
+    result, _ = tiny
+    r = next(r for r in result["rows"] if r["config"] == "rk4 10 ms")
+    assert r["status"] == "nan" and r["nan_samples"] == 1 and r["flagged_samples"] == 1
+    assert "diverged" in r["note"]
+
+
+def test_scaling_sweep_targets(tiny):
+    result, _ = tiny
+    length = result["scaling"]["with_cycle_length"]["semi-implicit 10 ms"]
+    assert len(length["cycle_s"]) == 2 and math.isfinite(length["slope"])
+    sw = result["sweeps"][0]
+    assert sw["status"] == "ok" and sw["n"] == 4 and _positive(sw["wall_s"]) and _positive(sw["peak_rss_mib"])
+    assert sw["timings"]["samples"] == 4
+    keys = [t["key"] for t in result["targets"]]
+    assert keys == [t["key"] for t in bench.TARGETS]
+    one = next(t for t in result["targets"] if t["key"] == "one_sample_rtf")
+    assert _positive(one["measured"]) and one["met"] in (True, False) and "20 s cycle" in one["note"]
+    assert next(t for t in result["targets"] if t["key"] == "sweep_10000_s")["met"] is None
+    assert result["peers"]["status"] == "not run"
+
+
+# ---------------------------------------------------------------------------------------------- helpers
+
+def test_cycle_of_duration_crops_and_repeats():
+    ref = bench._reference_cycle()
+    crop = bench.cycle_of_duration(ref, 100.0)
+    assert crop.duration_s <= 100.0 + 1e-9 and crop.duration_s > 99.0
+    assert crop.aux_power_w is None or crop.aux_power_w.size == crop.time_s.size
+    long = bench.cycle_of_duration(ref, 2 * ref.duration_s)
+    assert abs(long.duration_s - 2 * ref.duration_s) < 0.2
+    assert np.all(np.diff(long.time_s) > 0) and np.all(np.diff(long.grade_distance_m) > 0)
+    assert long.distance_m == pytest.approx(2 * ref.distance_m, rel=1e-3)
+    assert bench.cycle_of_duration(ref, ref.duration_s) is ref
+
+
+def test_scaling_fit_and_bend():
+    rows = [{"config": "c", "group": "n", "status": "ok", "n": n, "cycle_s": 100.0, "run_s": t,
+             "rtf": n * 100.0 / t} for n, t in ((1, 1.0), (64, 1.0), (1024, 4.0), (4096, 16.0))]
+    s = bench.scaling_with_n(rows)["c"]
+    assert s["local_slopes"][0]["slope"] == pytest.approx(0.0, abs=1e-9)
+    assert s["local_slopes"][-1]["slope"] == pytest.approx(1.0)
+    assert s["linear_from_n"] == 1024 and s["best_n"] in (1024, 4096)
+
+
+def test_sweep_estimate_is_marked():
+    rows = [{"n": 2000, "cycle": "reference", "status": "ok", "wall_s": 20.0, "peak_rss_mib": 1000.0},
+            {"n": 10000, "cycle": "reference", "status": "ok", "wall_s": 60.0, "peak_rss_mib": 1100.0}]
+    est = bench.estimate_sweep(rows, 100_000)
+    assert est["estimate"] is True and "ESTIMATE" in est["note"]
+    assert est["peak_rss_mib"] == pytest.approx(1100.0 + 90_000 * 100.0 / 8000)
+    assert bench.estimate_sweep(rows[:1], 100_000) is None
+
+
+def test_fastsim_missing_is_reported(monkeypatch):
+    monkeypatch.setattr(bench, "_fastsim_python", lambda: (None, ""))
+    r = bench.run_fastsim(None, None, None, lambda m: None)
+    assert r["status"] == "not installed" and "peers" in r["message"]
+
+
+def test_cli_rejects_bad_options():
+    r = CliRunner().invoke(app, ["bench", "--configs", "euler:0.01"])
+    assert r.exit_code == 2 and "euler" in r.output
+    r = CliRunner().invoke(app, ["bench", "--n", "0,64"])
+    assert r.exit_code == 2
