@@ -253,3 +253,42 @@ def test_rk4_convergence_order_is_four():
     # the coarsest step (h * 1257/s = 1.26) is still pre-asymptotic (measured 4.8); the finer pair ~4.3
     assert all(3.5 < o < 5.0 for o in energy_orders), energy_orders
     assert 3.6 < energy_orders[-1] < 4.5, energy_orders
+
+
+def test_every_shared_cycle_loads_and_simulates(shared_cycles):
+    """The public bus cycles (flat ADVISOR cycles and the VECTO mission with grade): finite results,
+    a closed energy balance, the command followed, the commanded distance driven."""
+    from ebus_mc.cycles.io import load_cycle
+
+    files = sorted(shared_cycles.glob("*.csv"))
+    assert len(files) >= 8
+    for path in files:
+        cyc = load_cycle(path)
+        s, _ = model.run(cyc)
+        assert all(np.isfinite(v) for v in s.values()), path.name
+        assert abs(s["energy_balance_residual"]) < 1e-3, (path.name, s["energy_balance_residual"])
+        assert s["speed_rmse_kmh"] < 1.0, (path.name, s["speed_rmse_kmh"])
+        # New York Bus asks up to 2.77 m/s2, more than 207 kW give a 12.6 t bus at speed: it falls 1.1 %
+        # behind (measured); the others within 0.05 %
+        assert s["distance_km"] == pytest.approx(cyc.distance_m / 1000.0, rel=0.02), path.name
+        assert 0.3 < s["energy_per_km_kwh"] < 3.0, (path.name, s["energy_per_km_kwh"])
+
+
+def test_hill_given_by_position_is_met_where_the_bus_is():
+    """A 6 % hill from 1000 m to 1200 m. Driven at 40 km/h and at 20 km/h, the bus reaches it at different
+    times, but both runs climb it between the same positions: grade is looked up at the simulated position."""
+    grade = (np.array([0.0, 999.0, 1000.0, 1200.0, 1201.0, 5000.0]), np.array([0.0, 0.0, 0.06, 0.06, 0.0, 0.0]))
+    for v_kmh in (40.0, 20.0):
+        t_end = 10 + 1500.0 / (v_kmh / 3.6)
+        t = np.arange(0.0, t_end, 0.5)
+        v = np.interp(t, [0, 10, t_end], [0, v_kmh / 3.6, v_kmh / 3.6])
+        _, tr = model.run(make_cycle(t, v, f"hill{v_kmh:.0f}", grade=grade), trace=True)
+        rising = tr[np.gradient(tr.elevation_m.to_numpy()) > 0.01]
+        assert rising.position_m.min() == pytest.approx(1000.0, abs=v_kmh / 3.6 + 1.0)
+        assert rising.position_m.max() == pytest.approx(1200.0, abs=v_kmh / 3.6 + 1.0)
+        assert tr.elevation_m.iloc[-1] == pytest.approx(0.06 * 200.0, rel=0.02)
+        # the climb costs battery power: higher while on the hill than before it, at the same speed
+        on_hill = tr[(tr.position_m > 1020) & (tr.position_m < 1180)].battery_power_kw.mean()
+        before = tr[(tr.position_m > 700) & (tr.position_m < 950)].battery_power_kw.mean()
+        m_g_sin_v = 12400 * 9.81 * 0.06 / math.sqrt(1 + 0.06**2) * v_kmh / 3.6 / 1000.0
+        assert on_hill - before > 0.9 * m_g_sin_v

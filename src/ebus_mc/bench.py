@@ -151,7 +151,7 @@ def _default_configs_full() -> tuple:
     )
 
 
-FULL = Mode(name="full", cycle_scale=1.0, configs=_default_configs_full(), repeats=3, repeat_budget_s=40.0,
+FULL = Mode(name="full", cycle_scale=1.0, configs=_default_configs_full(), repeats=3, repeat_budget_s=30.0,
             max_run_s=40.0, scaling_n=1024, scaling_scales=(0.25, 0.5, 1.0, 2.0), sweep_n=(2000, 10000),
             sweep_scale=1.0)
 
@@ -1207,7 +1207,7 @@ def plot_rtf(result: dict, ax=None):
         one = next((r for r in rows if r["config"] == cfg and r["kind"] == "one-sample" and r.get("status") == "ok"),
                    None)
         if one:
-            ax.plot([1], [one["rtf"]], "*", color=c, ms=11)
+            ax.plot([1], [one["rtf"]], "*", color=c, ms=11, label=None if pts else f"{cfg} ({dev}), one sample")
     refs = [(p["rtf"], p["label"] + " (cited)" if p["key"] != "paper" else p["label"]) for p in REFERENCE_POINTS]
     peers = result.get("peers") or {}
     if peers.get("status") == "ok" and peers.get("runs"):
@@ -1216,14 +1216,15 @@ def plot_rtf(result: dict, ax=None):
     styles = [":", "--", "-.", (0, (1, 1)), (0, (5, 1))]
     for j, (rtf, label) in enumerate(refs):
         ax.axhline(rtf, color="grey" if j < 3 else "black", ls=styles[j % len(styles)], lw=1.2,
-                   label=f"{label}: {rtf:,.4g}x")
+                   label=f"{label}: {rtf:,.0f}x" if rtf >= 100 else f"{label}: {rtf:.3g}x")
     ax.axhline(1e6, color="tab:red", lw=0.8, alpha=0.5, label="target: default, N=4096, 1,000,000x")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("samples in the batch N")
     ax.set_ylabel("aggregate real-time factor (samples x simulated s / wall s)")
     m = result.get("machine", {})
-    ax.set_title(f"ebus-mc bench ({result.get('mode')}): {m.get('cpu_model', '')}, {m.get('cores')} cores\n"
+    ax.set_title(f"ebus-mc bench ({result.get('mode')}): {m.get('cpu_model', '')}, {m.get('cores')} cores, "
+                 f"load {m.get('load_average_start', ['?'])[0]} at start\n"
                  "star: one sample unbatched; hollow: cropped cycle; x: skipped, estimate", fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
