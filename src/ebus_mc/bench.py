@@ -1157,7 +1157,12 @@ def write_outputs(result: dict, out_dir: Path) -> dict:
         result["notes"].append(f"plot not written: {type(e).__name__}: {e}")
         files.pop("png")
         files.pop("latest_png")
+    files["md"] = str(out_dir / f"{base}.md")
+    files["latest_md"] = str(out_dir / f"latest-{result['mode']}.md")
     result["files"] = files
+    md = to_markdown(result)
+    Path(files["md"]).write_text(md)
+    Path(files["latest_md"]).write_text(md)
     text = json.dumps(result, indent=2, default=_json_default, allow_nan=False) + "\n" if _finite_json(result) else \
         json.dumps(_nan_to_none(result), indent=2, default=_json_default) + "\n"
     Path(files["json"]).write_text(text)
@@ -1229,6 +1234,71 @@ def plot_rtf(result: dict, ax=None):
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
     return ax
+
+
+def to_markdown(result: dict) -> str:
+    """The result as Markdown tables (what benchmarks/README.md shows)."""
+    m = result["machine"]
+    dev = m.get("jax_devices", {})
+    lines = [f"Run {result['created']} ({result['mode']} mode, {result.get('total_s', 0) / 60:.1f} min): "
+             f"{m['cpu_model']} ({', '.join(m.get('cpu_flags', []))}), {m['cores']} cores, {m.get('memory_gib')} GiB, "
+             f"{m['platform']}, Python {m['python']}, jax {m['versions'].get('jax')} / jaxlib "
+             f"{m['versions'].get('jaxlib')}, {dev.get('count')} JAX device(s) of kind {dev.get('platform')} "
+             f"(XLA_FLAGS `{m.get('xla_flags_workers') or m.get('xla_flags')}`); load average "
+             f"{m.get('load_average_start')} at the start, {m.get('load_average_end')} at the end.", "",
+             "| configuration | kind | N (lanes) | cycle s | device | compile s | run s (median) | RTF | "
+             "sample-steps/s | peak RSS MiB | status |",
+             "|---|---|---:|---:|---|---:|---:|---:|---:|---:|---|"]
+    for r in result["rows"]:
+        if r.get("reused"):
+            continue
+        d = r.get("device") or {}
+        status = r.get("status", "")
+        if r.get("cropped"):
+            status += " (cropped cycle)"
+        if status.startswith("skipped"):
+            status += f", estimate {_fmt(r.get('rtf_estimate'))}x"
+        if r.get("group") == "length":
+            status += " [length scaling]"
+        if r.get("status") == "nan":
+            status = f"**NaN: {r.get('nan_samples')}/{r['n']} samples flagged**"
+        n_text = f"{r['n']}" + (f" ({r['lanes']})" if r.get("lanes") and r["lanes"] != r["n"] else "")
+        lines.append(f"| {r['config']} | {r['kind']} | {n_text} | {_fmt(r.get('cycle_s'))} | "
+                     f"{d.get('platform', '')} x{d.get('count', '')} | {_fmt(r.get('compile_s'), '.2f')} | "
+                     f"{_fmt(r.get('run_s'), '.3f')} | {_fmt(r.get('rtf'))} | {_fmt(r.get('sample_steps_per_s'), '.3g')} | "
+                     f"{_fmt(r.get('peak_rss_mib'))} | {status} |")
+    sc = result.get("scaling", {})
+    if sc.get("with_n") or sc.get("with_cycle_length"):
+        lines += ["", "Cost scaling (log-log slopes of wall time per simulated second):", ""]
+        lines += [f"- with N, {cfg}: {s['summary']}" for cfg, s in sc.get("with_n", {}).items()]
+        lines += [f"- with cycle length, {cfg}: {s['summary']}" for cfg, s in sc.get("with_cycle_length", {}).items()]
+    sweeps = list(result.get("sweeps", []))
+    if result.get("sweep_100k") and result["sweep_100k"].get("estimate"):
+        sweeps.append(result["sweep_100k"])
+    if sweeps:
+        lines += ["", "| end-to-end sweep | cycle | wall s | of which run s | peak RSS MiB | note |", "|---:|---|---:|---:|---:|---|"]
+        for s in sweeps:
+            lines.append(f"| {s['n']:,} | {s.get('cycle', '')} | {_fmt(s.get('wall_s'), '.1f')} | "
+                         f"{_fmt((s.get('timings') or {}).get('run_s'), '.1f')} | {_fmt(s.get('peak_rss_mib'))} | "
+                         f"{'**ESTIMATE** ' if s.get('estimate') else ''}{s.get('note', s.get('status', ''))} |")
+    p = result.get("peers") or {}
+    if p.get("status") == "ok":
+        lines += ["", f"FASTSim {p.get('version')} on the same {p['cycle_s']:.0f} s cycle, matched bus "
+                  f"(ours, one sample: {_fmt(p.get('ours_energy_per_km_kwh'), '.3f')} kWh/km):", "",
+                  "| FASTSim run | steps | ms a run | RTF | kWh/km |", "|---|---:|---:|---:|---:|"]
+        for run in p["runs"]:
+            lines.append(f"| {run['label']} | {run.get('steps')} | {_fmt(run['build_and_walk_s'] * 1000, '.1f')} | "
+                         f"{_fmt(run['rtf'])} | {_fmt(run['energy_per_km_kwh'], '.3f')} |")
+    else:
+        lines += ["", f"FASTSim: {p.get('status')}: {p.get('message', '')}"]
+    lines += ["", "| issue 5 target | goal | measured | met | note |", "|---|---|---:|---|---|"]
+    for t in result.get("targets", []):
+        met = {True: "yes", False: "**no**", None: "not measured"}[t["met"]]
+        if t.get("estimate") and t["met"] is not None:
+            met += " (estimate)"
+        lines.append(f"| {t['what']} | {t['op']} {t['target']:,g} | {_fmt(t['measured'], ',.3g')} | {met} | "
+                     f"{t.get('note', '')} |")
+    return "\n".join(lines) + "\n"
 
 
 def _fmt(x, spec=",.0f", none="-"):
