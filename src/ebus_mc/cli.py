@@ -215,9 +215,15 @@ def run(
     from .noise.spec import load_spec
     from .sweep import sweep as run_sweep
 
+    from .sweep import SweepError
+
     cyc, p = load_inputs("reference", None, None)
-    folder = run_sweep(load_spec("paper-2018"), cyc, n=n, sampler="sobol", seed=0, out_dir=out, params=p,
-                       overwrite=False)
+    spec = load_spec("paper-2018")
+    try:
+        folder = run_sweep(spec, cyc, n=n, sampler="sobol", seed=0, out_dir=out, params=p)
+    except SweepError:
+        typer.echo(f"{out} holds an older or different sweep: replacing it")
+        folder = run_sweep(spec, cyc, n=n, sampler="sobol", seed=0, out_dir=out, params=p, overwrite=True)
     summary_cmd(folder)
     try:
         from .report import build_report

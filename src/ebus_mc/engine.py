@@ -8,7 +8,10 @@ see ``ebus_mc/__init__.py``). Every chunk has the same shape (the last one is
 padded with copies of its last sample and trimmed), so a sweep compiles once.
 
 A sample's results do not depend on the chunk it ran in: the computation is
-elementwise over the sample axis.
+elementwise over the sample axis, and each device's share is padded to a
+multiple of ``LANES`` so every sample takes the same vectorised code path.
+Across device counts (separately compiled programs) energies and SOC agree to
+1e-6 and peak power to ~1e-6 (tests/test_sweep.py).
 """
 
 from __future__ import annotations

@@ -57,8 +57,20 @@ def draw_table(spec, n: int, sampler: str, seed: int) -> pd.DataFrame:
     return table
 
 
+def model_fingerprint() -> str:
+    """sha256 of the model's source and nominal data: finished chunks of another model version are
+    never mixed into a resumed sweep."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in sorted([root / "model.py", root / "data" / "nominal.toml", *(root / "physics").glob("*.py")]):
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
 def _settings(spec, cycle: Cycle, n, sampler, seed, params: BusParams, config: SimConfig, chunk: int) -> dict:
     return {
+        "model_sha256": model_fingerprint(),
         "spec": spec.to_dict(), "sampler": sampler, "seed": int(seed), "n": int(n), "chunk_size": int(chunk),
         "params": to_flat_dict(params),
         "cycle": {"name": cycle.name, "source": cycle.source, "synthesized": bool(cycle.synthesized),
@@ -88,13 +100,15 @@ def sweep(spec, cycle: Cycle, *, n: int = 4096, sampler: str = "sobol", seed: in
     per_sample = 4096
     if spec.has_mission:
         per_sample = int(1.5 * 3600 / config.dt) * 16 + 200_000  # bound for a 1.5 h synthesized mission
+    settings_file = chunks_dir / "settings.json"
+    old = json.loads(settings_file.read_text()) if settings_file.exists() else None
+    if chunk_size is None and old is not None:
+        chunk_size = old["settings"]["chunk_size"]  # resume with the chunks already on disk
     chunk = chunk_size or engine.default_chunk_size(n, per_sample_bytes=per_sample)
     chunk = engine._round_chunk(chunk)
     settings = _settings(spec, cycle, n, sampler, seed, params, config, chunk)
     key = _hash(settings)
-    settings_file = chunks_dir / "settings.json"
-    if settings_file.exists():
-        old = json.loads(settings_file.read_text())
+    if old is not None:
         if old.get("hash") != key:
             raise SweepError(f"{out}: this folder holds a different sweep (other spec, seed, n, parameters, "
                              f"cycle or chunk size); use another --out, or --overwrite to replace it")
