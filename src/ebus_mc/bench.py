@@ -152,7 +152,7 @@ def _default_configs_full() -> tuple:
 
 
 FULL = Mode(name="full", cycle_scale=1.0, configs=_default_configs_full(), repeats=3, repeat_budget_s=30.0,
-            max_run_s=40.0, scaling_n=1024, scaling_scales=(0.25, 0.5, 1.0, 2.0), sweep_n=(2000, 10000),
+            max_run_s=40.0, scaling_n=1024, scaling_scales=(0.25, 0.5, 1.0, 2.0), sweep_n=(10000, 20000),
             sweep_scale=1.0)
 
 QUICK = Mode(name="quick", cycle_scale=0.25,
@@ -181,8 +181,9 @@ def parse_configs(text: str | None) -> tuple | None:
             raise BenchError(f"--configs {item!r}: time step {dt_text!r} is not a number of seconds") from None
         if not (dt > 0 and math.isfinite(dt)):
             raise BenchError(f"--configs {item!r}: time step must be > 0 s")
-        out.append(ConfigPlan(integ, dt, N_ALL, default=(i == 0 and integ == "semi-implicit" and dt == 0.01),
-                              expect_nan=(integ == "rk4" and dt > 0.003)))
+        default = i == 0 and integ == "semi-implicit" and dt == 0.01
+        out.append(ConfigPlan(integ, dt, N_ALL, default=default, expect_nan=(integ == "rk4" and dt > 0.003),
+                              max_run_s=100.0 if default else None))
     return tuple(out)
 
 
@@ -335,6 +336,8 @@ def _rss_mib() -> float | None:
 class _Worker:
     """Runs the jobs of one configuration; every job emits one row."""
 
+    PROBE_N = 64
+
     def __init__(self, payload: dict):
         t0 = time.perf_counter()
         import jax
@@ -439,6 +442,11 @@ class _Worker:
                "device": dict(self.device), "requested_cycle_s": round(self.reference.duration_s * scale, 3)}
         # crop when the last measured cost says one run would be too long
         key = ("one" if kind == "one-sample" else "batch", row["config"])
+        if kind == "batched" and key not in self.cost and n > self.PROBE_N and not job.get("no_crop"):
+            # no batched cost yet (a one-sample cost would overestimate a big batch by orders of magnitude):
+            # calibrate with a small batch on a short crop, not reported
+            self.run_job({**job, "n": self.PROBE_N, "scale": min(scale, 1 / 16), "no_crop": True})
+            row["note"] = f"crop decided from a N={self.PROBE_N} probe"
         est = self.cost.get(key, self.cost.get(("one", row["config"])))  # a lane costs no more than one sample
         max_run = float(job["max_run_s"])
         if est is not None and not job.get("no_crop"):
@@ -456,8 +464,9 @@ class _Worker:
                 return row
             if s < 1.0:
                 scale *= s
-                row["note"] = (f"measured on a {self.reference.duration_s * scale:.0f} s crop of the reference cycle "
-                               f"(a full-cycle run was estimated at {full_est:.0f} s)")
+                crop = (f"measured on a {self.reference.duration_s * scale:.0f} s crop of the reference cycle "
+                        f"(a full-cycle run was estimated at {full_est:.0f} s)")
+                row["note"] = crop + (f"; {row['note']}" if row.get("note") else "")
                 row["cropped"] = True
         cyc = self.cycle(scale)
         inputs = model.prepare_inputs(cyc, cfg)
@@ -490,7 +499,8 @@ class _Worker:
         flagged = int(np.sum(status != "ok"))
         row.update(
             compile_s=compile_s, first_call_s=first, run_s=run_s, run_s_all=runs, repeats=len(runs),
-            rtf=n * cyc.duration_s / run_s, sample_steps_per_s=n * steps / run_s,
+            rtf=n * cyc.duration_s / run_s, rtf_best=n * cyc.duration_s / min(runs),
+            sample_steps_per_s=n * steps / run_s, load_average=_loadavg(),
             wall_per_sample_ms=1000.0 * run_s / n,
             energy_per_km_kwh=float(np.median(energy[finite])) if finite.any() else None,
             nan_samples=nan_samples, flagged_samples=flagged,
@@ -649,7 +659,7 @@ def _row_line(r: dict) -> str:
         return (f"  {r['config']:<20} {r['kind']:<10} N={r['n']:<6} {r.get('cycle_s', 0):>7.0f} s cycle  "
                 f"compile {r['compile_s']:6.2f} s  run {r['run_s']:8.3f} s  RTF {r['rtf']:>12,.0f}  "
                 f"peak {r['peak_rss_mib']:,.0f} MiB  {r['status']}")
-    return f"  {r['config']:<20} {r['kind']:<10} N={r['n']:<6} {r.get('status')}: {r.get('note', '')}"
+    return f"  {r['config']:<20} {r['kind']:<10} N={r['n']:<6} {r.get('note') or r.get('status')}"
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1118,7 +1128,8 @@ def run_benchmark(*, quick: bool = False, out_dir: str | Path | None = DEFAULT_O
     result["machine"]["load_average_end"] = _loadavg()
     result["total_s"] = time.perf_counter() - t_start
     result["notes"] += [
-        "RTF = samples x simulated seconds / wall seconds, after compilation (median of the timed runs).",
+        "RTF = samples x simulated seconds / wall seconds, after compilation (median of the timed runs; "
+        "rtf_best from the fastest run, a better guide on a shared machine; targets use the median).",
         "Batched rows run engine.run_batch (vmap, sample axis sharded over the devices, chunks as in a sweep; "
         "results copied to the host); a batch is padded to whole chunks of the engine's lane quantum ('lanes'), "
         "the RTF counts only the N real samples.",
@@ -1246,9 +1257,9 @@ def to_markdown(result: dict) -> str:
              f"{m['versions'].get('jaxlib')}, {dev.get('count')} JAX device(s) of kind {dev.get('platform')} "
              f"(XLA_FLAGS `{m.get('xla_flags_workers') or m.get('xla_flags')}`); load average "
              f"{m.get('load_average_start')} at the start, {m.get('load_average_end')} at the end.", "",
-             "| configuration | kind | N (lanes) | cycle s | device | compile s | run s (median) | RTF | "
+             "| configuration | kind | N (lanes) | cycle s | device | compile s | run s (median) | RTF | best RTF | "
              "sample-steps/s | peak RSS MiB | status |",
-             "|---|---|---:|---:|---|---:|---:|---:|---:|---:|---|"]
+             "|---|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---|"]
     for r in result["rows"]:
         if r.get("reused"):
             continue
@@ -1265,7 +1276,8 @@ def to_markdown(result: dict) -> str:
         n_text = f"{r['n']}" + (f" ({r['lanes']})" if r.get("lanes") and r["lanes"] != r["n"] else "")
         lines.append(f"| {r['config']} | {r['kind']} | {n_text} | {_fmt(r.get('cycle_s'))} | "
                      f"{d.get('platform', '')} x{d.get('count', '')} | {_fmt(r.get('compile_s'), '.2f')} | "
-                     f"{_fmt(r.get('run_s'), '.3f')} | {_fmt(r.get('rtf'))} | {_fmt(r.get('sample_steps_per_s'), '.3g')} | "
+                     f"{_fmt(r.get('run_s'), '.3f')} | {_fmt(r.get('rtf'))} | {_fmt(r.get('rtf_best'))} | "
+                     f"{_fmt(r.get('sample_steps_per_s'), '.3g')} | "
                      f"{_fmt(r.get('peak_rss_mib'))} | {status} |")
     sc = result.get("scaling", {})
     if sc.get("with_n") or sc.get("with_cycle_length"):
@@ -1319,8 +1331,8 @@ def print_tables(result: dict, console=None) -> None:
             f"devices: {dev.get('count')} x {dev.get('platform')} ({dev.get('kind')}); "
             f"load {m.get('load_average_start')} -> {m.get('load_average_end')}")
     t = Table(title="speed (RTF = samples x simulated s / wall s)")
-    for col in ("configuration", "kind", "N", "cycle s", "device", "compile s", "run s", "RTF", "sample-steps/s",
-                "peak MiB", "status"):
+    for col in ("configuration", "kind", "N", "cycle s", "device", "compile s", "run s", "RTF", "best RTF",
+                "sample-steps/s", "peak MiB", "status"):
         t.add_column(col, justify="left" if col in ("configuration", "kind", "status", "device") else "right",
                      no_wrap=col != "status")
     for r in result["rows"]:
@@ -1338,7 +1350,7 @@ def print_tables(result: dict, console=None) -> None:
         n_text = str(r["n"]) + (f" ({r['lanes']} lanes)" if r.get("lanes") and r["lanes"] != r["n"] else "")
         t.add_row(r["config"], kind, n_text, _fmt(r.get("cycle_s")), f"{d.get('platform', '')} x{d.get('count', '')}",
                   _fmt(r.get("compile_s"), ".2f"), _fmt(r.get("run_s"), ".3f"), _fmt(r.get("rtf")),
-                  _fmt(r.get("sample_steps_per_s"), ".3g"), _fmt(r.get("peak_rss_mib")), status)
+                  _fmt(r.get("rtf_best")), _fmt(r.get("sample_steps_per_s"), ".3g"), _fmt(r.get("peak_rss_mib")), status)
     c.print(t)
     sc = result.get("scaling", {})
     for cfg, s in sc.get("with_n", {}).items():
