@@ -125,12 +125,8 @@ def aux_power(traces: pd.DataFrame, ax=None):
     return ax
 
 
-def battery_power(traces: pd.DataFrame, ax=None, *, window: tuple[float, float] | None = (100.0, 300.0),
-                  label: str = "simulated"):
-    """Fig. 10: battery power against time, by default over 100-300 s."""
-    ax = _axes(ax)
-    part = _window(traces, window)
-    ax.plot(_column(part, "time_s"), _column(part, "battery_power_kw"), color="tab:blue", lw=0.9, label=label)
+def _finish_power_axes(ax, window):
+    """Zero line, window, labels and legend shared by the battery-power plots (Figs 10 and 13)."""
     ax.axhline(0.0, color="k", lw=0.5)
     if window is not None:
         ax.set_xlim(*window)
@@ -139,6 +135,15 @@ def battery_power(traces: pd.DataFrame, ax=None, *, window: tuple[float, float] 
     ax.legend(loc="upper right", fontsize="small")
     ax.grid(alpha=0.3)
     return ax
+
+
+def battery_power(traces: pd.DataFrame, ax=None, *, window: tuple[float, float] | None = (100.0, 300.0),
+                  label: str = "simulated"):
+    """Fig. 10: battery power against time, by default over 100-300 s."""
+    ax = _axes(ax)
+    part = _window(traces, window)
+    ax.plot(_column(part, "time_s"), _column(part, "battery_power_kw"), color="tab:blue", lw=0.9, label=label)
+    return _finish_power_axes(ax, window)
 
 
 _CASE_COLORS = {"best": "tab:green", "worst": "tab:red", "reference": "tab:blue"}
@@ -216,14 +221,7 @@ def power_comparison(traces_by_name: Mapping[str, pd.DataFrame], ax=None, *,
         peak = np.nanmax(p) if p.size else np.nan
         ax.plot(_column(part, "time_s"), p, lw=0.9, color=_CASE_COLORS.get(name, f"C{i}"),
                 label=f"{name} (peak here {peak:.0f} kW)")
-    ax.axhline(0.0, color="k", lw=0.5)
-    if window is not None:
-        ax.set_xlim(*window)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("battery power (kW)")
-    ax.legend(loc="upper right", fontsize="small")
-    ax.grid(alpha=0.3)
-    return ax
+    return _finish_power_axes(ax, window)
 
 
 # --- Monte Carlo results ---------------------------------------------------------------------
