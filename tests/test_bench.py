@@ -129,3 +129,23 @@ def test_cli_rejects_bad_options():
     assert r.exit_code == 2 and "euler" in r.output
     r = CliRunner().invoke(app, ["bench", "--n", "0,64"])
     assert r.exit_code == 2
+
+
+def test_fastsim_peer_on_a_short_cycle():
+    """FASTSim (when installed) runs our cycle with the matched bus; energy per km is a loose cross-check:
+    quasi-static with constant efficiencies against the dynamic model. Measured 2026-12 with FASTSim 3.1.0:
+    1.249 (1 s steps) and 1.260 against our 1.264 kWh/km on this 60 s crop, 3.3 % apart on the full cycle
+    (benchmarks/README.md); bounded at 15 % here."""
+    py, _ = bench._fastsim_python()
+    if py is None:
+        pytest.skip("fastsim is not installed (the peers extra)")
+    from ebus_mc import model
+    from ebus_mc.params import load_params
+
+    cyc = bench.cycle_of_duration(bench._reference_cycle(), 60.0)
+    ours, _ = model.run(cyc, load_params())
+    r = bench.run_fastsim(cyc, load_params(), ours, lambda m: None)
+    assert r["status"] == "ok", r.get("message")
+    for run in r["runs"]:
+        assert _positive(run["build_and_walk_s"]) and _positive(run["rtf"]) and run["trace_met"]
+        assert run["energy_per_km_kwh"] == pytest.approx(ours["energy_per_km_kwh"], rel=0.15)

@@ -640,8 +640,8 @@ def run_worker(jobs: list[dict], timeout_s: float, progress: Callable[[str], Non
 
     res = _run_child([sys.executable, "-m", "ebus_mc.bench", "_worker"], json.dumps({"jobs": jobs}), timeout_s,
                      on_line=on_line)
-    info.update(wall_s=res["wall_s"], rc=res["rc"], timed_out=res["timed_out"], process_peak_rss_mib=res["peak_rss_mib"])
-    done = {(r["kind"], r["n"], r.get("group"), r.get("requested_cycle_s")) for r in rows}
+    info.update(wall_s=res["wall_s"], rc=res["rc"], timed_out=res["timed_out"],
+                process_peak_rss_mib=res["peak_rss_mib"])
     if res["rc"] != 0 or res["timed_out"]:
         why = (f"worker timed out after {timeout_s:.0f} s" if res["timed_out"]
                else f"worker exited with {res['rc']}: {res['stderr_tail'][-600:]}")
@@ -650,7 +650,6 @@ def run_worker(jobs: list[dict], timeout_s: float, progress: Callable[[str], Non
             rows.append({"config": config_label(j["integrator"], j["dt"]), "integrator": j["integrator"],
                          "dt_s": j["dt"], "kind": j["kind"], "n": j["n"], "group": j.get("group"),
                          "status": "error", "note": why})
-    del done
     return rows, info
 
 
@@ -679,9 +678,10 @@ def run_sweep_e2e(n: int, scale: float, timeout_s: float, workdir: Path) -> dict
         argv += ["--cycle", str(path)]
         cycle_name = cyc.name
     out = workdir / f"sweep-n{n}"
+    shown = "ebus-mc " + " ".join(argv[3:]).replace(str(workdir) + os.sep, "")
     argv += ["--out", str(out)]
     res = _run_child(argv, None, timeout_s)
-    row = {"n": n, "cycle": cycle_name, "command": "ebus-mc " + " ".join(argv[3:]), "wall_s": res["wall_s"],
+    row = {"n": n, "cycle": cycle_name, "command": shown, "wall_s": res["wall_s"],
            "peak_rss_mib": res["peak_rss_mib"], "rc": res["rc"], "estimate": False}
     timings = out / "timings.json"
     if timings.is_file():
@@ -824,7 +824,7 @@ def evaluate_targets(result: dict) -> list[dict]:
     big = result.get("sweep_100k")
     mem = big.get("peak_rss_mib") / 1024.0 if big and big.get("peak_rss_mib") is not None else None
     add("sweep_100k_gib", mem, "not run (use --big) and no estimate in this mode" if big is None else
-        (big.get("note") or "measured with --big") + ("" if not big.get("estimate") else " [estimate]"))
+        big.get("note") or "measured with --big")
     for t in out:
         if t["key"] == "sweep_100k_gib" and big is not None:
             t["estimate"] = bool(big.get("estimate"))
@@ -864,7 +864,8 @@ def fastsim_inputs(cycle, params, ours: dict | None) -> dict:
         aux_src = "auxiliary.constant_power_w"
     # battery: one constant efficiency equal to our nominal run's throughput efficiency
     eta_batt, batt_src = 0.98, "assumption 0.98 (no nominal run available)"
-    if ours and all(ours.get(k) is not None for k in ("loss_battery_kwh", "battery_energy_out_kwh", "regen_energy_kwh")):
+    batt_keys = ("loss_battery_kwh", "battery_energy_out_kwh", "regen_energy_kwh")
+    if ours and all(ours.get(k) is not None for k in batt_keys):
         thru = ours["battery_energy_out_kwh"] + ours["regen_energy_kwh"]
         if thru > 0:
             eta_batt = 1.0 - ours["loss_battery_kwh"] / thru
@@ -888,12 +889,15 @@ def fastsim_inputs(cycle, params, ours: dict | None) -> dict:
         "gear_efficiency": f(v.gear_efficiency), "motor_efficiency": eta_em, "battery_efficiency": eta_batt,
         "motor_power_w": f(params.motor.max_power_w), "battery_energy_j": energy_j, "initial_soc": f(b.initial_soc),
         "aux_power_w": aux_w, "air_density": rho,
-        "matched": {"mass_kg": "vehicle.mass_kg", "drag_coefficient": "vehicle.drag_coefficient, scaled by "
-                    "our air density / FASTSim's (FASTSim fixes its own rho)", "frontal_area_m2": "vehicle.frontal_area_m2",
+        "matched": {"mass_kg": "vehicle.mass_kg",
+                    "drag_coefficient": "vehicle.drag_coefficient, scaled by our air density / FASTSim's "
+                                        "(FASTSim fixes its own rho)",
+                    "frontal_area_m2": "vehicle.frontal_area_m2",
                     "rolling_resistance": "vehicle.rolling_resistance", "tyre_radius_m": "vehicle.tyre_radius_m",
-                    "wheel_inertia": "vehicle.inertia_kgm2 (i/r)^2 as 4 wheels' inertia", "gear_efficiency":
-                    "vehicle.gear_efficiency (transmission)", "motor_efficiency": em_src, "battery_efficiency": batt_src,
-                    "aux_power_w": aux_src, "motor_power_w": "motor.max_power_w, raised to 1 MW in FASTSim (see the note)",
+                    "wheel_inertia": "vehicle.inertia_kgm2 (i/r)^2 as 4 wheels' inertia",
+                    "gear_efficiency": "vehicle.gear_efficiency (transmission)",
+                    "motor_efficiency": em_src, "battery_efficiency": batt_src, "aux_power_w": aux_src,
+                    "motor_power_w": "motor.max_power_w, raised to 1 MW in FASTSim (see benchmarks/README.md)",
                     "battery_energy_j": "cells_series x cells_parallel x Ah x nominal cell voltage",
                     "grade": "grade by position looked up at the commanded position of each time sample"},
     }
@@ -1288,11 +1292,12 @@ def to_markdown(result: dict) -> str:
     if result.get("sweep_100k") and result["sweep_100k"].get("estimate"):
         sweeps.append(result["sweep_100k"])
     if sweeps:
-        lines += ["", "| end-to-end sweep | cycle | wall s | of which run s | peak RSS MiB | note |", "|---:|---|---:|---:|---:|---|"]
+        lines += ["", "| end-to-end sweep | cycle | wall s | of which run s | peak RSS MiB | note |",
+                  "|---:|---|---:|---:|---:|---|"]
         for s in sweeps:
             lines.append(f"| {s['n']:,} | {s.get('cycle', '')} | {_fmt(s.get('wall_s'), '.1f')} | "
                          f"{_fmt((s.get('timings') or {}).get('run_s'), '.1f')} | {_fmt(s.get('peak_rss_mib'))} | "
-                         f"{'**ESTIMATE** ' if s.get('estimate') else ''}{s.get('note', s.get('status', ''))} |")
+                         f"{s.get('note', s.get('status', ''))} |")
     p = result.get("peers") or {}
     if p.get("status") == "ok":
         lines += ["", f"FASTSim {p.get('version')} on the same {p['cycle_s']:.0f} s cycle, matched bus "
@@ -1350,7 +1355,8 @@ def print_tables(result: dict, console=None) -> None:
         n_text = str(r["n"]) + (f" ({r['lanes']} lanes)" if r.get("lanes") and r["lanes"] != r["n"] else "")
         t.add_row(r["config"], kind, n_text, _fmt(r.get("cycle_s")), f"{d.get('platform', '')} x{d.get('count', '')}",
                   _fmt(r.get("compile_s"), ".2f"), _fmt(r.get("run_s"), ".3f"), _fmt(r.get("rtf")),
-                  _fmt(r.get("rtf_best")), _fmt(r.get("sample_steps_per_s"), ".3g"), _fmt(r.get("peak_rss_mib")), status)
+                  _fmt(r.get("rtf_best")), _fmt(r.get("sample_steps_per_s"), ".3g"), _fmt(r.get("peak_rss_mib")),
+                  status)
     c.print(t)
     sc = result.get("scaling", {})
     for cfg, s in sc.get("with_n", {}).items():
@@ -1375,7 +1381,8 @@ def print_tables(result: dict, console=None) -> None:
         for col in ("run", "steps", "ms a run", "RTF", "kWh/km", "ours kWh/km"):
             t.add_column(col, justify="right" if col != "run" else "left")
         for run in p["runs"]:
-            t.add_row(run["label"], str(run.get("steps")), _fmt(run["build_and_walk_s"] * 1000, ".1f"), _fmt(run["rtf"]),
+            t.add_row(run["label"], str(run.get("steps")), _fmt(run["build_and_walk_s"] * 1000, ".1f"),
+                      _fmt(run["rtf"]),
                       _fmt(run["energy_per_km_kwh"], ".3f"), _fmt(p.get("ours_energy_per_km_kwh"), ".3f"))
         c.print(t)
     else:
@@ -1390,7 +1397,8 @@ def print_tables(result: dict, console=None) -> None:
         t.add_row(x["what"], f"{x['op']} {x['target']:,g}", _fmt(x["measured"], ",.3g"), met, x.get("note", ""))
     c.print(t)
     if result.get("files"):
-        c.print(f"JSON: {result['files']['json']}" + (f"\nPNG:  {result['files']['png']}" if "png" in result["files"] else ""))
+        png = result["files"].get("png")
+        c.print(f"JSON: {result['files']['json']}" + (f"\nPNG:  {png}" if png else ""))
 
 
 def main(*, quick=False, as_json=False, out_dir=DEFAULT_OUT, peers=False, big=False, sweep=True, configs=None,

@@ -58,7 +58,10 @@ def default_chunk_size(n: int, per_sample_bytes: int = 4096, budget_bytes: int |
             free = 4 << 30
         budget_bytes = min(free // 4, 2 << 30)
     by_memory = max(budget_bytes // max(per_sample_bytes, 1), 1)
-    return _round_chunk(int(min(by_memory, 4096, max(n, 1))))
+    largest = int(min(by_memory, 4096, max(n, 1)))
+    # equal chunks rather than full ones plus a padded remainder: 10000 samples run as 3 x 3360, not 3 x 4096
+    n_chunks = -(-max(n, 1) // largest)
+    return _round_chunk(-(-max(n, 1) // n_chunks))
 
 
 #: Samples per device are padded to a multiple of this (the widest SIMD width in float32 lanes), so
