@@ -251,20 +251,39 @@ def inputs_bytes_per_sample(cycles: list[Cycle], config: SimConfig) -> int:
 
 def trace_samples(spec, table: pd.DataFrame, rows: dict[str, int], *, cycle: Cycle, params: BusParams | None = None,
                   config: SimConfig | None = None, seed: int = 0) -> dict[str, pd.DataFrame]:
-    """Re-run chosen samples (label -> row position in ``table``) with 1 Hz traces."""
+    """Re-run chosen samples (label -> row position in ``table``) with traces at ``trace_dt``.
+
+    On a shared cycle the chosen samples run as one vmapped call; mission
+    samples (each its own cycle) run one by one.
+    """
     from .noise.apply import apply_factors, mission_cycles
 
     params = load_params() if params is None else params
     config = dataclasses.replace(config or SimConfig(), trace=True)
+    if not rows:
+        return {}
+    labels = list(rows)
+    sub = table.iloc[[rows[k] for k in labels]]
+    ids = sub["sample"].to_numpy() if "sample" in sub.columns else np.asarray([rows[k] for k in labels])
+    cycles = mission_cycles(sub, spec, base_seed=seed)
     out = {}
-    for label, row in rows.items():
-        sub = table.iloc[[row]]
-        pb = apply_factors(params, sub, spec, check=False)
+    if cycles is None:
+        pb = _ensure_batched(apply_factors(params, sub, spec, check=False), len(sub))
+        axes = _batch_axes(pb)
+        inputs = model.prepare_inputs(cycle, config)
+        fn = jax.jit(jax.vmap(lambda p, inp: model.simulate.__wrapped__(p, inp, config), in_axes=(axes, None)))
+        traces = fn(pb, inputs).traces
+        for i, label in enumerate(labels):
+            df = model.traces_frame({k: np.asarray(v)[i] for k, v in traces.items()}, config, inputs)
+            df.insert(0, "sample", int(ids[i]))
+            out[label] = df
+        return out
+    for i, label in enumerate(labels):
+        one = sub.iloc[[i]]
+        pb = apply_factors(params, one, spec, check=False)
         p1 = jax.tree_util.tree_map(lambda leaf, a: leaf[0] if a == 0 else leaf, pb, _batch_axes(pb),
                                     is_leaf=lambda x: x is None)
-        cyc = mission_cycles(sub, spec, base_seed=seed)
-        cyc = cycle if cyc is None else cyc[0]
-        _, df = model.run(cyc, p1, config, trace=True)
-        df.insert(0, "sample", int(sub["sample"].iloc[0]) if "sample" in sub.columns else int(row))
+        _, df = model.run(cycles[i], p1, config, trace=True)
+        df.insert(0, "sample", int(ids[i]))
         out[label] = df
     return out
