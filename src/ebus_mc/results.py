@@ -20,8 +20,13 @@ def bootstrap_ci(values: np.ndarray, stat, n_boot: int = 1000, level: float = 0.
     if values.size < 2:
         return [float("nan"), float("nan")]
     rng = np.random.default_rng(seed)
-    idx = rng.integers(0, values.size, size=(n_boot, values.size))
-    stats = stat(values[idx], axis=1)
+    # resample in batches: an (n_boot, n) index array would take 16 kB per sample (1.6 GB at n = 100,000)
+    per_batch = max(1, int(2_000_000 // values.size))
+    stats = []
+    for start in range(0, n_boot, per_batch):
+        idx = rng.integers(0, values.size, size=(min(per_batch, n_boot - start), values.size))
+        stats.append(stat(values[idx], axis=1))
+    stats = np.concatenate(stats)
     lo, hi = np.quantile(stats, [(1 - level) / 2, (1 + level) / 2])
     return [float(lo), float(hi)]
 
