@@ -12,7 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ebus_mc.params import air_density, field_paths, load_params
+from ebus_mc.params import field_paths, load_params
+from ebus_mc.physics.road import air_density
 from ebus_mc.sensitivity import (SensitivityError, check_against_finite_differences, continuous_paths,
                                  elasticities, finite_difference_elasticities)
 
@@ -89,7 +90,8 @@ def scan_model(p, profile):
     """A vehicle with a speed loop, scanned over a speed profile (the model's structure in miniature)."""
     v_, dt = p.vehicle, 0.1
     m_eq = v_.mass_kg + v_.inertia_kgm2 * (v_.gear_ratio / v_.tyre_radius_m) ** 2
-    rho = air_density(p.environment)
+    rho = air_density(p.environment.ambient_temperature_c, p.environment.air_pressure_pa,
+                      p.environment.air_gas_constant)
     aero = 0.5 * rho * v_.drag_coefficient * v_.frontal_area_m2
     aux = p.auxiliary.constant_power_w * p.auxiliary.scale
 

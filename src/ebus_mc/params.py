@@ -335,10 +335,5 @@ def to_flat_dict(params: BusParams) -> dict[str, Any]:
     return out
 
 
-def air_density(env: Environment):
-    """Eq 5: rho_a = p_a / (R_a T_a), T_a in kelvin."""
-    return env.air_pressure_pa / (env.air_gas_constant * (env.ambient_temperature_c + 273.15))
-
-
 __all__ = ["BusParams", "ParameterError", "load_params", "get_path", "replace_path", "field_paths",
-           "parameter_table", "to_flat_dict", "air_density"]
+           "parameter_table", "to_flat_dict"]
