@@ -61,6 +61,7 @@ def test_constant_speed_matches_closed_form_road_load():
                                      np.asarray(p.inverter.efficiency))
     eta = float(interp([[torque, omega]])[0])
     p_term = p_ac / eta + pf(p, "auxiliary.constant_power_w")
+    # 2e-3: the closed form neglects the speed PI's residual and the (tiny) i_d; float32 run
     np.testing.assert_allclose(steady.battery_power_kw.mean() * 1e3, p_term, rtol=2e-3)
     assert np.allclose(steady.motor_torque_nm, torque, rtol=2e-3)
 
@@ -94,6 +95,7 @@ def test_coast_down_follows_road_load_ode():
     later = tr[(tr.time_s > t0) & (tr.time_s <= 85.0)]
     tt = later.time_s.to_numpy() - t0
     expected = math.sqrt(a / b) * np.tan(np.arctan(v0 * math.sqrt(b / a)) - math.sqrt(a * b) * tt)
+    # 2e-3: explicit Euler at 10 ms on a ~100 s time constant, plus the 1 s start-point sampling
     np.testing.assert_allclose(later.speed_kmh.to_numpy() / 3.6, expected, rtol=2e-3, atol=2e-3)
     assert expected[-1] < 0.8 * v0  # the test covers a real slow-down
 
@@ -118,6 +120,7 @@ def test_battery_current_step_is_rc_exponential():
     excess = after.battery_voltage_v.to_numpy() - final
     # the slow part decays like exp(-t/tau): fit the log-slope
     slope = np.polyfit(after.time_s.to_numpy(), np.log(excess), 1)[0]
+    # 3 %: the load is constant power, not constant current, so the current drifts while u_b settles
     np.testing.assert_allclose(-1.0 / slope, tau, rtol=0.03)
     # amplitude of the transient is R_tau i
     amp = excess[0] / math.exp(-(after.time_s.iloc[0] - 0.1) / tau)

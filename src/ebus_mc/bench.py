@@ -1268,13 +1268,7 @@ def to_markdown(result: dict) -> str:
         if r.get("reused"):
             continue
         d = r.get("device") or {}
-        status = r.get("status", "")
-        if r.get("cropped"):
-            status += " (cropped cycle)"
-        if status.startswith("skipped"):
-            status += f", estimate {_fmt(r.get('rtf_estimate'))}x"
-        if r.get("group") == "length":
-            status += " [length scaling]"
+        status = _row_status(r, short=False)
         if r.get("status") == "nan":
             status = f"**NaN: {r.get('nan_samples')}/{r['n']} samples flagged**"
         n_text = f"{r['n']}" + (f" ({r['lanes']})" if r.get("lanes") and r["lanes"] != r["n"] else "")
@@ -1318,6 +1312,18 @@ def to_markdown(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _row_status(r: dict, short: bool) -> str:
+    """A row's status text for the Markdown (long) and terminal (short) tables."""
+    status = r.get("status", "")
+    if r.get("cropped"):
+        status += " (crop)" if short else " (cropped cycle)"
+    if status.startswith("skipped"):
+        status += (", est. " if short else ", estimate ") + f"{_fmt(r.get('rtf_estimate'))}x"
+    if r.get("group") == "length":
+        status += " [length scaling]"
+    return status
+
+
 def _fmt(x, spec=",.0f", none="-"):
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return none
@@ -1344,13 +1350,7 @@ def print_tables(result: dict, console=None) -> None:
         if r.get("group") == "length" and r.get("reused"):
             continue
         d = r.get("device") or {}
-        status = r.get("status", "")
-        if r.get("cropped"):
-            status += " (crop)"
-        if status.startswith("skipped"):
-            status += f", est. {_fmt(r.get('rtf_estimate'))}x"
-        if r.get("group") == "length":
-            status += " [length scaling]"
+        status = _row_status(r, short=True)
         kind = {"one-sample": "one", "batched": "batch"}.get(r["kind"], r["kind"])
         n_text = str(r["n"]) + (f" ({r['lanes']} lanes)" if r.get("lanes") and r["lanes"] != r["n"] else "")
         t.add_row(r["config"], kind, n_text, _fmt(r.get("cycle_s")), f"{d.get('platform', '')} x{d.get('count', '')}",

@@ -248,7 +248,8 @@ class Held(NamedTuple):
     active: Any
     regen_ok: Any
     hold: Any
-    u_max: Any          # phase-voltage limit from the last terminal voltage
+    u_b: Any            # terminal voltage of the last step (V)
+    u_max: Any          # phase-voltage limit from it
     p_batt_max: Any     # BMS discharge-power limit (terminal voltage >= derating voltage)
     ocv_pack: Any       # open-circuit voltage at the step's start SOC
     grade: Any
@@ -268,7 +269,8 @@ def _hold_values(p: BusParams, pl: Plant, s: State, x, inputs: ModelInputs):
     ocv_pack = p.battery.cells_series * battery.ocv_cell(p.battery.ocv_coefficients, soc)
     u_derate = p.battery.cells_series * p.battery.derate_cell_voltage_v
     p_batt_max = u_derate * jnp.maximum(ocv_pack - s.u_tau - u_derate, 0.0) / pl.r_ss
-    return Held(v_cmd, a_cmd, aux_w, active, regen_ok, hold, u_max, p_batt_max, ocv_pack, grade, sin_t, cos_t)
+    return Held(v_cmd, a_cmd, aux_w, active, regen_ok, hold, s.u_b, u_max, p_batt_max, ocv_pack, grade, sin_t,
+                cos_t)
 
 
 def _driver(p: BusParams, pl: Plant, h: Held, speed, force_cmd, xi_speed, tau):
@@ -287,7 +289,7 @@ def _driver(p: BusParams, pl: Plant, h: Held, speed, force_cmd, xi_speed, tau):
     omega_r = speed * pl.gear
     t_lim = jnp.minimum(motor.torque_limit(p.motor, omega_r),
                         DERATE_EFFICIENCY * jnp.maximum(h.p_batt_max - h.aux_w, 0.0) / jnp.maximum(omega_r, 1e-3))
-    regen_power = pl.charge_limit_a * jnp.maximum(h.u_max / p.motor.voltage_utilisation, 1.0) + h.aux_w
+    regen_power = pl.charge_limit_a * jnp.maximum(h.u_b, 1.0) + h.aux_w
     t_regen = jnp.minimum(p.motor.max_torque_nm, regen_power / jnp.maximum(omega_r, 1e-3))
     torque_ref, brake_force = braking.split_force_demand(force_cmd, pl.gear, veh.gear_efficiency, t_lim, t_regen,
                                                          h.regen_ok)
