@@ -38,6 +38,7 @@ def test_chunk_size_does_not_change_results(spec, short_cycle):
     b = engine.evaluate(spec, table, cycle=short_cycle, chunk_size=40)
     for k in model.SCALAR_OUTPUTS:
         np.testing.assert_allclose(a[k], b[k], rtol=1e-6, atol=1e-9, err_msg=k)
+        assert np.array_equal(a[k].to_numpy(), b[k].to_numpy(), equal_nan=True), k  # bit for bit (engine.py)
     assert (a.status == b.status).all()
 
 
@@ -54,27 +55,29 @@ DEVICE_SCRIPT = textwrap.dedent('''
     cyc = Cycle("ref120", ref.time_s[keep], ref.speed_mps[keep], ref.grade_distance_m, ref.grade,
                 aux_power_w=ref.aux_power_w[keep])
     spec = load_spec("paper-2018")
-    df = engine.evaluate(spec, draw_table(spec, 12, "lhs", 5), cycle=cyc, chunk_size=4)
-    print(json.dumps({"devices": len(jax.devices()), "e": df.energy_per_km_kwh.tolist(),
-                      "p": df.peak_power_kw.tolist(), "s": df.min_soc.tolist()}))
+    chunk = int(sys.argv[1])
+    df = engine.evaluate(spec, draw_table(spec, 40, "lhs", 5), cycle=cyc, chunk_size=chunk)
+    print(json.dumps({"devices": len(jax.devices()),
+                      "out": {k: df[k].tolist() for k in engine.model.SCALAR_OUTPUTS}}))
 ''')
 
 
 def test_device_count_does_not_change_results():
+    """1 device with small chunks vs 2 devices with one big chunk: the same numbers, bit for bit
+    (each shard runs the same single-device program; engine.py's docstring says why)."""
     out = {}
-    for n in (1, 2):
+    for n, chunk in ((1, 4), (2, 40)):
         env = dict(os.environ, EBUS_MC_DEVICES=str(n))
         env.pop("XLA_FLAGS", None)
-        res = subprocess.run([sys.executable, "-c", DEVICE_SCRIPT], capture_output=True, text=True, env=env,
-                             timeout=600)
+        res = subprocess.run([sys.executable, "-c", DEVICE_SCRIPT, str(chunk)], capture_output=True, text=True,
+                             env=env, timeout=600)
         assert res.returncode == 0, res.stderr[-2000:]
         out[n] = json.loads(res.stdout.strip().splitlines()[-1])
         assert out[n]["devices"] == n
-    np.testing.assert_allclose(out[1]["e"], out[2]["e"], rtol=1e-6)
-    np.testing.assert_allclose(out[1]["s"], out[2]["s"], rtol=1e-6)
-    # Peak power is a maximum over one 10 ms step of a sharp transient: the 1- and 2-device programs are
-    # compiled separately and differ by a few float32 ulps there (measured 1.2e-6 relative, README).
-    np.testing.assert_allclose(out[1]["p"], out[2]["p"], rtol=5e-6)
+    for k in model.SCALAR_OUTPUTS:
+        a, b = np.asarray(out[1]["out"][k]), np.asarray(out[2]["out"][k])
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=0, err_msg=k)  # what issue 4 asks
+        assert np.array_equal(a, b), k  # what the engine's design gives
 
 
 def _read(folder):

@@ -12,8 +12,8 @@ measures, on the reference cycle, for each integrator and time step offered:
 * the one-sample real-time factor (cycle seconds / wall seconds) of
   ``model.simulate`` on one device;
 * the batched aggregate real-time factor (samples x cycle seconds / wall
-  seconds) of ``engine.run_batch`` (vmapped, sample axis sharded over the
-  devices, chunked as a sweep chunks) for N = 1 ... 16384, with parameters
+  seconds) of ``engine.run_batch`` (vmapped, one shard of each chunk per
+  host device, chunked as a sweep chunks) for N = 1 ... 16384, with parameters
   drawn from the ``paper-2018`` noise spec so the batch is real sweep work;
 * peak memory: every configuration runs in its own subprocess whose
   ``ru_maxrss`` is read after each point (points run with N ascending, so a
@@ -1134,7 +1134,7 @@ def run_benchmark(*, quick: bool = False, out_dir: str | Path | None = DEFAULT_O
     result["notes"] += [
         "RTF = samples x simulated seconds / wall seconds, after compilation (median of the timed runs; "
         "rtf_best from the fastest run, a better guide on a shared machine; targets use the median).",
-        "Batched rows run engine.run_batch (vmap, sample axis sharded over the devices, chunks as in a sweep; "
+        "Batched rows run engine.run_batch (vmap, one shard of each chunk per device, chunks as in a sweep; "
         "results copied to the host); a batch is padded to whole chunks of the engine's lane quantum ('lanes'), "
         "the RTF counts only the N real samples.",
         "Peak memory = ru_maxrss of the configuration's own process after the point (points run N ascending).",

@@ -1,17 +1,21 @@
-"""Batched runs: one jitted, vmapped call per chunk, the sample axis sharded over the CPU devices.
+"""Batched runs: one jitted, vmapped call per shard of samples, one shard per CPU device at a time.
 
 Only this module knows about chunks, devices and resuming. The model is
 ``vmap``-ed over the leaves a noise spec batches (``noise.apply.batch_axes``)
-and, for stochastic missions, over per-sample cycles padded to one grid;
-``shard_map`` puts one slice of every chunk on each host device (one per core,
-see ``ebus_mc/__init__.py``). Every chunk has the same shape (the last one is
-padded with copies of its last sample and trimmed), so a sweep compiles once.
+and, for stochastic missions, over per-sample cycles padded to one grid.
+Every chunk has the same shape (the last one is padded with copies of its
+last sample and trimmed), so a sweep compiles once. A chunk is split into
+one equal shard per host device (one device per core, see
+``ebus_mc/__init__.py``); each shard runs the same single-device executable
+on its own device, driven from its own thread (XLA releases the GIL).
 
-A sample's results do not depend on the chunk it ran in: the computation is
-elementwise over the sample axis, and each device's share is padded to a
-multiple of ``LANES`` so every sample takes the same vectorised code path.
-Across device counts (separately compiled programs) energies and SOC agree to
-1e-6 and peak power to ~1e-6 (tests/test_sweep.py).
+Results do not depend on the chunk size or the number of devices, bit for
+bit: the computation is elementwise over the sample axis, every shard is a
+multiple of ``LANES`` samples so every sample takes the same vectorised code
+path, and the program a shard runs is the same single-device program
+whatever the device count. (An SPMD ``shard_map`` over the devices was
+measured as fast but compiles a different program per device count, which
+moved peak power by ~1e-6.) tests/test_sweep.py checks both.
 """
 
 from __future__ import annotations
@@ -19,6 +23,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 from typing import Callable
 
@@ -26,7 +32,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pandas as pd
-from jax.sharding import Mesh, PartitionSpec as P
 
 from . import model
 from .cycles.core import Cycle
@@ -75,23 +80,25 @@ def _round_chunk(chunk: int) -> int:
     return max(quantum, -(-int(chunk) // quantum) * quantum)
 
 
-def _mesh() -> Mesh:
-    return Mesh(np.array(jax.devices()), ("samples",))
-
-
-def _spec_tree(axes_tree):
-    return jax.tree_util.tree_map(lambda a: P("samples") if a == 0 else P(), axes_tree,
-                                  is_leaf=lambda x: x is None or isinstance(x, int))
-
-
 @lru_cache(maxsize=32)
-def _batched_fn(config: SimConfig, axes_key, inputs_batched: bool, ndev: int):
+def _batched_fn(config: SimConfig, axes_key, inputs_batched: bool):
+    """The jitted, vmapped model for one parameter-batching layout (one executable per device)."""
     axes = _AXES[axes_key]
     inputs_axes = 0 if inputs_batched else None
-    body = jax.vmap(lambda p, inp: model.simulate.__wrapped__(p, inp, config), in_axes=(axes, inputs_axes))
-    in_specs = (_spec_tree(axes), P("samples") if inputs_batched else P())
-    out_specs = P("samples")
-    return jax.jit(jax.shard_map(body, mesh=_mesh(), in_specs=in_specs, out_specs=out_specs, check_vma=False))
+    return jax.jit(jax.vmap(lambda p, inp: model.simulate.__wrapped__(p, inp, config), in_axes=(axes, inputs_axes)))
+
+
+_POOL: ThreadPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def _pool() -> ThreadPoolExecutor:
+    """One worker thread per device: each drives its device's executable (XLA releases the GIL)."""
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None or _POOL._max_workers != n_devices():
+            _POOL = ThreadPoolExecutor(max_workers=n_devices(), thread_name_prefix="ebus-mc-device")
+        return _POOL
 
 
 _AXES: dict = {}
@@ -135,18 +142,29 @@ def run_batch(params_batched: BusParams, inputs: ModelInputs, config: SimConfig,
     if n is None:
         raise ValueError("run_batch needs parameters with a batch axis (noise.apply.apply_factors)")
     axes = _batch_axes(params_batched)
-    nd = n_devices()
+    devices = jax.devices()
+    nd = len(devices)
     chunk = _round_chunk(chunk_size or default_chunk_size(n))
-    fn = _batched_fn(config, _axes_key(axes), inputs_batched, nd)
+    shard = chunk // nd  # a multiple of LANES (see _round_chunk)
+    fn = _batched_fn(config, _axes_key(axes), inputs_batched)
+    shared_inputs = None if inputs_batched else [jax.device_put(inputs, d) for d in devices]
+
+    def run_shard(k: int, idx: np.ndarray) -> dict:
+        dev = devices[k]
+        p = jax.device_put(_slice_params(params_batched, axes, idx), dev)
+        inp = jax.device_put(jax.tree_util.tree_map(lambda x: x[idx], inputs), dev) if inputs_batched \
+            else shared_inputs[k]
+        out = fn(p, inp)
+        return {key: np.asarray(v) for key, v in out.scalars.items()}
+
+    pool = _pool()
     parts: list[dict] = []
     for start in range(0, n, chunk):
         idx = np.arange(start, min(start + chunk, n))
         pad = np.concatenate([idx, np.full(chunk - idx.size, idx[-1])])
-        p_chunk = _slice_params(params_batched, axes, pad)
-        inp = jax.tree_util.tree_map(lambda x: x[pad], inputs) if inputs_batched else inputs
-        out = fn(p_chunk, inp)
-        scalars = {k: np.asarray(v)[: idx.size] for k, v in out.scalars.items()}
-        parts.append(scalars)
+        futures = [pool.submit(run_shard, k, pad[k * shard:(k + 1) * shard]) for k in range(nd)]
+        shards = [f.result() for f in futures]
+        parts.append({key: np.concatenate([sh[key] for sh in shards])[: idx.size] for key in shards[0]})
         if on_chunk:
             on_chunk(start, idx.size)
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
