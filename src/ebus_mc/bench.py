@@ -64,6 +64,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from . import DEFAULT_DT  # a constant: importing the package does not import jax
+
 SCHEMA = "ebus-mc-bench/1"
 MARK = "@@BENCH "  # prefix of the JSON lines a worker subprocess writes on stdout
 FASTSIM_PYTHON_ENV = "EBUS_MC_FASTSIM_PYTHON"
@@ -143,8 +145,8 @@ class Mode:
 
 def _default_configs_full() -> tuple:
     return (
-        ConfigPlan("semi-implicit", 0.01, N_ALL, default=True, max_run_s=100.0),
-        ConfigPlan("semi-implicit", 0.005, N_ALL),
+        ConfigPlan("semi-implicit", DEFAULT_DT, N_ALL, default=True, max_run_s=100.0),
+        ConfigPlan("semi-implicit", 0.01, N_ALL),
         ConfigPlan("semi-implicit", 0.001, N_ALL),
         ConfigPlan("rk4", 0.001, N_ALL),
         ConfigPlan("rk4", 0.01, (64,), expect_nan=True),
@@ -156,7 +158,7 @@ FULL = Mode(name="full", cycle_scale=1.0, configs=_default_configs_full(), repea
             sweep_scale=1.0)
 
 QUICK = Mode(name="quick", cycle_scale=0.25,
-             configs=(ConfigPlan("semi-implicit", 0.01, (1, 64, 1024), default=True),
+             configs=(ConfigPlan("semi-implicit", DEFAULT_DT, (1, 64, 1024), default=True),
                       ConfigPlan("rk4", 0.001, (), scale_factor=0.125),
                       ConfigPlan("rk4", 0.01, (), expect_nan=True)),
              repeats=2, repeat_budget_s=3.0, max_run_s=4.0, scaling_n=64, scaling_scales=(0.0625, 0.125, 0.25),
@@ -181,7 +183,7 @@ def parse_configs(text: str | None) -> tuple | None:
             raise BenchError(f"--configs {item!r}: time step {dt_text!r} is not a number of seconds") from None
         if not (dt > 0 and math.isfinite(dt)):
             raise BenchError(f"--configs {item!r}: time step must be > 0 s")
-        default = i == 0 and integ == "semi-implicit" and dt == 0.01
+        default = i == 0 and integ == "semi-implicit" and dt == DEFAULT_DT
         out.append(ConfigPlan(integ, dt, N_ALL, default=default, expect_nan=(integ == "rk4" and dt > 0.003),
                               max_run_s=100.0 if default else None))
     return tuple(out)
@@ -808,7 +810,7 @@ def evaluate_targets(result: dict) -> list[dict]:
             bits.append(r.get("note", r.get("status")))
         return "; ".join(bits)
 
-    default = next((r["config"] for r in rows if r.get("default")), config_label("semi-implicit", 0.01))
+    default = next((r["config"] for r in rows if r.get("default")), config_label("semi-implicit", DEFAULT_DT))
     r = _find(rows, config=default, kind="batched", n=4096, group="n")
     add("default_n4096_rtf", r.get("rtf") if r and r.get("status") == "ok" else None, cyc_note(r))
     r = _find(rows, config=config_label("rk4", 0.001), kind="batched", n=1024, group="n")

@@ -9,6 +9,8 @@ from typing import List, Optional
 
 import typer
 
+from . import DEFAULT_DT
+
 from .commands import cycles as _cycles_cmd
 from .commands import report as _report_cmd
 from .commands import sensitivity as _sens_cmd
@@ -70,7 +72,7 @@ def simulate(
     cycle: str = typer.Option("reference", "--cycle", help="built-in cycle name or a CSV/Parquet file"),
     params: Optional[Path] = typer.Option(None, "--params", help="TOML parameter file (entries to change)"),
     set_: Optional[List[str]] = typer.Option(None, "--set", help="override a parameter: section.name=value"),
-    dt: float = typer.Option(0.01, "--dt", help="time step (s)"),
+    dt: float = typer.Option(DEFAULT_DT, "--dt", help="time step (s)"),
     integrator: str = typer.Option("semi-implicit", "--integrator", help="semi-implicit (default) or rk4"),
     trace_out: Optional[Path] = typer.Option(None, "--trace-out", help="write traces to this Parquet file"),
     trace_dt: float = typer.Option(1.0, "--trace-dt", help="trace interval (s), a multiple of --dt"),
@@ -138,7 +140,7 @@ def sweep(
     out: Optional[Path] = typer.Option(None, "--out", help="output folder (default runs/sweep-<spec>-<cycle>-n<N>-s<seed>)"),
     params: Optional[Path] = typer.Option(None, "--params"),
     set_: Optional[List[str]] = typer.Option(None, "--set"),
-    dt: float = typer.Option(0.01, "--dt"),
+    dt: float = typer.Option(DEFAULT_DT, "--dt", help="time step (s)"),
     integrator: str = typer.Option("semi-implicit", "--integrator"),
     chunk_size: Optional[int] = typer.Option(None, "--chunk-size", help="samples per batched call (default: from memory)"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing, different sweep in --out"),

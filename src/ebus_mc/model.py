@@ -18,7 +18,8 @@ Two integrators share the same physics (``_forces_and_powers``):
   pair of 2x2 linear systems, or one rotation system when the voltage
   saturates); the battery RC state by its exact exponential solution; the
   slow mechanical and controller states by explicit (symplectic) Euler using
-  the new motor torque. Stable at 10 ms.
+  the new motor torque. Stable at any step; the default 20 ms is as close to
+  RK4 at 1 ms as 10 ms is (docs/model.md, step study).
 
 Discrete decisions (braking mode, standstill hold) and the voltage limit
 (from the previous step's terminal voltage, breaking the algebraic loop as a
@@ -37,6 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
+from . import DEFAULT_DT
 from .cycles.core import Cycle
 from .params import BusParams, float_dtype, load_params
 from .physics import auxiliary, battery, braking, control, inverter, motor, road
@@ -75,7 +77,7 @@ def _f(x):
 class SimConfig:
     """Static settings of a run (hashable: a change recompiles)."""
 
-    dt: float = 0.01
+    dt: float = DEFAULT_DT
     integrator: str = "semi-implicit"
     trace_dt: float = 1.0
     trace: bool = False
