@@ -127,6 +127,9 @@ SLOW = ("speed", "force_cmd", "xi_speed", "xi_d", "xi_q", "position", "charge")
 
 ENERGIES = ("chem", "terminal", "batt_out", "batt_in", "aux", "inverter", "copper", "gear", "rolling", "aero",
             "grade", "brake", "battery_loss", "sq_err", "time")
+#: The integrals summed step by step; the others are exact per-block sums of inputs (aux, time) or follow
+#: from them (terminal = batt_out - batt_in), which keeps them out of the per-step work.
+STEP_ENERGIES = tuple(k for k in ENERGIES if k not in ("terminal", "aux", "time"))
 
 
 class Plant(NamedTuple):
@@ -259,12 +262,18 @@ class Held(NamedTuple):
     cos_t: Any
 
 
-def _hold_values(p: BusParams, pl: Plant, s: State, x, inputs: ModelInputs):
-    v_cmd, a_cmd, aux_base, active, pos_total, soc = x
+def _block_inputs(p: BusParams, pl: Plant, v_cmd, a_cmd, aux_base, active):
+    """What the inputs of one block give without the state, computed for the whole block at once."""
     aux_base = jnp.where(jnp.isnan(aux_base), p.auxiliary.constant_power_w, aux_base)
     aux_w = auxiliary.aux_power(p.auxiliary, aux_base, pl.hvac_offset_w) * active
+    stop_cmd = (v_cmd == 0.0) & (a_cmd <= 0.0)  # commanded standstill (the hold also needs a stopped bus)
+    return aux_w, stop_cmd
+
+
+def _hold_values(p: BusParams, pl: Plant, s: State, x, inputs: ModelInputs):
+    v_cmd, a_cmd, aux_w, active, stop_cmd, pos_total, soc = x
     regen_ok = braking.regen_allowed(p.braking, soc, s.speed, jnp.maximum(-a_cmd, 0.0))
-    hold = (v_cmd == 0.0) & (a_cmd <= 0.0) & (s.speed < p.control.standstill_speed_mps)
+    hold = stop_cmd & (s.speed < p.control.standstill_speed_mps)
     grade = _lookup(inputs.grade, inputs.grade_dx, pos_total)
     sin_t, cos_t = road.grade_trig(grade)
     u_max = p.motor.voltage_utilisation * s.u_b
@@ -497,16 +506,16 @@ def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig) -> Outpu
             # slow states are carried as (value at block start) + (in-block increment): float32 keeps
             # increments far below the state's own resolution (dt * accel vs. speed), no drift
             fast_state, delta, acc, ext = c
-            v_cmd, a_cmd, aux_base, active = x
+            v_cmd, a_cmd, aux_w, active, stop_cmd = x
             s = fast_state._replace(**{k: getattr(s_base, k) + delta[k] for k in SLOW})
             soc_of = lambda dq: soc0 - (s_base.charge + delta["charge"] + (dq - s.charge)) / pl.capacity_c
             soc = soc_of(s.charge)
-            h = _hold_values(p, pl, s, (v_cmd, a_cmd, aux_base, active, s.position, soc), inputs)
+            h = _hold_values(p, pl, s, (v_cmd, a_cmd, aux_w, active, stop_cmd, s.position, soc), inputs)
             fast, incr, energy, diag = step(p, pl, s, h, dt, soc_of)
             delta = {k: delta[k] + incr[k] for k in SLOW}
             delta["speed"] = jnp.where(diag["stop"], -s_base.speed, delta["speed"])
             delta["xi_speed"] = jnp.where(diag["hold"], -s_base.xi_speed, delta["xi_speed"])
-            acc = {k: acc[k] + energy[k] for k in ENERGIES}
+            acc = {k: acc[k] + energy[k] for k in STEP_ENERGIES}
             on = active > 0
             soc_new = soc0 - (s_base.charge + delta["charge"]) / pl.capacity_c
             ext = dict(p_max=jnp.where(on, jnp.maximum(ext["p_max"], diag["p_term"]), ext["p_max"]),
@@ -517,8 +526,13 @@ def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig) -> Outpu
             return (fast_state._replace(**fast), delta, acc, ext), (diag["i_b"], diag["u_b"], diag["torque"],
                                                                     h.aux_w)
 
-        zero = {k: _f(0.0) for k in ENERGIES}
-        (s_fast, delta, blk, ext), last = jax.lax.scan(inner, (s_base, zero_delta, zero, ext), xs_block)
+        v_cmd_b, a_cmd_b, aux_base_b, active_b = xs_block
+        aux_w_b, stop_b = _block_inputs(p, pl, v_cmd_b, a_cmd_b, aux_base_b, active_b)
+        zero = {k: _f(0.0) for k in STEP_ENERGIES}
+        (s_fast, delta, blk, ext), last = jax.lax.scan(inner, (s_base, zero_delta, zero, ext),
+                                                       (v_cmd_b, a_cmd_b, aux_w_b, active_b, stop_b))
+        blk = dict(blk, aux=dt * jnp.sum(aux_w_b), time=dt * jnp.sum(active_b),
+                   terminal=blk["batt_out"] - blk["batt_in"])
         totals = {k: totals[k] + blk[k] for k in ENERGIES}
         s_out = s_fast._replace(**{k: getattr(s_base, k) + delta[k] for k in SLOW})
         trace = None
