@@ -63,11 +63,11 @@ DEVICE_SCRIPT = textwrap.dedent('''
 
 
 def test_device_count_does_not_change_results():
-    """1 device with small chunks vs 2 devices with one big chunk: the same numbers, bit for bit
-    (each shard runs the same single-device program; engine.py's docstring says why)."""
+    """1 device, 1 thread, small chunks vs 2 devices, 2 concurrent shards, one big chunk: the same numbers,
+    bit for bit (every shard runs the same single-device program; engine.py's docstring says why)."""
     out = {}
     for n, chunk in ((1, 4), (2, 40)):
-        env = dict(os.environ, EBUS_MC_DEVICES=str(n))
+        env = dict(os.environ, EBUS_MC_DEVICES=str(n), EBUS_MC_THREADS=str(n))
         env.pop("XLA_FLAGS", None)
         res = subprocess.run([sys.executable, "-c", DEVICE_SCRIPT, str(chunk)], capture_output=True, text=True,
                              env=env, timeout=600)

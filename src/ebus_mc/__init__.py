@@ -1,12 +1,13 @@
 """ebus-mc: energy demand uncertainty of electric city buses, a full dynamic model in JAX.
 
-Importing the package makes JAX expose one CPU device per core (set before
-JAX is imported; an XLA_FLAGS already naming a device count is respected),
-because sharding the sample axis over host devices is 2-4x faster than one
-device splitting each kernel across threads (shared/PERFORMANCE.md).
-``--xla_cpu_prefer_vector_width=512`` measured within noise here, so it is
-left to the user; fast-math is not enabled: it assumes no NaN, which
-per-sample NaN flagging needs.
+Both CPU cores are used by running the shards of each chunk in concurrent
+threads on JAX's CPU device (``engine.py``): one compile, and measured as
+fast as one host device per core. ``EBUS_MC_DEVICES=N`` (read here, before
+JAX is imported) still makes JAX expose N host devices, and
+``EBUS_MC_THREADS`` sets the number of concurrent shards; results are the
+same bit for bit either way. ``--xla_cpu_prefer_vector_width=512`` measured
+within noise, so it is left to the user; fast-math is not enabled: it assumes
+no NaN, which per-sample NaN flagging needs.
 """
 
 import os as _os
@@ -23,11 +24,10 @@ def _configure_host_devices() -> None:
     if "jax" in _sys.modules:
         return  # too late to change; the engine uses whatever devices exist
     flags = _os.environ.get("XLA_FLAGS", "")
-    if "xla_force_host_platform_device_count" not in flags:
-        n = _os.cpu_count() or 1
-        n = int(_os.environ.get("EBUS_MC_DEVICES", n))
-        flags += f" --xla_force_host_platform_device_count={max(n, 1)}"
-    _os.environ["XLA_FLAGS"] = flags.strip()
+    n = _os.environ.get("EBUS_MC_DEVICES")
+    if n and "xla_force_host_platform_device_count" not in flags:
+        flags += f" --xla_force_host_platform_device_count={max(int(n), 1)}"
+        _os.environ["XLA_FLAGS"] = flags.strip()
 
 
 _configure_host_devices()

@@ -352,11 +352,12 @@ class _Worker:
         from jax import monitoring
 
         self.jax = jax
-        self.compile_events: list[tuple[str, float]] = []
+        self.compile_events: list[tuple[float, float]] = []  # (start, end) on perf_counter's clock
 
         def listen(name, secs, **kw):
             if "/compile/" in name or "compilation" in name:
-                self.compile_events.append((name, float(secs)))
+                end = time.perf_counter()
+                self.compile_events.append((end - float(secs), end))
 
         monitoring.register_event_duration_secs_listener(listen)
         from . import engine, model
@@ -368,7 +369,8 @@ class _Worker:
         self.payload = payload
         self.cost: dict[tuple, float] = {}   # (kind, config) -> wall seconds per lane-step of the last point
         devs = jax.devices()
-        self.device = {"platform": devs[0].platform, "kind": devs[0].device_kind, "count": len(devs)}
+        self.device = {"platform": devs[0].platform, "kind": devs[0].device_kind, "count": len(devs),
+                       "threads": engine.n_workers()}
         self.import_s = time.perf_counter() - t0
         self.baseline_rss_mib = _rss_mib()
         self._spec = None
@@ -414,7 +416,7 @@ class _Worker:
         t0 = time.perf_counter()
         out = call()
         first = time.perf_counter() - t0
-        compile_s = sum(d for _, d in self.compile_events)
+        compile_s = _covered_seconds(self.compile_events)
         runs: list[float] = []
         while len(runs) < max(repeats, 1):
             t0 = time.perf_counter()
@@ -477,7 +479,7 @@ class _Worker:
         if kind == "one-sample":
             p = self.params
 
-            row["device"]["count"] = 1  # unbatched: model.simulate runs on the first device
+            row["device"].update(count=1, threads=1)  # unbatched: model.simulate, one call on the first device
 
             def call():
                 return self.jax.block_until_ready(model.simulate(p, inputs, cfg))
@@ -525,6 +527,23 @@ class _Worker:
                 row["note"] = (row.get("note", "") + "; " if row.get("note") else "") + \
                     "expected NaN (explicit RK4 at a large step) but every sample stayed finite"
         return row
+
+
+def _device_text(d: dict) -> str:
+    """``cpu x1, 2 thr``: the platform, its device count, and how many shards run at once."""
+    text = f"{d.get('platform', '')} x{d.get('count', '')}"
+    return text + (f", {d['threads']} thr" if d.get("threads") else "")
+
+
+def _covered_seconds(intervals: list[tuple[float, float]]) -> float:
+    """Wall-clock seconds covered by any of the intervals: the devices compile their executables in
+    parallel threads (and JAX's trace/lower/compile events nest), so their durations do not add up."""
+    total, end = 0.0, -math.inf
+    for a, b in sorted(intervals):
+        if b > end:
+            total += b - max(a, end)
+            end = b
+    return total
 
 
 def _worker_main() -> None:
@@ -1275,7 +1294,7 @@ def to_markdown(result: dict) -> str:
             status = f"**NaN: {r.get('nan_samples')}/{r['n']} samples flagged**"
         n_text = f"{r['n']}" + (f" ({r['lanes']})" if r.get("lanes") and r["lanes"] != r["n"] else "")
         lines.append(f"| {r['config']} | {r['kind']} | {n_text} | {_fmt(r.get('cycle_s'))} | "
-                     f"{d.get('platform', '')} x{d.get('count', '')} | {_fmt(r.get('compile_s'), '.2f')} | "
+                     f"{_device_text(d)} | {_fmt(r.get('compile_s'), '.2f')} | "
                      f"{_fmt(r.get('run_s'), '.3f')} | {_fmt(r.get('rtf'))} | {_fmt(r.get('rtf_best'))} | "
                      f"{_fmt(r.get('sample_steps_per_s'), '.3g')} | "
                      f"{_fmt(r.get('peak_rss_mib'))} | {status} |")
@@ -1355,7 +1374,7 @@ def print_tables(result: dict, console=None) -> None:
         status = _row_status(r, short=True)
         kind = {"one-sample": "one", "batched": "batch"}.get(r["kind"], r["kind"])
         n_text = str(r["n"]) + (f" ({r['lanes']} lanes)" if r.get("lanes") and r["lanes"] != r["n"] else "")
-        t.add_row(r["config"], kind, n_text, _fmt(r.get("cycle_s")), f"{d.get('platform', '')} x{d.get('count', '')}",
+        t.add_row(r["config"], kind, n_text, _fmt(r.get("cycle_s")), _device_text(d),
                   _fmt(r.get("compile_s"), ".2f"), _fmt(r.get("run_s"), ".3f"), _fmt(r.get("rtf")),
                   _fmt(r.get("rtf_best")), _fmt(r.get("sample_steps_per_s"), ".3g"), _fmt(r.get("peak_rss_mib")),
                   status)

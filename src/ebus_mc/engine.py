@@ -1,21 +1,27 @@
-"""Batched runs: one jitted, vmapped call per shard of samples, one shard per CPU device at a time.
+"""Batched runs: one jitted, vmapped call per shard of samples, the shards of a chunk run concurrently.
 
-Only this module knows about chunks, devices and resuming. The model is
-``vmap``-ed over the leaves a noise spec batches (``noise.apply.batch_axes``)
+Only this module knows about chunks, shards, threads and resuming. The model
+is ``vmap``-ed over the leaves a noise spec batches (``noise.apply.batch_axes``)
 and, for stochastic missions, over per-sample cycles padded to one grid.
 Every chunk has the same shape (the last one is padded with copies of its
 last sample and trimmed), so a sweep compiles once. A chunk is split into
-one equal shard per host device (one device per core, see
-``ebus_mc/__init__.py``); each shard runs the same single-device executable
-on its own device, driven from its own thread (XLA releases the GIL).
+one equal shard per worker thread (one per CPU core; one per device on a
+GPU); every shard runs the same single-device executable, the shards of a
+chunk at the same time (XLA releases the GIL), on the devices in turn.
 
-Results do not depend on the chunk size or the number of devices, bit for
-bit: the computation is elementwise over the sample axis, every shard is a
-multiple of ``LANES`` samples so every sample takes the same vectorised code
-path, and the program a shard runs is the same single-device program
-whatever the device count. (An SPMD ``shard_map`` over the devices was
-measured as fast but compiles a different program per device count, which
-moved peak power by ~1e-6.) tests/test_sweep.py checks both.
+Measured on the 2-core machine (docs/model.md, "Speed notes"): two shards
+running at once on one CPU device use both cores as well as two host
+devices do (an execution alone is ~1.5x slower per core: XLA splits its
+kernels across the idle core and synchronises every step), and compile
+once instead of once per device.
+
+Results do not depend on the chunk size, the number of threads or the
+number of devices, bit for bit: the computation is elementwise over the
+sample axis, every shard is a multiple of ``LANES`` samples so every sample
+takes the same vectorised code path, and every shard runs the same program.
+(An SPMD ``shard_map`` over two host devices was as fast but compiles a
+different program per device count, which moved peak power by ~1e-6.)
+tests/test_sweep.py checks it.
 """
 
 from __future__ import annotations
@@ -53,6 +59,23 @@ def n_devices() -> int:
     return len(jax.devices())
 
 
+def n_workers() -> int:
+    """Concurrent shards per chunk: ``EBUS_MC_THREADS``, else one per CPU core (CPU) or per device."""
+    env = os.environ.get("EBUS_MC_THREADS")
+    if env:
+        try:
+            value = int(env)
+        except ValueError:
+            raise ValueError(f"EBUS_MC_THREADS={env!r}: expected a whole number of threads >= 1") from None
+        if value < 1:
+            raise ValueError(f"EBUS_MC_THREADS={env!r}: expected a whole number of threads >= 1")
+        return value
+    devices = jax.devices()
+    if devices[0].platform == "cpu":
+        return max(os.cpu_count() or 1, len(devices))
+    return len(devices)
+
+
 def default_chunk_size(n: int, per_sample_bytes: int = 4096, budget_bytes: int | None = None) -> int:
     """Samples per call: bounded by a memory budget (a quarter of free RAM, at most 2 GiB), a multiple
     of the device count, and no larger than needed."""
@@ -76,7 +99,7 @@ LANES = 16
 
 
 def _round_chunk(chunk: int) -> int:
-    quantum = LANES * n_devices()
+    quantum = LANES * n_workers()
     return max(quantum, -(-int(chunk) // quantum) * quantum)
 
 
@@ -93,11 +116,11 @@ _POOL_LOCK = threading.Lock()
 
 
 def _pool() -> ThreadPoolExecutor:
-    """One worker thread per device: each drives its device's executable (XLA releases the GIL)."""
+    """One thread per concurrent shard (XLA releases the GIL while it runs)."""
     global _POOL
     with _POOL_LOCK:
-        if _POOL is None or _POOL._max_workers != n_devices():
-            _POOL = ThreadPoolExecutor(max_workers=n_devices(), thread_name_prefix="ebus-mc-device")
+        if _POOL is None or _POOL._max_workers != n_workers():
+            _POOL = ThreadPoolExecutor(max_workers=n_workers(), thread_name_prefix="ebus-mc-shard")
         return _POOL
 
 
@@ -143,17 +166,17 @@ def run_batch(params_batched: BusParams, inputs: ModelInputs, config: SimConfig,
         raise ValueError("run_batch needs parameters with a batch axis (noise.apply.apply_factors)")
     axes = _batch_axes(params_batched)
     devices = jax.devices()
-    nd = len(devices)
+    nw = n_workers()
     chunk = _round_chunk(chunk_size or default_chunk_size(n))
-    shard = chunk // nd  # a multiple of LANES (see _round_chunk)
+    shard = chunk // nw  # a multiple of LANES (see _round_chunk)
     fn = _batched_fn(config, _axes_key(axes), inputs_batched)
     shared_inputs = None if inputs_batched else [jax.device_put(inputs, d) for d in devices]
 
     def run_shard(k: int, idx: np.ndarray) -> dict:
-        dev = devices[k]
+        dev = devices[k % len(devices)]
         p = jax.device_put(_slice_params(params_batched, axes, idx), dev)
         inp = jax.device_put(jax.tree_util.tree_map(lambda x: x[idx], inputs), dev) if inputs_batched \
-            else shared_inputs[k]
+            else shared_inputs[k % len(devices)]
         out = fn(p, inp)
         return {key: np.asarray(v) for key, v in out.scalars.items()}
 
@@ -162,7 +185,7 @@ def run_batch(params_batched: BusParams, inputs: ModelInputs, config: SimConfig,
     for start in range(0, n, chunk):
         idx = np.arange(start, min(start + chunk, n))
         pad = np.concatenate([idx, np.full(chunk - idx.size, idx[-1])])
-        futures = [pool.submit(run_shard, k, pad[k * shard:(k + 1) * shard]) for k in range(nd)]
+        futures = [pool.submit(run_shard, k, pad[k * shard:(k + 1) * shard]) for k in range(nw)]
         shards = [f.result() for f in futures]
         parts.append({key: np.concatenate([sh[key] for sh in shards])[: idx.size] for key in shards[0]})
         if on_chunk:

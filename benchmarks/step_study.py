@@ -1,0 +1,57 @@
+"""Step-size study of the semi-implicit integrator against RK4 at 1 ms (docs/model.md, README).
+
+    .venv/bin/python benchmarks/step_study.py [--cycles reference,best,worst] [--out FILE.json]
+
+Runs the nominal bus on each cycle with RK4 at 1 ms (the reference solution)
+and the semi-implicit integrator at 1, 5, 10, 20 (default), 25 and 50 ms, and
+prints energy per km, peak power, final SOC, energy-balance residual and the
+differences from RK4. About 4 minutes on 2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from ebus_mc import model
+from ebus_mc.cycles.io import load_cycle
+
+STEPS_S = (0.001, 0.005, 0.01, 0.02, 0.025, 0.05)
+KEYS = ("energy_per_km_kwh", "net_battery_energy_kwh", "peak_power_kw", "final_soc", "speed_rmse_kmh",
+        "energy_balance_residual", "loss_copper_kwh")
+
+
+def study(cycles: list[str]) -> dict:
+    out = {}
+    for name in cycles:
+        cyc = load_cycle(name)
+        runs = {"rk4 1 ms": model.SimConfig(dt=0.001, integrator="rk4")}
+        runs.update({f"semi-implicit {dt * 1000:g} ms": model.SimConfig(dt=dt) for dt in STEPS_S})
+        res = {}
+        for label, cfg in runs.items():
+            r, _ = model.run(cyc, None, cfg)
+            res[label] = {k: r[k] for k in KEYS}
+        ref = res["rk4 1 ms"]
+        for label, r in res.items():
+            r["energy_vs_rk4_pct"] = 100.0 * (r["energy_per_km_kwh"] / ref["energy_per_km_kwh"] - 1.0)
+            r["peak_vs_rk4_pct"] = 100.0 * (r["peak_power_kw"] / ref["peak_power_kw"] - 1.0)
+            print(f"{name:10s} {label:22s} {r['energy_per_km_kwh']:.5f} kWh/km ({r['energy_vs_rk4_pct']:+.3f} %)  "
+                  f"peak {r['peak_power_kw']:.1f} kW ({r['peak_vs_rk4_pct']:+.2f} %)  "
+                  f"residual {r['energy_balance_residual']:.1e}", flush=True)
+        out[name] = res
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cycles", default="reference,best,worst")
+    ap.add_argument("--out", default=None, help="write the results as JSON here")
+    args = ap.parse_args()
+    res = study(args.cycles.split(","))
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(res, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
