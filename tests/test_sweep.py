@@ -84,6 +84,20 @@ def _read(folder):
     return {name: (folder / name).read_bytes() for name in ("samples.parquet", "summary.json", "manifest.json")}
 
 
+def test_thread_count_setting(monkeypatch):
+    """EBUS_MC_THREADS sets how many shards run at once; chunks round to whole 16-lane shards of it;
+    a bad value is refused by name."""
+    monkeypatch.setenv("EBUS_MC_THREADS", "3")
+    assert engine.n_workers() == 3
+    assert engine._round_chunk(50) == 96 and engine._round_chunk(1) == 48
+    for bad in ("0", "two", "-1"):
+        monkeypatch.setenv("EBUS_MC_THREADS", bad)
+        with pytest.raises(ValueError, match="EBUS_MC_THREADS"):
+            engine.n_workers()
+    monkeypatch.delenv("EBUS_MC_THREADS")
+    assert engine.n_workers() >= 1
+
+
 def test_kill_and_resume_gives_identical_files(spec, short_cycle, tmp_path):
     full = sweep(spec, short_cycle, n=80, sampler="lhs", seed=1, out_dir=tmp_path / "full", chunk_size=32,
                  progress=False, traces=False)
