@@ -202,7 +202,7 @@ def test_regen_switches_off_at_table1_thresholds():
 
 
 def test_default_integrator_matches_rk4_1ms():
-    """The default (semi-implicit, 10 ms) within 0.5 % of RK4 at 1 ms on net energy, on the first
+    """The default (semi-implicit, 20 ms) within 0.5 % of RK4 at 1 ms on net energy, on the first
     600 s of the reference cycle (stops, hills, aux trace)."""
     from ebus_mc.cycles.io import load_cycle
 
@@ -214,6 +214,24 @@ def test_default_integrator_matches_rk4_1ms():
     s_rk4, _ = model.run(cyc, config=SimConfig(dt=0.001, integrator="rk4"))
     rel = abs(s_def["net_battery_energy_kwh"] / s_rk4["net_battery_energy_kwh"] - 1.0)
     assert rel < 0.005, rel
+
+
+def test_default_integrator_matches_rk4_at_the_voltage_limit():
+    """Where the phase voltage saturates (field weakening under full load, the worst cycle's first
+    climbs at ~40 km/h) the default must still follow RK4 at 1 ms: energy to 0.05 %, peak power to 0.5 %.
+    (Taking the saturated voltage direction from the unsaturated solution instead failed this, with
+    peak power ~2 % high at every step size.)"""
+    from ebus_mc.cycles.io import load_cycle
+
+    w = load_cycle("worst")
+    keep = w.time_s <= 300.0
+    cyc = make_cycle(w.time_s[keep], w.speed_mps[keep], "worst300", grade=(w.grade_distance_m, w.grade),
+                     aux=None if w.aux_power_w is None else w.aux_power_w[keep])
+    s_def, _ = model.run(cyc, config=SimConfig())
+    s_rk4, _ = model.run(cyc, config=SimConfig(dt=0.001, integrator="rk4"))
+    energy = abs(s_def["net_battery_energy_kwh"] / s_rk4["net_battery_energy_kwh"] - 1.0)
+    peak = abs(s_def["peak_power_kw"] / s_rk4["peak_power_kw"] - 1.0)
+    assert energy < 5e-4 and peak < 5e-3, (energy, peak)
 
 
 ORDER_SCRIPT = textwrap.dedent('''
