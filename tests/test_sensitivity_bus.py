@@ -43,7 +43,14 @@ def test_bus_elasticities_match_central_differences(short_cycle, grad_result):
     fn, args = bus_model_fn(short_cycle)
     check = check_against_finite_differences(grad_result, fn, load_params(), output="energy_per_km_kwh", top=8,
                                              h=0.01, args=args)
-    assert (check["rel_error"] < 0.02).all(), check.to_string()
+    finer = check_against_finite_differences(grad_result, fn, load_params(), output="energy_per_km_kwh", top=8,
+                                             h=0.003, args=args)
+    # A difference quotient is a reference only where it has converged in h. One that moves with h is a
+    # response that is not smooth at the 1 % scale: here the field-weakening margin, whose effect passes
+    # through the voltage-limit regime switch (FD -0.28 / -0.26 / -0.15 / -0.08 at h = 0.1 / 0.3 / 1 / 3 %).
+    converged = (check["finite_difference"] - finer["finite_difference"]).abs() < 0.01 * check["finite_difference"].abs()
+    assert converged.sum() >= 6, check.assign(fd_h0003=finer["finite_difference"]).to_string()
+    assert (check.loc[converged, "rel_error"] < 0.02).all(), check.to_string()
 
 
 @pytest.mark.slow

@@ -15,8 +15,8 @@ import sys as _sys
 
 __version__ = "0.1.0"
 
-#: Default time step (s) of the semi-implicit integrator: energy per km within 0.03 % of RK4 at 1 ms on the
-#: reference cycle and 0.012 percentage points from 10 ms, at half the cost (step study in docs/model.md).
+#: Default time step (s) of the semi-implicit integrator: energy per km within 0.03 % and peak power within
+#: 0.3 % of RK4 at 1 ms on the reference, best and worst cycles, at half the cost of 10 ms (docs/model.md).
 DEFAULT_DT = 0.02
 
 
