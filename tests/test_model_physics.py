@@ -201,17 +201,21 @@ def test_regen_switches_off_at_table1_thresholds():
     assert s_hard["loss_brake_kwh"] > 0.1
 
 
+def _default_and_rk4_1ms(cycle_name: str, seconds: float):
+    """Scalars of the default integrator and of RK4 at 1 ms on the first ``seconds`` of a built-in cycle."""
+    from ebus_mc.bench import cycle_of_duration
+    from ebus_mc.cycles.io import load_cycle
+
+    cyc = cycle_of_duration(load_cycle(cycle_name), seconds)
+    s_def, _ = model.run(cyc, config=SimConfig())
+    s_rk4, _ = model.run(cyc, config=SimConfig(dt=0.001, integrator="rk4"))
+    return s_def, s_rk4
+
+
 def test_default_integrator_matches_rk4_1ms():
     """The default (semi-implicit, 20 ms) within 0.5 % of RK4 at 1 ms on net energy, on the first
     600 s of the reference cycle (stops, hills, aux trace)."""
-    from ebus_mc.cycles.io import load_cycle
-
-    ref = load_cycle("reference")
-    keep = ref.time_s <= 600.0
-    cyc = make_cycle(ref.time_s[keep], ref.speed_mps[keep], "ref600", grade=(ref.grade_distance_m, ref.grade),
-                     aux=None if ref.aux_power_w is None else ref.aux_power_w[keep])
-    s_def, _ = model.run(cyc, config=SimConfig())
-    s_rk4, _ = model.run(cyc, config=SimConfig(dt=0.001, integrator="rk4"))
+    s_def, s_rk4 = _default_and_rk4_1ms("reference", 600.0)
     rel = abs(s_def["net_battery_energy_kwh"] / s_rk4["net_battery_energy_kwh"] - 1.0)
     assert rel < 0.005, rel
 
@@ -219,16 +223,10 @@ def test_default_integrator_matches_rk4_1ms():
 def test_default_integrator_matches_rk4_at_the_voltage_limit():
     """Where the phase voltage saturates (field weakening under full load, the worst cycle's first
     climbs at ~40 km/h) the default must still follow RK4 at 1 ms: energy to 0.05 %, peak power to 0.5 %.
-    (Taking the saturated voltage direction from the unsaturated solution instead failed this, with
-    peak power ~2 % high at every step size.)"""
-    from ebus_mc.cycles.io import load_cycle
-
-    w = load_cycle("worst")
-    keep = w.time_s <= 300.0
-    cyc = make_cycle(w.time_s[keep], w.speed_mps[keep], "worst300", grade=(w.grade_distance_m, w.grade),
-                     aux=None if w.aux_power_w is None else w.aux_power_w[keep])
-    s_def, _ = model.run(cyc, config=SimConfig())
-    s_rk4, _ = model.run(cyc, config=SimConfig(dt=0.001, integrator="rk4"))
+    Tolerances: 10x the whole worst cycle's measured gap in energy (+0.005 %) and 2x in peak power
+    (-0.26 %; benchmarks/step_study.py). Taking the saturated voltage direction from the unsaturated
+    solution instead failed this, with peak power ~2 % high at every step size."""
+    s_def, s_rk4 = _default_and_rk4_1ms("worst", 300.0)
     energy = abs(s_def["net_battery_energy_kwh"] / s_rk4["net_battery_energy_kwh"] - 1.0)
     peak = abs(s_def["peak_power_kw"] / s_rk4["peak_power_kw"] - 1.0)
     assert energy < 5e-4 and peak < 5e-3, (energy, peak)

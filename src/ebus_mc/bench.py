@@ -4,16 +4,16 @@
 measures, on the reference cycle, for each integrator and time step offered:
 
 * compile time apart from run time: the first call of a jitted function
-  compiles and runs; the compile part is the sum of JAX's own compile-event
-  durations (trace, lowering, XLA backend compile) during that call, read
-  with ``jax.monitoring``; then the same call is timed a few more times and
+  compiles and runs; the compile part is the wall-clock time covered by
+  JAX's own compile events (trace, lowering, XLA backend compile) during that
+  call, read with ``jax.monitoring`` (nested or concurrent events count once); then the same call is timed a few more times and
   the median is reported (results are pulled to the host, which blocks on
   them; a one-sample call uses ``block_until_ready``);
 * the one-sample real-time factor (cycle seconds / wall seconds) of
   ``model.simulate`` on one device;
 * the batched aggregate real-time factor (samples x cycle seconds / wall
-  seconds) of ``engine.run_batch`` (vmapped, one shard of each chunk per
-  host device, chunked as a sweep chunks) for N = 1 ... 16384, with parameters
+  seconds) of ``engine.run_batch`` (vmapped, chunked as a sweep chunks, the
+  shards of a chunk run concurrently) for N = 1 ... 16384, with parameters
   drawn from the ``paper-2018`` noise spec so the batch is real sweep work;
 * peak memory: every configuration runs in its own subprocess whose
   ``ru_maxrss`` is read after each point (points run with N ascending, so a
@@ -432,12 +432,10 @@ class _Worker:
         cfg = model.SimConfig(dt=job["dt"], integrator=job["integrator"])
         kind = job["kind"]
         n = int(job.get("n") or 1)
-        nd = engine.n_devices()
         if kind == "one-sample":
             chunk, lanes = 1, 1
         else:
-            chunk = engine.default_chunk_size(n)
-            chunk = max(nd, -(-chunk // nd) * nd)
+            chunk = engine._round_chunk(engine.default_chunk_size(n))  # what run_batch will use
             lanes = -(-n // chunk) * chunk
         scale = float(job["scale"])
         full_steps = int(self.reference.duration_s * scale / cfg.dt)
@@ -536,8 +534,8 @@ def _device_text(d: dict) -> str:
 
 
 def _covered_seconds(intervals: list[tuple[float, float]]) -> float:
-    """Wall-clock seconds covered by any of the intervals: the devices compile their executables in
-    parallel threads (and JAX's trace/lower/compile events nest), so their durations do not add up."""
+    """Wall-clock seconds covered by any of the intervals: JAX's trace/lower/compile events nest, and
+    executables for several devices may compile in parallel threads, so their durations do not add up."""
     total, end = 0.0, -math.inf
     for a, b in sorted(intervals):
         if b > end:

@@ -92,7 +92,7 @@ def default_chunk_size(n: int, per_sample_bytes: int = 4096, budget_bytes: int |
     return _round_chunk(-(-max(n, 1) // n_chunks))
 
 
-#: Samples per device are padded to a multiple of this (the widest SIMD width in float32 lanes), so
+#: Samples per shard are padded to a multiple of this (the widest SIMD width in float32 lanes), so
 #: every sample runs through the same vectorised code path: results then do not depend on the chunk size
 #: (a remainder loop compiled differently, e.g. without FMA contraction, changed them by ~1e-5).
 LANES = 16
@@ -111,17 +111,17 @@ def _batched_fn(config: SimConfig, axes_key, inputs_batched: bool):
     return jax.jit(jax.vmap(lambda p, inp: model.simulate.__wrapped__(p, inp, config), in_axes=(axes, inputs_axes)))
 
 
-_POOL: ThreadPoolExecutor | None = None
+_POOL: tuple[int, ThreadPoolExecutor] | None = None  # (threads, pool)
 _POOL_LOCK = threading.Lock()
 
 
-def _pool() -> ThreadPoolExecutor:
+def _pool(threads: int) -> ThreadPoolExecutor:
     """One thread per concurrent shard (XLA releases the GIL while it runs)."""
     global _POOL
     with _POOL_LOCK:
-        if _POOL is None or _POOL._max_workers != n_workers():
-            _POOL = ThreadPoolExecutor(max_workers=n_workers(), thread_name_prefix="ebus-mc-shard")
-        return _POOL
+        if _POOL is None or _POOL[0] != threads:
+            _POOL = (threads, ThreadPoolExecutor(max_workers=threads, thread_name_prefix="ebus-mc-shard"))
+        return _POOL[1]
 
 
 _AXES: dict = {}
@@ -180,7 +180,7 @@ def run_batch(params_batched: BusParams, inputs: ModelInputs, config: SimConfig,
         out = fn(p, inp)
         return {key: np.asarray(v) for key, v in out.scalars.items()}
 
-    pool = _pool()
+    pool = _pool(nw)
     parts: list[dict] = []
     for start in range(0, n, chunk):
         idx = np.arange(start, min(start + chunk, n))

@@ -420,16 +420,16 @@ def _step_semi_implicit(p, pl, s: State, h: Held, dt, soc_of):
     xi_q1 = s.xi_q + dt * ki * (iq_ref - i_q1)
     u_d, u_q = control.current_pi_voltages(kp, xi_d1, xi_q1, id_ref - i_d1, iq_ref - i_q1, omega_e, L, psi,
                                            i_d1, i_q1)
-    u_ds, u_qs, sat = control.saturate_voltage(u_d, u_q, h.u_max)
-    # saturated: the voltage vector is the PI output at the step-start currents (integrators frozen), scaled
-    # onto the limit, as the continuous loop has it. (The PI output at the unsaturated solution i1 points
+    sat = u_d * u_d + u_q * u_q > jnp.square(jnp.maximum(h.u_max, 0.0))  # unsaturated solution exceeds the limit
+    # saturated: the voltage vector is the PI output at the step-start currents (integrators frozen), put on
+    # the limit, as the continuous loop has it. (The PI output at the unsaturated solution i1 points
     # elsewhere, since i1 jumps to the reference within the step: it biased the worst cycle by +0.19 %
     # in energy and peak power by +1-2 % against RK4 at 1 ms, at every step size.)
     u_d0, u_q0 = control.current_pi_voltages(kp, s.xi_d, s.xi_q, id_ref - s.i_d, iq_ref - s.i_q, omega_e, L, psi,
                                              s.i_d, s.i_q)
     to_limit = h.u_max / jnp.maximum(safe_sqrt(u_d0 * u_d0 + u_q0 * u_q0), 1e-9)
-    u_ds = jnp.where(sat, u_d0 * to_limit, u_ds)
-    u_qs = jnp.where(sat, u_q0 * to_limit, u_qs)
+    u_ds = jnp.where(sat, u_d0 * to_limit, u_d)
+    u_qs = jnp.where(sat, u_q0 * to_limit, u_q)
     # saturated: the plant under the limited voltage, backward Euler (a rotation system), integrators frozen
     a_ = L / dt + rs
     b_ = omega_e * L
