@@ -1,4 +1,5 @@
 import os
+import ebus_mc  # noqa: F401  (first: sets the XLA flags before any test imports JAX)
 from pathlib import Path
 
 import pytest

@@ -8,6 +8,19 @@ JAX is imported) still makes JAX expose N host devices, and
 same bit for bit either way. ``--xla_cpu_prefer_vector_width=512`` measured
 within noise, so it is left to the user; fast-math is not enabled: it assumes
 no NaN, which per-sample NaN flagging needs.
+
+Loop kernels: XLA's CPU runtime runs every fused kernel of a loop body as a
+separate task (~60 a time step here, ~150 ns each), which dominated a lone
+sample (11 us a step for ~1 us of arithmetic). XLA's own
+``SmallWhileLoopHoistingPass`` compiles a while loop into ONE kernel when it
+touches fewer bytes a trip than ``xla_cpu_small_while_loop_byte_threshold``
+(default 1 KiB; a backend option, not a flag). Importing ebus_mc before JAX
+raises that threshold so the time-step loops qualify: one sample ran ~50x
+faster, batches 1.3x, RK4 1.4x, results equal to float32 rounding
+(docs/model.md, "Speed notes"). ``EBUS_MC_LOOP_KERNELS=0`` turns it off; an
+``--xla_backend_extra_options`` already in ``XLA_FLAGS`` is left as it is.
+An unknown backend-option key is ignored by XLA, so a jaxlib without the
+pass still runs (at the old speed).
 """
 
 import os as _os
@@ -20,14 +33,31 @@ __version__ = "0.1.0"
 DEFAULT_DT = 0.02
 
 
-def _configure_host_devices() -> None:
+#: Bytes a loop trip may touch and still be compiled as one kernel (XLA's default: 1024). Effectively
+#: unlimited, so every shard size takes the same code path (results do not depend on the chunk size).
+LOOP_KERNEL_BYTES = 10**15
+
+
+def loop_kernels_requested() -> bool:
+    return _os.environ.get("EBUS_MC_LOOP_KERNELS", "1").strip().lower() not in ("0", "false", "no", "off")
+
+
+def _configure_xla() -> None:
     if "jax" in _sys.modules:
-        return  # too late to change; the engine uses whatever devices exist
+        return  # too late to change; the engine uses whatever JAX was started with
     flags = _os.environ.get("XLA_FLAGS", "")
     n = _os.environ.get("EBUS_MC_DEVICES")
     if n and "xla_force_host_platform_device_count" not in flags:
         flags += f" --xla_force_host_platform_device_count={max(int(n), 1)}"
+    if loop_kernels_requested() and "xla_backend_extra_options" not in flags:
+        flags += f" --xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold={LOOP_KERNEL_BYTES}"
+    if flags.strip() != _os.environ.get("XLA_FLAGS", "").strip():
         _os.environ["XLA_FLAGS"] = flags.strip()
 
 
-_configure_host_devices()
+def loop_kernels_active() -> bool:
+    """Whether the XLA flags this process started JAX with compile the time-step loops as one kernel."""
+    return f"xla_cpu_small_while_loop_byte_threshold={LOOP_KERNEL_BYTES}" in _os.environ.get("XLA_FLAGS", "")
+
+
+_configure_xla()

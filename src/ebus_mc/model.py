@@ -64,9 +64,20 @@ DERATE_EFFICIENCY = 0.9  # motor + inverter efficiency assumed by the BMS power 
 
 
 def _barrier(x):
-    """Materialise intermediate values once. Without it XLA duplicates shared subexpressions
-    into every consumer fusion (measured: the inverter map alone was computed ~4x, 40 % of the step)."""
+    """Keeps the inverter map's value intact until fusion (``inverter.efficiency`` marks it "compute
+    once" with a normalising division, which the simplifier could otherwise fold into its consumers).
+    Measured: 823 fused operations a step per sample with it, 1,024 without. (A barrier elsewhere
+    changed nothing; ``_once`` is what materialises a value.)"""
     return jax.lax.optimization_barrier(x)
+
+
+def _once(pl, *xs):
+    """``x / 1``: exact (IEEE), but a division, which XLA's fusion counts as expensive. XLA then stores x
+    once and every consumer reads it, instead of recomputing x's whole expression inside each fused
+    consumer (free when it is a few ops, not when x is the PI voltage or the current reference).
+    ``pl.one`` is a runtime 1.0 so the compiler cannot fold the division away."""
+    out = tuple(x / pl.one for x in xs)
+    return out if len(out) > 1 else out[0]
 
 
 def _f(x):
@@ -152,6 +163,7 @@ class Plant(NamedTuple):
     charge_limit_a: Any
     inverter: Any       # inverter.Table
     rc_decay: Any       # exp(-dt / tau), filled in by simulate
+    one: Any            # exactly 1.0, a runtime value (see ``_once``), filled in by simulate
 
 
 def make_plant(p: BusParams) -> Plant:
@@ -167,7 +179,7 @@ def make_plant(p: BusParams) -> Plant:
         r_ss=r_ss, r_tau=r_tau, c_tau=c_tau, tau=r_tau * c_tau, capacity_c=capacity_c, kp_v=kp_v, ki_v=ki_v,
         kp_i=kp_i, ki_i=ki_i, kt=motor.torque_constant(m),
         hvac_offset_w=auxiliary.hvac_offset(p.auxiliary, p.environment.ambient_temperature_c),
-        charge_limit_a=b.max_charge_current_a, inverter=inverter.prepare(p.inverter), rc_decay=None,
+        charge_limit_a=b.max_charge_current_a, inverter=inverter.prepare(p.inverter), rc_decay=None, one=None,
     )
 
 
@@ -353,10 +365,11 @@ def _rk4_derivative(p, pl, h: Held, y, tau, soc0_charge):
     torque_ref, brake_force, dforce, dxi_speed, error = _driver(p, pl, h, speed, force_cmd, xi_speed, tau)
     omega_r = speed * pl.gear
     omega_e = p.motor.pole_pairs * omega_r
-    id_ref, iq_ref = motor.current_references(p.motor, torque_ref, omega_e, h.u_max)
+    id_ref, iq_ref = _once(pl, *motor.current_references(p.motor, torque_ref, omega_e, h.u_max))
     u_d, u_q = control.current_pi_voltages(pl.kp_i, xi_d, xi_q, id_ref - i_d, iq_ref - i_q, omega_e,
                                            p.motor.inductance_h, p.motor.magnet_flux_vs, i_d, i_q)
-    u_d, u_q, sat = control.saturate_voltage(u_d, u_q, h.u_max)
+    u_d, u_q, sat = control.saturate_voltage(*_once(pl, u_d, u_q), h.u_max)
+    u_d, u_q = _once(pl, u_d, u_q)
     did, diq = motor.current_derivatives(p.motor, i_d, i_q, u_d, u_q, omega_e)
     dxi_d = jnp.where(sat, 0.0, pl.ki_i * (id_ref - i_d))
     dxi_q = jnp.where(sat, 0.0, pl.ki_i * (iq_ref - i_q))
@@ -381,12 +394,35 @@ def _rk4_derivative(p, pl, h: Held, y, tau, soc0_charge):
 def _step_rk4(p, pl, s: State, h: Held, dt, soc_of):
     y0 = (s.speed, s.force_cmd, s.xi_speed, s.i_d, s.i_q, s.xi_d, s.xi_q, s.u_tau, s.position, s.charge)
     f = lambda y, tau: _rk4_derivative(p, pl, h, y, tau, soc_of)
-    k1, p1, e1 = f(y0, 0.0)
-    k2, p2, _ = f(tuple(y + 0.5 * dt * k for y, k in zip(y0, k1)), 0.5 * dt)
-    k3, p3, _ = f(tuple(y + 0.5 * dt * k for y, k in zip(y0, k2)), 0.5 * dt)
-    k4, p4, e4 = f(tuple(y + dt * k for y, k in zip(y0, k3)), dt)
-    dy = tuple(dt / 6.0 * (a + 2 * b + 2 * c + d) for a, b, c, d in zip(k1, k2, k3, k4))
-    energy = {k: dt / 6.0 * (p1[k] + 2 * p2[k] + 2 * p3[k] + p4[k]) for k in ENERGIES}
+    # The four stages run as a loop over the Butcher tableau, not unrolled: each stage's slopes are then
+    # materialised once. Unrolled, XLA recomputed every stage's subexpressions inside each consumer
+    # (measured ~6,000 fused ops a step against ~4 x 600 for the derivative; docs/model.md, speed notes).
+    zeros = tuple(jnp.zeros_like(y) for y in y0)
+    e_zero = dict(p_term=jnp.zeros_like(s.speed), feasible=jnp.ones_like(s.speed, dtype=bool))
+    last_zero = dict(i_b=jnp.zeros_like(s.speed), u_b=jnp.zeros_like(s.speed), torque=jnp.zeros_like(s.speed),
+                     feasible=jnp.ones_like(s.speed, dtype=bool))
+    p_zero = {k: jnp.zeros_like(s.speed) for k in ENERGIES}
+
+    def stage(c, x):
+        # y: this stage's input state, formed at the end of the previous stage and carried, so it is
+        # stored once rather than recomputed inside every fused consumer
+        y, k_sum, p_sum, first, _ = c
+        a, a_next, w, is_first = x
+        k, pw, e = f(y, a * dt)
+        y_next = tuple(y0_i + a_next * dt * k_i for y0_i, k_i in zip(y0, k))
+        k_sum = tuple(ks + w * ki for ks, ki in zip(k_sum, k))
+        p_sum = {n: p_sum[n] + w * pw[n] for n in ENERGIES}
+        first = dict(p_term=jnp.where(is_first, e["p_term"], first["p_term"]),
+                     feasible=jnp.where(is_first, e["feasible"], first["feasible"]))
+        last = dict(i_b=e["i_b"], u_b=e["u_b"], torque=e["torque"], feasible=e["feasible"])
+        return (y_next, k_sum, p_sum, first, last), None
+
+    dtype = s.speed.dtype
+    tableau = (jnp.asarray([0.0, 0.5, 0.5, 1.0], dtype=dtype), jnp.asarray([0.5, 0.5, 1.0, 0.0], dtype=dtype),
+               jnp.asarray([1.0, 2.0, 2.0, 1.0], dtype=dtype), jnp.asarray([True, False, False, False]))
+    (_, k_sum, p_sum, e1, e4), _ = jax.lax.scan(stage, (y0, zeros, p_zero, e_zero, last_zero), tableau)
+    dy = tuple(dt / 6.0 * k for k in k_sum)
+    energy = {k: dt / 6.0 * p_sum[k] for k in ENERGIES}
     speed_unclamped = s.speed + dy[0]
     stop = h.hold | (speed_unclamped < 0.0)
     speed = jnp.where(stop, 0.0, speed_unclamped)
@@ -498,7 +534,7 @@ def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig) -> Outpu
     p = params
     dt = config.dt
     pl = make_plant(p)
-    pl = pl._replace(rc_decay=jnp.exp(-dt / pl.tau))
+    pl = pl._replace(rc_decay=jnp.exp(-dt / pl.tau), one=pl.m_eq / pl.m_eq)
     step = _step_rk4 if config.integrator == "rk4" else _step_semi_implicit
     s0 = initial_state(p, pl, inputs.initial_speed)
     soc0 = p.battery.initial_soc
