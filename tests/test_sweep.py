@@ -57,7 +57,8 @@ DEVICE_SCRIPT = textwrap.dedent('''
     spec = load_spec("paper-2018")
     chunk = int(sys.argv[1])
     df = engine.evaluate(spec, draw_table(spec, 40, "lhs", 5), cycle=cyc, chunk_size=chunk)
-    print(json.dumps({"devices": len(jax.devices()),
+    import ebus_mc
+    print(json.dumps({"devices": len(jax.devices()), "loop_kernels": ebus_mc.loop_kernels_active(),
                       "out": {k: df[k].tolist() for k in engine.model.SCALAR_OUTPUTS}}))
 ''')
 
@@ -80,8 +81,43 @@ def test_device_count_does_not_change_results():
         assert np.array_equal(a, b), k  # what the engine's design gives
 
 
+def test_loop_kernels_change_speed_not_results():
+    """The one-kernel time-step loops (ebus_mc/__init__.py) are on by default and off with
+    EBUS_MC_LOOP_KERNELS=0; both code paths give the same numbers to float32 rounding (the kernels are
+    generated differently, e.g. fused multiply-adds, so not bit for bit)."""
+    out = {}
+    for flag in ("1", "0"):
+        env = dict(os.environ, EBUS_MC_LOOP_KERNELS=flag)
+        env.pop("XLA_FLAGS", None)
+        res = subprocess.run([sys.executable, "-c", DEVICE_SCRIPT, "40"], capture_output=True, text=True,
+                             env=env, timeout=600)
+        assert res.returncode == 0, res.stderr[-2000:]
+        out[flag] = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out["1"]["loop_kernels"] is True and out["0"]["loop_kernels"] is False
+    for k in model.SCALAR_OUTPUTS:
+        a, b = np.asarray(out["1"]["out"][k]), np.asarray(out["0"]["out"][k])
+        # 1e-5: ~100 float32 ulps, far below any physical effect; the residual is itself ~1e-5, so absolute
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6 if k == "energy_balance_residual" else 0,
+                                   err_msg=k)
+
+
 def _read(folder):
     return {name: (folder / name).read_bytes() for name in ("samples.parquet", "summary.json", "manifest.json")}
+
+
+def test_large_shards_give_the_same_numbers(spec, short_cycle, monkeypatch):
+    """One thread running a 4096-sample shard vs two threads of 2048 (the default split): bit for bit.
+    (A per-block reduction was compiled differently at 4096 lanes and moved auxiliary energy by 3e-7.)"""
+    from ebus_mc import bench
+
+    cyc = bench.cycle_of_duration(short_cycle, 20.0)
+    table = draw_table(spec, 4096, "mc", 11)
+    out = {}
+    for threads in ("2", "1"):
+        monkeypatch.setenv("EBUS_MC_THREADS", threads)
+        out[threads] = engine.evaluate(spec, table, cycle=cyc, chunk_size=4096)
+    for k in model.SCALAR_OUTPUTS:
+        assert np.array_equal(out["1"][k].to_numpy(), out["2"][k].to_numpy(), equal_nan=True), k
 
 
 def test_thread_count_setting(monkeypatch):

@@ -113,6 +113,7 @@ class ConfigPlan:
     expect_nan: bool = False      # a configuration known to diverge: measured to show it is flagged
     default: bool = False         # the project's default configuration
     max_run_s: float | None = None  # overrides the mode's limit for one timed run
+    max_run_n: tuple | None = None  # ... only at these batch sizes (None: at all of them)
     scale_factor: float = 1.0     # its points start from this fraction of the mode's cycle
 
     @property
@@ -143,12 +144,21 @@ class Mode:
     sweep_timeout_s: float = 900.0
 
 
+#: A timed run may take this long before the point is cropped, for the configurations issue 5 sets targets
+#: for on the full reference cycle (the default at every N; RK4 at 1 ms at N = 1024 only: ~70 s a run here).
+TARGET_MAX_RUN_S = 100.0
+
+
+def _target_config(integrator: str, dt: float) -> bool:
+    return (integrator == "semi-implicit" and dt == DEFAULT_DT) or (integrator == "rk4" and dt == 0.001)
+
+
 def _default_configs_full() -> tuple:
     return (
-        ConfigPlan("semi-implicit", DEFAULT_DT, N_ALL, default=True, max_run_s=100.0),
+        ConfigPlan("semi-implicit", DEFAULT_DT, N_ALL, default=True, max_run_s=TARGET_MAX_RUN_S),
         ConfigPlan("semi-implicit", 0.01, N_ALL),
         ConfigPlan("semi-implicit", 0.001, N_ALL),
-        ConfigPlan("rk4", 0.001, N_ALL),
+        ConfigPlan("rk4", 0.001, N_ALL, max_run_s=TARGET_MAX_RUN_S, max_run_n=(1024,)),
         ConfigPlan("rk4", 0.01, (64,), expect_nan=True),
     )
 
@@ -185,7 +195,8 @@ def parse_configs(text: str | None) -> tuple | None:
             raise BenchError(f"--configs {item!r}: time step must be > 0 s")
         default = i == 0 and integ == "semi-implicit" and dt == DEFAULT_DT
         out.append(ConfigPlan(integ, dt, N_ALL, default=default, expect_nan=(integ == "rk4" and dt > 0.003),
-                              max_run_s=100.0 if default else None))
+                              max_run_s=TARGET_MAX_RUN_S if _target_config(integ, dt) else None,
+                              max_run_n=None if default or integ != "rk4" else (1024,)))
     return tuple(out)
 
 
@@ -294,6 +305,12 @@ def machine_info() -> dict:
         "platform": platform.platform(), "python": platform.python_version(), "versions": versions,
         "xla_flags": os.environ.get("XLA_FLAGS", ""), "load_average_start": _loadavg(),
     }
+
+
+def _loop_kernels(machine: dict) -> bool:
+    """Whether the workers compiled the time-step loops as one kernel each (ebus_mc/__init__.py)."""
+    return "xla_cpu_small_while_loop_byte_threshold" in (machine.get("xla_flags_workers") or
+                                                         machine.get("xla_flags") or "")
 
 
 def _loadavg():
@@ -629,7 +646,8 @@ def _jobs_for(plan: ConfigPlan, mode: Mode, n_values: tuple | None, scale: float
         jobs.append({**base, "kind": "one-sample", "n": 1, "scale": scale, "group": "one"})
     ns = plan.n_values if (n_values is None or plan.expect_nan) else n_values
     for n in sorted(ns):
-        jobs.append({**base, "kind": "batched", "n": int(n), "scale": scale, "group": "n"})
+        limit = base["max_run_s"] if plan.max_run_n is None or n in plan.max_run_n else mode.max_run_s
+        jobs.append({**base, "kind": "batched", "n": int(n), "scale": scale, "group": "n", "max_run_s": limit})
     return jobs
 
 
@@ -1278,7 +1296,8 @@ def to_markdown(result: dict) -> str:
              f"{m['cpu_model']} ({', '.join(m.get('cpu_flags', []))}), {m['cores']} cores, {m.get('memory_gib')} GiB, "
              f"{m['platform']}, Python {m['python']}, jax {m['versions'].get('jax')} / jaxlib "
              f"{m['versions'].get('jaxlib')}, {dev.get('count')} JAX device(s) of kind {dev.get('platform')} "
-             f"(XLA_FLAGS `{m.get('xla_flags_workers') or m.get('xla_flags')}`); load average "
+             f"(XLA_FLAGS `{m.get('xla_flags_workers') or m.get('xla_flags')}`; time-step loops as one kernel: "
+             f"{'yes' if _loop_kernels(m) else 'no'}); load average "
              f"{m.get('load_average_start')} at the start, {m.get('load_average_end')} at the end.", "",
              "| configuration | kind | N (lanes) | cycle s | device | compile s | run s (median) | RTF | best RTF | "
              "sample-steps/s | peak RSS MiB | status |",
@@ -1359,6 +1378,7 @@ def print_tables(result: dict, console=None) -> None:
     c.print(f"[bold]ebus-mc bench ({result['mode']})[/bold]  {m['cpu_model']}, {m['cores']} cores, "
             f"{m.get('memory_gib')} GiB, jax {m['versions'].get('jax')}/jaxlib {m['versions'].get('jaxlib')}, "
             f"devices: {dev.get('count')} x {dev.get('platform')} ({dev.get('kind')}); "
+            f"loop kernels {'on' if _loop_kernels(m) else 'off'}; "
             f"load {m.get('load_average_start')} -> {m.get('load_average_end')}")
     t = Table(title="speed (RTF = samples x simulated s / wall s)")
     for col in ("configuration", "kind", "N", "cycle s", "device", "compile s", "run s", "RTF", "best RTF",

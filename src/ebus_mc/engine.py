@@ -11,9 +11,9 @@ chunk at the same time (XLA releases the GIL), on the devices in turn.
 
 Measured on the 2-core machine (docs/model.md, "Speed notes"): two shards
 running at once on one CPU device use both cores as well as two host
-devices do (an execution alone is ~1.5x slower per core: XLA splits its
-kernels across the idle core and synchronises every step), and compile
-once instead of once per device.
+devices do, and compile once instead of once per device. With the
+time-step loops compiled as one kernel (ebus_mc/__init__.py) an execution
+runs on one core, so one thread is ~2-2.5x slower than two at N = 4096.
 
 Results do not depend on the chunk size, the number of threads or the
 number of devices, bit for bit: the computation is elementwise over the

@@ -138,9 +138,11 @@ SLOW = ("speed", "force_cmd", "xi_speed", "xi_d", "xi_q", "position", "charge")
 
 ENERGIES = ("chem", "terminal", "batt_out", "batt_in", "aux", "inverter", "copper", "gear", "rolling", "aero",
             "grade", "brake", "battery_loss", "sq_err", "time")
-#: The integrals summed step by step; the others are exact per-block sums of inputs (aux, time) or follow
-#: from them (terminal = batt_out - batt_in), which keeps them out of the per-step work.
-STEP_ENERGIES = tuple(k for k in ENERGIES if k not in ("terminal", "aux", "time"))
+#: The integrals summed step by step; the others are an exact per-block count (time: a sum of 0/1 flags,
+#: exact in any order) or follow from them (terminal = batt_out - batt_in), which keeps them out of the
+#: per-step work. Auxiliary energy stays a step-by-step sum: a block reduction is compiled differently for
+#: different batch shapes (a 4096-sample shard summed in another order, 3e-7 apart).
+STEP_ENERGIES = tuple(k for k in ENERGIES if k not in ("terminal", "time"))
 
 
 class Plant(NamedTuple):
@@ -576,7 +578,7 @@ def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig) -> Outpu
         zero = {k: _f(0.0) for k in STEP_ENERGIES}
         (s_fast, delta, blk, ext), last = jax.lax.scan(inner, (s_base, zero_delta, zero, ext),
                                                        (v_cmd_b, a_cmd_b, aux_w_b, active_b, stop_b))
-        blk = dict(blk, aux=dt * jnp.sum(aux_w_b), time=dt * jnp.sum(active_b),
+        blk = dict(blk, time=dt * jnp.sum(active_b),
                    terminal=blk["batt_out"] - blk["batt_in"])
         totals = {k: totals[k] + blk[k] for k in ENERGIES}
         s_out = s_fast._replace(**{k: getattr(s_base, k) + delta[k] for k in SLOW})
