@@ -101,6 +101,33 @@ def test_loop_kernels_change_speed_not_results():
                                    err_msg=k)
 
 
+WARN_SCRIPT = textwrap.dedent('''
+    import sys, warnings
+    if sys.argv[1] == "jax-first":
+        import jax  # noqa: F401
+    from ebus_mc import bench, model
+    from ebus_mc.cycles.io import load_cycle
+    cyc = bench.cycle_of_duration(load_cycle("reference"), 10.0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model.run(cyc)
+    print(sum("not compiled as one kernel" in str(w.message) for w in caught))
+''')
+
+
+def test_jax_imported_first_warns_once():
+    """Importing JAX before ebus_mc leaves the slow loop path on: the first run says so (once)."""
+    counts = {}
+    for order in ("jax-first", "ebus-mc-first"):
+        env = dict(os.environ)
+        env.pop("XLA_FLAGS", None)
+        res = subprocess.run([sys.executable, "-c", WARN_SCRIPT, order], capture_output=True, text=True, env=env,
+                             timeout=300)
+        assert res.returncode == 0, res.stderr[-2000:]
+        counts[order] = int(res.stdout.strip().splitlines()[-1])
+    assert counts == {"jax-first": 1, "ebus-mc-first": 0}
+
+
 def _read(folder):
     return {name: (folder / name).read_bytes() for name in ("samples.parquet", "summary.json", "manifest.json")}
 

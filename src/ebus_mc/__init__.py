@@ -60,4 +60,27 @@ def loop_kernels_active() -> bool:
     return f"xla_cpu_small_while_loop_byte_threshold={LOOP_KERNEL_BYTES}" in _os.environ.get("XLA_FLAGS", "")
 
 
+_WARNED = False
+
+
+def warn_if_slow_loops() -> None:
+    """Warn once when the loops run as dispatched kernels although nobody asked for that (JAX was
+    imported before ebus_mc, or XLA_FLAGS already set backend options): correct, but slower."""
+    global _WARNED
+    if _WARNED or loop_kernels_active() or not loop_kernels_requested():
+        return
+    _WARNED = True
+    import warnings
+
+    import jax
+
+    if jax.default_backend() != "cpu":
+        return
+    warnings.warn("ebus_mc: the time-step loops are not compiled as one kernel (JAX was imported before "
+                  "ebus_mc, or XLA_FLAGS sets --xla_backend_extra_options): results are the same, but one "
+                  "sample runs ~50x and a batch ~1.3x slower. Import ebus_mc before JAX, or add "
+                  f"xla_cpu_small_while_loop_byte_threshold={LOOP_KERNEL_BYTES} to those options; "
+                  "EBUS_MC_LOOP_KERNELS=0 silences this.", stacklevel=3)
+
+
 _configure_xla()

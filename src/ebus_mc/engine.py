@@ -39,7 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from . import model
+from . import model, warn_if_slow_loops
 from .cycles.core import Cycle
 from .model import ModelInputs, SimConfig
 from .params import BusParams, load_params
@@ -164,6 +164,7 @@ def run_batch(params_batched: BusParams, inputs: ModelInputs, config: SimConfig,
     n = batch_size(params_batched)
     if n is None:
         raise ValueError("run_batch needs parameters with a batch axis (noise.apply.apply_factors)")
+    warn_if_slow_loops()
     axes = _batch_axes(params_batched)
     devices = jax.devices()
     nw = n_workers()

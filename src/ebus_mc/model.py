@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from . import DEFAULT_DT
+from . import DEFAULT_DT, warn_if_slow_loops
 from .cycles.core import Cycle
 from .params import BusParams, float_dtype, load_params
 from .physics import auxiliary, battery, braking, control, inverter, motor, road
@@ -654,6 +654,7 @@ def run(cycle: Cycle, params: BusParams | None = None, config: SimConfig | None 
     """Simulate one cycle; returns (dict of Python floats, traces DataFrame or None)."""
     params = load_params() if params is None else params
     config = config or SimConfig()
+    warn_if_slow_loops()
     if trace and not config.trace:
         config = dataclasses.replace(config, trace=True)
     inputs = prepare_inputs(cycle, config)
