@@ -5,7 +5,7 @@
 Runs the nominal bus on each cycle with RK4 at 1 ms (the reference solution)
 and the semi-implicit integrator at 1, 5, 10, 20 (default), 25 and 50 ms, and
 prints energy per km, peak power, final SOC, energy-balance residual and the
-differences from RK4. About 4 minutes on 2 cores.
+differences from RK4. About 40 s on 2 cores.
 """
 
 from __future__ import annotations
