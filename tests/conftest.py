@@ -1,8 +1,9 @@
 import os
-import ebus_mc  # noqa: F401  (first: sets the XLA flags before any test imports JAX)
 from pathlib import Path
 
 import pytest
+
+import ebus_mc  # noqa: F401  (before any test imports JAX: it sets the XLA flags)
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_CYCLES = ROOT.parent / "shared" / "cycles"

@@ -49,6 +49,8 @@ def test_bus_elasticities_match_central_differences(short_cycle, grad_result):
     # response that is not smooth at the 1 % scale: here the field-weakening margin, whose effect passes
     # through the voltage-limit regime switch (FD -0.28 / -0.26 / -0.15 / -0.08 at h = 0.1 / 0.3 / 1 / 3 %).
     converged = (check["finite_difference"] - finer["finite_difference"]).abs() < 0.01 * check["finite_difference"].abs()
+    # measured: 7 of the 8 converge (all but the field-weakening margin); >= 6 leaves room for one more
+    # parameter near a regime switch, and the 2 % check below still covers at least 6
     assert converged.sum() >= 6, check.assign(fd_h0003=finer["finite_difference"]).to_string()
     assert (check.loc[converged, "rel_error"] < 0.02).all(), check.to_string()
 

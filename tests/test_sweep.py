@@ -96,7 +96,8 @@ def test_loop_kernels_change_speed_not_results():
     assert out["1"]["loop_kernels"] is True and out["0"]["loop_kernels"] is False
     for k in model.SCALAR_OUTPUTS:
         a, b = np.asarray(out["1"]["out"][k]), np.asarray(out["0"]["out"][k])
-        # 1e-5: ~100 float32 ulps, far below any physical effect; the residual is itself ~1e-5, so absolute
+        # measured on the reference cycle: at most 4.3e-7 relative (inverter loss) and 1.1e-7 absolute in the
+        # energy-balance residual (itself ~1e-5, hence absolute); 1e-5 / 1e-6 are ~20x / ~10x those
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6 if k == "energy_balance_residual" else 0,
                                    err_msg=k)
 

@@ -36,6 +36,7 @@ DEFAULT_DT = 0.02
 #: Bytes a loop trip may touch and still be compiled as one kernel (XLA's default: 1024). Effectively
 #: unlimited, so every shard size takes the same code path (results do not depend on the chunk size).
 LOOP_KERNEL_BYTES = 10**15
+_LOOP_OPTION = f"xla_cpu_small_while_loop_byte_threshold={LOOP_KERNEL_BYTES}"
 
 
 def loop_kernels_requested() -> bool:
@@ -50,14 +51,14 @@ def _configure_xla() -> None:
     if n and "xla_force_host_platform_device_count" not in flags:
         flags += f" --xla_force_host_platform_device_count={max(int(n), 1)}"
     if loop_kernels_requested() and "xla_backend_extra_options" not in flags:
-        flags += f" --xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold={LOOP_KERNEL_BYTES}"
+        flags += f" --xla_backend_extra_options={_LOOP_OPTION}"
     if flags.strip() != _os.environ.get("XLA_FLAGS", "").strip():
         _os.environ["XLA_FLAGS"] = flags.strip()
 
 
-def loop_kernels_active() -> bool:
-    """Whether the XLA flags this process started JAX with compile the time-step loops as one kernel."""
-    return f"xla_cpu_small_while_loop_byte_threshold={LOOP_KERNEL_BYTES}" in _os.environ.get("XLA_FLAGS", "")
+def loop_kernels_active(xla_flags: str | None = None) -> bool:
+    """Whether these XLA flags (default: this process's) compile the time-step loops as one kernel."""
+    return _LOOP_OPTION in (_os.environ.get("XLA_FLAGS", "") if xla_flags is None else xla_flags)
 
 
 _WARNED = False
@@ -79,7 +80,7 @@ def warn_if_slow_loops() -> None:
     warnings.warn("ebus_mc: the time-step loops are not compiled as one kernel (JAX was imported before "
                   "ebus_mc, or XLA_FLAGS sets --xla_backend_extra_options): results are the same, but one "
                   "sample runs ~50x and a batch ~1.3x slower. Import ebus_mc before JAX, or add "
-                  f"xla_cpu_small_while_loop_byte_threshold={LOOP_KERNEL_BYTES} to those options; "
+                  f"{_LOOP_OPTION} to those options; "
                   "EBUS_MC_LOOP_KERNELS=0 silences this.", stacklevel=3)
 
 

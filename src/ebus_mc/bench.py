@@ -6,8 +6,9 @@ measures, on the reference cycle, for each integrator and time step offered:
 * compile time apart from run time: the first call of a jitted function
   compiles and runs; the compile part is the wall-clock time covered by
   JAX's own compile events (trace, lowering, XLA backend compile) during that
-  call, read with ``jax.monitoring`` (nested or concurrent events count once); then the same call is timed a few more times and
-  the median is reported (results are pulled to the host, which blocks on
+  call, read with ``jax.monitoring`` (nested or concurrent events count
+  once); then the same call is timed a few more times and the median is
+  reported (results are pulled to the host, which blocks on
   them; a one-sample call uses ``block_until_ready``);
 * the one-sample real-time factor (cycle seconds / wall seconds) of
   ``model.simulate`` on one device;
@@ -64,7 +65,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import DEFAULT_DT  # a constant: importing the package does not import jax
+from . import DEFAULT_DT, loop_kernels_active  # importing the package does not import jax
 
 SCHEMA = "ebus-mc-bench/1"
 MARK = "@@BENCH "  # prefix of the JSON lines a worker subprocess writes on stdout
@@ -149,16 +150,21 @@ class Mode:
 TARGET_MAX_RUN_S = 100.0
 
 
-def _target_config(integrator: str, dt: float) -> bool:
-    return (integrator == "semi-implicit" and dt == DEFAULT_DT) or (integrator == "rk4" and dt == 0.001)
+def _run_limits(integrator: str, dt: float) -> dict:
+    """``max_run_s``/``max_run_n`` of a ConfigPlan: the longer limit where issue 5 sets a target."""
+    if integrator == "semi-implicit" and dt == DEFAULT_DT:
+        return dict(max_run_s=TARGET_MAX_RUN_S, max_run_n=None)
+    if integrator == "rk4" and dt == 0.001:
+        return dict(max_run_s=TARGET_MAX_RUN_S, max_run_n=(1024,))
+    return {}
 
 
 def _default_configs_full() -> tuple:
     return (
-        ConfigPlan("semi-implicit", DEFAULT_DT, N_ALL, default=True, max_run_s=TARGET_MAX_RUN_S),
+        ConfigPlan("semi-implicit", DEFAULT_DT, N_ALL, default=True, **_run_limits("semi-implicit", DEFAULT_DT)),
         ConfigPlan("semi-implicit", 0.01, N_ALL),
         ConfigPlan("semi-implicit", 0.001, N_ALL),
-        ConfigPlan("rk4", 0.001, N_ALL, max_run_s=TARGET_MAX_RUN_S, max_run_n=(1024,)),
+        ConfigPlan("rk4", 0.001, N_ALL, **_run_limits("rk4", 0.001)),
         ConfigPlan("rk4", 0.01, (64,), expect_nan=True),
     )
 
@@ -195,8 +201,7 @@ def parse_configs(text: str | None) -> tuple | None:
             raise BenchError(f"--configs {item!r}: time step must be > 0 s")
         default = i == 0 and integ == "semi-implicit" and dt == DEFAULT_DT
         out.append(ConfigPlan(integ, dt, N_ALL, default=default, expect_nan=(integ == "rk4" and dt > 0.003),
-                              max_run_s=TARGET_MAX_RUN_S if _target_config(integ, dt) else None,
-                              max_run_n=None if default or integ != "rk4" else (1024,)))
+                              **_run_limits(integ, dt)))
     return tuple(out)
 
 
@@ -309,8 +314,7 @@ def machine_info() -> dict:
 
 def _loop_kernels(machine: dict) -> bool:
     """Whether the workers compiled the time-step loops as one kernel each (ebus_mc/__init__.py)."""
-    return "xla_cpu_small_while_loop_byte_threshold" in (machine.get("xla_flags_workers") or
-                                                         machine.get("xla_flags") or "")
+    return loop_kernels_active(machine.get("xla_flags_workers") or machine.get("xla_flags") or "")
 
 
 def _loadavg():
@@ -1171,7 +1175,8 @@ def run_benchmark(*, quick: bool = False, out_dir: str | Path | None = DEFAULT_O
     result["notes"] += [
         "RTF = samples x simulated seconds / wall seconds, after compilation (median of the timed runs; "
         "rtf_best from the fastest run, a better guide on a shared machine; targets use the median).",
-        "Batched rows run engine.run_batch (vmap, one shard of each chunk per device, chunks as in a sweep; "
+        "Batched rows run engine.run_batch (vmap, each chunk split into one shard per worker thread run at "
+        "the same time, chunks as in a sweep; "
         "results copied to the host); a batch is padded to whole chunks of the engine's lane quantum ('lanes'), "
         "the RTF counts only the N real samples.",
         "Peak memory = ru_maxrss of the configuration's own process after the point (points run N ascending).",

@@ -10,7 +10,6 @@ from typing import List, Optional
 import typer
 
 from . import DEFAULT_DT
-
 from .commands import cycles as _cycles_cmd
 from .commands import report as _report_cmd
 from .commands import sensitivity as _sens_cmd

@@ -77,8 +77,8 @@ def n_workers() -> int:
 
 
 def default_chunk_size(n: int, per_sample_bytes: int = 4096, budget_bytes: int | None = None) -> int:
-    """Samples per call: bounded by a memory budget (a quarter of free RAM, at most 2 GiB), a multiple
-    of the device count, and no larger than needed."""
+    """Samples per call: bounded by a memory budget (a quarter of free RAM, at most 2 GiB), whole 16-lane
+    shards for every worker thread (``_round_chunk``), and no larger than needed."""
     if budget_bytes is None:
         try:
             free = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
@@ -105,7 +105,7 @@ def _round_chunk(chunk: int) -> int:
 
 @lru_cache(maxsize=32)
 def _batched_fn(config: SimConfig, axes_key, inputs_batched: bool):
-    """The jitted, vmapped model for one parameter-batching layout (one executable per device)."""
+    """The jitted, vmapped model for one parameter-batching layout (compiled once per device it runs on)."""
     axes = _AXES[axes_key]
     inputs_axes = 0 if inputs_batched else None
     return jax.jit(jax.vmap(lambda p, inp: model.simulate.__wrapped__(p, inp, config), in_axes=(axes, inputs_axes)))

@@ -8,7 +8,8 @@ and only then added to the run totals, which keeps float32 accumulation
 accurate over millions of steps (shared/PERFORMANCE.md). Traces, when asked
 for, are one row per block.
 
-Two integrators share the same physics (``_forces_and_powers``):
+Two integrators share the same physics (``_driver``, ``_road_accel``, ``_electrical_power``,
+``_battery_powers``):
 
 * ``rk4``: classic 4th-order Runge-Kutta on every state (the paper's solver;
   the reference at dt = 1 ms). Explicit, so the stiff current loop
@@ -403,7 +404,10 @@ def _step_rk4(p, pl, s: State, h: Held, dt, soc_of):
     e_zero = dict(p_term=jnp.zeros_like(s.speed), feasible=jnp.ones_like(s.speed, dtype=bool))
     last_zero = dict(i_b=jnp.zeros_like(s.speed), u_b=jnp.zeros_like(s.speed), torque=jnp.zeros_like(s.speed),
                      feasible=jnp.ones_like(s.speed, dtype=bool))
-    p_zero = {k: jnp.zeros_like(s.speed) for k in ENERGIES}
+    # the power integrals the stages sum: what the run accumulates (STEP_ENERGIES), except the battery
+    # in/out split, which is taken from the step's net terminal energy below
+    summed = tuple(k for k in STEP_ENERGIES if k not in ("batt_out", "batt_in")) + ("terminal",)
+    p_zero = {k: jnp.zeros_like(s.speed) for k in summed}
 
     def stage(c, x):
         # y: this stage's input state, formed at the end of the previous stage and carried, so it is
@@ -413,7 +417,7 @@ def _step_rk4(p, pl, s: State, h: Held, dt, soc_of):
         k, pw, e = f(y, a * dt)
         y_next = tuple(y0_i + a_next * dt * k_i for y0_i, k_i in zip(y0, k))
         k_sum = tuple(ks + w * ki for ks, ki in zip(k_sum, k))
-        p_sum = {n: p_sum[n] + w * pw[n] for n in ENERGIES}
+        p_sum = {n: p_sum[n] + w * pw[n] for n in summed}
         first = dict(p_term=jnp.where(is_first, e["p_term"], first["p_term"]),
                      feasible=jnp.where(is_first, e["feasible"], first["feasible"]))
         last = dict(i_b=e["i_b"], u_b=e["u_b"], torque=e["torque"], feasible=e["feasible"])
@@ -424,7 +428,7 @@ def _step_rk4(p, pl, s: State, h: Held, dt, soc_of):
                jnp.asarray([1.0, 2.0, 2.0, 1.0], dtype=dtype), jnp.asarray([True, False, False, False]))
     (_, k_sum, p_sum, e1, e4), _ = jax.lax.scan(stage, (y0, zeros, p_zero, e_zero, last_zero), tableau)
     dy = tuple(dt / 6.0 * k for k in k_sum)
-    energy = {k: dt / 6.0 * p_sum[k] for k in ENERGIES}
+    energy = {k: dt / 6.0 * p_sum[k] for k in summed}
     speed_unclamped = s.speed + dy[0]
     stop = h.hold | (speed_unclamped < 0.0)
     speed = jnp.where(stop, 0.0, speed_unclamped)
