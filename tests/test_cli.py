@@ -85,3 +85,34 @@ def test_sweep_and_summary_end_to_end(short_cycle_csv, tmp_path):
     assert res.exit_code == 0 and "energy_per_km_kwh" in res.output
     res = runner.invoke(app, ["sweep", "--cycle", str(short_cycle_csv), "--spec", "no-such-spec", "-n", "4"])
     assert res.exit_code == 2 and "no-such-spec" in res.output
+
+
+def test_every_failure_is_one_line_on_stderr_with_exit_code_2(short_cycle_csv, tmp_path):
+    for args in (["cycles", "synth", "--set", "accel_mps2", "--out", str(tmp_path / "x.csv")],
+                 ["cycles", "stats", str(tmp_path / "missing.csv")],
+                 ["sweep", "--cycle", str(short_cycle_csv), "--sampler", "grid"],
+                 ["summary", str(tmp_path)],
+                 ["sensitivity", "--method", "corr", "--out", str(tmp_path / "s")]):
+        res = runner.invoke(app, args)
+        assert res.exit_code == 2, (args, res.output)
+        assert res.stdout == "" and res.stderr.startswith("error: ") and res.stderr.count("\n") == 1, args
+
+
+def test_one_set_parser_types_values():
+    from ebus_mc.cli._common import parse_sets
+
+    got = parse_sets(["vehicle.mass_kg=14000", "a = 0.5", "b=none", "c=true", "d=[1, 2]", "e=periodic", "f=x=y"])
+    assert got == {"vehicle.mass_kg": 14000, "a": 0.5, "b": None, "c": True, "d": (1, 2), "e": "periodic",
+                   "f": "x=y"}
+
+
+def test_commands_that_simulate_nothing_do_not_import_jax_pandas_or_matplotlib():
+    import subprocess
+    import sys
+
+    code = ("import sys; from typer.testing import CliRunner; from ebus_mc.cli import app; "
+            "r = CliRunner().invoke(app, ['--help']); assert r.exit_code == 0, r.output; "
+            "r = CliRunner().invoke(app, ['sweep', '--help']); assert r.exit_code == 0, r.output; "
+            "print(sorted(m for m in ('jax', 'pandas', 'matplotlib', 'numpy') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr

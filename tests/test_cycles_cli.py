@@ -42,7 +42,7 @@ def test_stats_of_a_bad_file_is_one_clear_error(tmp_path):
     f = tmp_path / "bad.csv"
     f.write_text("time_s,speed_kmh\n0,0\n1,-3\n")
     r = invoke("stats", str(f))
-    assert r.exit_code == 1
+    assert r.exit_code == 2
     assert "bad.csv" in r.output and "speed_kmh" in r.output and "row 2" in r.output and "-3" in r.output
     assert "Traceback" not in r.output
 
@@ -74,4 +74,4 @@ def test_synth_with_factors(tmp_path):
     assert s["distance_km"] == pytest.approx(3.0, abs=0.01) and s["stops"] == 9
     assert c.meta["factors"]["traffic_pattern"] == "periodic" and "--set traffic_level=0.5" in c.source
     bad = invoke("synth", "--set", "accel_mps2=9", "--out", str(tmp_path / "x.csv"))
-    assert bad.exit_code == 1 and "mission factor 'accel_mps2' = 9" in bad.output
+    assert bad.exit_code == 2 and "mission factor 'accel_mps2' = 9" in bad.output

@@ -1,4 +1,4 @@
-"""`ebus-mc cycles ...`: list, show, stats, synth. Parses arguments and calls ebus_mc.cycles functions."""
+"""``ebus-mc cycles list|show|stats|synth``: parses arguments and calls ebus_mc.cycles functions."""
 
 from __future__ import annotations
 
@@ -9,22 +9,9 @@ from typing import List, Optional
 
 import typer
 
+from ._common import fail, load_cycle_arg, parse_sets, user_errors
+
 app = typer.Typer(help="Drive cycles: list, show, stats, synthesize.", no_args_is_help=True)
-
-
-def _fail(e: Exception) -> None:
-    typer.echo(f"cycles: {e}", err=True)
-    raise typer.Exit(1)
-
-
-def _load(name_or_path: str, grade: Optional[Path]):
-    from ..cycles.core import CycleError
-    from ..cycles.io import load_cycle
-
-    try:
-        return load_cycle(name_or_path, grade_path=grade)
-    except CycleError as e:
-        _fail(e)
 
 
 @app.command("list")
@@ -61,7 +48,7 @@ def show_cmd(cycle: str = typer.Argument(..., help="Built-in name or CSV/Parquet
     """Plot speed and elevation against time (the paper's Fig. 11) to a PNG."""
     from ..cycles.plot import save_cycle_png
 
-    c = _load(cycle, grade)
+    c = load_cycle_arg(cycle, grade)
     path = save_cycle_png(c, out if out is not None else Path(f"{c.name}.png"))
     typer.echo(str(path))
 
@@ -79,7 +66,7 @@ def stats_cmd(cycle: str = typer.Argument(..., help="Built-in name or CSV/Parque
     """Route statistics: Table 2 of the paper (duration, distance, speeds, stops, accelerations) and more."""
     from ..cycles.stats import cycle_stats
 
-    c = _load(cycle, grade)
+    c = load_cycle_arg(cycle, grade)
     s = cycle_stats(c)
     if as_json:
         typer.echo(json.dumps({k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in s.items()},
@@ -88,27 +75,6 @@ def stats_cmd(cycle: str = typer.Argument(..., help="Built-in name or CSV/Parque
     typer.echo(f"{c.name}{' (synthesized)' if c.synthesized else ''}: {c.source}")
     for k, v in s.items():
         typer.echo(f"  {k:<18} {_fmt(v)}")
-
-
-def _parse_set(items: List[str]) -> dict:
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise typer.BadParameter(f"--set expects FIELD=VALUE, got {item!r}")
-        k, v = item.split("=", 1)
-        k, v = k.strip(), v.strip()
-        if v.lower() in ("none", "null"):
-            out[k] = None
-        elif v.lower() in ("true", "false"):
-            out[k] = v.lower() == "true"
-        else:
-            try:
-                out[k] = json.loads(v)
-                if isinstance(out[k], list):
-                    out[k] = tuple(out[k])
-            except json.JSONDecodeError:
-                out[k] = v
-    return out
 
 
 @app.command("synth")
@@ -138,18 +104,19 @@ def synth_cmd(
     from ..cycles.core import CycleError
     from ..cycles.io import save_cycle
 
-    try:
-        if builtin:
+    if builtin:
+        with user_errors(CycleError):
             for p in synth.write_builtins(out_dir):
                 typer.echo(str(p))
-            return
-        if out is None:
-            raise typer.BadParameter("--out is required (or --builtin)")
-        explicit = {k: v for k, v in dict(route_length_km=route_length_km, stops_per_km=stops_per_km,
-                                          dwell_mean_s=dwell_mean_s, traffic_level=traffic_level,
-                                          accel_mps2=accel_mps2, decel_mps2=decel_mps2, max_grade=max_grade,
-                                          net_rise_m=net_rise_m).items() if v is not None}
-        changes = {**_parse_set(set_), **explicit}
+        return
+    if out is None:
+        fail("--out is required (or --builtin)")
+    explicit = {k: v for k, v in dict(route_length_km=route_length_km, stops_per_km=stops_per_km,
+                                      dwell_mean_s=dwell_mean_s, traffic_level=traffic_level,
+                                      accel_mps2=accel_mps2, decel_mps2=decel_mps2, max_grade=max_grade,
+                                      net_rise_m=net_rise_m).items() if v is not None}
+    changes = {**parse_sets(set_, example="traffic_level=0.5"), **explicit}
+    with user_errors(CycleError, TypeError):
         if preset is not None and not changes:
             c = synth.synthesize_preset(preset, seed)
         else:
@@ -164,5 +131,3 @@ def synth_cmd(
             c = dataclasses.replace(c, name=name)
         for p in save_cycle(c, out):
             typer.echo(str(p))
-    except (CycleError, TypeError) as e:
-        _fail(e)

@@ -1,4 +1,4 @@
-"""`ebus-mc sensitivity`: rank the noise factors of a spec (parses options, calls ebus_mc.sensitivity)."""
+"""``ebus-mc sensitivity``: rank the noise factors of a spec (parses options, calls ebus_mc.sensitivity)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ from pathlib import Path
 from typing import Optional
 
 import typer
+
+from ._common import fail, load_cycle_arg, load_params_arg, load_spec_arg, user_errors
 
 
 class Method(str, Enum):
@@ -60,27 +62,22 @@ def sensitivity(
     else:
         methods = [method.value]
     if "corr" in methods and sweep is None:
-        raise typer.BadParameter("--method corr needs --sweep DIR (a folder written by `ebus-mc sweep`)")
+        fail("--method corr needs --sweep DIR (a folder written by `ebus-mc sweep`)")
 
     needs_model = any(m in methods for m in ("sobol", "morris", "oat", "grad"))
     needs_spec = any(m in methods for m in ("sobol", "morris", "oat"))
     problem = cyc = bus_params = None
-    try:
-        if needs_model:
-            from ..cycles.io import load_cycle
-            from ..params import load_params
-            cyc = load_cycle(cycle)
-            bus_params = load_params(params) if params is not None else load_params()
-        if needs_spec:
-            from ..noise.spec import load_spec
-            problem = load_spec(spec)
+    if needs_model:
+        cyc = load_cycle_arg(cycle)
+        bus_params = load_params_arg(params)
+    if needs_spec:
+        problem = load_spec_arg(spec)
+    with user_errors(sens.SensitivityError, ValueError, FileNotFoundError):
         results = sens.run_methods(
             methods, problem=problem, cycle=cyc, params=bus_params, sweep=sweep, n=n,
             trajectories=trajectories, levels=levels, seed=seed, q_low=q_low, q_high=q_high,
-            max_failed_fraction=max_failed_fraction, accept=tuple(a for a in accept if a != "none"), log=lambda msg: console.print(f"[dim]{msg}[/dim]"))
-    except (sens.SensitivityError, ValueError, FileNotFoundError) as e:
-        console.print(f"[red]sensitivity: {e}[/red]")
-        raise typer.Exit(2)
+            max_failed_fraction=max_failed_fraction, accept=tuple(a for a in accept if a != "none"),
+            log=lambda msg: console.print(f"[dim]{msg}[/dim]"))
 
     run_meta = {"methods": methods, "spec": spec if needs_spec else None, "cycle": cycle if needs_model else None,
                 "params": str(params) if params else "nominal", "sweep": str(sweep) if sweep else None,

@@ -1,4 +1,4 @@
-"""`ebus-mc report DIR` (owned by the reports work): parses arguments, calls ``ebus_mc.report.build_report``."""
+"""``ebus-mc report DIR``: parses arguments, calls ``ebus_mc.report.build_report``."""
 
 from __future__ import annotations
 
@@ -7,6 +7,8 @@ from pathlib import Path
 from typing import Optional
 
 import typer
+
+from ._common import user_errors
 
 
 def report(
@@ -22,11 +24,8 @@ def report(
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        try:
+        with user_errors(ReportError):
             index = build_report(sweep_dir, out, sensitivity, strict=strict)
-        except ReportError as e:
-            typer.echo(f"report: {e}", err=True)
-            raise typer.Exit(2) from None
     for w in caught:
         if str(w.message).startswith("report:"):
             typer.echo(str(w.message), err=True)

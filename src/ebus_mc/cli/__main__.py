@@ -1,0 +1,5 @@
+"""``python -m ebus_mc.cli``: the same as the ``ebus-mc`` console script."""
+
+from .app import app
+
+app()

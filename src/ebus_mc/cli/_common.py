@@ -1,0 +1,122 @@
+"""What every ``ebus-mc`` command shares: one way to fail, one ``--set`` parser, input loading.
+
+Adding a command
+----------------
+1. Write ``cli/<group>.py``. At module level import only the standard library,
+   ``typer`` and this module: ``ebus-mc --help`` imports every command module,
+   and it must start in well under a second. Import JAX, pandas, matplotlib and
+   the ebus_mc library modules *inside* the command function.
+2. Register it in ``cli/app.py``: ``app.command("name")(group.name)`` for one
+   command, or ``app.add_typer(group.app, name="group")`` for a group of them.
+3. Fail through this module only: ``fail("file.csv: column 'x', row 3: -2")``
+   prints ``error: <message>`` as one line on stderr and exits with code 2.
+   Wrap calls into the library with ``with user_errors(CycleError, ...):`` so
+   its validation errors (which already name the file, field, row and value)
+   become that one line instead of a traceback.
+4. Use the helpers below for the shared options: ``parse_sets`` for every
+   ``--set NAME=VALUE``, ``load_cycle_arg`` / ``load_params_arg`` /
+   ``load_spec_arg`` / ``sim_config`` for ``--cycle`` / ``--params`` + ``--set``
+   / ``--spec`` / ``--dt`` + ``--integrator``, and ``table_console`` to print
+   rich tables (full width when piped).
+5. Test it with ``typer.testing.CliRunner().invoke(ebus_mc.cli.app, [...])``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import tomllib
+from pathlib import Path
+from typing import Any, Iterable, Iterator, NoReturn, Optional
+
+import typer
+
+#: Exit status of every failed command (bad input, impossible option, a library error).
+EXIT_FAILURE = 2
+
+
+def fail(message: str) -> NoReturn:
+    """Stop the command: ``error: <message>`` as one line on stderr, exit code 2."""
+    typer.echo(f"error: {' '.join(str(message).split())}", err=True)
+    raise typer.Exit(EXIT_FAILURE)
+
+
+@contextlib.contextmanager
+def user_errors(*types: type[BaseException]) -> Iterator[None]:
+    """Turn the listed exception types, raised inside the block, into ``fail(str(error))``."""
+    try:
+        yield
+    except types as e:
+        fail(str(e))
+
+
+def _set_value(text: str) -> Any:
+    """The right side of ``--set NAME=VALUE``: a TOML value (number, bool, array, quoted string);
+    ``none``/``null`` is None; anything else stays the bare string (its consumer checks it)."""
+    low = text.lower()
+    if low in ("none", "null"):
+        return None
+    if low in ("true", "false"):
+        return low == "true"
+    try:
+        value = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+    return tuple(value) if isinstance(value, list) else value
+
+
+def parse_sets(items: Optional[Iterable[str]], example: str = "vehicle.mass_kg=14000") -> dict[str, Any]:
+    """Every ``--set NAME=VALUE`` of the command line as {name: value} (values typed by ``_set_value``)."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        if "=" not in item:
+            fail(f"--set {item!r}: expected NAME=VALUE, e.g. --set {example}")
+        name, value = item.split("=", 1)
+        out[name.strip()] = _set_value(value.strip())
+    return out
+
+
+def load_cycle_arg(cycle: str | Path, grade: Optional[Path] = None):
+    """The Cycle named by ``--cycle`` (a built-in name or a CSV/Parquet path)."""
+    from ..cycles.core import CycleError
+    from ..cycles.io import load_cycle
+
+    with user_errors(CycleError, FileNotFoundError):
+        return load_cycle(cycle, grade_path=grade) if grade is not None else load_cycle(cycle)
+
+
+def load_params_arg(params_path: Optional[Path], sets: Optional[Iterable[str]] = None):
+    """BusParams from ``--params FILE`` (entries to change) and ``--set section.name=value``."""
+    from ..params import ParameterError, load_params
+
+    overrides = parse_sets(sets)
+    with user_errors(ParameterError):
+        return load_params(params_path, overrides)
+
+
+def load_spec_arg(spec: str | Path):
+    """The noise spec named by ``--spec`` (a name in noise_specs/ or a TOML path)."""
+    from ..noise.spec import SpecError, load_spec
+
+    with user_errors(SpecError, FileNotFoundError):
+        return load_spec(spec)
+
+
+def load_inputs(cycle: str, params_path: Optional[Path], sets: Optional[Iterable[str]]):
+    """(Cycle, BusParams) from ``--cycle``, ``--params`` and ``--set``."""
+    return load_cycle_arg(cycle), load_params_arg(params_path, sets)
+
+
+def sim_config(dt: float, integrator: str, trace_dt: float = 1.0):
+    """SimConfig from ``--dt``, ``--integrator`` (and ``--trace-dt``)."""
+    from ..model import SimConfig
+
+    with user_errors(ValueError):
+        return SimConfig(dt=dt, integrator=integrator, trace_dt=trace_dt)
+
+
+def table_console(stderr: bool = False):
+    """A rich Console; 150 columns wide when the output is not a terminal (pipes and files get whole names)."""
+    from rich.console import Console
+
+    console = Console(stderr=stderr)
+    return console if console.is_terminal else Console(width=150, stderr=stderr)

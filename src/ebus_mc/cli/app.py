@@ -1,0 +1,19 @@
+"""The ``ebus-mc`` typer app: every command registered in one place (how to add one: ``_common.py``)."""
+
+from __future__ import annotations
+
+import typer
+
+from . import bench, cycles, report, sensitivity, simulate, sweep
+
+app = typer.Typer(help="ebus-mc: electric city bus energy demand under uncertainty.", no_args_is_help=True,
+                  pretty_exceptions_enable=False, add_completion=False)
+
+app.command("simulate")(simulate.simulate)
+app.command("sweep")(sweep.sweep)
+app.command("summary")(sweep.summary)
+app.command("run")(sweep.run)
+app.add_typer(cycles.app, name="cycles")
+app.command("sensitivity")(sensitivity.sensitivity)
+app.command("report")(report.report)
+app.command("bench")(bench.bench)

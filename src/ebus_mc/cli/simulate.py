@@ -1,0 +1,76 @@
+"""``ebus-mc simulate``: one bus on one cycle with the full dynamic model."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from .. import DEFAULT_DT
+from ._common import load_inputs, sim_config, table_console
+
+#: Keys ``simulate --json`` promises (it prints every scalar output, these among them).
+SIMULATE_KEYS = ["energy_per_km_kwh", "distance_km", "duration_s", "battery_energy_out_kwh", "regen_energy_kwh",
+                 "aux_energy_kwh", "peak_power_kw", "min_soc", "final_soc", "speed_rmse_kmh",
+                 "energy_balance_residual"]
+
+
+def simulate(
+    cycle: str = typer.Option("reference", "--cycle", help="built-in cycle name or a CSV/Parquet file"),
+    params: Optional[Path] = typer.Option(None, "--params", help="TOML parameter file (entries to change)"),
+    set_: Optional[List[str]] = typer.Option(None, "--set", help="override a parameter: section.name=value"),
+    dt: float = typer.Option(DEFAULT_DT, "--dt", help="time step (s)"),
+    integrator: str = typer.Option("semi-implicit", "--integrator", help="semi-implicit (default) or rk4"),
+    trace_out: Optional[Path] = typer.Option(None, "--trace-out", help="write traces to this Parquet file"),
+    trace_dt: float = typer.Option(1.0, "--trace-dt", help="trace interval (s), a multiple of --dt"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+):
+    """Simulate one bus on one cycle with the full dynamic model."""
+    from .. import model
+
+    cyc, p = load_inputs(cycle, params, set_)
+    cfg = sim_config(dt, integrator, trace_dt)
+    scalars, traces = model.run(cyc, p, cfg, trace=trace_out is not None)
+    if trace_out is not None:
+        trace_out.parent.mkdir(parents=True, exist_ok=True)
+        traces.to_parquet(trace_out, index=False)
+    if as_json:
+        out = {k: scalars[k] for k in model.SCALAR_OUTPUTS}
+        out["cycle"] = cyc.name
+        out["cycle_synthesized"] = bool(cyc.synthesized)
+        typer.echo(json.dumps(out))
+        return
+    _print_run(cyc, scalars, cfg)
+    if trace_out is not None:
+        typer.echo(f"traces: {trace_out}")
+
+
+def _print_run(cyc, s: dict, cfg) -> None:
+    from rich.table import Table
+
+    label = f"{cyc.name}" + (" (SYNTHESIZED cycle)" if cyc.synthesized else "")
+    t = Table(title=f"ebus-mc simulate: {label}, {cfg.integrator} dt={cfg.dt:g} s")
+    t.add_column("quantity")
+    t.add_column("value", justify="right")
+    rows = [("energy per km", f"{s['energy_per_km_kwh']:.4f} kWh/km"),
+            ("distance / duration", f"{s['distance_km']:.2f} km / {s['duration_s']:.0f} s"),
+            ("battery energy out / regenerated in", f"{s['battery_energy_out_kwh']:.2f} / {s['regen_energy_kwh']:.2f} kWh"),
+            ("auxiliary energy", f"{s['aux_energy_kwh']:.2f} kWh"),
+            ("peak propulsion / regen battery power", f"{s['peak_power_kw']:.1f} / {s['peak_regen_power_kw']:.1f} kW"),
+            ("SOC min / final", f"{s['min_soc']:.3f} / {s['final_soc']:.3f}"),
+            ("min terminal voltage", f"{s['min_voltage_v']:.1f} V"),
+            ("speed-tracking RMSE", f"{s['speed_rmse_kmh']:.3f} km/h"),
+            ("energy-balance residual", f"{s['energy_balance_residual']:.2e}")]
+    for r in rows:
+        t.add_row(*r)
+    losses = Table(title="where the energy went (kWh)")
+    for c in ("rolling", "aero", "grade", "motor copper", "inverter", "gear", "battery", "brakes", "aux"):
+        losses.add_column(c, justify="right")
+    losses.add_row(*[f"{s[k]:.3f}" for k in ("loss_rolling_kwh", "loss_aero_kwh", "grade_energy_kwh",
+                                             "loss_copper_kwh", "loss_inverter_kwh", "loss_gear_kwh",
+                                             "loss_battery_kwh", "loss_brake_kwh", "aux_energy_kwh")])
+    c = table_console()
+    c.print(t)
+    c.print(losses)
