@@ -167,6 +167,8 @@ POSITIVE_FIELDS = {
     "motor.field_weakening_margin", "control.speed_bandwidth_rad_s", "control.force_time_constant_s",
     "control.force_rate_limit_n_per_s", "control.current_bandwidth_rad_s", "auxiliary.scale",
 }
+#: Integer-valued counts: a noise factor must keep them whole, the gradient skips them.
+COUNT_FIELDS = frozenset({"battery.cells_series", "battery.cells_parallel", "motor.pole_pairs"})
 #: Values that must lie in [lo, hi].
 RANGES = {
     "vehicle.gear_efficiency": (0.0, 1.0),

@@ -21,7 +21,8 @@ import numpy as np
 import pandas as pd
 
 from .. import params as _params
-from .spec import INTEGER_FIELDS, Spec, SpecError, _interval_text, inside, param_limits, to_parameter
+from .limits import COUNT_FIELDS, inside, interval_text, param_limits, to_parameter
+from .spec import Spec, SpecError
 
 
 def _sample_ids(table: pd.DataFrame) -> np.ndarray:
@@ -61,8 +62,8 @@ def parameter_values(params: _params.BusParams, table: pd.DataFrame, spec: Spec,
             if not ok.all():
                 s, v = _first_bad(values, ok, ids)
                 raise SpecError(f"{f.origin}: factor '{f.name}': sample {s} gives {f.target} = {v:g}, "
-                                f"outside {_interval_text(lim)}")
-            if f.target in INTEGER_FIELDS:
+                                f"outside {interval_text(lim)}")
+            if f.target in COUNT_FIELDS:
                 ok = np.abs(values - np.round(values)) <= 1e-9
                 if not ok.all():
                     s, v = _first_bad(values, ok, ids)

@@ -20,14 +20,24 @@ The parameters are those of the spec file, so a spec reads as it samples:
 - ``empirical``: the quantile function of a data column (``numpy.quantile``
   with ``method``, default ``"linear"``: piecewise-linear between order
   statistics, support = [min, max] of the data).
+
+Each distribution parses its own spec table (``from_table(t)``, ``t`` a
+``Table``: the factor's TOML entry with its error constructor, so every error
+names the file, the factor, the field and the value) and says which spec
+fields set the ends of its support (``support_fields``, for the messages of
+``noise.limits``).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+import hashlib
+import math
+from pathlib import Path
+from typing import Any, Callable, ClassVar, Mapping
 
 import numpy as np
+import pandas as pd
 from scipy import special, stats
 
 
@@ -36,9 +46,67 @@ def _as_u(u) -> np.ndarray:
 
 
 @dataclasses.dataclass(frozen=True)
+class Table:
+    """A factor's spec table as a distribution parses it.
+
+    ``error(field, value, expected)`` returns the exception to raise (it names
+    the file and the factor); ``spec_dir`` is where relative data files live.
+    """
+    entry: Mapping[str, Any]
+    error: Callable[[str, Any, str], Exception]
+    spec_dir: Path = Path(".")
+
+    def __contains__(self, field: str) -> bool:
+        return field in self.entry
+
+    def get(self, field: str, default=None):
+        return self.entry.get(field, default)
+
+    def raw(self, field: str):
+        return self.entry[field]
+
+    def number(self, field: str, *, default=None, required: bool = True) -> float:
+        if field not in self.entry:
+            if required:
+                raise self.error(field, None, "is required")
+            return default
+        v = self.entry[field]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.error(field, v, "expected a number")
+        v = float(v)
+        if np.isnan(v):
+            raise self.error(field, v, "expected a number, not NaN")
+        return v
+
+    def sigma(self, field: str) -> float:
+        s = self.number(field)
+        if s < 0 or not np.isfinite(s):
+            raise self.error(field, self.entry[field], "must be finite and >= 0")
+        return s
+
+    def check_order(self, lo, hi, strict: bool) -> None:
+        if lo > hi or (strict and lo == hi):
+            raise self.error("lower", self.entry.get("lower"),
+                             f"must be {'<' if strict else '<='} upper = {self.entry.get('upper')!r}")
+
+
+@dataclasses.dataclass(frozen=True)
 class Normal:
     mean: float
     sigma: float
+
+    NAME: ClassVar[str] = "normal"
+    FIELDS: ClassVar[dict[str, bool]] = {"mean": True, "sigma": True}
+
+    @classmethod
+    def from_table(cls, t: Table) -> "Normal":
+        mean, sigma = t.number("mean"), t.sigma("sigma")
+        if not np.isfinite(mean):
+            raise t.error("mean", t.raw("mean"), "must be finite")
+        return cls(mean, sigma)
+
+    def support_fields(self) -> tuple[str, str]:
+        return "distribution", "distribution"
 
     def ppf(self, u):
         return self.mean + self.sigma * special.ndtri(_as_u(u))
@@ -60,6 +128,47 @@ class TruncNormal:
     lower: float  # final bounds (after clip_sigmas), may be -inf/inf
     upper: float
     clip_sigmas: float | None = None
+
+    NAME: ClassVar[str] = "truncnormal"
+    FIELDS: ClassVar[dict[str, bool]] = {"mean": True, "sigma": True, "lower": False, "upper": False,
+                                         "clip_sigmas": False}
+
+    @classmethod
+    def from_table(cls, t: Table) -> "TruncNormal":
+        mean, sigma = t.number("mean"), t.sigma("sigma")
+        if not np.isfinite(mean):
+            raise t.error("mean", t.raw("mean"), "must be finite")
+        lower = t.number("lower", default=-math.inf, required=False)
+        upper = t.number("upper", default=math.inf, required=False)
+        k = t.number("clip_sigmas", default=None, required=False)
+        if k is not None:
+            if not k > 0:
+                raise t.error("clip_sigmas", t.raw("clip_sigmas"), "must be > 0")
+            lower, upper = max(lower, mean - k * sigma), min(upper, mean + k * sigma)
+        if not (np.isfinite(lower) or np.isfinite(upper)):
+            raise t.error("distribution", "truncnormal",
+                          "needs lower, upper or clip_sigmas (untruncated: use distribution = \"normal\")")
+        if "lower" in t and "upper" in t:
+            t.check_order(t.raw("lower"), t.raw("upper"), strict=True)
+        if lower >= upper:
+            raise t.error("clip_sigmas" if k is not None else "lower", t.get("clip_sigmas", t.get("lower")),
+                          f"leaves an empty interval [{lower:g}, {upper:g}]")
+        if sigma == 0:
+            if not lower <= mean <= upper:
+                raise t.error("mean", mean, f"sigma = 0 with mean outside [{lower:g}, {upper:g}]")
+        else:
+            mass = special.ndtr((upper - mean) / sigma) - special.ndtr((lower - mean) / sigma)
+            if mass < 1e-9:
+                raise t.error("lower", t.get("lower"),
+                              f"[{lower:g}, {upper:g}] holds {mass:.1e} of the parent normal N({mean:g}, {sigma:g}); "
+                              "the truncation must keep a sizeable part of it")
+        return cls(mean, sigma, lower, upper, k)
+
+    def support_fields(self) -> tuple[str, str]:
+        clipped = self.clip_sigmas is not None
+        lo = "clip_sigmas" if clipped and self.lower == self.mean - self.clip_sigmas * self.sigma else "lower"
+        hi = "clip_sigmas" if clipped and self.upper == self.mean + self.clip_sigmas * self.sigma else "upper"
+        return lo, hi
 
     def _frozen(self):
         a = (self.lower - self.mean) / self.sigma
@@ -96,6 +205,21 @@ class Uniform:
     lower: float
     upper: float
 
+    NAME: ClassVar[str] = "uniform"
+    FIELDS: ClassVar[dict[str, bool]] = {"lower": True, "upper": True}
+
+    @classmethod
+    def from_table(cls, t: Table) -> "Uniform":
+        lower, upper = t.number("lower"), t.number("upper")
+        if not (np.isfinite(lower) and np.isfinite(upper)):
+            bad = "lower" if not np.isfinite(lower) else "upper"
+            raise t.error(bad, t.raw(bad), "must be finite")
+        t.check_order(lower, upper, strict=False)
+        return cls(lower, upper)
+
+    def support_fields(self) -> tuple[str, str]:
+        return "lower", "upper"
+
     def ppf(self, u):
         return self.lower + (self.upper - self.lower) * _as_u(u)
 
@@ -115,6 +239,32 @@ class LogNormal:
     sigma_log: float
     lower: float = 0.0
     upper: float = np.inf
+
+    NAME: ClassVar[str] = "lognormal"
+    FIELDS: ClassVar[dict[str, bool]] = {"median": True, "sigma_log": True, "lower": False, "upper": False}
+
+    @classmethod
+    def from_table(cls, t: Table) -> "LogNormal":
+        median, s = t.number("median"), t.sigma("sigma_log")
+        if not (median > 0 and np.isfinite(median)):
+            raise t.error("median", t.raw("median"), "must be finite and > 0")
+        lower = t.number("lower", default=0.0, required=False)
+        upper = t.number("upper", default=math.inf, required=False)
+        if lower < 0:
+            raise t.error("lower", t.raw("lower"), "a lognormal is positive: lower must be >= 0")
+        t.check_order(lower, upper, strict=True)
+        dist = cls(median, s, lower, upper)
+        if s > 0:
+            za, zb = dist._z_bounds()
+            if special.ndtr(zb) - special.ndtr(za) < 1e-9:
+                raise t.error("lower", t.get("lower"),
+                              f"[{lower:g}, {upper:g}] holds almost none of the lognormal (median {median:g})")
+        elif not lower <= median <= upper:
+            raise t.error("median", median, f"sigma_log = 0 with the median outside [{lower:g}, {upper:g}]")
+        return dist
+
+    def support_fields(self) -> tuple[str, str]:
+        return "lower", "upper"
 
     def _z_bounds(self) -> tuple[float, float]:
         mu = np.log(self.median)
@@ -164,6 +314,33 @@ class Discrete:
     values: tuple[float, ...]   # sorted ascending
     weights: tuple[float, ...]  # same order, sum 1
 
+    NAME: ClassVar[str] = "discrete"
+    FIELDS: ClassVar[dict[str, bool]] = {"values": True, "weights": True}
+
+    @classmethod
+    def from_table(cls, t: Table) -> "Discrete":
+        values, weights = t.get("values"), t.get("weights")
+        for field, seq in (("values", values), ("weights", weights)):
+            if not isinstance(seq, list) or not seq or any(isinstance(x, bool) or not isinstance(x, (int, float))
+                                                           for x in seq):
+                raise t.error(field, seq, "expected a non-empty list of numbers")
+        if len(values) != len(weights):
+            raise t.error("weights", weights, f"needs one weight per value ({len(values)} values)")
+        v, w = np.asarray(values, dtype=np.float64), np.asarray(weights, dtype=np.float64)
+        if not np.all(np.isfinite(v)):
+            raise t.error("values", values, "must be finite")
+        if np.unique(v).size != v.size:
+            raise t.error("values", values, "must be distinct")
+        if np.any(w < 0) or not np.all(np.isfinite(w)):
+            raise t.error("weights", weights, "must be finite and >= 0")
+        if abs(w.sum() - 1.0) > 1e-6:
+            raise t.error("weights", weights, f"must sum to 1 (they sum to {w.sum():.6g})")
+        order = np.argsort(v)
+        return cls(tuple(float(x) for x in v[order]), tuple(float(x) for x in w[order] / w.sum()))
+
+    def support_fields(self) -> tuple[str, str]:
+        return "values", "values"
+
     def ppf(self, u):
         u = _as_u(u)
         cum = np.cumsum(self.weights)
@@ -192,6 +369,42 @@ class Empirical:
     method: str = "linear"
     sha256: str = ""
 
+    NAME: ClassVar[str] = "empirical"
+    FIELDS: ClassVar[dict[str, bool]] = {"file": True, "column": True, "method": False}
+
+    @classmethod
+    def from_table(cls, t: Table) -> "Empirical":
+        file, column = t.get("file"), t.get("column")
+        if not isinstance(file, str) or not file:
+            raise t.error("file", file, "expected a CSV path relative to the spec file")
+        if not isinstance(column, str) or not column:
+            raise t.error("column", column, "expected a column name")
+        method = t.get("method", "linear")
+        if method not in EMPIRICAL_METHODS:
+            raise t.error("method", method, f"expected one of {', '.join(EMPIRICAL_METHODS)}")
+        csv = Path(file) if Path(file).is_absolute() else t.spec_dir / file
+        if not csv.is_file():
+            raise t.error("file", file, f"file not found ({csv})")
+        try:
+            frame = pd.read_csv(csv)
+        except Exception as ex:  # noqa: BLE001 - any parse failure is reported with the file named
+            raise t.error("file", file, f"cannot be read as CSV: {ex}") from None
+        if column not in frame.columns:
+            raise t.error("column", column, f"not in {csv.name} (columns: {', '.join(map(str, frame.columns))})")
+        col = pd.to_numeric(frame[column], errors="coerce")
+        bad = col.isna() & frame[column].notna()
+        if bad.any():
+            row = int(np.flatnonzero(bad.to_numpy())[0])
+            raise t.error("column", column, f"{csv.name} row {row + 2} holds {frame[column].iloc[row]!r}, not a number")
+        data = col.dropna().to_numpy(dtype=np.float64)
+        if data.size < 2 or not np.all(np.isfinite(data)):
+            raise t.error("column", column, f"needs >= 2 finite values in {csv.name} (got {data.size})")
+        sha = hashlib.sha256(csv.read_bytes()).hexdigest()
+        return cls(file=file, column=column, data=np.sort(data), method=method, sha256=sha)
+
+    def support_fields(self) -> tuple[str, str]:
+        return "column", "column"
+
     def ppf(self, u):
         return np.quantile(self.data, _as_u(u), method=self.method)
 
@@ -211,19 +424,14 @@ class Empirical:
 
 Distribution = Normal | TruncNormal | Uniform | LogNormal | Discrete | Empirical
 
-#: The fields each distribution accepts in a spec (besides the common ones).
-DISTRIBUTION_FIELDS: dict[str, dict[str, bool]] = {
-    # name -> {field: required}
-    "normal": {"mean": True, "sigma": True},
-    "truncnormal": {"mean": True, "sigma": True, "lower": False, "upper": False, "clip_sigmas": False},
-    "uniform": {"lower": True, "upper": True},
-    "lognormal": {"median": True, "sigma_log": True, "lower": False, "upper": False},
-    "discrete": {"values": True, "weights": True},
-    "empirical": {"file": True, "column": True, "method": False},
-}
+#: Distribution name -> class (the ``distribution`` field of a spec).
+DISTRIBUTIONS: dict[str, type] = {c.NAME: c for c in (Normal, TruncNormal, Uniform, LogNormal, Discrete, Empirical)}
+
+#: The fields each distribution accepts in a spec (besides the common ones): name -> {field: required}.
+DISTRIBUTION_FIELDS: dict[str, dict[str, bool]] = {name: dict(c.FIELDS) for name, c in DISTRIBUTIONS.items()}
 
 EMPIRICAL_METHODS = ("linear", "inverted_cdf", "interpolated_inverted_cdf", "hazen", "weibull",
                      "median_unbiased", "normal_unbiased", "nearest", "lower", "higher", "midpoint")
 
-__all__ = ["Normal", "TruncNormal", "Uniform", "LogNormal", "Discrete", "Empirical", "Distribution",
-           "DISTRIBUTION_FIELDS", "EMPIRICAL_METHODS"]
+__all__ = ["Normal", "TruncNormal", "Uniform", "LogNormal", "Discrete", "Empirical", "Distribution", "Table",
+           "DISTRIBUTIONS", "DISTRIBUTION_FIELDS", "EMPIRICAL_METHODS"]

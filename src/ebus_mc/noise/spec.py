@@ -25,6 +25,10 @@ sections, fields, targets and distributions; bad distribution parameters; and
 whether every value the factor can take gives a physically allowed parameter
 (positivity, ranges, integers). Errors are ``SpecError`` naming the file, the
 factor, the field and the value.
+
+Modules: ``spec`` (this: ``Spec``, ``Factor``, ``load_spec``),
+``distributions`` (each distribution parses its own table) and ``limits``
+(the ranges every value a factor can take must respect).
 """
 
 from __future__ import annotations
@@ -43,6 +47,8 @@ import pandas as pd
 
 from .. import params as _params
 from . import distributions as D
+from .limits import (COUNT_FIELDS, PLAUSIBLE_RANGES, factor_violation, mission_defaults, nominal_table,
+                     param_limits, to_parameter)
 
 
 class SpecError(ValueError):
@@ -54,105 +60,10 @@ MODES = ("relative", "absolute", "additive")
 COMMON_FIELDS = ("kind", "target", "mode", "distribution", "unit", "why")
 META_FIELDS = ("name", "description", "extends", "notes")
 
-#: Factor names may not collide with the columns the engine adds to a sample table.
-RESERVED_NAMES = {"sample", "status", "seed", "chunk"}
+#: Factor names may not collide with the columns the engine adds to a sample table
+#: (so these are also the columns of samples.parquet that are neither factors nor outputs).
+RESERVED_NAMES = frozenset({"sample", "status", "seed", "chunk"})
 _NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
-
-#: Parameters that take integer values only (counts).
-INTEGER_FIELDS = {"battery.cells_series", "battery.cells_parallel", "motor.pole_pairs"}
-
-#: Physically plausible ranges, tighter than (or in addition to) ``params.RANGES``:
-#: path -> (low, high, low_open, high_open).
-PLAUSIBLE_RANGES: dict[str, tuple[float, float, bool, bool]] = {
-    "battery.initial_soc": (0.0, 1.0, True, False),               # (0, 1]: an empty pack cannot start a trip
-    "environment.ambient_temperature_c": (-50.0, 50.0, False, False),  # beyond any bus service climate
-    "battery.temperature_c": (-40.0, 70.0, False, False),         # LFP storage/operation limits
-    "environment.headwind_mps": (-30.0, 30.0, False, False),      # storm force; buses stop running
-    "vehicle.mass_kg": (1000.0, 40000.0, False, False),           # a 12 m bus is 11-19 t; generous
-    "battery.age_cycles": (0.0, 1e6, False, False),               # and < 5 N_nom, checked separately (f1 > 0)
-}
-
-#: Mission factors' allowed ranges where the synthesizer does not say more:
-#: field -> (low, high, low_open, high_open).
-MISSION_RANGES: dict[str, tuple[float, float, bool, bool]] = {
-    "route_length_km": (0.0, math.inf, True, True),
-    "stops_per_km": (0.0, 20.0, False, False),
-    "dwell_mean_s": (0.0, 600.0, False, False),
-    "traffic_level": (0.0, 1.0, False, False),
-    "accel_mps2": (0.0, 3.0, True, False),
-    "decel_mps2": (0.0, 5.0, True, False),
-    "max_grade": (-0.3, 0.3, False, False),
-}
-
-#: MissionFactors fields named by docs/INTERFACES.md, used only while
-#: ``ebus_mc.cycles.synth`` cannot be imported.
-DOCUMENTED_MISSION_FIELDS = ("route_length_km", "stops_per_km", "dwell_mean_s", "traffic_level",
-                             "accel_mps2", "decel_mps2", "max_grade")
-
-
-# ---------------------------------------------------------------------------
-# Parameter and mission metadata
-# ---------------------------------------------------------------------------
-
-def _nominal_table() -> dict[str, dict]:
-    return {row["name"]: row for row in _params.parameter_table()}
-
-
-def param_limits(path: str) -> tuple[float, float, bool, bool]:
-    """(low, high, low_open, high_open) a parameter's values must lie in."""
-    lo, hi, lo_open, hi_open = -math.inf, math.inf, True, True
-    if path in _params.RANGES:
-        lo, hi = _params.RANGES[path]
-        lo_open = hi_open = False
-    if path in _params.POSITIVE_FIELDS and lo <= 0:
-        lo, lo_open = 0.0, True
-    if path in PLAUSIBLE_RANGES:
-        plo, phi, plo_open, phi_open = PLAUSIBLE_RANGES[path]
-        if plo > lo or (plo == lo and plo_open):
-            lo, lo_open = plo, plo_open
-        if phi < hi or (phi == hi and phi_open):
-            hi, hi_open = phi, phi_open
-    return lo, hi, lo_open, hi_open
-
-
-def _interval_text(lim: tuple[float, float, bool, bool]) -> str:
-    lo, hi, lo_open, hi_open = lim
-    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
-
-
-def inside(x, lim: tuple[float, float, bool, bool]) -> np.ndarray:
-    """Elementwise: x lies in the interval ``lim`` (NaN never does)."""
-    x = np.asarray(x, dtype=np.float64)
-    lo, hi, lo_open, hi_open = lim
-    ok_lo = x > lo if lo_open else x >= lo
-    ok_hi = x < hi if hi_open else x <= hi
-    return ok_lo & ok_hi
-
-
-def _inside(x: float, lim: tuple[float, float, bool, bool]) -> bool:
-    return bool(inside(x, lim))
-
-
-def mission_defaults() -> dict[str, Any] | None:
-    """Field -> default value of ``cycles.synth.MissionFactors``; None if the module is missing."""
-    try:
-        from ..cycles import synth
-    except ImportError:
-        return None
-    out = {}
-    for f in dataclasses.fields(synth.MissionFactors):
-        if f.default is not dataclasses.MISSING:
-            out[f.name] = f.default
-        elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
-            out[f.name] = f.default_factory()  # type: ignore[misc]
-        else:
-            out[f.name] = None
-    return out
-
-
-def _mission_fields() -> tuple[str, ...]:
-    d = mission_defaults()
-    return tuple(d) if d is not None else DOCUMENTED_MISSION_FIELDS
 
 
 # ---------------------------------------------------------------------------
@@ -188,16 +99,12 @@ class Factor:
         if self.mode == "additive":
             return 0.0
         if self.is_mission:
-            defaults = mission_defaults()
-            if defaults is None:
-                raise SpecError(f"{self.origin}: factor '{self.name}': the nominal value of '{self.target}' "
-                                "needs ebus_mc.cycles.synth.MissionFactors, which cannot be imported")
-            base = defaults[self.mission_field]
+            base = mission_defaults()[self.mission_field]
             # A field whose default is None (e.g. target_mean_speed_kmh: "not set") has no nominal
             # number: NaN, which mission_rows reads as "leave it unset".
             return math.nan if base is None else float(base)
         if params is None:
-            return float(_nominal_table()[self.target]["value"])
+            return float(nominal_table()[self.target]["value"])
         return float(np.asarray(_params.get_path(params, self.target)))
 
     def to_dict(self) -> dict:
@@ -379,7 +286,7 @@ def _load(path: Path, chain: tuple[Path, ...]) -> Spec:
         raise SpecError(f"{origin}: 'factors' must be tables [factors.NAME]")
     if not table and not factors:
         raise SpecError(f"{origin}: no [factors.NAME] tables: a spec must vary at least one factor")
-    nominal = _nominal_table()
+    nominal = nominal_table()
     for name, entry in table.items():
         factor = _parse_factor(origin, path.parent, name, entry, nominal)
         factors[name] = factor  # a factor of the same name replaces the parent's
@@ -399,20 +306,6 @@ def _err(origin: str, factor: str, field: str, value: Any, expected: str) -> Spe
     return SpecError(f"{origin}: factor '{factor}': field '{field}' = {value!r}: {expected}")
 
 
-def _number(origin, name, entry, field, *, default=None, required=True) -> float:
-    if field not in entry:
-        if required:
-            raise _err(origin, name, field, None, "is required")
-        return default
-    v = entry[field]
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise _err(origin, name, field, v, "expected a number")
-    v = float(v)
-    if np.isnan(v):
-        raise _err(origin, name, field, v, "expected a number, not NaN")
-    return v
-
-
 def _parse_factor(origin: str, spec_dir: Path, name: str, entry: Any, nominal: dict[str, dict]) -> Factor:
     if not _NAME_RE.match(name) or name in RESERVED_NAMES:
         raise SpecError(f"{origin}: factor '{name}': the name must be lower-case letters, digits and '_' "
@@ -430,7 +323,7 @@ def _parse_factor(origin: str, spec_dir: Path, name: str, entry: Any, nominal: d
     kind, target, dist_name = entry["kind"], entry["target"], entry["distribution"]
     if kind not in KINDS:
         raise _err(origin, name, "kind", kind, f"expected one of {', '.join(KINDS)}")
-    if dist_name not in D.DISTRIBUTION_FIELDS:
+    if dist_name not in D.DISTRIBUTIONS:
         raise _err(origin, name, "distribution", dist_name,
                    f"unknown distribution; expected one of {', '.join(D.DISTRIBUTION_FIELDS)}")
     allowed = set(COMMON_FIELDS) | set(D.DISTRIBUTION_FIELDS[dist_name])
@@ -446,22 +339,20 @@ def _parse_factor(origin: str, spec_dir: Path, name: str, entry: Any, nominal: d
     is_mission = target.startswith("mission.")
     if is_mission:
         field_name = target.split(".", 1)[1]
-        fields = _mission_fields()
+        defaults = mission_defaults()
+        fields = tuple(defaults)
         if field_name not in fields:
             raise _err(origin, name, "target", target,
                        f"unknown mission factor; expected mission.<field> with field one of {', '.join(fields)}")
         if kind != "mission":
             raise _err(origin, name, "kind", kind, "a mission.<field> target needs kind = \"mission\"")
-        defaults = mission_defaults()
-        if defaults is not None:
-            base = defaults[field_name]
-            if base is not None and (isinstance(base, bool) or not isinstance(base, (int, float))):
-                raise _err(origin, name, "target", target, f"is not a numeric mission factor (its default is "
-                           f"{base!r}); only numbers can be sampled")
+        base = defaults[field_name]
+        if base is not None and (isinstance(base, bool) or not isinstance(base, (int, float))):
+            raise _err(origin, name, "target", target, f"is not a numeric mission factor (its default is "
+                       f"{base!r}); only numbers can be sampled")
         mode = entry.get("mode", "absolute")
         if mode in ("relative", "additive"):
-            base = None if defaults is None else defaults[field_name]
-            if defaults is not None and (base is None or (mode == "relative" and base == 0)):
+            if base is None or (mode == "relative" and base == 0):
                 raise _err(origin, name, "mode", mode, f"the default of {target} is {base!r}, so a {mode} "
                            "factor cannot move it; use mode = \"absolute\"")
     else:
@@ -498,260 +389,15 @@ def _parse_factor(origin: str, spec_dir: Path, name: str, entry: Any, nominal: d
         if unit != punit:
             raise _err(origin, name, "unit", unit, f"{target} is in {punit!r}; an {mode} factor must use that unit")
 
-    dist = _parse_distribution(origin, spec_dir, name, dist_name, entry)
+    table = D.Table(entry, lambda field, value, expected: _err(origin, name, field, value, expected), spec_dir)
+    dist = D.DISTRIBUTIONS[dist_name].from_table(table)
     factor = Factor(name=name, kind=kind, target=target, mode=mode, dist=dist, unit=unit, why=why, origin=origin)
-    _check_physics(origin, factor, nominal_value)
+    bad = factor_violation(factor, nominal_value)
+    if bad is not None:
+        raise _err(origin, name, *bad)
     return factor
 
 
-def _parse_distribution(origin: str, spec_dir: Path, name: str, dist_name: str, e: Mapping) -> D.Distribution:
-    num = lambda field, **kw: _number(origin, name, e, field, **kw)  # noqa: E731
-
-    def check_sigma(field):
-        s = num(field)
-        if s < 0 or not np.isfinite(s):
-            raise _err(origin, name, field, e[field], "must be finite and >= 0")
-        return s
-
-    def check_order(lo, hi, strict):
-        if lo > hi or (strict and lo == hi):
-            raise _err(origin, name, "lower", e.get("lower"),
-                       f"must be {'<' if strict else '<='} upper = {e.get('upper')!r}")
-
-    if dist_name == "normal":
-        mean, sigma = num("mean"), check_sigma("sigma")
-        if not np.isfinite(mean):
-            raise _err(origin, name, "mean", e["mean"], "must be finite")
-        return D.Normal(mean, sigma)
-
-    if dist_name == "truncnormal":
-        mean, sigma = num("mean"), check_sigma("sigma")
-        if not np.isfinite(mean):
-            raise _err(origin, name, "mean", e["mean"], "must be finite")
-        lower = num("lower", default=-math.inf, required=False)
-        upper = num("upper", default=math.inf, required=False)
-        k = num("clip_sigmas", default=None, required=False)
-        if k is not None:
-            if not k > 0:
-                raise _err(origin, name, "clip_sigmas", e["clip_sigmas"], "must be > 0")
-            lower, upper = max(lower, mean - k * sigma), min(upper, mean + k * sigma)
-        if not (np.isfinite(lower) or np.isfinite(upper)):
-            raise _err(origin, name, "distribution", "truncnormal",
-                       "needs lower, upper or clip_sigmas (untruncated: use distribution = \"normal\")")
-        if "lower" in e and "upper" in e:
-            check_order(e["lower"], e["upper"], strict=True)
-        if lower >= upper:
-            raise _err(origin, name, "clip_sigmas" if k is not None else "lower", e.get("clip_sigmas", e.get("lower")),
-                       f"leaves an empty interval [{lower:g}, {upper:g}]")
-        if sigma == 0:
-            if not lower <= mean <= upper:
-                raise _err(origin, name, "mean", mean, f"sigma = 0 with mean outside [{lower:g}, {upper:g}]")
-        else:
-            from scipy.special import ndtr
-            mass = ndtr((upper - mean) / sigma) - ndtr((lower - mean) / sigma)
-            if mass < 1e-9:
-                raise _err(origin, name, "lower", e.get("lower"),
-                           f"[{lower:g}, {upper:g}] holds {mass:.1e} of the parent normal N({mean:g}, {sigma:g}); "
-                           "the truncation must keep a sizeable part of it")
-        return D.TruncNormal(mean, sigma, lower, upper, k)
-
-    if dist_name == "uniform":
-        lower, upper = num("lower"), num("upper")
-        if not (np.isfinite(lower) and np.isfinite(upper)):
-            raise _err(origin, name, "lower" if not np.isfinite(lower) else "upper",
-                       e["lower"] if not np.isfinite(lower) else e["upper"], "must be finite")
-        check_order(lower, upper, strict=False)
-        return D.Uniform(lower, upper)
-
-    if dist_name == "lognormal":
-        median, s = num("median"), check_sigma("sigma_log")
-        if not (median > 0 and np.isfinite(median)):
-            raise _err(origin, name, "median", e["median"], "must be finite and > 0")
-        lower = num("lower", default=0.0, required=False)
-        upper = num("upper", default=math.inf, required=False)
-        if lower < 0:
-            raise _err(origin, name, "lower", e["lower"], "a lognormal is positive: lower must be >= 0")
-        check_order(lower, upper, strict=True)
-        dist = D.LogNormal(median, s, lower, upper)
-        if s > 0:
-            za, zb = dist._z_bounds()
-            from scipy.special import ndtr
-            if ndtr(zb) - ndtr(za) < 1e-9:
-                raise _err(origin, name, "lower", e.get("lower"),
-                           f"[{lower:g}, {upper:g}] holds almost none of the lognormal (median {median:g})")
-        elif not lower <= median <= upper:
-            raise _err(origin, name, "median", median, f"sigma_log = 0 with the median outside [{lower:g}, {upper:g}]")
-        return dist
-
-    if dist_name == "discrete":
-        values, weights = e["values"] if "values" in e else None, e["weights"] if "weights" in e else None
-        for field, seq in (("values", values), ("weights", weights)):
-            if not isinstance(seq, list) or not seq or any(isinstance(x, bool) or not isinstance(x, (int, float))
-                                                           for x in seq):
-                raise _err(origin, name, field, seq, "expected a non-empty list of numbers")
-        if len(values) != len(weights):
-            raise _err(origin, name, "weights", weights, f"needs one weight per value ({len(values)} values)")
-        v, w = np.asarray(values, dtype=np.float64), np.asarray(weights, dtype=np.float64)
-        if not np.all(np.isfinite(v)):
-            raise _err(origin, name, "values", values, "must be finite")
-        if np.unique(v).size != v.size:
-            raise _err(origin, name, "values", values, "must be distinct")
-        if np.any(w < 0) or not np.all(np.isfinite(w)):
-            raise _err(origin, name, "weights", weights, "must be finite and >= 0")
-        if abs(w.sum() - 1.0) > 1e-6:
-            raise _err(origin, name, "weights", weights, f"must sum to 1 (they sum to {w.sum():.6g})")
-        order = np.argsort(v)
-        return D.Discrete(tuple(float(x) for x in v[order]), tuple(float(x) for x in w[order] / w.sum()))
-
-    if dist_name == "empirical":
-        file, column = e["file"] if "file" in e else None, e["column"] if "column" in e else None
-        if not isinstance(file, str) or not file:
-            raise _err(origin, name, "file", file, "expected a CSV path relative to the spec file")
-        if not isinstance(column, str) or not column:
-            raise _err(origin, name, "column", column, "expected a column name")
-        method = e.get("method", "linear")
-        if method not in D.EMPIRICAL_METHODS:
-            raise _err(origin, name, "method", method, f"expected one of {', '.join(D.EMPIRICAL_METHODS)}")
-        csv = Path(file) if Path(file).is_absolute() else spec_dir / file
-        if not csv.is_file():
-            raise _err(origin, name, "file", file, f"file not found ({csv})")
-        try:
-            frame = pd.read_csv(csv)
-        except Exception as ex:  # noqa: BLE001 - any parse failure is reported with the file named
-            raise _err(origin, name, "file", file, f"cannot be read as CSV: {ex}") from None
-        if column not in frame.columns:
-            raise _err(origin, name, "column", column, f"not in {csv.name} (columns: {', '.join(map(str, frame.columns))})")
-        col = pd.to_numeric(frame[column], errors="coerce")
-        bad = col.isna() & frame[column].notna()
-        if bad.any():
-            row = int(np.flatnonzero(bad.to_numpy())[0])
-            raise _err(origin, name, "column", column,
-                       f"{csv.name} row {row + 2} holds {frame[column].iloc[row]!r}, not a number")
-        data = col.dropna().to_numpy(dtype=np.float64)
-        if data.size < 2 or not np.all(np.isfinite(data)):
-            raise _err(origin, name, "column", column, f"needs >= 2 finite values in {csv.name} (got {data.size})")
-        sha = hashlib.sha256(csv.read_bytes()).hexdigest()
-        return D.Empirical(file=file, column=column, data=np.sort(data), method=method, sha256=sha)
-
-    raise AssertionError(dist_name)  # unreachable: names checked above
-
-
-def _support_fields(dist: D.Distribution) -> tuple[str, str]:
-    """The spec fields that set the low and the high end of a distribution's support."""
-    if isinstance(dist, D.Normal):
-        return "distribution", "distribution"
-    if isinstance(dist, D.TruncNormal):
-        lo = "clip_sigmas" if dist.clip_sigmas is not None and dist.lower == dist.mean - dist.clip_sigmas * dist.sigma \
-            else "lower"
-        hi = "clip_sigmas" if dist.clip_sigmas is not None and dist.upper == dist.mean + dist.clip_sigmas * dist.sigma \
-            else "upper"
-        return lo, hi
-    if isinstance(dist, D.LogNormal):
-        return "lower", "upper"
-    if isinstance(dist, D.Discrete):
-        return "values", "values"
-    if isinstance(dist, D.Empirical):
-        return "column", "column"
-    return "lower", "upper"
-
-
-def to_parameter(mode: str, nominal_value: float, value):
-    """The parameter value a factor value gives (``value`` may be an array)."""
-    value = np.asarray(value, dtype=np.float64)
-    if mode == "relative":
-        return nominal_value * value
-    if mode == "additive":
-        return nominal_value + value
-    return value
-
-
-def _check_physics(origin: str, f: Factor, nominal_value: float | None) -> None:
-    """Every value the factor can take must give an allowed parameter (or mission field)."""
-    if f.is_mission:
-        _check_mission(origin, f)
-        return
-    lim = param_limits(f.target)
-    for x, field, shown in _support_points(f):
-        p = float(to_parameter(f.mode, nominal_value, x))
-        if not _inside(p, lim):
-            reach = "without bound" if not np.isfinite(p) else f"{p:g}"
-            advice = " (truncate it: truncnormal with lower/upper, or a bounded distribution)" \
-                if not np.isfinite(x) else ""
-            raise _err(origin, f.name, field, shown,
-                       f"lets {f.target} reach {reach}{advice}; {f.target} must lie in {_interval_text(lim)}")
-        if f.target in INTEGER_FIELDS and isinstance(f.dist, D.Discrete) and abs(p - round(p)) > 1e-9:
-            raise _err(origin, f.name, "values", shown, f"gives {f.target} = {p:g}; it must be a whole number")
-    if f.target in INTEGER_FIELDS and not isinstance(f.dist, D.Discrete):
-        lo, hi = f.dist.support()
-        if lo != hi:
-            raise _err(origin, f.name, "distribution", f.dist.to_dict()["distribution"],
-                       f"{f.target} takes whole numbers only: use distribution = \"discrete\"")
-    if f.target == "battery.age_cycles":
-        n_nom = float(_nominal_table()["battery.nominal_cycles"]["value"])
-        hi_x, hi_field, hi_shown = max(_support_points(f), key=lambda pt: pt[0])
-        hi = float(to_parameter(f.mode, nominal_value, hi_x))
-        if not hi < 5 * n_nom:
-            raise _err(origin, f.name, hi_field, hi_shown,
-                       f"lets battery.age_cycles reach {hi:g}; eq 12 f1 = 1 - 0.2 N/N_nom must stay > 0, "
-                       f"so N < 5 N_nom = {5 * n_nom:g}")
-
-
-def _support_points(f: Factor) -> list[tuple[float, str, Any]]:
-    """(factor value, spec field that sets it, that field's value) at the ends of the support."""
-    if isinstance(f.dist, D.Discrete):
-        return [(v, "values", v) for v in f.dist.values]
-    lo_field, hi_field = _support_fields(f.dist)
-    lo, hi = f.dist.support()
-    return [(lo, lo_field, _field_value(f, lo_field)), (hi, hi_field, _field_value(f, hi_field))]
-
-
-def check_mission_value(field: str, value: float) -> str | None:
-    """Why ``mission.<field> = value`` is not allowed (other fields at their defaults), or None.
-
-    Uses ``MissionFactors.validate`` of the synthesizer; while that module is
-    missing, the ranges of ``MISSION_RANGES``.
-    """
-    if not np.isfinite(value):
-        return "it must be finite"
-    try:
-        from ..cycles import synth
-    except ImportError:
-        lim = MISSION_RANGES.get(field)
-        if lim is not None and not _inside(value, lim):
-            return f"mission.{field} must lie in {_interval_text(lim)}"
-        return None
-    try:
-        dataclasses.replace(synth.MissionFactors(), **{field: float(value)}).validate()
-    except synth.MissionFactorError as e:
-        return str(e)
-    return None
-
-
-def _check_mission(origin: str, f: Factor) -> None:
-    field = f.mission_field
-    defaults = mission_defaults()
-    if f.mode != "absolute" and defaults is None:
-        return  # cannot map to field values until the synthesizer exists; apply checks them
-    base = float(defaults[field]) if f.mode != "absolute" else 0.0
-    for x, spec_field, shown in _support_points(f):
-        v = float(to_parameter(f.mode, base, x))
-        if not np.isfinite(v):
-            raise _err(origin, f.name, spec_field, shown, f"lets mission.{field} reach {v:g} (truncate it: "
-                       "truncnormal with lower/upper, or a bounded distribution)")
-        why = check_mission_value(field, v)
-        if why is not None:
-            raise _err(origin, f.name, spec_field, shown, f"lets mission.{field} reach {v:g}: {why}")
-
-
-def _field_value(f: Factor, field: str):
-    d = f.dist.to_dict()
-    if field == "distribution":
-        return d["distribution"]
-    if field == "column":
-        return d.get("column")
-    return d.get(field)
-
-
 __all__ = ["Spec", "Factor", "SpecError", "load_spec", "resolve_spec", "specs_dirs", "available_specs",
-           "param_limits", "to_parameter", "mission_defaults", "INTEGER_FIELDS", "PLAUSIBLE_RANGES",
-           "MISSION_RANGES", "KINDS", "MODES"]
+           "param_limits", "to_parameter", "mission_defaults", "COUNT_FIELDS", "PLAUSIBLE_RANGES", "RESERVED_NAMES",
+           "KINDS", "MODES"]

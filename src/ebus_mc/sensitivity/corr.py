@@ -24,10 +24,8 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from ..noise.spec import RESERVED_NAMES
 from .core import DEFAULT_OUTPUTS, SensitivityError, SensitivityResult, rank_table, status_ok
-
-#: Columns of samples.parquet that are not factors (besides the model outputs).
-NON_FACTOR_COLUMNS = {"sample", "status", "seed", "chunk"}
 
 
 def _model_outputs() -> set[str]:
@@ -54,7 +52,7 @@ def load_sweep_samples(sweep: str | Path) -> pd.DataFrame:
 
 def sweep_factor_columns(samples: pd.DataFrame, outputs: Sequence[str] = ()) -> list[str]:
     """Numeric columns that are neither outputs nor bookkeeping: the factors."""
-    skip = NON_FACTOR_COLUMNS | _model_outputs() | set(outputs)
+    skip = RESERVED_NAMES | _model_outputs() | set(outputs)
     return [c for c in samples.columns if c not in skip and pd.api.types.is_numeric_dtype(samples[c])
             and not pd.api.types.is_bool_dtype(samples[c])]
 

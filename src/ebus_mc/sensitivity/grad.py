@@ -44,11 +44,9 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from ..params import BusParams, field_paths, get_path, load_params, replace_path
+from ..params import COUNT_FIELDS, BusParams, field_paths, get_path, load_params, replace_path
 from .core import DEFAULT_OUTPUTS, SensitivityError, SensitivityResult, rank_table
 
-#: Integer-valued counts: not differentiated (a fraction of one is not a configuration).
-COUNT_FIELDS = frozenset({"battery.cells_series", "battery.cells_parallel", "motor.pole_pairs"})
 KELVIN_OFFSET = 273.15
 
 

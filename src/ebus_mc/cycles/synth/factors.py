@@ -1,0 +1,187 @@
+"""Mission factors: everything that defines a synthesized mission, with their validation.
+
+The defaults of ``MissionFactors`` are the reference route (Espoo line 11, the
+paper's Table 2 and ../shared/reference/validation-route-facts.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Mapping
+
+import numpy as np
+
+from ..core import CycleError
+
+
+class MissionFactorError(CycleError):
+    """A mission factor is out of its range (message names the factor, the value and the range)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class MissionFactors:
+    """Everything that defines a synthesized mission. Defaults: the reference route (Espoo line 11).
+
+    Sources: Table 2 of Vepsalainen et al. (2018) and
+    ../shared/reference/validation-route-facts.md; the rest are assumptions,
+    each tuned so that the reference seed reproduces those statistics (see
+    cycles/README.md).
+    """
+    # --- route and stops
+    route_length_km: float = 10.43            # validation-route-facts.md (Table 2: 10.4)
+    stops_per_km: float = 18 / 10.43          # Table 2: 18 stops (the terminus counts as one)
+    stop_spacing_cv: float = 0.5              # assumption: suburban stop spacing varies +-50 %
+    min_stop_spacing_m: float = 150.0         # assumption
+    dwell_mean_s: float = 13.0                # tuned: gives Table 2's 1548 s with the reference seed
+    dwell_cv: float = 0.5                     # assumption
+    dwell_min_s: float = 3.0                  # assumption: door open and close
+    initial_standstill_s: float = 5.0         # assumption
+    final_standstill_s: float = 5.0           # assumption
+    target_mean_speed_kmh: float | None = None  # None: durations follow from the dwells
+    # --- speed limits
+    speed_limit_kmh: float = 40.0             # Sec. 3: suburb, 40 km/h
+    zone_speed_kmh: float = 60.0              # Sec. 3: a short 60 km/h zone
+    zone_length_km: float = 1.0               # assumption ("short")
+    zone_start_km: float | None = None        # None: over the longest stop-to-stop stretch
+    cruise_fraction: float = 0.983            # 59.0 km/h max in the 60 zone (Table 2)
+    cruise_spread: float = 0.15               # assumption
+    slowdowns_per_km: float = 1.25            # Table 2: 3 roundabouts + 0.96 turns/km on 10.4 km
+    slowdown_kmh: float = 20.0                # assumption
+    # --- traffic (the paper's device)
+    traffic_level: float = 0.25               # tuned: 13 % standstill with the reference seed
+    traffic_speed_kmh: float = 20.0           # assumption (the paper's 20 km/h)
+    traffic_length_m: float | None = 250.0    # assumption; None = the whole stretch to the next stop
+    traffic_pattern: str = "random"           # "random" or "periodic" (every k-th acceleration)
+    # --- driving style
+    accel_mps2: float = 1.67                  # Table 2 max acceleration
+    decel_mps2: float = 2.57                  # Table 2 max deceleration
+    accel_spread: float = 0.4                 # assumption: a driver's departures vary
+    decel_spread: float = 0.65                # assumption: most braking is far gentler than the harshest
+    jerk_mps3: float = 1.0                    # assumption: comfort jerk of a city bus
+    power_to_mass_w_per_kg: float | None = 11.0   # assumption: the driver uses ~136 kW of the 207 kW on 12.4 t
+    force_to_mass_n_per_kg: float | None = 2.4    # assumption: 2080 N m x 6.5 x 0.97 / 0.43 m / 12.4 t
+    # --- elevation
+    max_grade: float = 0.045                  # validation-route-facts.md: +4.5 % (signed grade amplitude)
+    counter_grade_ratio: float = 0.048 / 0.045  # -4.8 % on the other sides
+    net_rise_m: float = -1.0                  # validation-route-facts.md
+    hills_per_km: float = 1.1                 # tuned: total climb about 60 m
+    hill_length_m: float = 600.0              # tuned: total climb about 60 m (a whole hill, up + down)
+    hill_grade_spread: float = 0.6            # assumption
+    hill_taper: float = 1.0                   # smooth raised-cosine hills
+    total_climb_m: float | None = None        # None: climb follows from grade x hill length
+    elevation_band_m: tuple[float, float] | None = (-4.0, 8.0)  # validation-route-facts.md
+    # --- auxiliary power (5 C, validation-route-facts.md)
+    aux_mean_kw: float | None = 2.6
+    aux_p5_kw: float = 0.3
+    aux_p95_kw: float = 7.7
+    aux_max_kw: float = 9.0
+    aux_min_kw: float = 0.2                   # assumption: below the 5th percentile
+    aux_correlation_s: float = 30.0           # assumption: HVAC on/off episodes of tens of seconds
+    # --- output grid
+    dt_s: float = 0.1
+
+    def validate(self) -> "MissionFactors":
+        """Raise MissionFactorError naming the factor, its value and the allowed range."""
+        def need(name: str, ok: bool, expected: str) -> None:
+            if not ok:
+                raise MissionFactorError(f"mission factor '{name}' = {getattr(self, name)!r}: expected {expected}")
+
+        def num(name: str) -> float:
+            v = getattr(self, name)
+            need(name, isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+                 and math.isfinite(float(v)), "a finite number")
+            return float(v)
+
+        need("route_length_km", 0.05 <= num("route_length_km") <= 500, "0.05 to 500 km")
+        need("stops_per_km", 0 <= num("stops_per_km") <= 20, "0 to 20 per km")
+        need("stop_spacing_cv", 0 <= num("stop_spacing_cv") <= 3, "0 to 3")
+        need("min_stop_spacing_m", 0 <= num("min_stop_spacing_m"), ">= 0 m")
+        need("dwell_mean_s", 0 <= num("dwell_mean_s") <= 3600, "0 to 3600 s")
+        need("dwell_cv", 0 <= num("dwell_cv") <= 3, "0 to 3")
+        need("dwell_min_s", 0 <= num("dwell_min_s"), ">= 0 s")
+        need("initial_standstill_s", 0 <= num("initial_standstill_s"), ">= 0 s")
+        need("final_standstill_s", 0 <= num("final_standstill_s"), ">= 0 s")
+        if self.target_mean_speed_kmh is not None:
+            need("target_mean_speed_kmh", 0 < num("target_mean_speed_kmh") <= 120, "None or 0 to 120 km/h")
+        need("speed_limit_kmh", 5 <= num("speed_limit_kmh") <= 120, "5 to 120 km/h")
+        need("zone_speed_kmh", 5 <= num("zone_speed_kmh") <= 120, "5 to 120 km/h")
+        need("zone_length_km", 0 <= num("zone_length_km"), ">= 0 km")
+        if self.zone_start_km is not None:
+            need("zone_start_km", 0 <= num("zone_start_km") <= self.route_length_km, "None or on the route")
+        need("cruise_fraction", 0.3 <= num("cruise_fraction") <= 1.1, "0.3 to 1.1")
+        need("cruise_spread", 0 <= num("cruise_spread") < 0.7, "0 to 0.7")
+        need("slowdowns_per_km", 0 <= num("slowdowns_per_km") <= 20, "0 to 20 per km")
+        need("slowdown_kmh", 3 <= num("slowdown_kmh") <= 100, "3 to 100 km/h")
+        need("traffic_level", 0 <= num("traffic_level") <= 1, "0 to 1 (share of accelerations capped)")
+        need("traffic_speed_kmh", 3 <= num("traffic_speed_kmh") <= 120, "3 to 120 km/h")
+        if self.traffic_length_m is not None:
+            need("traffic_length_m", 0 < num("traffic_length_m"), "None or > 0 m")
+        need("traffic_pattern", self.traffic_pattern in ("random", "periodic"), "'random' or 'periodic'")
+        need("accel_mps2", 0.05 <= num("accel_mps2") <= 5, "0.05 to 5 m/s2")
+        need("decel_mps2", 0.05 <= num("decel_mps2") <= 5, "0.05 to 5 m/s2")
+        need("accel_spread", 0 <= num("accel_spread") < 1, "0 to < 1")
+        need("decel_spread", 0 <= num("decel_spread") < 1, "0 to < 1")
+        need("jerk_mps3", 0.1 <= num("jerk_mps3") <= 20, "0.1 to 20 m/s3")
+        if self.power_to_mass_w_per_kg is not None:
+            need("power_to_mass_w_per_kg", 1 <= num("power_to_mass_w_per_kg") <= 200, "None or 1 to 200 W/kg")
+        if self.force_to_mass_n_per_kg is not None:
+            need("force_to_mass_n_per_kg", 0.5 <= num("force_to_mass_n_per_kg") <= 10, "None or 0.5 to 10 N/kg")
+        need("max_grade", abs(num("max_grade")) <= 0.3, "-0.3 to 0.3 (rise/run)")
+        need("counter_grade_ratio", 0 < num("counter_grade_ratio") and
+             abs(self.max_grade) * self.counter_grade_ratio <= 0.3, "> 0 with |max_grade| x ratio <= 0.3")
+        num("net_rise_m")
+        need("hills_per_km", 0 <= num("hills_per_km") <= 20, "0 to 20 per km")
+        need("hill_length_m", 1 <= num("hill_length_m"), ">= 1 m")
+        need("hill_grade_spread", 0 <= num("hill_grade_spread") < 1, "0 to < 1")
+        need("hill_taper", 0 <= num("hill_taper") <= 1, "0 to 1")
+        if self.total_climb_m is not None:
+            need("total_climb_m", num("total_climb_m") >= max(self.net_rise_m, 0.0), ">= max(net_rise_m, 0)")
+        if self.elevation_band_m is not None:
+            b = self.elevation_band_m
+            need("elevation_band_m", len(b) == 2 and b[0] <= min(0.0, self.net_rise_m) and
+                 b[1] >= max(0.0, self.net_rise_m), "None or (low, high) around 0 and net_rise_m")
+        if self.aux_mean_kw is not None:
+            vals = [num(n) for n in ("aux_min_kw", "aux_p5_kw", "aux_p95_kw", "aux_max_kw")]
+            need("aux_min_kw", 0 <= vals[0], ">= 0 kW")
+            need("aux_p5_kw", vals[0] <= vals[1] <= vals[2] <= vals[3],
+                 "aux_min_kw <= aux_p5_kw <= aux_p95_kw <= aux_max_kw")
+            m = aux_median_kw(self)
+            need("aux_mean_kw", vals[1] <= m <= vals[2],
+                 f"a mean these quantiles allow (the implied median {m:.3g} kW must lie in [p5, p95])")
+            need("aux_correlation_s", 0 < num("aux_correlation_s"), "> 0 s")
+        need("dt_s", 0.001 <= num("dt_s") <= 1, "0.001 to 1 s")
+        return self
+
+
+
+def aux_median_kw(f: MissionFactors) -> float:
+    """The median that makes the mean of the piecewise linear aux quantile function ``aux_mean_kw``."""
+    lo, p5, p95, hi = f.aux_min_kw, f.aux_p5_kw, f.aux_p95_kw, f.aux_max_kw
+    rest = 0.025 * (lo + p5) + 0.225 * p5 + 0.225 * p95 + 0.025 * (p95 + hi)
+    return (float(f.aux_mean_kw) - rest) / 0.45
+
+
+def factor_names() -> tuple[str, ...]:
+    return tuple(f.name for f in dataclasses.fields(MissionFactors))
+
+
+def factors_from_mapping(values: Mapping[str, Any], base: MissionFactors | None = None) -> MissionFactors:
+    """``base`` with the given fields replaced; keys may be ``field`` or ``mission.field``."""
+    base = base or MissionFactors()
+    names = set(factor_names())
+    kw = {}
+    for k, v in values.items():
+        field = k.split(".", 1)[1] if k.startswith("mission.") else k
+        if field not in names:
+            raise MissionFactorError(f"unknown mission factor '{k}' (known: {', '.join(sorted(names))})")
+        if isinstance(v, np.generic):
+            v = v.item()
+        kw[field] = v
+    return dataclasses.replace(base, **kw).validate()
+
+
+
+def field_defaults() -> dict[str, Any]:
+    """Field -> default value of ``MissionFactors`` (the reference route)."""
+    return {f.name: f.default for f in dataclasses.fields(MissionFactors)}
