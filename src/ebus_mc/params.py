@@ -147,43 +147,171 @@ SECTIONS: dict[str, type] = {
     "auxiliary": Auxiliary,
 }
 
-#: Parameters whose value is an array (not a scalar) and its expected ndim.
-ARRAY_FIELDS = {
-    "battery.ocv_coefficients": 1,
-    "inverter.torque_grid_nm": 1,
-    "inverter.speed_grid_rad_s": 1,
-    "inverter.efficiency": 2,
+# ---------------------------------------------------------------------------------------------
+# The metadata table: one row per field (unit, kind, allowed range, what it is)
+# ---------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class FieldInfo:
+    """What one parameter is: its unit (as written in a vehicle file), kind, allowed range and meaning.
+
+    ``low``/``high`` bound the value (``None``: unbounded); ``low_open`` makes the lower bound strict
+    (a value that must be > 0). ``ndim`` is 0 for scalars, 1 or 2 for tables. Kinds: see ``KINDS``.
+    """
+
+    unit: str
+    kind: str
+    low: float | None
+    high: float | None
+    doc: str
+    low_open: bool = False
+    ndim: int = 0
+
+    def range_text(self) -> str:
+        lo = "-inf" if self.low is None else f"{self.low:g}"
+        hi = "inf" if self.high is None else f"{self.high:g}"
+        left = "(" if self.low_open or self.low is None else "["
+        return f"{left}{lo}, {hi}{')' if self.high is None else ']'}"
+
+
+#: The kinds of quantity a parameter can be (what a value means to a reader or a sampler): ``count`` is a
+#: whole number, ``temperature`` is in degrees Celsius (not an interval: a relative change is meaningless),
+#: ``fraction`` lies in [0, 1], ``table`` is an array.
+KINDS = ("mass", "length", "area", "inertia", "acceleration", "speed", "angular_speed", "ratio", "fraction",
+         "count", "temperature", "pressure", "gas_constant", "voltage", "current", "resistance", "capacitance",
+         "inductance", "flux", "charge", "torque", "power", "power_per_kelvin", "force_rate", "time",
+         "coefficient", "table", "cycles")
+
+_POS = dict(low=0.0, low_open=True)   # strictly positive
+_NONNEG = dict(low=0.0)
+
+
+def _f(unit, kind, doc, low=None, high=None, low_open=False, ndim=0):
+    return FieldInfo(unit=unit, kind=kind, low=low, high=high, doc=doc, low_open=low_open, ndim=ndim)
+
+
+FIELDS: dict[str, FieldInfo] = {
+    # vehicle ------------------------------------------------------------------------------------
+    "vehicle.mass_kg": _f("kg", "mass", "mass of the bus as driven (eq 1 m_v)", **_POS, high=1e5),
+    "vehicle.frontal_area_m2": _f("m2", "area", "frontal area A_v (eq 4)", **_POS, high=50.0),
+    "vehicle.drag_coefficient": _f("-", "coefficient", "aerodynamic drag coefficient C_d (eq 4)", **_NONNEG,
+                                   high=3.0),
+    "vehicle.rolling_resistance": _f("-", "coefficient", "rolling-resistance coefficient f_r (eq 3)", **_NONNEG,
+                                     high=0.1),
+    "vehicle.gear_ratio": _f("-", "ratio", "motor-to-wheel speed ratio i of the final drive", **_POS, high=100.0),
+    "vehicle.gear_efficiency": _f("-", "fraction", "gear efficiency eta_g, both power directions", **_POS,
+                                  high=1.0),
+    "vehicle.tyre_radius_m": _f("m", "length", "dynamic tyre radius r_t", **_POS, high=2.0),
+    "vehicle.inertia_kgm2": _f("kg m2", "inertia", "rotating inertia reduced to the motor shaft J_t", **_NONNEG,
+                               high=1e3),
+    "vehicle.gravity_mps2": _f("m/s2", "acceleration", "gravitational acceleration g", **_POS, high=20.0),
+    # environment --------------------------------------------------------------------------------
+    "environment.ambient_temperature_c": _f("degC", "temperature", "ambient air temperature T_a (air density, "
+                                            "HVAC); a mission's temperature channel replaces it", low=-60.0,
+                                            high=60.0),
+    "environment.air_pressure_pa": _f("Pa", "pressure", "ambient air pressure p_a (eq 5)", **_POS, high=2e5),
+    "environment.air_gas_constant": _f("J/(kg K)", "gas_constant", "specific gas constant of air R_a (eq 5)",
+                                       **_POS, high=1e4),
+    "environment.headwind_mps": _f("m/s", "speed", "wind speed against the direction of travel", low=-60.0,
+                                   high=60.0),
+    # battery ------------------------------------------------------------------------------------
+    "battery.cell_nominal_voltage_v": _f("V", "voltage", "nominal cell voltage u_c (informational)", **_POS,
+                                         high=10.0),
+    "battery.cell_capacity_ah": _f("Ah", "charge", "cell capacity Q_Ah", **_POS, high=1e4),
+    "battery.cells_series": _f("-", "count", "cells in series x1", **_POS, high=1e4),
+    "battery.cells_parallel": _f("-", "count", "parallel strings x2", **_POS, high=1e3),
+    "battery.initial_soc": _f("-", "fraction", "state of charge at the start of the run", **_NONNEG, high=1.0),
+    "battery.cell_resistance_ohm": _f("ohm", "resistance", "cell internal resistance R_int at the reference "
+                                      "temperature (eq 9)", **_POS, high=10.0),
+    "battery.transient_resistance_fraction": _f("-", "fraction", "share R_tau / R_int of the RC branch (eq 9)",
+                                                **_NONNEG, high=1.0),
+    "battery.cell_capacitance_f": _f("F", "capacitance", "cell RC-branch capacitance C_tau (eq 10)", **_POS,
+                                     high=1e7),
+    "battery.temperature_c": _f("degC", "temperature", "battery temperature T_b (held constant)", low=-60.0,
+                                high=80.0),
+    "battery.resistance_reference_temperature_c": _f("degC", "temperature", "temperature at which "
+                                                     "cell_resistance_ohm holds", low=-60.0, high=80.0),
+    "battery.resistance_temperature_coefficient": _f("1/K", "coefficient", "k of R_int(T) = R_ref exp(k (T_ref "
+                                                     "- T))", low=-1.0, high=1.0),
+    "battery.age_cycles": _f("cycles", "cycles", "equivalent full cycles already made N (eq 12)", **_NONNEG,
+                             high=1e6),
+    "battery.nominal_cycles": _f("cycles", "cycles", "cycle life N_nom to 80 % capacity (eq 12)", **_POS,
+                                 high=1e7),
+    "battery.ocv_coefficients": _f("V", "table", "coefficients c_k of u_oc = sum c_k (1 - SOC)^k (eq 7)",
+                                   ndim=1),
+    "battery.max_charge_current_a": _f("A", "current", "pack charge-current limit (regeneration off the wire)",
+                                       **_POS, high=1e5),
+    "battery.derate_cell_voltage_v": _f("V", "voltage", "cell voltage the BMS keeps the terminal above", **_POS,
+                                        high=10.0),
+    "battery.min_cell_voltage_v": _f("V", "voltage", "cell cut-off voltage; below it a sample is flagged",
+                                     **_NONNEG, high=10.0),
+    # motor --------------------------------------------------------------------------------------
+    "motor.pole_pairs": _f("-", "count", "PMSM pole pairs p", **_POS, high=100.0),
+    "motor.magnet_flux_vs": _f("V s", "flux", "permanent-magnet flux linkage psi_f (one motor)", **_POS,
+                               high=100.0),
+    "motor.inductance_h": _f("H", "inductance", "stator inductance L_d = L_q (one motor)", **_POS, high=10.0),
+    "motor.stator_resistance_ohm": _f("ohm", "resistance", "stator resistance R_s (one motor)", **_POS,
+                                      high=100.0),
+    "motor.max_torque_nm": _f("N m", "torque", "peak shaft torque of one motor", **_POS, high=1e5),
+    "motor.max_power_w": _f("W", "power", "peak shaft power of one motor", **_POS, high=1e7),
+    "motor.max_current_a": _f("A", "current", "peak phase-current amplitude of one motor", **_POS, high=1e5),
+    "motor.voltage_utilisation": _f("-", "fraction", "phase-voltage amplitude per DC-link volt (SVPWM 1/sqrt3)",
+                                    **_POS, high=1.0),
+    "motor.field_weakening_margin": _f("-", "fraction", "share of the voltage limit field weakening uses",
+                                       **_POS, high=1.0),
+    # inverter -----------------------------------------------------------------------------------
+    "inverter.torque_grid_nm": _f("N m", "table", "torque grid of the efficiency map (one motor's |T|)",
+                                  ndim=1),
+    "inverter.speed_grid_rad_s": _f("rad/s", "table", "motor-speed grid of the efficiency map", ndim=1),
+    "inverter.efficiency": _f("-", "table", "inverter efficiency at (torque, speed)", ndim=2),
+    # control ------------------------------------------------------------------------------------
+    "control.speed_bandwidth_rad_s": _f("rad/s", "angular_speed", "virtual driver speed-loop bandwidth",
+                                        **_POS, high=1e3),
+    "control.speed_integral_rad_s": _f("rad/s", "angular_speed", "speed-loop integral rate Ki / Kp", **_NONNEG,
+                                       high=1e3),
+    "control.force_time_constant_s": _f("s", "time", "lag of the tractive-force demand", **_POS, high=10.0),
+    "control.force_rate_limit_n_per_s": _f("N/s", "force_rate", "rate limit of the tractive-force demand",
+                                           **_POS, high=1e8),
+    "control.current_bandwidth_rad_s": _f("rad/s", "angular_speed", "dq current-loop bandwidth", **_POS,
+                                          high=1e6),
+    "control.standstill_speed_mps": _f("m/s", "speed", "speed below which a commanded stop is held", **_NONNEG,
+                                       high=5.0),
+    # braking ------------------------------------------------------------------------------------
+    "braking.regen_max_soc": _f("-", "fraction", "regeneration only below this SOC (Table 1)", **_NONNEG,
+                                high=1.0),
+    "braking.regen_min_speed_mps": _f("m/s", "speed", "regeneration only above this speed (Table 1)", **_NONNEG,
+                                      high=50.0),
+    "braking.regen_max_decel_mps2": _f("m/s2", "acceleration", "regeneration only below this demanded "
+                                       "deceleration (Table 1)", **_NONNEG, high=20.0),
+    # auxiliary ----------------------------------------------------------------------------------
+    "auxiliary.constant_power_w": _f("W", "power", "auxiliary power used when a cycle has no aux trace",
+                                     **_NONNEG, high=1e6),
+    "auxiliary.scale": _f("-", "ratio", "multiplier on the auxiliary power (trace or constant)", **_POS,
+                          high=100.0),
+    "auxiliary.hvac_reference_temperature_c": _f("degC", "temperature", "ambient temperature at which the aux "
+                                                 "trace / constant holds", low=-60.0, high=60.0),
+    "auxiliary.heating_w_per_k": _f("W/K", "power_per_kelvin", "electric heating per kelvin below the heating "
+                                    "point", **_NONNEG, high=1e5),
+    "auxiliary.cooling_w_per_k": _f("W/K", "power_per_kelvin", "electric cooling per kelvin above the cooling "
+                                    "point", **_NONNEG, high=1e5),
+    "auxiliary.comfort_heating_c": _f("degC", "temperature", "no heating above this ambient temperature",
+                                      low=-60.0, high=60.0),
+    "auxiliary.comfort_cooling_c": _f("degC", "temperature", "cooling starts above this ambient temperature",
+                                      low=-60.0, high=60.0),
+    "auxiliary.min_power_w": _f("W", "power", "floor of the auxiliary power", **_NONNEG, high=1e6),
 }
 
-#: Values that must be strictly positive (physics or a division needs it).
-POSITIVE_FIELDS = {
-    "vehicle.mass_kg", "vehicle.frontal_area_m2", "vehicle.gear_ratio", "vehicle.gear_efficiency",
-    "vehicle.tyre_radius_m", "vehicle.gravity_mps2", "environment.air_pressure_pa",
-    "environment.air_gas_constant", "battery.cell_capacity_ah", "battery.cells_series",
-    "battery.cells_parallel", "battery.cell_resistance_ohm", "battery.cell_capacitance_f",
-    "battery.nominal_cycles", "battery.max_charge_current_a", "battery.derate_cell_voltage_v", "motor.pole_pairs",
-    "motor.magnet_flux_vs", "motor.inductance_h", "motor.stator_resistance_ohm",
-    "motor.max_torque_nm", "motor.max_power_w", "motor.max_current_a", "motor.voltage_utilisation",
-    "motor.field_weakening_margin", "control.speed_bandwidth_rad_s", "control.force_time_constant_s",
-    "control.force_rate_limit_n_per_s", "control.current_bandwidth_rad_s", "auxiliary.scale",
-}
-#: Integer-valued counts: a noise factor must keep them whole, the gradient skips them.
-COUNT_FIELDS = frozenset({"battery.cells_series", "battery.cells_parallel", "motor.pole_pairs"})
-#: Values that must lie in [lo, hi].
-RANGES = {
-    "vehicle.gear_efficiency": (0.0, 1.0),
-    "vehicle.rolling_resistance": (0.0, 0.1),
-    "vehicle.drag_coefficient": (0.0, 3.0),
-    "battery.initial_soc": (0.0, 1.0),
-    "battery.transient_resistance_fraction": (0.0, 1.0),
-    "battery.age_cycles": (0.0, 1e6),
-    "environment.ambient_temperature_c": (-60.0, 60.0),
-    "battery.temperature_c": (-60.0, 80.0),
-    "braking.regen_max_soc": (0.0, 1.0),
-    "motor.field_weakening_margin": (0.0, 1.0),
-    "auxiliary.min_power_w": (0.0, 1e6),
-    "auxiliary.constant_power_w": (0.0, 1e6),
-}
+#: Parameters whose value is an array (not a scalar) and its expected ndim.
+ARRAY_FIELDS = {k: v.ndim for k, v in FIELDS.items() if v.ndim}
+#: Parameters that take whole-number values only.
+COUNT_FIELDS = frozenset(k for k, v in FIELDS.items() if v.kind == "count")
+#: Temperatures (degrees Celsius): an offset, never a relative change.
+TEMPERATURE_FIELDS = frozenset(k for k, v in FIELDS.items() if v.kind == "temperature")
+#: Values that must be strictly positive (physics or a division needs it), from ``FIELDS``.
+POSITIVE_FIELDS = frozenset(k for k, v in FIELDS.items() if v.low == 0.0 and v.low_open)
+#: Values that must lie in [lo, hi], from ``FIELDS`` (a missing bound is +-inf).
+RANGES = {k: (-np.inf if v.low is None else v.low, np.inf if v.high is None else v.high)
+          for k, v in FIELDS.items() if not v.ndim}
 
 
 def float_dtype():
@@ -197,44 +325,167 @@ def field_paths() -> list[str]:
 
 
 def _nominal_toml() -> dict:
-    text = resources.files("ebus_mc").joinpath("data/nominal.toml").read_text()
-    return tomllib.loads(text)
+    return _read_vehicle_toml("paper-2018")[0]
 
 
-def parameter_table() -> list[dict]:
-    """Rows of (name, value, unit, source) of the nominal set, for docs and reports."""
-    raw = _nominal_toml()
+# ---------------------------------------------------------------------------------------------
+# Vehicle files: a whole bus in one TOML file
+# ---------------------------------------------------------------------------------------------
+
+#: The bus of the reference paper, the default everywhere (its file keeps its historical name).
+DEFAULT_VEHICLE = "paper-2018"
+_PAPER_FILE = "data/nominal.toml"
+_VEHICLES_DIR = "data/vehicles"
+
+
+def builtin_vehicles() -> dict[str, str]:
+    """Built-in vehicle name -> resource path inside the package."""
+    out = {DEFAULT_VEHICLE: _PAPER_FILE}
+    folder = resources.files("ebus_mc").joinpath(_VEHICLES_DIR)
+    if folder.is_dir():
+        for item in sorted(folder.iterdir(), key=lambda p: p.name):
+            if item.name.endswith(".toml"):
+                out[item.name[:-5]] = f"{_VEHICLES_DIR}/{item.name}"
+    return out
+
+
+def _read_vehicle_toml(name_or_path: str | Path) -> tuple[dict, str]:
+    """(parsed TOML, origin) of a built-in vehicle name or a vehicle file path."""
+    builtins = builtin_vehicles()
+    key = str(name_or_path)
+    if key in builtins:
+        origin = f"vehicle '{key}' ({builtins[key]})"
+        text = resources.files("ebus_mc").joinpath(builtins[key]).read_text()
+    else:
+        path = Path(name_or_path).expanduser()
+        if not path.is_file():
+            raise ParameterError(f"vehicle {key!r}: no such built-in vehicle ({', '.join(builtins)}) or file")
+        origin, text = str(path), path.read_text()
+    try:
+        return tomllib.loads(text), origin
+    except tomllib.TOMLDecodeError as e:
+        raise ParameterError(f"{origin}: not valid TOML: {e}") from None
+
+
+def vehicle_values(name_or_path: str | Path = DEFAULT_VEHICLE) -> tuple[dict[str, Any], str]:
+    """(``section.field`` -> value, origin) of a whole vehicle file, every field checked for presence, unit
+    and source (values are range-checked when built into ``BusParams``)."""
+    raw, origin = _read_vehicle_toml(name_or_path)
+    return _flatten(raw, origin, strict=True), origin
+
+
+def vehicle_meta(name_or_path: str | Path = DEFAULT_VEHICLE) -> dict:
+    """The ``[meta]`` table of a vehicle file (name, description, ...), empty if it has none."""
+    return dict(_read_vehicle_toml(name_or_path)[0].get("meta", {}))
+
+
+def load_vehicle(name_or_path: str | Path = DEFAULT_VEHICLE) -> BusParams:
+    """A whole bus from a built-in name (``paper-2018``, ``ztbus-19m``) or a vehicle TOML file."""
+    values, origin = vehicle_values(name_or_path)
+    return _build(values, origin)
+
+
+def parameter_table(vehicle: str | Path = DEFAULT_VEHICLE) -> list[dict]:
+    """Rows of (name, value, unit, source, kind, doc) of a vehicle file, for docs and reports."""
+    raw, _ = _read_vehicle_toml(vehicle)
     rows = []
     for section, entries in raw.items():
+        if section == "meta":
+            continue
         for name, entry in entries.items():
-            rows.append({"name": f"{section}.{name}", "value": entry["value"], "unit": entry["unit"],
-                         "source": entry["source"]})
+            path = f"{section}.{name}"
+            info = FIELDS.get(path)
+            rows.append({"name": path, "value": entry["value"], "unit": entry["unit"], "source": entry["source"],
+                         "kind": info.kind if info else "", "doc": info.doc if info else ""})
     return rows
 
 
+def _toml_value(value: Any) -> str:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        return repr(float(arr))
+    if arr.ndim == 1:
+        return "[" + ", ".join(repr(float(x)) for x in arr) + "]"
+    return "[\n" + ",\n".join("  " + _toml_value(row) for row in arr) + ",\n]"
+
+
+def _toml_string(text: str) -> str:
+    return '"' + str(text).replace("\\", "\\\\").replace('"', '\\"').replace("\n", " ") + '"'
+
+
+def write_vehicle(path: str | Path, values: Mapping[str, Any], sources: Mapping[str, str],
+                  meta: Mapping[str, Any] | None = None, header: str = "") -> Path:
+    """Write a whole vehicle file (every field: value, unit from ``FIELDS``, source) and check it loads."""
+    path = Path(path)
+    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
+    if meta:
+        lines += ["", "[meta]"] + [f"{k} = {_toml_string(v) if isinstance(v, str) else _toml_value(v)}"
+                                   for k, v in meta.items()]
+    for section, cls in SECTIONS.items():
+        lines += ["", f"[{section}]"]
+        for f in dataclasses.fields(cls):
+            name = f"{section}.{f.name}"
+            lines.append(f"{f.name} = {{ value = {_toml_value(values[name])}, unit = {_toml_string(FIELDS[name].unit)}"
+                         f", source = {_toml_string(sources[name])} }}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n")
+    load_vehicle(path)
+    return path
+
+
 def _check_value(path: str, value: Any, origin: str) -> np.ndarray:
+    info = FIELDS[path]
+    where = f"{origin}: field '{path}'"
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ParameterError(f"{origin}: parameter '{path}' = {value!r} is not a number") from None
-    ndim = ARRAY_FIELDS.get(path, 0)
-    if arr.ndim != ndim:
-        raise ParameterError(f"{origin}: parameter '{path}' must have {ndim} dimension(s), got shape {arr.shape}")
+        raise ParameterError(f"{where} = {value!r} is not a number ({info.unit})") from None
+    if arr.ndim != info.ndim:
+        raise ParameterError(f"{where} must have {info.ndim} dimension(s), got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise ParameterError(f"{origin}: parameter '{path}' = {value!r} is not finite")
-    if path in POSITIVE_FIELDS and np.any(arr <= 0):
-        raise ParameterError(f"{origin}: parameter '{path}' = {value!r} must be > 0")
-    if path in RANGES:
-        lo, hi = RANGES[path]
-        if np.any(arr < lo) or np.any(arr > hi):
-            raise ParameterError(f"{origin}: parameter '{path}' = {value!r} is outside [{lo}, {hi}]")
+        raise ParameterError(f"{where} = {value!r} is not finite")
+    if info.ndim == 0:
+        x = float(arr)
+        too_low = info.low is not None and (x <= info.low if info.low_open else x < info.low)
+        too_high = info.high is not None and x > info.high
+        if too_low or too_high:
+            need = "> 0" if (info.low == 0.0 and info.low_open and not too_high) else f"in {info.range_text()}"
+            raise ParameterError(f"{where} = {value!r} {info.unit} must be {need} ({info.doc})")
+        if info.kind == "count" and x != round(x):
+            raise ParameterError(f"{where} = {value!r} must be a whole number ({info.doc})")
     return arr
 
 
-def _flatten(raw: Mapping, origin: str) -> dict[str, Any]:
+def _entry_value(entry: Any, path: str, origin: str, strict: bool) -> Any:
+    """The value of one TOML entry; ``strict`` (a whole vehicle file) needs ``{value, unit, source}``."""
+    if not isinstance(entry, Mapping):
+        if strict:
+            raise ParameterError(f"{origin}: field '{path}' = {entry!r} must be a table "
+                                 f"{{ value = ..., unit = \"{FIELDS[path].unit}\", source = \"...\" }}")
+        return entry
+    extra = set(entry) - {"value", "unit", "source"}
+    if extra:
+        raise ParameterError(f"{origin}: field '{path}' has unknown key(s) {sorted(extra)}; expected value, unit, "
+                             f"source")
+    if "value" not in entry:
+        raise ParameterError(f"{origin}: field '{path}' has no 'value'")
+    unit = entry.get("unit")
+    if unit is not None and unit != FIELDS[path].unit:
+        raise ParameterError(f"{origin}: field '{path}' has unit {unit!r}; this field is in {FIELDS[path].unit!r}")
+    if strict:
+        for key in ("unit", "source"):
+            if not str(entry.get(key, "")).strip():
+                raise ParameterError(f"{origin}: field '{path}' has no '{key}' (every value in a vehicle file "
+                                     f"states its unit and where it comes from)")
+    return entry["value"]
+
+
+def _flatten(raw: Mapping, origin: str, strict: bool = False) -> dict[str, Any]:
     known = set(field_paths())
     out = {}
     for section, entries in raw.items():
+        if section == "meta":
+            continue
         if section not in SECTIONS:
             raise ParameterError(f"{origin}: unknown section [{section}]; expected one of {sorted(SECTIONS)}")
         if not isinstance(entries, Mapping):
@@ -242,9 +493,16 @@ def _flatten(raw: Mapping, origin: str) -> dict[str, Any]:
         for name, entry in entries.items():
             path = f"{section}.{name}"
             if path not in known:
-                raise ParameterError(f"{origin}: unknown parameter '{path}'")
-            value = entry["value"] if isinstance(entry, Mapping) else entry
-            out[path] = value
+                close = [k for k in known if k.startswith(section + ".") and (name in k or k.split(".")[1] in name)]
+                hint = f" (did you mean '{close[0]}'?)" if close else ""
+                raise ParameterError(f"{origin}: unknown field '{path}'{hint}")
+            out[path] = _entry_value(entry, path, origin, strict)
+    if strict:
+        missing = [k for k in field_paths() if k not in out]
+        if missing:
+            more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
+            raise ParameterError(f"{origin}: field '{missing[0]}' is missing{more}; a vehicle file gives every "
+                                 f"field ({FIELDS[missing[0]].unit}: {FIELDS[missing[0]].doc})")
     return out
 
 
@@ -284,17 +542,18 @@ def parse_value(text: str) -> Any:
         raise ParameterError(f"--set: cannot parse value {text!r} (expected a number or a TOML array)") from None
 
 
-def load_params(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> BusParams:
-    """Nominal parameters, updated by a TOML file and then by ``overrides``.
+def load_params(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None,
+                vehicle: str | Path | None = None) -> BusParams:
+    """A vehicle (default ``paper-2018``), updated by a TOML file and then by ``overrides``.
 
-    ``path`` may hold a full set or only the entries to change; ``overrides``
-    maps ``section.field`` to a value (as ``--set`` does).
+    ``vehicle`` is a built-in name or a whole vehicle file (every field, each with value, unit and source).
+    ``path`` may hold only the entries to change (``value`` alone or the whole table); ``overrides`` maps
+    ``section.field`` to a value (as ``--set`` does).
     """
-    values = _flatten(_nominal_toml(), "nominal.toml")
-    origin = "nominal.toml"
+    values, origin = vehicle_values(DEFAULT_VEHICLE if vehicle is None else vehicle)
     if path is not None:
         path = Path(path)
-        origin = str(path)
+        origin = f"{origin} + {path}"
         try:
             raw = tomllib.loads(path.read_text())
         except FileNotFoundError:
@@ -337,5 +596,19 @@ def to_flat_dict(params: BusParams) -> dict[str, Any]:
     return out
 
 
-__all__ = ["BusParams", "ParameterError", "load_params", "get_path", "replace_path", "field_paths",
-           "parameter_table", "to_flat_dict"]
+__all__ = ["BusParams", "ParameterError", "load_params", "load_vehicle", "vehicle_values", "vehicle_meta",
+           "write_vehicle", "builtin_vehicles", "DEFAULT_VEHICLE", "FIELDS", "FieldInfo", "KINDS", "COUNT_FIELDS",
+           "TEMPERATURE_FIELDS", "get_path", "replace_path", "field_paths", "parameter_table", "to_flat_dict"]
+
+
+def _check_table() -> None:
+    paths = field_paths()
+    missing = [p for p in paths if p not in FIELDS]
+    extra = [p for p in FIELDS if p not in paths]
+    bad_kind = [p for p, i in FIELDS.items() if i.kind not in KINDS]
+    if missing or extra or bad_kind:  # a programming error in this module, caught on import
+        raise RuntimeError(f"params.FIELDS out of step with BusParams: missing {missing}, extra {extra}, "
+                           f"unknown kind {bad_kind}")
+
+
+_check_table()

@@ -34,6 +34,8 @@ class Cycle:
     source: str = ""                        # file path, or how it was synthesized
     synthesized: bool = False
     meta: dict[str, Any] = dataclasses.field(default_factory=dict)
+    channels: dict[str, np.ndarray] | None = None  # measured per-sample inputs on time_s (a measured mission),
+                                                   # see CHANNELS; None for a plain drive cycle
 
     @property
     def duration_s(self) -> float:
@@ -50,6 +52,18 @@ class Cycle:
             return x, np.zeros_like(x)
         rise = np.concatenate([[0.0], np.cumsum(0.5 * (g[1:] + g[:-1]) * np.diff(x))])
         return x, rise
+
+
+#: Per-sample channels a Cycle may carry (a measured mission), name -> unit and meaning. The model reads
+#: ``passengers`` (payload = count x vehicle.passenger_mass_kg), ``ambient_temperature_c`` (air density and
+#: HVAC) and ``grid_available`` (supply from the line); ``measured_power_w`` is a reference, never an input.
+CHANNELS = {
+    "passengers": "count on board, held between stop events",
+    "ambient_temperature_c": "degC, ambient air temperature",
+    "grid_available": "0/1, the bus draws from the overhead line",
+    "door_open": "0/1, a door is open",
+    "measured_power_w": "W, the vehicle's measured electric demand (reference channel)",
+}
 
 
 def flat_grade() -> tuple[np.ndarray, np.ndarray]:

@@ -379,7 +379,8 @@ def load_cycle(name_or_path: str | os.PathLike, grade_path: str | os.PathLike | 
         kind = "an acceleration" if acc[i - 1] > 0 else "a deceleration"
         raise t.err(speed_col, f"{t.where(i)}: value {speed[i]:g} after {speed[i - 1]:g} over "
                                f"{time_s[i] - time_s[i - 1]:g} s is {kind} of {abs(acc[i - 1]):.2f} m/s2, beyond "
-                               f"the {MAX_ACCEL_MPS2:g} m/s2 no bus can make")
+                               f"the {MAX_ACCEL_MPS2:g} m/s2 no bus can make (a noisy measured trace: read it as a "
+                               f"mission, --mission FILE with --resample-s or --speed-smoothing-s)")
     t0 = float(time_s[0])
     time_s = time_s - t0
 
