@@ -142,3 +142,25 @@ def test_real_ztbus_mission_reproduces_the_measured_figures():
     assert s["measured_kwh_per_km"] == pytest.approx(1.229, abs=0.001)
     temp = c.channels["ambient_temperature_c"]    # the file: 291.15 to 296.15 K
     assert temp.min() == pytest.approx(18.0) and temp.max() == pytest.approx(23.0)
+
+
+def test_cli_missions_import_and_errors(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from ebus_mc.cli import app
+
+    t, v = _trip()
+    src = _write(tmp_path / "m.csv", t, v)
+    runner = CliRunner()
+    r = runner.invoke(app, ["missions", "import", str(src), "--format", "ztbus", "--out", str(tmp_path / "m.pq"),
+                            "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.output)["distance_km"] == pytest.approx(load_mission(src).distance_m / 1000.0)
+    assert load_mission(tmp_path / "m.pq").channels["passengers"].shape == t.shape
+    bad = _write(tmp_path / "bad.csv", t, v, drop="electric_powerDemand")
+    r = runner.invoke(app, ["missions", "import", str(bad), "--out", str(tmp_path / "x.pq")])
+    assert r.exit_code == 2 and "column 'electric_powerDemand'" in r.output and r.output.count("\n") == 1
+    r = runner.invoke(app, ["simulate", "--vehicle", "no-such-bus"])
+    assert r.exit_code == 2 and "no-such-bus" in r.output

@@ -15,8 +15,9 @@ Adding a command
    become that one line instead of a traceback.
 4. Use the helpers below for the shared options: ``parse_sets`` for every
    ``--set NAME=VALUE``, ``load_cycle_arg`` / ``load_params_arg`` /
-   ``load_spec_arg`` / ``sim_config`` for ``--cycle`` / ``--params`` + ``--set``
-   / ``--spec`` / ``--dt`` + ``--integrator``, and ``table_console`` to print
+   ``load_spec_arg`` / ``load_mission_arg`` / ``sim_config`` for ``--cycle`` /
+   ``--vehicle`` + ``--params`` + ``--set`` / ``--spec`` / ``--mission`` /
+   ``--dt`` + ``--integrator``, and ``table_console`` to print
    rich tables (full width when piped).
 5. Test it with ``typer.testing.CliRunner().invoke(ebus_mc.cli.app, [...])``.
 """
@@ -84,13 +85,27 @@ def load_cycle_arg(cycle: str | Path, grade: Optional[Path] = None):
         return load_cycle(cycle, grade_path=grade) if grade is not None else load_cycle(cycle)
 
 
-def load_params_arg(params_path: Optional[Path], sets: Optional[Iterable[str]] = None):
-    """BusParams from ``--params FILE`` (entries to change) and ``--set section.name=value``."""
+def load_params_arg(params_path: Optional[Path], sets: Optional[Iterable[str]] = None,
+                    vehicle: Optional[str] = None):
+    """BusParams from ``--vehicle NAME|FILE`` (a whole bus; default paper-2018), ``--params FILE`` (entries to
+    change) and ``--set section.name=value``, in that order."""
     from ..params import ParameterError, load_params
 
     overrides = parse_sets(sets)
     with user_errors(ParameterError):
-        return load_params(params_path, overrides)
+        return load_params(params_path, overrides, vehicle=vehicle)
+
+
+def load_mission_arg(path: Path, fmt: Optional[str] = None, resample_s: Optional[float] = None,
+                     speed_smoothing_s: float = 0.0, elevation_window_m: float = 200.0):
+    """The measured mission named by ``--mission FILE`` (ZTBus CSV or a ``missions import`` Parquet file)."""
+    from ..cycles.core import CycleError
+    from ..cycles.missions import MissionOptions, load_mission
+
+    with user_errors(CycleError, FileNotFoundError):
+        options = MissionOptions(resample_s=resample_s, speed_smoothing_s=speed_smoothing_s,
+                                 elevation_window_m=elevation_window_m)
+        return load_mission(path, fmt, options)
 
 
 def load_spec_arg(spec: str | Path):
@@ -101,9 +116,18 @@ def load_spec_arg(spec: str | Path):
         return load_spec(spec)
 
 
-def load_inputs(cycle: str, params_path: Optional[Path], sets: Optional[Iterable[str]]):
-    """(Cycle, BusParams) from ``--cycle``, ``--params`` and ``--set``."""
-    return load_cycle_arg(cycle), load_params_arg(params_path, sets)
+def load_inputs(cycle: str, params_path: Optional[Path], sets: Optional[Iterable[str]],
+                vehicle: Optional[str] = None):
+    """(Cycle, BusParams) from ``--cycle``, ``--vehicle``, ``--params`` and ``--set``."""
+    return load_cycle_arg(cycle), load_params_arg(params_path, sets, vehicle)
+
+
+#: Help texts of the options every simulating command shares.
+VEHICLE_HELP = "vehicle: built-in name (paper-2018, ztbus-19m) or a whole vehicle TOML file (default paper-2018)"
+MISSION_HELP = "measured mission: a ZTBus mission CSV or a Parquet file from 'ebus-mc missions import'"
+RESAMPLE_HELP = "mission: average onto a uniform grid of this step (s), e.g. 1 for a noisy 10 Hz trace"
+SMOOTH_HELP = "mission: centred moving average of the speed over this many seconds (0 = off)"
+ELEVATION_HELP = "mission: window (m) of the moving average smoothing GNSS elevation over distance"
 
 
 def sim_config(dt: float, integrator: str, trace_dt: float = 1.0):

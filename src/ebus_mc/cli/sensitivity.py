@@ -10,7 +10,7 @@ from typing import Optional
 
 import typer
 
-from ._common import fail, load_cycle_arg, load_params_arg, load_spec_arg, user_errors
+from ._common import VEHICLE_HELP, fail, load_cycle_arg, load_params_arg, load_spec_arg, user_errors
 
 
 class Method(str, Enum):
@@ -34,6 +34,7 @@ def sensitivity(
     seed: int = typer.Option(0, "--seed", help="Seed of the designs (and of stochastic mission cycles)."),
     out: Path = typer.Option(Path("runs/sensitivity"), "--out", help="Output folder."),
     sweep: Optional[Path] = typer.Option(None, "--sweep", help="Sweep folder for --method corr (no new runs)."),
+    vehicle: Optional[str] = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
     params: Optional[Path] = typer.Option(None, "--params", help="Parameter set TOML (default: nominal)."),
     q_low: float = typer.Option(0.05, "--q-low", help="OAT low quantile."),
     q_high: float = typer.Option(0.95, "--q-high", help="OAT high quantile."),
@@ -69,7 +70,7 @@ def sensitivity(
     problem = cyc = bus_params = None
     if needs_model:
         cyc = load_cycle_arg(cycle)
-        bus_params = load_params_arg(params)
+        bus_params = load_params_arg(params, None, vehicle)
     if needs_spec:
         problem = load_spec_arg(spec)
     with user_errors(sens.SensitivityError, ValueError, FileNotFoundError):

@@ -9,7 +9,7 @@ from typing import List, Optional
 import typer
 
 from .. import DEFAULT_DT
-from ._common import fail, load_inputs, load_spec_arg, sim_config, table_console, user_errors
+from ._common import VEHICLE_HELP, fail, load_inputs, load_spec_arg, sim_config, table_console, user_errors
 
 SAMPLERS = ("mc", "lhs", "sobol")
 
@@ -21,6 +21,7 @@ def sweep(
     sampler: str = typer.Option("sobol", "--sampler", help="mc, lhs or sobol"),
     seed: int = typer.Option(0, "--seed"),
     out: Optional[Path] = typer.Option(None, "--out", help="output folder (default runs/sweep-<spec>-<cycle>-n<N>-s<seed>)"),
+    vehicle: Optional[str] = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
     params: Optional[Path] = typer.Option(None, "--params"),
     set_: Optional[List[str]] = typer.Option(None, "--set"),
     dt: float = typer.Option(DEFAULT_DT, "--dt", help="time step (s)"),
@@ -36,7 +37,7 @@ def sweep(
     if n < 1:
         fail(f"-n {n}: need at least one sample")
     sp = load_spec_arg(spec)
-    cyc, p = load_inputs(cycle, params, set_)
+    cyc, p = load_inputs(cycle, params, set_, vehicle)
     cfg = sim_config(dt, integrator)
     from ..noise.spec import SpecError
     from ..sweep import SweepError, sweep as run_sweep
