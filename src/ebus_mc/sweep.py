@@ -62,7 +62,7 @@ def model_fingerprint() -> str:
     never mixed into a resumed sweep."""
     root = Path(__file__).resolve().parent
     h = hashlib.sha256()
-    for path in sorted([root / "model.py", root / "data" / "nominal.toml", *(root / "physics").glob("*.py")]):
+    for path in sorted([*(root / "model").glob("*.py"), root / "data" / "nominal.toml", *(root / "physics").glob("*.py")]):
         h.update(path.name.encode())
         h.update(path.read_bytes())
     return h.hexdigest()

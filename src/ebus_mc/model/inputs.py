@@ -1,0 +1,82 @@
+"""A cycle onto the step grid: the model's only input preparation (outside jit, NumPy)."""
+
+from __future__ import annotations
+
+import math
+import os
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..cycles.core import Cycle
+from ..params import float_dtype
+from .state import ModelInputs, SimConfig
+
+
+def as_cycle(cycle: Cycle | str | os.PathLike) -> Cycle:
+    """A Cycle as given, or the built-in cycle / file a name or path names (``cycles.io.load_cycle``)."""
+    if isinstance(cycle, Cycle):
+        return cycle
+    if isinstance(cycle, (str, os.PathLike)):
+        from ..cycles.io import load_cycle
+
+        return load_cycle(cycle)
+    raise TypeError(f"cycle: expected a Cycle, a built-in cycle name or a file path, got {type(cycle).__name__}")
+
+
+def prepare_inputs(cycle: Cycle | str | os.PathLike, config: SimConfig, n_steps: int | None = None) -> ModelInputs:
+    """Resample a cycle onto the step grid (explicit linear interpolation) and block it.
+
+    ``cycle`` is a Cycle, a built-in cycle name or a file path. ``n_steps`` pads (standstill,
+    inactive) to a common length so cycles of a batch share one grid.
+    """
+    cycle = as_cycle(cycle)
+    dt, spb = config.dt, config.steps_per_block
+    n_cycle = int(math.floor(cycle.duration_s / dt + 1e-9))
+    n = n_cycle if n_steps is None else int(n_steps)
+    if n < n_cycle:
+        raise ValueError(f"n_steps={n} is shorter than cycle {cycle.name!r} ({n_cycle} steps)")
+    n_blocks = -(-n // spb)
+    total = n_blocks * spb
+    t = cycle.time_s[0] + dt * np.arange(total + 1)
+    speed = np.interp(t, cycle.time_s, cycle.speed_mps)  # held at its last value past the end
+    accel = np.diff(speed) / dt
+    speed = speed[:-1]
+    inside = np.arange(total) < n_cycle
+    speed = np.where(inside, speed, 0.0)  # padding: standstill, inactive
+    accel = np.where(inside, accel, 0.0)
+    if cycle.coast is not None:  # coasting: command -1 m/s is the model's "no driver" marker
+        coast = np.interp(t[:-1], cycle.time_s, np.asarray(cycle.coast, float)) > 0.5
+        speed = np.where(coast, -1.0, speed)
+        accel = np.where(coast, 0.0, accel)
+    active = inside.astype(np.float32)
+    if cycle.aux_power_w is not None:
+        aux = np.interp(t[:-1], cycle.time_s, cycle.aux_power_w)
+    else:
+        aux = np.full(total, np.nan)  # NaN = "use the parameter constant" (resolved in simulate)
+    aux = np.where(active > 0, aux, 0.0)
+    grade, elevation, dx = grade_table(cycle)
+    shape = (n_blocks, spb)
+    f32 = lambda a: jnp.asarray(np.asarray(a), dtype=float_dtype())
+    return ModelInputs(speed_cmd=f32(speed.reshape(shape)), accel_cmd=f32(accel.reshape(shape)),
+                       aux_base_w=f32(aux.reshape(shape)), active=f32(active.reshape(shape)),
+                       grade=f32(grade), elevation=f32(elevation), grade_dx=f32(dx),
+                       initial_speed=f32(float(cycle.speed_mps[0])))
+
+
+def grade_table(cycle: Cycle, max_points: int = 20000, fixed_dx: float | None = None, n_points: int | None = None):
+    """Grade and elevation on a uniform distance grid covering the route plus 20 % margin.
+
+    ``fixed_dx``/``n_points`` force a grid, so the cycles of a batch share one shape.
+    """
+    x, g = np.asarray(cycle.grade_distance_m, float), np.asarray(cycle.grade, float)
+    if fixed_dx is None:
+        length = max(float(x[-1]), cycle.distance_m, 1.0) * 1.2 + 10.0
+        dx = max(1.0, length / max_points)
+        grid = np.arange(0.0, length + dx, dx)
+    else:
+        dx = float(fixed_dx)
+        grid = dx * np.arange(int(n_points))
+    gg = np.interp(grid, x, g)
+    elev = np.concatenate([[0.0], np.cumsum(0.5 * (gg[1:] + gg[:-1]) * dx)])
+    return gg, elev, dx

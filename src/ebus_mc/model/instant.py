@@ -1,0 +1,227 @@
+"""The physics of one instant, shared by both integrators.
+
+``make_plant`` derives the per-sample constants once; ``block_inputs`` and ``hold_values`` give
+what is held over a step (commands, braking mode, voltage and power limits, grade); ``driver``,
+``road_forces``, ``electrical_power`` and ``battery_state`` are the instantaneous relations the
+steppers evaluate (``integrators.py``); ``Instant`` collects the quantities the energy terms'
+powers are computed from (``energy.ENERGY_TERMS``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ..params import BusParams
+from ..physics import auxiliary, battery, braking, control, inverter, motor, road
+
+DERATE_EFFICIENCY = 0.9  # motor + inverter efficiency assumed by the BMS power derating (nominal.toml)
+
+
+def barrier(x):
+    """Keeps the inverter map's value intact until fusion (``inverter.efficiency`` marks it "compute
+    once" with a normalising division, which the simplifier could otherwise fold into its consumers).
+    Measured: 823 fused operations a step per sample with it, 1,024 without. (A barrier elsewhere
+    changed nothing; ``once`` is what materialises a value.)"""
+    return jax.lax.optimization_barrier(x)
+
+
+def once(pl, *xs):
+    """``x / 1``: exact (IEEE), but a division, which XLA's fusion counts as expensive. XLA then stores x
+    once and every consumer reads it, instead of recomputing x's whole expression inside each fused
+    consumer (free when it is a few ops, not when x is the PI voltage or the current reference).
+    ``pl.one`` is a runtime 1.0 so the compiler cannot fold the division away."""
+    out = tuple(x / pl.one for x in xs)
+    return out if len(out) > 1 else out[0]
+
+
+class Plant(NamedTuple):
+    """Per-sample constants derived once from the parameters (outside the scan); scalars ()."""
+
+    m_eq: Any           # equivalent mass incl. rotating inertia (kg)
+    gear: Any           # i / r_t (1/m): motor speed (rad/s) per bus speed (m/s)
+    aero_k: Any         # 0.5 C_d rho A (kg/m)
+    r_ss: Any           # pack series resistance (ohm)
+    r_tau: Any          # pack RC resistance (ohm)
+    c_tau: Any          # pack RC capacitance (F)
+    tau: Any            # RC time constant (s)
+    capacity_c: Any     # usable pack capacity (C)
+    kp_v: Any           # speed PI gains
+    ki_v: Any
+    kp_i: Any           # current PI gains
+    ki_i: Any
+    kt: Any             # torque constant (N m / A)
+    hvac_offset_w: Any  # HVAC offset of the auxiliary power from its reference temperature (W)
+    charge_limit_a: Any  # pack charge-current limit (A)
+    inverter: Any       # inverter.Table
+    rc_decay: Any       # exp(-dt / tau), filled in by simulate
+    one: Any            # exactly 1.0, a runtime value (see ``once``), filled in by simulate
+
+
+def make_plant(p: BusParams) -> Plant:
+    v, b, m = p.vehicle, p.battery, p.motor
+    m_eq = road.equivalent_mass(v)
+    rho = road.air_density(p.environment.ambient_temperature_c, p.environment.air_pressure_pa,
+                           p.environment.air_gas_constant)
+    r_ss, r_tau, c_tau, capacity_c = battery.pack_constants(b)
+    kp_v, ki_v = control.speed_gains(p.control, m_eq)
+    kp_i, ki_i = control.current_gains(p.control, m)
+    return Plant(
+        m_eq=m_eq, gear=v.gear_ratio / v.tyre_radius_m, aero_k=0.5 * v.drag_coefficient * rho * v.frontal_area_m2,
+        r_ss=r_ss, r_tau=r_tau, c_tau=c_tau, tau=r_tau * c_tau, capacity_c=capacity_c, kp_v=kp_v, ki_v=ki_v,
+        kp_i=kp_i, ki_i=ki_i, kt=motor.torque_constant(m),
+        hvac_offset_w=auxiliary.hvac_offset(p.auxiliary, p.environment.ambient_temperature_c),
+        charge_limit_a=b.max_charge_current_a, inverter=inverter.prepare(p.inverter), rc_decay=None, one=None,
+    )
+
+
+def lookup(table, dx, position):
+    """Linear interpolation on a uniform grid (held at the ends)."""
+    idx = jnp.clip(position / dx, 0.0, table.shape[0] - 1.001)
+    i0 = jnp.floor(idx).astype(jnp.int32)
+    w = idx - i0
+    return table[i0] * (1.0 - w) + table[i0 + 1] * w
+
+
+class Held(NamedTuple):
+    """Values held over one step (scalars per sample)."""
+
+    speed_cmd: Any      # m/s at the step start (-1: coasting)
+    accel_cmd: Any      # m/s2
+    aux_w: Any          # auxiliary power (W)
+    active: Any         # 1 inside the cycle, 0 in padding
+    regen_ok: Any       # Table 1 braking mode: regeneration allowed
+    hold: Any           # commanded standstill of a stopped bus: the service brake holds it
+    u_b: Any            # terminal voltage of the last step (V)
+    u_max: Any          # phase-voltage limit from it
+    p_batt_max: Any     # BMS discharge-power limit (terminal voltage >= derating voltage)
+    ocv_pack: Any       # open-circuit voltage at the step's start SOC
+    grade: Any
+    sin_t: Any
+    cos_t: Any
+
+
+def block_inputs(p: BusParams, pl: Plant, v_cmd, a_cmd, aux_base, active):
+    """What the inputs of one block give without the state, computed for the whole block at once (S,)."""
+    aux_base = jnp.where(jnp.isnan(aux_base), p.auxiliary.constant_power_w, aux_base)
+    aux_w = auxiliary.aux_power(p.auxiliary, aux_base, pl.hvac_offset_w) * active
+    stop_cmd = (v_cmd == 0.0) & (a_cmd <= 0.0)  # commanded standstill (the hold also needs a stopped bus)
+    return aux_w, stop_cmd
+
+
+def hold_values(p: BusParams, pl: Plant, s, x, grade_table, grade_dx) -> Held:
+    """The step's held values from the state ``s`` at its start and the step's inputs ``x``."""
+    v_cmd, a_cmd, aux_w, active, stop_cmd, pos_total, soc = x
+    regen_ok = braking.regen_allowed(p.braking, soc, s.speed, jnp.maximum(-a_cmd, 0.0))
+    hold = stop_cmd & (s.speed < p.control.standstill_speed_mps)
+    grade = lookup(grade_table, grade_dx, pos_total)
+    sin_t, cos_t = road.grade_trig(grade)
+    u_max = p.motor.voltage_utilisation * s.u_b
+    ocv_pack = p.battery.cells_series * battery.ocv_cell(p.battery.ocv_coefficients, soc)
+    u_derate = p.battery.cells_series * p.battery.derate_cell_voltage_v
+    p_batt_max = u_derate * jnp.maximum(ocv_pack - s.u_tau - u_derate, 0.0) / pl.r_ss
+    return Held(v_cmd, a_cmd, aux_w, active, regen_ok, hold, s.u_b, u_max, p_batt_max, ocv_pack, grade, sin_t,
+                cos_t)
+
+
+class Drive(NamedTuple):
+    """The driver's output at one instant."""
+
+    torque_ref: Any     # motor torque reference (N m)
+    brake_force: Any    # friction-brake force demand (N, >= 0)
+    dforce: Any         # d(force_cmd)/dt (N/s)
+    dxi_speed: Any      # d(xi_speed)/dt (N/s)
+    error: Any          # speed error (m/s)
+
+
+def driver(p: BusParams, pl: Plant, h: Held, speed, force_cmd, xi_speed, tau) -> Drive:
+    """Speed loop at time ``tau`` into the step: force demand, its filtered rate, and the motor/brake split."""
+    veh = p.vehicle
+    v_cmd = h.speed_cmd + h.accel_cmd * tau
+    moving_cmd = v_cmd > 0.0
+    coast = h.speed_cmd < 0.0
+    ff = (pl.m_eq * h.accel_cmd
+          + road.rolling_force(veh.rolling_resistance, veh.mass_kg, veh.gravity_mps2, h.cos_t, moving_cmd)
+          + road.aero_force(pl.aero_k, v_cmd, p.environment.headwind_mps)
+          + road.grade_force(veh.mass_kg, veh.gravity_mps2, h.sin_t))
+    error = jnp.where(coast, 0.0, v_cmd - speed)
+    demand = jnp.where(h.hold | coast, 0.0, ff + pl.kp_v * error + xi_speed)
+    dforce = control.force_filter_derivative(p.control, demand, force_cmd)
+    omega_r = speed * pl.gear
+    t_lim = jnp.minimum(motor.torque_limit(p.motor, omega_r),
+                        DERATE_EFFICIENCY * jnp.maximum(h.p_batt_max - h.aux_w, 0.0) / jnp.maximum(omega_r, 1e-3))
+    regen_power = pl.charge_limit_a * jnp.maximum(h.u_b, 1.0) + h.aux_w
+    t_regen = jnp.minimum(p.motor.max_torque_nm, regen_power / jnp.maximum(omega_r, 1e-3))
+    torque_ref, brake_force = braking.split_force_demand(force_cmd, pl.gear, veh.gear_efficiency, t_lim, t_regen,
+                                                         h.regen_ok)
+    at_limit = (force_cmd > 0.0) & (force_cmd / (pl.gear * veh.gear_efficiency) >= t_lim) & (error > 0.0)
+    dxi = jnp.where(h.hold | at_limit | coast, 0.0, pl.ki_v * error)
+    return Drive(torque_ref, brake_force, dforce, dxi, error)
+
+
+class Forces(NamedTuple):
+    """Longitudinal forces (N) and the resulting acceleration (m/s2)."""
+
+    accel: Any
+    f_motor: Any        # wheel force of the motor through the gear
+    f_roll: Any
+    f_aero: Any
+    f_grade: Any
+    f_brake: Any
+
+
+def road_forces(p: BusParams, pl: Plant, h: Held, speed, torque, brake_force) -> Forces:
+    """Net force terms and acceleration at speed v with shaft torque T."""
+    veh = p.vehicle
+    moving = speed > 0.0
+    f_motor = braking.wheel_force(torque, pl.gear, veh.gear_efficiency)
+    f_roll = road.rolling_force(veh.rolling_resistance, veh.mass_kg, veh.gravity_mps2, h.cos_t, moving)
+    f_aero = road.aero_force(pl.aero_k, speed, p.environment.headwind_mps)
+    f_grade = road.grade_force(veh.mass_kg, veh.gravity_mps2, h.sin_t)
+    f_brake = jnp.where(moving, brake_force, 0.0)
+    accel = (f_motor - f_roll - f_aero - f_grade - f_brake) / pl.m_eq
+    return Forces(accel, f_motor, f_roll, f_aero, f_grade, f_brake)
+
+
+def electrical_power(p: BusParams, pl: Plant, torque, omega_r, u_d, u_q, i_d, i_q, aux_w):
+    """(AC power into the motor, DC-link power, battery terminal power) (W)."""
+    p_ac = 1.5 * (u_d * i_d + u_q * i_q)
+    eta = barrier(inverter.efficiency(pl.inverter, torque, omega_r))
+    p_dc = inverter.dc_power(p_ac, eta)
+    return p_ac, p_dc, p_dc + aux_w
+
+
+def battery_state(p: BusParams, pl: Plant, soc, u_tau, p_term, ocv_pack=None):
+    """(current, terminal voltage, open-circuit voltage, feasible) of the pack delivering ``p_term``."""
+    if ocv_pack is None:
+        ocv_pack = p.battery.cells_series * battery.ocv_cell(p.battery.ocv_coefficients, soc)
+    source = ocv_pack - u_tau
+    i_b, feasible = battery.current_for_power(source, pl.r_ss, p_term)
+    u_b = source - pl.r_ss * i_b
+    return i_b, u_b, ocv_pack, feasible
+
+
+class Instant(NamedTuple):
+    """The quantities of one instant the energy terms' powers are computed from (``energy.py``)."""
+
+    active: Any         # 1 inside the cycle, 0 in padding
+    v: Any              # bus speed the force powers are taken at (m/s)
+    omega_r: Any        # motor speed the shaft power is taken at (rad/s)
+    torque: Any         # motor torque (N m)
+    f_motor: Any        # forces (N), as in ``Forces``
+    f_roll: Any
+    f_aero: Any
+    f_grade: Any
+    f_brake: Any
+    p_ac: Any           # AC power into the motor (W)
+    p_dc: Any           # DC-link power (W)
+    p_term: Any         # battery terminal power (W)
+    aux_w: Any          # auxiliary power (W)
+    i_d: Any            # dq currents (A)
+    i_q: Any
+    i_b: Any            # battery current (A)
+    ocv_pack: Any       # open-circuit voltage (V)
+    rc_loss_w: Any      # power dissipated in the battery's RC resistance (W)
+    error: Any          # speed error (m/s)

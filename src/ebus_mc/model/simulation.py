@@ -1,0 +1,127 @@
+"""One sample over a prepared cycle: the block scan around a stepper, and ``run`` for people.
+
+``simulate(params, inputs, config)`` runs ONE sample (vmap it for batches). The cycle is resampled
+to the time step outside jit (``inputs.prepare_inputs``) and cut into blocks of ``trace_dt``; an
+outer ``lax.scan`` runs over blocks, an inner one over the steps of a block. Energy integrals,
+distance and charge are summed per block and only then added to the run totals, which keeps
+float32 accumulation accurate over millions of steps (shared/PERFORMANCE.md). Traces, when asked
+for, are one row per block.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+
+from .._xla import warn_if_slow_loops
+from ..cycles.core import Cycle
+from ..params import BusParams, float_dtype, load_params
+from ..physics import battery
+from .energy import ENERGY_NAMES, ENERGY_TERMS, STEP_TERMS, Energies
+from .inputs import prepare_inputs
+from .instant import Plant, block_inputs, hold_values, lookup, make_plant
+from .integrators import STEPPERS
+from .outputs import Extremes, Outputs, scalars, traces_frame
+from .state import SLOW, ModelInputs, SimConfig, Slow, State
+
+
+def _f(x):
+    return jnp.asarray(x, dtype=float_dtype())
+
+
+def initial_state(p: BusParams, pl: Plant, initial_speed=0.0) -> State:
+    ocv_pack = p.battery.cells_series * battery.ocv_cell(p.battery.ocv_coefficients, p.battery.initial_soc)
+    z = jnp.zeros_like(ocv_pack)
+    return State(speed=z + initial_speed, force_cmd=z, xi_speed=z, i_d=z, i_q=z, xi_d=z, xi_q=z, u_tau=z, u_b=ocv_pack,
+                 accel=z, position=z, charge=z)
+
+
+def _with_slow(s: State, base: State, delta: Slow) -> State:
+    return s._replace(**{k: getattr(base, k) + getattr(delta, k) for k in SLOW})
+
+
+@partial(jax.jit, static_argnames=("config",))
+def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig) -> Outputs:
+    """Run one sample over a prepared cycle. Pure; vmap it for batches."""
+    p = params
+    dt = config.dt
+    pl = make_plant(p)
+    pl = pl._replace(rc_decay=jnp.exp(-dt / pl.tau), one=pl.m_eq / pl.m_eq)
+    step = STEPPERS[config.integrator]
+    s0 = initial_state(p, pl, inputs.initial_speed)
+    soc0 = p.battery.initial_soc
+
+    big = _f(3.0e38)
+    acc0 = Energies(**{k: _f(0.0) for k in ENERGY_NAMES})
+    ext0 = Extremes(p_max=-big, p_min=big, u_min=big, soc_min=big, infeasible=_f(0.0))
+
+    def block(carry, xs_block):
+        s_base, totals, ext = carry
+        zero_delta = Slow(**{k: jnp.zeros_like(getattr(s_base, k)) for k in SLOW})
+
+        def inner(c, x):
+            # slow states are carried as (value at block start) + (in-block increment), see state.Slow
+            fast_state, delta, acc, ext = c
+            v_cmd, a_cmd, aux_w, active, stop_cmd = x
+            s = _with_slow(fast_state, s_base, delta)
+            soc_of = lambda dq: soc0 - (s_base.charge + delta.charge + (dq - s.charge)) / pl.capacity_c
+            soc = soc_of(s.charge)
+            h = hold_values(p, pl, s, (v_cmd, a_cmd, aux_w, active, stop_cmd, s.position, soc), inputs.grade,
+                            inputs.grade_dx)
+            r = step(p, pl, s, h, dt, soc_of)
+            delta = Slow(*(d + i for d, i in zip(delta, r.increments)))
+            delta = delta._replace(speed=jnp.where(r.stop, -s_base.speed, delta.speed),
+                                   xi_speed=jnp.where(r.hold, -s_base.xi_speed, delta.xi_speed))
+            acc = {k: acc[k] + getattr(r.energy, k) for k in STEP_TERMS}
+            on = active > 0
+            soc_new = soc0 - (s_base.charge + delta.charge) / pl.capacity_c
+            ext = Extremes(p_max=jnp.where(on, jnp.maximum(ext.p_max, r.p_term), ext.p_max),
+                           p_min=jnp.where(on, jnp.minimum(ext.p_min, r.p_term), ext.p_min),
+                           u_min=jnp.where(on, jnp.minimum(ext.u_min, r.u_b), ext.u_min),
+                           soc_min=jnp.minimum(ext.soc_min, soc_new),
+                           infeasible=ext.infeasible + jnp.where(r.feasible, 0.0, active))
+            return (fast_state._replace(**r.fast._asdict()), delta, acc, ext), (r.i_b, r.u_b, r.torque, h.aux_w)
+
+        v_cmd_b, a_cmd_b, aux_base_b, active_b = xs_block
+        aux_w_b, stop_b = block_inputs(p, pl, v_cmd_b, a_cmd_b, aux_base_b, active_b)
+        zero = {k: _f(0.0) for k in STEP_TERMS}
+        (s_fast, delta, blk, ext), last = jax.lax.scan(inner, (s_base, zero_delta, zero, ext),
+                                                       (v_cmd_b, a_cmd_b, aux_w_b, active_b, stop_b))
+        blk = Energies(**{k: blk.get(k, _f(0.0)) for k in ENERGY_NAMES})
+        blk = blk._replace(**{t.name: t.per_block(blk, active_b, dt) for t in ENERGY_TERMS if t.per_block})
+        totals = Energies(*(a + b for a, b in zip(totals, blk)))
+        s_out = _with_slow(s_fast, s_base, delta)
+        trace = None
+        if config.trace:
+            i_b, u_b, torque, aux_w = (t[-1] for t in last)
+            blk_time = jnp.maximum(blk.time, 1e-9)
+            trace = dict(speed=s_out.speed, position=s_out.position,
+                         elevation=lookup(inputs.elevation, inputs.grade_dx, s_out.position),
+                         battery_power=blk.terminal / blk_time, battery_current=i_b, battery_voltage=u_b,
+                         soc=soc0 - s_out.charge / pl.capacity_c, torque=torque,
+                         motor_speed=s_out.speed * pl.gear, aux_power=blk.aux / blk_time)
+        return (s_out, totals, ext), trace
+
+    xs = (inputs.speed_cmd, inputs.accel_cmd, inputs.aux_base_w, inputs.active)
+    (s_end, tot, ext), traces = jax.lax.scan(block, (s0, acc0, ext0), xs)
+    return Outputs(scalars=scalars(p, pl, tot, ext, s0, s_end, soc0), traces=traces)
+
+
+def run(cycle: Cycle | str | os.PathLike, params: BusParams | None = None, config: SimConfig | None = None,
+        trace: bool = False):
+    """Simulate one cycle (a Cycle, a built-in cycle name or a file path) with one parameter set
+    (default: nominal); returns (dict of Python floats, traces DataFrame or None)."""
+    params = load_params() if params is None else params
+    config = config or SimConfig()
+    warn_if_slow_loops()
+    if trace and not config.trace:
+        config = dataclasses.replace(config, trace=True)
+    inputs = prepare_inputs(cycle, config)
+    out = simulate(params, inputs, config)
+    values = {k: float(v) for k, v in out.scalars.items()}
+    df = traces_frame(out.traces, config, inputs) if config.trace else None
+    return values, df

@@ -1,0 +1,68 @@
+"""The model package's contracts: one energy declaration drives the outputs and the balance, the
+stepper contract, names accepted where a Cycle is, and no import of the package root."""
+
+import ast
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ebus_mc import model
+from ebus_mc.cycles.core import Cycle, flat_grade
+from ebus_mc.cycles.io import load_cycle
+from ebus_mc.model import energy, outputs
+
+MODEL_DIR = Path(model.__file__).resolve().parent
+
+
+def test_scalar_outputs_follow_the_energy_declaration():
+    declared = [t.output for t in model.ENERGY_TERMS if t.output]
+    assert [k for k in model.SCALAR_OUTPUTS if k in declared] == declared
+    assert len(set(model.SCALAR_OUTPUTS)) == len(model.SCALAR_OUTPUTS)
+    assert set(energy.Energies._fields) == {t.name for t in model.ENERGY_TERMS}
+    assert {t.balance for t in model.ENERGY_TERMS} <= {-1, 0, 1}
+
+
+def test_balance_residual_uses_the_declared_signs():
+    """A unit of energy booked on a sink without a source shows up as a residual of -1 / gross."""
+    zero = {n: np.float32(0.0) for n in energy.ENERGY_NAMES}
+    base = energy.Energies(**dict(zero, chem=np.float32(10.0), batt_out=np.float32(10.0), aux=np.float32(10.0)))
+    assert float(outputs.balance_residual(base, np.float32(0.0))) == pytest.approx(0.0, abs=1e-7)
+    for t in model.ENERGY_TERMS:
+        if t.balance < 0 and t.name != "aux":
+            bumped = base._replace(**{t.name: getattr(base, t.name) + np.float32(1.0)})
+            gross = 10.0 + (1.0 if t.name == "battery_loss" else 0.0)
+            assert float(outputs.balance_residual(bumped, np.float32(0.0))) == pytest.approx(-1.0 / gross, rel=1e-6)
+
+
+def test_prepare_inputs_and_run_accept_a_cycle_name_or_path(tmp_path):
+    cfg = model.SimConfig()
+    by_name = model.prepare_inputs("reference", cfg)
+    by_cycle = model.prepare_inputs(load_cycle("reference"), cfg)
+    for a, b in zip(by_name, by_cycle):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    t = np.arange(0.0, 30.1, 0.5)
+    v = np.interp(t, [0, 10, 20, 30], [0, 8, 8, 0])
+    path = tmp_path / "short.csv"
+    path.write_text("time_s,speed_mps\n" + "\n".join(f"{a},{b}" for a, b in zip(t, v)) + "\n")
+    from_path, _ = model.run(str(path))
+    gx, g = flat_grade()
+    from_cycle, _ = model.run(Cycle("short", t, v, gx, g))
+    assert from_path["energy_per_km_kwh"] == pytest.approx(from_cycle["energy_per_km_kwh"], rel=1e-6)
+    with pytest.raises(TypeError, match="cycle"):
+        model.prepare_inputs(42, cfg)
+
+
+def test_model_package_does_not_import_the_package_root():
+    for path in MODEL_DIR.glob("*.py"):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.level == 2 and node.module is None:
+                pytest.fail(f"{path.name}:{node.lineno} imports from the package root")
+            if isinstance(node, ast.Import) and any(a.name == "ebus_mc" for a in node.names):
+                pytest.fail(f"{path.name}:{node.lineno} imports ebus_mc")
+
+
+def test_both_steppers_return_a_step_result():
+    assert set(model.STEPPERS) == set(model.INTEGRATORS)
+    assert "energy" in model.StepResult._fields and "increments" in model.StepResult._fields
