@@ -9,7 +9,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
-from ebus_mc import plots  # noqa: E402
+from ebus_mc.report import plots  # noqa: E402
 from test_report import synthetic_traces  # noqa: E402  (one synthetic-trace generator for both files)
 
 TRACE_COLUMNS = ["time_s", "speed_kmh", "speed_cmd_kmh", "position_m", "elevation_m", "battery_power_kw",

@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 from ebus_mc.cli import app
 from ebus_mc.sensitivity import (SensitivityError, correlation_ranking, oat_tornado, results_to_dict, run_methods,
                                  save_results, sobol_indices, sweep_factor_columns)
-from ebus_mc.sensitivity_plots import morris_scatter, ranking_bars, sobol_bars, tornado
+from ebus_mc.sensitivity.plots import morris_scatter, ranking_bars, sobol_bars, tornado
 
 COEF = {"mass_factor": 3.0, "rolling_factor": -2.0, "aux_factor": 0.25}
 SD = {"mass_factor": 1.0, "rolling_factor": 0.5, "aux_factor": 2.0}

@@ -66,6 +66,7 @@ from typing import Any, Callable
 import numpy as np
 
 from . import DEFAULT_DT, loop_kernels_active  # importing the package does not import jax
+from .paper import real_time_factors  # standard library only
 
 SCHEMA = "ebus-mc-bench/1"
 MARK = "@@BENCH "  # prefix of the JSON lines a worker subprocess writes on stdout
@@ -74,15 +75,8 @@ DEFAULT_OUT = Path("benchmarks") / "results"
 N_ALL = (1, 64, 256, 1024, 4096, 16384)
 MIB = 1024.0 * 1024.0
 
-#: Real-time factors to compare with (drawn as horizontal lines on the plot).
-REFERENCE_POINTS = [
-    {"key": "paper", "label": "paper's Simulink model (RK4, 1 ms, one run)", "rtf": 20.7,
-     "source": "Vepsalainen et al. 2018, as published"},
-    {"key": "quasi_static", "label": "quasi-static BEV model (Genikomsakis & Mitrentsis 2017), one run",
-     "rtf": 50_000.0, "source": "as cited by the paper"},
-    {"key": "fastsim_cited", "label": "FASTSim 3.1, one 12.4 t bus run (1 s steps)", "rtf": 60_000.0,
-     "source": "shared/PERFORMANCE.md: about 25 ms for a 1548 s cycle; no batching (1000 runs took 25 s)"},
-]
+#: Real-time factors to compare with (drawn as horizontal lines on the plot): data/paper_reference.toml.
+REFERENCE_POINTS = real_time_factors()
 
 #: Issue 5's targets on the 2-core CPU, reference cycle.
 TARGETS = [

@@ -46,7 +46,7 @@ def show_cmd(cycle: str = typer.Argument(..., help="Built-in name or CSV/Parquet
              out: Optional[Path] = typer.Option(None, "--out", "-o", help="PNG to write [default: NAME.png]."),
              grade: Optional[Path] = typer.Option(None, "--grade", help="Distance-based grade file to use.")) -> None:
     """Plot speed and elevation against time (the paper's Fig. 11) to a PNG."""
-    from ..cycles.plot import save_cycle_png
+    from ..cycles.plots import save_cycle_png
 
     c = load_cycle_arg(cycle, grade)
     path = save_cycle_png(c, out if out is not None else Path(f"{c.name}.png"))

@@ -102,7 +102,7 @@ def save_results(results: Mapping[str, SensitivityResult], out_dir: str | Path, 
             table.to_csv(d / f"{output}.csv", index=False)
             table.to_parquet(d / f"{output}.parquet", index=False)
             if plots:
-                from ..sensitivity_plots import save_plot
+                from .plots import save_plot
                 save_plot(res, output, d / f"{output}.png")
         if res.evaluations is not None:
             res.evaluations.to_parquet(d / "evaluations.parquet", index=False)

@@ -5,7 +5,7 @@ docs/INTERFACES.md, a mapping of such frames, or a 1-D array of per-sample
 values) and an optional ``ax``; it draws on that ``Axes`` (or on a new one
 from ``pyplot.subplots()`` when none is given) and returns it, as SALib's
 ``plotting/bar.py`` does. Nothing here reads files or decides file names:
-``ebus_mc.report`` composes these into the report's figures, on Agg canvases.
+``ebus_mc.report.figures`` composes these into the report's figures, on Agg canvases.
 
 Trace columns used: ``time_s, speed_kmh, speed_cmd_kmh, position_m,
 elevation_m, battery_power_kw, battery_current_a, battery_voltage_v, soc,
@@ -19,31 +19,17 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-#: What the reference paper (Vepsalainen et al. 2018) reports, in kWh/km.
-#: Section 3 (validation on Tapiola-Friisila, line 11) and Section 4.2 / Fig. 12
-#: (synthetic best and worst cases). The paper's sentence on Fig. 12 lists the
-#: two extreme values in swapped order; the figure and Table 6 make the best
-#: case 0.19 and the worst case 1.34.
-PAPER_ENERGY_PER_KM_KWH = {
-    "nominal measured": 0.7009,
-    "nominal simulated": 0.7002,
-    "best": 0.19,
-    "worst": 1.34,
-}
+from .._axes import axes_or_new
+from ..paper import paper_values
+
+#: What the reference paper (Vepsalainen et al. 2018) reports, in kWh/km (``data/paper_reference.toml``):
+#: Sec. 3 (validation on Tapiola-Friisila, line 11) and Sec. 4.2 / Fig. 12 (synthetic best and worst cases).
+PAPER_ENERGY_PER_KM_KWH = paper_values("energy_per_km_kwh")
 
 #: Quantile markers drawn on distribution plots: label -> quantile.
 DEFAULT_QUANTILES = {"p5": 0.05, "p50": 0.50, "p95": 0.95}
 
 _QUANTILE_STYLE = {"p5": "tab:green", "p50": "k", "p95": "tab:red"}
-
-
-def _axes(ax):
-    if ax is not None:
-        return ax
-    import matplotlib.pyplot as plt
-
-    _, ax = plt.subplots()
-    return ax
 
 
 def _column(traces: pd.DataFrame, name: str) -> np.ndarray:
@@ -69,7 +55,7 @@ def soc_percent(soc: np.ndarray) -> np.ndarray:
 
 def speed_tracking(traces: pd.DataFrame, ax=None, *, label: str = "simulated"):
     """Fig. 7: the driver's speed command and the simulated speed against time."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     t = _column(traces, "time_s")
     ax.plot(t, _column(traces, "speed_cmd_kmh"), color="0.6", lw=2.6, alpha=0.8, label="speed command")
     ax.plot(t, _column(traces, "speed_kmh"), color="tab:blue", lw=0.9, label=label)
@@ -84,7 +70,7 @@ def speed_tracking(traces: pd.DataFrame, ax=None, *, label: str = "simulated"):
 def _time_series(traces: pd.DataFrame, column: str, ylabel: str, color: str, lw: float, ax=None,
                  transform=None, zero_line: bool = False):
     """One trace column against time (the Fig 8 panels share this shape)."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     y = _column(traces, column)
     ax.plot(_column(traces, "time_s"), transform(y) if transform else y, color=color, lw=lw)
     if zero_line:
@@ -112,7 +98,7 @@ def battery_soc(traces: pd.DataFrame, ax=None):
 
 def aux_power(traces: pd.DataFrame, ax=None):
     """Fig. 9: auxiliary power against time."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     t = _column(traces, "time_s")
     p = _column(traces, "aux_power_kw")
     ax.plot(t, p, color="tab:brown", lw=0.8)
@@ -140,7 +126,7 @@ def _finish_power_axes(ax, window):
 def battery_power(traces: pd.DataFrame, ax=None, *, window: tuple[float, float] | None = (100.0, 300.0),
                   label: str = "simulated"):
     """Fig. 10: battery power against time, by default over 100-300 s."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     part = _window(traces, window)
     ax.plot(_column(part, "time_s"), _column(part, "battery_power_kw"), color="tab:blue", lw=0.9, label=label)
     return _finish_power_axes(ax, window)
@@ -151,7 +137,7 @@ _CASE_COLORS = {"best": "tab:green", "worst": "tab:red", "reference": "tab:blue"
 
 def speed_profiles(traces_by_name: Mapping[str, pd.DataFrame], ax=None, *, column: str = "speed_kmh"):
     """Fig. 11, top: speed against time for several cycles (e.g. best and worst)."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     for i, (name, tr) in enumerate(traces_by_name.items()):
         ax.plot(_column(tr, "time_s"), _column(tr, column), lw=0.8, label=name,
                 color=_CASE_COLORS.get(name, f"C{i}"))
@@ -164,7 +150,7 @@ def speed_profiles(traces_by_name: Mapping[str, pd.DataFrame], ax=None, *, colum
 
 def elevation_profiles(traces_by_name: Mapping[str, pd.DataFrame], ax=None):
     """Fig. 11, bottom: elevation against distance travelled for several cycles."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     for i, (name, tr) in enumerate(traces_by_name.items()):
         ax.plot(_column(tr, "position_m") / 1000.0, _column(tr, "elevation_m"), lw=1.0, label=name,
                 color=_CASE_COLORS.get(name, f"C{i}"))
@@ -183,7 +169,7 @@ def consumption_bars(simulated: Mapping[str, float], ax=None, *,
     ``worst``); ``paper`` maps case -> {series label: kWh/km}. The default
     ``paper`` is the paper's own numbers (``PAPER_ENERGY_PER_KM_KWH``).
     """
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     if paper is None:
         p = PAPER_ENERGY_PER_KM_KWH
         paper = {"nominal": {"paper measured": p["nominal measured"], "paper simulated": p["nominal simulated"]},
@@ -214,7 +200,7 @@ def consumption_bars(simulated: Mapping[str, float], ax=None, *,
 def power_comparison(traces_by_name: Mapping[str, pd.DataFrame], ax=None, *,
                      window: tuple[float, float] | None = (100.0, 300.0)):
     """Fig. 13: battery power of several cycles over one time window."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     for i, (name, tr) in enumerate(traces_by_name.items()):
         part = _window(tr, window)
         p = _column(part, "battery_power_kw")
@@ -240,7 +226,7 @@ def _mark_quantiles(ax, v: np.ndarray, quantiles: Mapping[str, float]) -> None:
 def energy_histogram(values, ax=None, *, quantiles: Mapping[str, float] = DEFAULT_QUANTILES, bins="auto",
                      xlabel: str = "energy consumption (kWh/km)"):
     """Histogram of per-sample values (e.g. kWh/km) with quantile lines."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     v = _finite(values)
     ax.hist(v, bins=bins, color="tab:blue", alpha=0.75, edgecolor="white", linewidth=0.4)
     _mark_quantiles(ax, v, quantiles)
@@ -255,7 +241,7 @@ def energy_histogram(values, ax=None, *, quantiles: Mapping[str, float] = DEFAUL
 def energy_cdf(values, ax=None, *, quantiles: Mapping[str, float] = DEFAULT_QUANTILES,
                xlabel: str = "energy consumption (kWh/km)"):
     """Empirical CDF of per-sample values with quantile lines."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     v = np.sort(_finite(values))
     ax.step(v, np.arange(1, v.size + 1) / max(v.size, 1), where="post", color="tab:blue", lw=1.2,
             label="empirical CDF")
@@ -291,7 +277,7 @@ def trace_envelope(traces_by_name: Mapping[str, pd.DataFrame], column: str, ax=N
     p5, p50, p95, and the lowest and highest). The band spans those samples;
     it is not a pointwise quantile over all samples.
     """
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     grid, ys = _on_grid(traces_by_name, column)
     ys = ys * scale
     # the grid ends where the longest trace ends, so every column has a value
@@ -352,7 +338,7 @@ def convergence(values, ax=None, *, statistic: str = "mean", final_ci: Sequence[
     ``final_ci`` (lo, hi), e.g. the interval from summary.json, is drawn as a
     band at the right for comparison.
     """
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     run = running_statistic(values, statistic)
     ax.plot(run["n"], run["value"], color="tab:blue", lw=1.2, label=f"running {statistic}")
     if statistic == "mean":

@@ -23,12 +23,10 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
+from .._axes import axes_or_new
 
-def _axes(ax):
-    if ax is None:
-        import matplotlib.pyplot as plt
-        _, ax = plt.subplots(figsize=(7, 4.5))
-    return ax
+
+_FIGSIZE = (7, 4.5)  # inches: a new figure when no Axes is given
 
 
 def _head(table: pd.DataFrame, top: int | None) -> pd.DataFrame:
@@ -37,7 +35,7 @@ def _head(table: pd.DataFrame, top: int | None) -> pd.DataFrame:
 
 def tornado(table: pd.DataFrame, ax=None, *, top: int | None = 15, output: str = "", title: str | None = None):
     """OAT tornado: for each factor, bars from ``nominal`` to ``low`` and to ``high``."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax, figsize=_FIGSIZE)
     t = _head(table, top).iloc[::-1]
     y = np.arange(len(t))
     nominal = float(t["nominal"].iloc[0]) if len(t) else 0.0
@@ -55,7 +53,7 @@ def tornado(table: pd.DataFrame, ax=None, *, top: int | None = 15, output: str =
 
 def sobol_bars(table: pd.DataFrame, ax=None, *, top: int | None = 15, output: str = "", title: str | None = None):
     """Grouped bars of S1 and ST with their confidence half-widths as error bars."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax, figsize=_FIGSIZE)
     t = _head(table, top)
     x = np.arange(len(t))
     w = 0.38
@@ -72,7 +70,7 @@ def sobol_bars(table: pd.DataFrame, ax=None, *, top: int | None = 15, output: st
 def morris_scatter(table: pd.DataFrame, ax=None, *, output: str = "", title: str | None = None,
                    label_top: int | None = 10):
     """mu* (x) against sigma (y), each point labelled, with sigma/mu* guide lines."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax, figsize=_FIGSIZE)
     mu, sigma = table["mu_star"].to_numpy(float), table["sigma"].to_numpy(float)
     ax.errorbar(mu, sigma, xerr=table["mu_star_conf"].to_numpy(float), fmt="o", ms=5, capsize=2,
                 label="mu* with its confidence interval")
@@ -96,7 +94,7 @@ def morris_scatter(table: pd.DataFrame, ax=None, *, output: str = "", title: str
 def ranking_bars(table: pd.DataFrame, ax=None, *, columns: Sequence[str] = ("value",), top: int | None = 20,
                  output: str = "", xlabel: str | None = None, title: str | None = None):
     """Signed horizontal bars of ``columns`` (e.g. elasticity; spearman and src), first rank on top."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax, figsize=_FIGSIZE)
     t = _head(table, top).iloc[::-1]
     y = np.arange(len(t))
     h = 0.8 / len(columns)

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._axes import axes_or_new
 from .core import Cycle, elevation_at_time
 
 
@@ -21,10 +22,7 @@ def plot_cycle(cycle: Cycle, ax=None, *, elevation: bool = True, speed_color: st
     Returns ``ax`` (the speed axis). The elevation axis, when drawn, is
     ``ax.elevation_axes`` (also reachable as the twin sharing ``ax``'s x axis).
     """
-    import matplotlib.pyplot as plt
-
-    if ax is None:
-        _, ax = plt.subplots(figsize=(10, 3.6))
+    ax = axes_or_new(ax, figsize=(10, 3.6))
     t = np.asarray(cycle.time_s)
     ax.plot(t, np.asarray(cycle.speed_mps) * 3.6, color=speed_color, lw=0.9, label=label or f"{cycle.name} speed")
     ax.set_xlabel("Time (s)")

@@ -1,0 +1,250 @@
+"""The report's figures: each composes plot functions on an Agg canvas, saves a PNG and notes its numbers.
+
+``paper_figures`` draws Figs 7-13 from nominal runs, ``sweep_figures`` the
+Monte Carlo figures of a sweep, ``copy_sensitivity`` brings a sensitivity
+folder's PNGs and tables along. Each returns ``FigureEntry`` records for the page.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from ..paper import paper_values
+from . import plots
+from ._format import _fmt, _numbers
+from .data import PAPER_AUX_POWER_KW, PAPER_ENERGY_BY_CYCLE, ReportError, SweepData
+
+_ENERGY = paper_values("energy_per_km_kwh")
+_FIT = paper_values("battery_power_fit")
+
+
+@dataclasses.dataclass
+class FigureEntry:
+    file: str      # relative to the report folder
+    title: str
+    caption: str
+    numbers: str = ""   # HTML fragment (escaped) with the figure's numbers
+
+
+def _figure(nrows: int = 1, height: float = 3.6, width: float = 8.0, sharex: bool = False):
+    fig = Figure(figsize=(width, height * nrows), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, 1, sharex=sharex, squeeze=False)[:, 0]
+    return fig, axes
+
+
+def _save(fig: Figure, out_dir: Path, name: str, dpi: int) -> str:
+    fig.savefig(out_dir / name, dpi=dpi)
+    return name
+
+
+def _col(df: pd.DataFrame, name: str) -> np.ndarray:
+    return df[name].to_numpy(dtype=float) if name in df.columns else np.array([np.nan])
+
+
+def paper_figures(nominal: Mapping[str, tuple[dict, pd.DataFrame]], out: Path, dpi: int) -> list[FigureEntry]:
+    entries = []
+    ref_s, ref = nominal["reference"]
+    cases = {k: nominal[k][1] for k in ("best", "worst") if k in nominal}
+
+    fig, (ax,) = _figure()
+    plots.speed_tracking(ref, ax)
+    ax.set_title("Reference cycle: speed command and simulated speed")
+    err = _col(ref, "speed_kmh") - _col(ref, "speed_cmd_kmh")
+    entries.append(FigureEntry(_save(fig, out, "fig07_speed.png", dpi), "Fig. 7 - speed tracking",
+                               "Speed command of the reference cycle and the simulated bus speed.",
+                               _numbers([("speed RMSE (km/h, model output)", ref_s.get("speed_rmse_kmh", np.nan)),
+                                         ("RMSE on the 1 s trace (km/h)", float(np.sqrt(np.nanmean(err**2)))),
+                                         ("max speed (km/h)", float(np.nanmax(_col(ref, "speed_kmh"))))])))
+
+    fig, axes = _figure(3, height=2.4, sharex=True)
+    plots.battery_voltage(ref, axes[0])
+    plots.battery_current(ref, axes[1])
+    plots.battery_soc(ref, axes[2])
+    for ax in axes[:-1]:
+        ax.set_xlabel("")
+    axes[0].set_title("Reference cycle: battery voltage, current and SOC")
+    soc = plots.soc_percent(_col(ref, "soc"))
+    entries.append(FigureEntry(_save(fig, out, "fig08_battery.png", dpi), "Fig. 8 - battery voltage, current, SOC",
+                               "Simulated battery terminal voltage, current (positive = discharge) and state of charge "
+                               "on the reference cycle.",
+                               _numbers([("min voltage (V)", float(np.nanmin(_col(ref, "battery_voltage_v")))),
+                                         ("max current (A)", float(np.nanmax(_col(ref, "battery_current_a")))),
+                                         ("min current (A)", float(np.nanmin(_col(ref, "battery_current_a")))),
+                                         ("SOC start -> end (%)", f"{_fmt(soc[0])} -> {_fmt(soc[-1])}")])))
+
+    fig, (ax,) = _figure()
+    plots.aux_power(ref, ax)
+    ax.set_title("Reference cycle: auxiliary power")
+    aux = _col(ref, "aux_power_kw")
+    p = PAPER_AUX_POWER_KW
+    entries.append(FigureEntry(_save(fig, out, "fig09_aux_power.png", dpi), "Fig. 9 - auxiliary power",
+                               "Auxiliary power used in the reference run. The measured trace of the validation "
+                               f"route had mean {p['mean']} kW, 5-95 % range {p['p5']}-{p['p95']} kW, "
+                               f"max {p['max']} kW (validation-route facts).",
+                               _numbers([("mean (kW)", float(np.nanmean(aux))),
+                                         ("p5 - p95 (kW)", f"{_fmt(np.nanquantile(aux, 0.05))} - "
+                                                           f"{_fmt(np.nanquantile(aux, 0.95))}"),
+                                         ("max (kW)", float(np.nanmax(aux)))])))
+
+    fig, (ax,) = _figure()
+    plots.battery_power(ref, ax, window=(100.0, 300.0))
+    ax.set_title("Reference cycle: battery power, 100-300 s")
+    t = _col(ref, "time_s")
+    win = _col(ref, "battery_power_kw")[(t >= 100) & (t <= 300)]
+    entries.append(FigureEntry(_save(fig, out, "fig10_battery_power_100_300s.png", dpi),
+                               "Fig. 10 - battery power, 100-300 s",
+                               "Simulated battery power over the paper's window. The paper compares it with the "
+                               f"measured power (RMSE {_FIT['rmse_kw']} kW, {_FIT['rmse_share_of_mean_abs_pct']} % of the mean "
+                               "absolute power); the measured trace is not available here.",
+                               _numbers([("mean (kW)", float(np.nanmean(win)) if win.size else np.nan),
+                                         ("mean |P| (kW)", float(np.nanmean(np.abs(win))) if win.size else np.nan),
+                                         ("peak (kW)", float(np.nanmax(win)) if win.size else np.nan),
+                                         ("peak regen (kW)", float(np.nanmin(win)) if win.size else np.nan)])))
+
+    if cases:
+        fig, axes = _figure(2, height=3.0)
+        plots.speed_profiles(cases, axes[0], column="speed_cmd_kmh")
+        plots.elevation_profiles(cases, axes[1])
+        axes[0].set_title("Best- and worst-case cycles: speed command and elevation")
+        nums = []
+        for k, tr in cases.items():
+            e = _col(tr, "elevation_m")
+            nums.append((f"{k}: elevation range (m)", f"{_fmt(np.nanmin(e))} .. {_fmt(np.nanmax(e))}"))
+            nums.append((f"{k}: duration (s)", float(np.nanmax(_col(tr, "time_s")))))
+        entries.append(FigureEntry(_save(fig, out, "fig11_best_worst_speed_elevation.png", dpi),
+                                   "Fig. 11 - best and worst speed and elevation",
+                                   "Speed command against time and elevation against distance of the synthetic "
+                                   "best- and worst-case cycles.", _numbers(nums)))
+
+    sim = {"nominal": ref_s.get("energy_per_km_kwh", np.nan)}
+    sim.update({k: nominal[k][0].get("energy_per_km_kwh", np.nan) for k in cases})
+    fig, (ax,) = _figure(height=4.0)
+    plots.consumption_bars(sim, ax)
+    ax.set_title("Energy consumption: ebus-mc and the paper")
+    nums = []
+    for k, v in sim.items():
+        pk = "reference" if k == "nominal" else k
+        pv = PAPER_ENERGY_BY_CYCLE.get(pk, np.nan)
+        nums.append((f"{k} (kWh/km)", f"{_fmt(v)} (paper {_fmt(pv)}, {_fmt(100 * (v / pv - 1), 3)} %)"))
+    entries.append(FigureEntry(_save(fig, out, "fig12_consumption.png", dpi), "Fig. 12 - consumption",
+                               "Energy per km of the nominal run on the reference cycle and of the best and worst "
+                               "cycles, beside the paper's values (nominal measured "
+                               f"{_ENERGY['nominal measured']}, simulated {_ENERGY['nominal simulated']}, "
+                               f"best {_ENERGY['best']}, worst {_ENERGY['worst']} kWh/km).", _numbers(nums)))
+
+    if cases:
+        fig, (ax,) = _figure()
+        plots.power_comparison(cases, ax, window=(100.0, 300.0))
+        ax.set_title("Best- and worst-case cycles: battery power, 100-300 s")
+        nums = [(f"{k}: peak power over the run (kW)", nominal[k][0].get("peak_power_kw", np.nan)) for k in cases]
+        entries.append(FigureEntry(_save(fig, out, "fig13_best_worst_power_100_300s.png", dpi),
+                                   "Fig. 13 - best vs worst power, 100-300 s",
+                                   "Battery power of the best- and worst-case runs over 100-300 s. The paper finds "
+                                   "the best case needs about half the worst case's peak power.", _numbers(nums)))
+    return entries
+
+
+def sweep_figures(sweep: SweepData, out: Path, dpi: int) -> list[FigureEntry]:
+    entries = []
+    ok = sweep.ok
+    n_all, n_ok = len(sweep.samples), len(ok)
+    e = ok["energy_per_km_kwh"].to_numpy(dtype=float)
+    stats = sweep.summary.get("outputs", {}).get("energy_per_km_kwh", {})
+    qs = {k: float(np.quantile(e, q)) for k, q in plots.DEFAULT_QUANTILES.items()} if e.size else {}
+    qnums = _numbers([(k, v) for k, v in qs.items()] + [("mean", float(np.mean(e)) if e.size else np.nan),
+                                                         ("samples used (status ok)", f"{n_ok} of {n_all}")])
+
+    fig, (ax,) = _figure()
+    plots.energy_histogram(e, ax)
+    ax.set_title("Monte Carlo: energy consumption")
+    entries.append(FigureEntry(_save(fig, out, "mc_energy_histogram.png", dpi), "Energy consumption: histogram",
+                               "Per-sample kWh/km of the sweep (samples with status ok) with p5, p50 and p95.", qnums))
+
+    fig, (ax,) = _figure()
+    plots.energy_cdf(e, ax)
+    ax.set_title("Monte Carlo: energy consumption, empirical CDF")
+    entries.append(FigureEntry(_save(fig, out, "mc_energy_cdf.png", dpi), "Energy consumption: CDF",
+                               "Empirical cumulative distribution of kWh/km with p5, p50 and p95.", qnums))
+
+    if sweep.traces:
+        def _trace_numbers(col: str, fn) -> str:
+            return _numbers([(f"{k}", fn(_col(tr, col))) for k, tr in sweep.traces.items()])
+
+        fig, (ax,) = _figure()
+        plots.soc_envelope(sweep.traces, ax)
+        ax.set_title("Quantile samples: SOC over time")
+        entries.append(FigureEntry(
+            _save(fig, out, "mc_envelope_soc.png", dpi), "SOC of the quantile samples",
+            "SOC over time of the samples whose kWh/km sits at p5, p50 and p95 (and the lowest and highest "
+            "samples); the band spans these samples, it is not a pointwise quantile over all samples.",
+            "final SOC (%) - " + _trace_numbers("soc", lambda s: float(plots.soc_percent(s)[-1]))))
+
+        fig, (ax,) = _figure()
+        plots.power_envelope(sweep.traces, ax)
+        ax.set_title("Quantile samples: battery power over time")
+        entries.append(FigureEntry(
+            _save(fig, out, "mc_envelope_power.png", dpi), "Battery power of the quantile samples",
+            "Battery power over time of the same quantile samples; band as above.",
+            "peak power (kW) - " + _trace_numbers("battery_power_kw", lambda p: float(np.nanmax(p)))))
+
+    fig, axes = _figure(2, height=3.0, sharex=True)
+    plots.convergence(e, axes[0], statistic="mean", final_ci=stats.get("mean_ci"))
+    plots.convergence(e, axes[1], statistic="p95", final_ci=stats.get("p95_ci"))
+    axes[0].set_xlabel("")
+    axes[0].set_title("Convergence of the mean and p95 of kWh/km against N (sample order)")
+    run_mean = plots.running_statistic(e, "mean")
+    half = float((run_mean["hi"] - run_mean["lo"]).iloc[-1] / 2) if len(run_mean) else np.nan
+    entries.append(FigureEntry(_save(fig, out, "mc_convergence.png", dpi), "Convergence against N",
+                               "Running mean (with a 95 % normal interval) and running p95 of kWh/km over the first "
+                               "N samples in sample order (status ok only); the orange band is the interval from "
+                               "summary.json.",
+                               _numbers([("final mean", float(np.mean(e)) if e.size else np.nan),
+                                         ("95 % half-width of the mean", half),
+                                         ("final p95", qs.get("p95", np.nan))])))
+
+    if "peak_power_kw" in ok.columns:
+        pk = ok["peak_power_kw"].to_numpy(dtype=float)
+        fig, (ax,) = _figure()
+        plots.peak_power_histogram(pk, ax)
+        ax.set_title("Monte Carlo: peak battery power")
+        entries.append(FigureEntry(_save(fig, out, "mc_peak_power.png", dpi), "Peak power distribution",
+                                   "Per-sample peak battery power (kW) with p5, p50 and p95.",
+                                   _numbers([(k, float(np.quantile(pk, q))) for k, q in
+                                             plots.DEFAULT_QUANTILES.items()] if pk.size else [])))
+    return entries
+
+
+# --- sensitivity -----------------------------------------------------------------------------
+
+def copy_sensitivity(sens_dir: Path, out: Path) -> tuple[list[FigureEntry], list[tuple[str, pd.DataFrame]]]:
+    if not sens_dir.is_dir():
+        raise ReportError(f"{sens_dir}: sensitivity folder not found")
+    dest = out / "sensitivity"
+    dest.mkdir(parents=True, exist_ok=True)
+    figs, tables = [], []
+    for png in sorted(sens_dir.rglob("*.png")):
+        rel = png.relative_to(sens_dir)
+        target = dest / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(png, target)
+        figs.append(FigureEntry(target.relative_to(out).as_posix(), f"Sensitivity: {rel.as_posix()}",
+                                f"Copied from {sens_dir.name}/{rel.as_posix()}."))
+    for csv in sorted(sens_dir.rglob("*.csv")):
+        rel = csv.relative_to(sens_dir)
+        target = dest / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(csv, target)
+        try:
+            tables.append((target.relative_to(out).as_posix(), pd.read_csv(csv)))
+        except Exception as e:  # noqa: BLE001 - show the file rather than fail the whole report
+            tables.append((target.relative_to(out).as_posix(), pd.DataFrame({"error": [f"not readable: {e}"]})))
+    return figs, tables
