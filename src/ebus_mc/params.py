@@ -44,6 +44,8 @@ class Vehicle:
     tyre_radius_m: Any
     inertia_kgm2: Any
     gravity_mps2: Any
+    passengers: Any
+    passenger_mass_kg: Any
 
 
 @_pytree
@@ -86,6 +88,7 @@ class Motor:
     max_current_a: Any
     voltage_utilisation: Any
     field_weakening_margin: Any
+    count: Any
 
 
 @_pytree
@@ -125,6 +128,14 @@ class Auxiliary:
 
 
 @_pytree
+class Supply:
+    grid_available_default: Any
+    grid_voltage_v: Any
+    grid_resistance_ohm: Any
+    grid_max_regen_power_w: Any
+
+
+@_pytree
 class BusParams:
     vehicle: Vehicle
     environment: Environment
@@ -134,6 +145,7 @@ class BusParams:
     control: Control
     braking: Braking
     auxiliary: Auxiliary
+    supply: Supply
 
 
 SECTIONS: dict[str, type] = {
@@ -145,6 +157,7 @@ SECTIONS: dict[str, type] = {
     "control": Control,
     "braking": Braking,
     "auxiliary": Auxiliary,
+    "supply": Supply,
 }
 
 # ---------------------------------------------------------------------------------------------
@@ -204,6 +217,10 @@ FIELDS: dict[str, FieldInfo] = {
     "vehicle.tyre_radius_m": _f("m", "length", "dynamic tyre radius r_t", **_POS),
     "vehicle.inertia_kgm2": _f("kg m2", "inertia", "rotating inertia reduced to the motor shaft J_t", **_NONNEG),
     "vehicle.gravity_mps2": _f("m/s2", "acceleration", "gravitational acceleration g", **_POS),
+    "vehicle.passengers": _f("-", "count", "passengers on board when the cycle has no passenger channel (a "
+                             "measured mission's count replaces it step by step)", **_NONNEG, high=1e4),
+    "vehicle.passenger_mass_kg": _f("kg", "mass", "mass of one passenger; the payload (passengers x this) adds "
+                                    "to vehicle.mass_kg", **_NONNEG),
     # environment --------------------------------------------------------------------------------
     "environment.ambient_temperature_c": _f("degC", "temperature", "ambient air temperature T_a (air density, "
                                             "HVAC); a mission's temperature channel replaces it", low=-60.0,
@@ -252,6 +269,9 @@ FIELDS: dict[str, FieldInfo] = {
                                     **_POS, high=1.0),
     "motor.field_weakening_margin": _f("-", "fraction", "share of the voltage limit field weakening uses",
                                        **_POS, high=1.0),
+    "motor.count": _f("-", "count", "identical traction motors, each with its own inverter, sharing the torque "
+                      "equally; the model drives one equivalent motor (physics.motor.parallel_equivalent)", **_POS,
+                      high=100.0),
     # inverter -----------------------------------------------------------------------------------
     "inverter.torque_grid_nm": _f("N m", "table", "torque grid of the efficiency map (one motor's |T|)",
                                   ndim=1),
@@ -288,6 +308,13 @@ FIELDS: dict[str, FieldInfo] = {
                                       low=-60.0, high=60.0),
     "auxiliary.comfort_cooling_c": _f("degC", "temperature", "cooling starts above this ambient temperature",
                                       low=-60.0, high=60.0),
+    "supply.grid_available_default": _f("-", "count", "1: the bus draws from the overhead line, 0: from its "
+                                        "battery, where the cycle has no grid channel", **_NONNEG, high=1.0),
+    "supply.grid_voltage_v": _f("V", "voltage", "no-load voltage of the overhead line at the bus", **_POS),
+    "supply.grid_resistance_ohm": _f("ohm", "resistance", "source resistance of the line seen by the bus "
+                                     "(substation, feeder, contact wire, return)", **_NONNEG),
+    "supply.grid_max_regen_power_w": _f("W", "power", "regenerative power the DC link can return on the wire "
+                                        "(line receptivity and on-board storage)", **_NONNEG),
     "auxiliary.min_power_w": _f("W", "power", "floor of the auxiliary power", **_NONNEG, high=1e6),
 }
 

@@ -1,0 +1,184 @@
+"""Simulated against measured: one bus on one measured mission.
+
+The measured reference is the mission's ``measured_power_w`` channel (for ZTBus, ``electric_powerDemand``:
+traction plus every auxiliary, negative while recuperating). The simulated counterpart is the model's
+DC-link demand, the terminal power at the supply (``battery_power_kw`` of the trace: traction at the
+inverters plus auxiliaries, whichever source feeds it), averaged over each 1 s trace interval.
+
+Sample alignment: trace row i is the mean over [i, i + 1) s; it is compared with the measured mean over the
+same second, 0.5 (p_i + p_{i+1}) (the trapezoid rule the measured energy uses), so the measured energy is the
+sum of the compared measured values exactly.
+
+``compare(mission, trace, start_s, end_s)`` gives the figures on a time window (the held-back part of a
+calibration), ``validate(...)`` runs the model and writes ``validation.json``, ``power.png``,
+``cumulative_energy.png``, ``scatter.png`` and ``trace.parquet`` to a folder.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .cycles.core import Cycle
+
+J_PER_KWH = 3.6e6
+
+#: The keys ``validate --json`` always gives.
+VALIDATION_KEYS = ("measured_kwh_per_km", "simulated_kwh_per_km", "rel_error", "power_rmse_kw", "power_corr")
+
+
+class ValidationError(ValueError):
+    """A mission cannot be validated (no measured power, a window outside the mission)."""
+
+
+def aligned_power(mission: Cycle, trace) -> dict[str, np.ndarray]:
+    """Measured and simulated power (kW) on the 1 s trace intervals, with their start times and distances."""
+    ch = mission.channels or {}
+    if "measured_power_w" not in ch:
+        raise ValidationError(f"mission {mission.name!r} has no measured power channel (measured_power_w)")
+    t_end = np.asarray(trace["time_s"], float)
+    width = np.diff(np.concatenate([[0.0], t_end]))
+    t_start = t_end - width
+    p = ch["measured_power_w"]
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (p[1:] + p[:-1]) * np.diff(mission.time_s))])
+    e0, e1 = np.interp(t_start, mission.time_s, cum), np.interp(t_end, mission.time_s, cum)
+    measured_kw = (e1 - e0) / np.maximum(width, 1e-9) / 1000.0
+    dist = np.concatenate([[0.0], np.cumsum(0.5 * (mission.speed_mps[1:] + mission.speed_mps[:-1])
+                                            * np.diff(mission.time_s))])
+    return {"t_start_s": t_start, "t_end_s": t_end, "width_s": width, "measured_kw": measured_kw,
+            "simulated_kw": np.asarray(trace["battery_power_kw"], float),
+            "measured_distance_m": np.interp(t_end, mission.time_s, dist) - np.interp(t_start, mission.time_s, dist),
+            "simulated_distance_m": np.diff(np.concatenate([[0.0], np.asarray(trace["position_m"], float)]))}
+
+
+def compare(mission: Cycle, trace, start_s: float | None = None, end_s: float | None = None) -> dict[str, Any]:
+    """The validation figures on the trace intervals inside [start_s, end_s] (default: the whole mission)."""
+    a = aligned_power(mission, trace)
+    lo = -np.inf if start_s is None else float(start_s)
+    hi = np.inf if end_s is None else float(end_s)
+    sel = (a["t_start_s"] >= lo - 1e-9) & (a["t_end_s"] <= hi + 1e-9)
+    if sel.sum() < 2:
+        raise ValidationError(f"window [{lo:g}, {hi:g}] s holds fewer than 2 trace intervals of the mission")
+    w = a["width_s"][sel]
+    meas, sim = a["measured_kw"][sel], a["simulated_kw"][sel]
+    kwh = lambda p_kw: float(np.sum(p_kw * w)) / 3600.0
+    d_meas = float(np.sum(a["measured_distance_m"][sel])) / 1000.0
+    d_sim = float(np.sum(a["simulated_distance_m"][sel])) / 1000.0
+    e_meas, e_sim = kwh(meas), kwh(sim)
+    measured = e_meas / max(d_meas, 1e-9)
+    simulated = e_sim / max(d_sim, 1e-9)
+    corr = float(np.corrcoef(meas, sim)[0, 1]) if np.std(meas) > 0 and np.std(sim) > 0 else float("nan")
+    return {
+        "measured_kwh_per_km": measured, "simulated_kwh_per_km": simulated, "rel_error": simulated / measured - 1.0,
+        "power_rmse_kw": float(np.sqrt(np.mean((sim - meas) ** 2))), "power_corr": corr,
+        "power_bias_kw": float(np.mean(sim - meas)),
+        "measured_energy_kwh": e_meas, "simulated_energy_kwh": e_sim,
+        "measured_positive_kwh": kwh(np.maximum(meas, 0.0)), "simulated_positive_kwh": kwh(np.maximum(sim, 0.0)),
+        "measured_recuperated_kwh": -kwh(np.minimum(meas, 0.0)),
+        "simulated_recuperated_kwh": -kwh(np.minimum(sim, 0.0)),
+        "measured_distance_km": d_meas, "simulated_distance_km": d_sim,
+        "start_s": float(a["t_start_s"][sel][0]), "end_s": float(a["t_end_s"][sel][-1]),
+        "samples": int(sel.sum()), "resolution_s": float(np.median(w)),
+    }
+
+
+def simulate_mission(mission: Cycle, params, config=None):
+    """(scalar outputs, 1 s trace) of one bus on a mission."""
+    import dataclasses
+
+    from . import model
+
+    config = config or model.SimConfig(trace=True)
+    config = dataclasses.replace(config, trace=True, trace_dt=1.0)
+    return model.run(mission, params, config, trace=True)
+
+
+def validate(mission: Cycle, params, config=None, out_dir: str | Path | None = None,
+             vehicle_name: str = "", start_s: float | None = None, end_s: float | None = None) -> dict[str, Any]:
+    """Simulate the mission and compare; with ``out_dir``, write the JSON, the plots and the trace."""
+    scalars, trace = simulate_mission(mission, params, config)
+    result = compare(mission, trace, start_s, end_s)
+    result.update(mission=mission.name, vehicle=vehicle_name, speed_rmse_kmh=scalars["speed_rmse_kmh"],
+                  simulated_aux_kwh=scalars["aux_energy_kwh"], energy_balance_residual=scalars["energy_balance_residual"],
+                  citation=mission.meta.get("citation", ""))
+    if out_dir is not None:
+        write_outputs(mission, trace, result, out_dir)
+    return result
+
+
+def write_outputs(mission: Cycle, trace, result: dict, out_dir: str | Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "validation.json").write_text(json.dumps(result, indent=2) + "\n")
+    a = aligned_power(mission, trace)
+    frame = trace.copy()
+    frame["measured_power_kw"] = a["measured_kw"]
+    frame.to_parquet(out / "trace.parquet", index=False)
+    note = result.get("citation") or ""
+    for name, fn in (("power", plot_power), ("cumulative_energy", plot_cumulative_energy),
+                     ("scatter", plot_power_scatter)):
+        fig, ax = plt.subplots(figsize=(10, 4) if name != "scatter" else (5.5, 5))
+        fn(a, ax=ax)
+        if note:
+            fig.text(0.01, 0.005, f"data: {note}", fontsize=6, color="0.4")
+        fig.tight_layout(rect=(0, 0.03, 1, 1))
+        fig.savefig(out / f"{name}.png", dpi=110)
+        plt.close(fig)
+    return out
+
+
+def _ax(ax):
+    if ax is None:
+        import matplotlib.pyplot as plt
+
+        _, ax = plt.subplots()
+    return ax
+
+
+def plot_power(aligned: dict, ax=None):
+    """Measured and simulated electric power against time."""
+    ax = _ax(ax)
+    t = aligned["t_end_s"] / 60.0
+    ax.plot(t, aligned["measured_kw"], lw=0.5, color="k", label="measured")
+    ax.plot(t, aligned["simulated_kw"], lw=0.5, color="tab:red", alpha=0.8, label="simulated")
+    ax.set_xlabel("time (min)")
+    ax.set_ylabel("electric power (kW)")
+    ax.legend(loc="upper right")
+    return ax
+
+
+def plot_cumulative_energy(aligned: dict, ax=None):
+    """Cumulative net electric energy, measured and simulated."""
+    ax = _ax(ax)
+    t = aligned["t_end_s"] / 60.0
+    for key, color, label in (("measured_kw", "k", "measured"), ("simulated_kw", "tab:red", "simulated")):
+        ax.plot(t, np.cumsum(aligned[key] * aligned["width_s"]) / 3600.0, color=color, label=label)
+    ax.set_xlabel("time (min)")
+    ax.set_ylabel("net electric energy (kWh)")
+    ax.legend(loc="upper left")
+    return ax
+
+
+def plot_power_scatter(aligned: dict, ax=None):
+    """Simulated against measured power at 1 s, with the identity line."""
+    ax = _ax(ax)
+    m, s = aligned["measured_kw"], aligned["simulated_kw"]
+    ax.scatter(m, s, s=2, alpha=0.3, color="tab:blue", linewidths=0)
+    lo, hi = float(min(m.min(), s.min())), float(max(m.max(), s.max()))
+    ax.plot([lo, hi], [lo, hi], color="k", lw=0.8)
+    ax.set_xlabel("measured power (kW)")
+    ax.set_ylabel("simulated power (kW)")
+    ax.set_aspect("equal", adjustable="box")
+    return ax
+
+
+__all__ = ["compare", "validate", "simulate_mission", "aligned_power", "write_outputs", "plot_power",
+           "plot_cumulative_energy", "plot_power_scatter", "ValidationError", "VALIDATION_KEYS"]
