@@ -42,6 +42,8 @@ class EnergyTerm(NamedTuple):
 ENERGY_TERMS: tuple[EnergyTerm, ...] = (
     EnergyTerm("chem", +1, None, lambda p, pl, x: x.ocv_pack * x.i_b,
                doc="drawn from the cells' open-circuit voltage, u_oc i_b (negative while charging)"),
+    EnergyTerm("line", +1, "grid_energy_kwh", lambda p, pl, x: pl.line_v * x.i_line,
+               doc="drawn from the overhead line at its no-load voltage, E i_line (negative while feeding back)"),
     EnergyTerm("batt_out", 0, "battery_energy_out_kwh", lambda p, pl, x: jnp.maximum(x.p_term, 0.0),
                doc="delivered at the pack terminals"),
     EnergyTerm("batt_in", 0, "regen_energy_kwh", lambda p, pl, x: jnp.maximum(-x.p_term, 0.0),
@@ -65,6 +67,8 @@ ENERGY_TERMS: tuple[EnergyTerm, ...] = (
     EnergyTerm("brake", -1, "loss_brake_kwh", lambda p, pl, x: x.f_brake * x.v, doc="friction brakes"),
     EnergyTerm("battery_loss", -1, "loss_battery_kwh", lambda p, pl, x: pl.r_ss * x.i_b * x.i_b + x.rc_loss_w,
                doc="battery internal: R_ss i_b^2 + u_tau^2 / R_tau"),
+    EnergyTerm("line_loss", -1, "loss_line_kwh", lambda p, pl, x: pl.line_r * x.i_line * x.i_line,
+               doc="overhead line and feeder, R_line i_line^2 (zero off the wire)"),
     EnergyTerm("sq_err", 0, None, lambda p, pl, x: x.error * x.error, doc="squared speed error (m2/s2 s)"),
     # exact per block: a sum of 0/1 flags times dt
     EnergyTerm("time", 0, None, lambda p, pl, x: jnp.ones_like(x.p_term),

@@ -58,10 +58,27 @@ def prepare_inputs(cycle: Cycle | str | os.PathLike, config: SimConfig, n_steps:
     grade, elevation, dx = grade_table(cycle)
     shape = (n_blocks, spb)
     f32 = lambda a: jnp.asarray(np.asarray(a), dtype=float_dtype())
+    varying = {key: None if x is None else f32(x.reshape(shape))
+               for key, x in _channel_inputs(cycle, t[:-1]).items()}
     return ModelInputs(speed_cmd=f32(speed.reshape(shape)), accel_cmd=f32(accel.reshape(shape)),
                        aux_base_w=f32(aux.reshape(shape)), active=f32(active.reshape(shape)),
                        grade=f32(grade), elevation=f32(elevation), grade_dx=f32(dx),
-                       initial_speed=f32(float(cycle.speed_mps[0])))
+                       initial_speed=f32(float(cycle.speed_mps[0])), **varying)
+
+
+def _channel_inputs(cycle: Cycle, t_steps: np.ndarray) -> dict:
+    """The per-step inputs a mission's channels give: passengers and grid held from sample to sample
+    (they change at events), ambient temperature interpolated; None for a channel the cycle lacks."""
+    ch = {k: v for k, v in (cycle.channels or {}).items() if np.all(np.isfinite(np.asarray(v, float)))}
+
+    def held(x):
+        idx = np.clip(np.searchsorted(cycle.time_s, t_steps, side="right") - 1, 0, cycle.time_s.size - 1)
+        return np.asarray(x, float)[idx]
+
+    return {"passengers": held(ch["passengers"]) if "passengers" in ch else None,
+            "ambient_c": np.interp(t_steps, cycle.time_s, ch["ambient_temperature_c"])
+            if "ambient_temperature_c" in ch else None,
+            "grid": held(ch["grid_available"]) if "grid_available" in ch else None}
 
 
 def grade_table(cycle: Cycle, max_points: int = 20000, fixed_dx: float | None = None, n_points: int | None = None):

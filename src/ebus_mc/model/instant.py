@@ -1,8 +1,10 @@
 """The physics of one instant, shared by both integrators.
 
-``make_plant`` derives the per-sample constants once; ``block_inputs`` and ``hold_values`` give
-what is held over a step (commands, braking mode, voltage and power limits, grade); ``driver``,
-``road_forces``, ``electrical_power`` and ``battery_state`` are the instantaneous relations the
+``equivalent_drive`` turns several identical traction motors into the one equivalent motor the
+steppers drive; ``make_plant`` derives the per-sample constants once; ``block_inputs`` and
+``hold_values`` give what is held over a step (commands, payload, air density, supply, braking
+mode, voltage and power limits, grade); ``driver``, ``road_forces``, ``electrical_power`` and
+``supply_state`` are the instantaneous relations the
 steppers evaluate (``integrators.py``); ``Instant`` collects the quantities the energy terms'
 powers are computed from (``energy.ENERGY_TERMS``).
 """
@@ -10,6 +12,8 @@ powers are computed from (``energy.ENERGY_TERMS``).
 from __future__ import annotations
 
 from typing import Any, NamedTuple
+
+import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -37,9 +41,19 @@ def once(pl, *xs):
     return out if len(out) > 1 else out[0]
 
 
+def equivalent_drive(p: BusParams) -> BusParams:
+    """The parameters with ``motor.count`` identical motors (each with its own inverter, all on the one
+    final drive) replaced by one equivalent motor and inverter map (``motor.parallel_equivalent``).
+    One motor (count = 1) gives the same values exactly."""
+    n = p.motor.count
+    inv = dataclasses.replace(p.inverter, torque_grid_nm=p.inverter.torque_grid_nm * n)
+    return dataclasses.replace(p, motor=motor.parallel_equivalent(p.motor), inverter=inv)
+
+
 class Plant(NamedTuple):
     """Per-sample constants derived once from the parameters (outside the scan); scalars ()."""
 
+    mass: Any           # mass with the parameters' payload (kg): vehicle.mass_kg + passengers x mass each
     m_eq: Any           # equivalent mass incl. rotating inertia (kg)
     gear: Any           # i / r_t (1/m): motor speed (rad/s) per bus speed (m/s)
     aero_k: Any         # 0.5 C_d rho A (kg/m)
@@ -55,25 +69,42 @@ class Plant(NamedTuple):
     kt: Any             # torque constant (N m / A)
     hvac_offset_w: Any  # HVAC offset of the auxiliary power from its reference temperature (W)
     charge_limit_a: Any  # pack charge-current limit (A)
+    grid_default: Any   # 1: on the wire when the cycle gives no grid channel
+    line_v: Any         # overhead-line no-load voltage (V)
+    line_r: Any         # line source resistance (ohm)
+    line_regen_w: Any   # regenerative power the DC link returns on the wire (W)
     inverter: Any       # inverter.Table
     rc_decay: Any       # exp(-dt / tau), filled in by simulate
     one: Any            # exactly 1.0, a runtime value (see ``once``), filled in by simulate
 
 
+def aero_coefficient(p: BusParams, ambient_c):
+    """0.5 C_d rho_a(T_a) A_v (kg/m), eq 4 with eq 5's density."""
+    v = p.vehicle
+    rho = road.air_density(ambient_c, p.environment.air_pressure_pa, p.environment.air_gas_constant)
+    return 0.5 * v.drag_coefficient * rho * v.frontal_area_m2
+
+
 def make_plant(p: BusParams) -> Plant:
     v, b, m = p.vehicle, p.battery, p.motor
-    m_eq = road.equivalent_mass(v)
-    rho = road.air_density(p.environment.ambient_temperature_c, p.environment.air_pressure_pa,
-                           p.environment.air_gas_constant)
+    payload = v.passengers * v.passenger_mass_kg
+    m_empty = road.equivalent_mass(v)
+    m_eq = m_empty + payload
     r_ss, r_tau, c_tau, capacity_c = battery.pack_constants(b)
-    kp_v, ki_v = control.speed_gains(p.control, m_eq)
+    # the virtual driver's gains are set for the bus without payload: the same whether the payload is a
+    # parameter or a mission's passenger channel (a driver does not retune with the load)
+    kp_v, ki_v = control.speed_gains(p.control, m_empty)
     kp_i, ki_i = control.current_gains(p.control, m)
+    s = p.supply
     return Plant(
-        m_eq=m_eq, gear=v.gear_ratio / v.tyre_radius_m, aero_k=0.5 * v.drag_coefficient * rho * v.frontal_area_m2,
+        mass=v.mass_kg + payload, m_eq=m_eq, gear=v.gear_ratio / v.tyre_radius_m,
+        aero_k=aero_coefficient(p, p.environment.ambient_temperature_c),
         r_ss=r_ss, r_tau=r_tau, c_tau=c_tau, tau=r_tau * c_tau, capacity_c=capacity_c, kp_v=kp_v, ki_v=ki_v,
         kp_i=kp_i, ki_i=ki_i, kt=motor.torque_constant(m),
         hvac_offset_w=auxiliary.hvac_offset(p.auxiliary, p.environment.ambient_temperature_c),
-        charge_limit_a=b.max_charge_current_a, inverter=inverter.prepare(p.inverter), rc_decay=None, one=None,
+        charge_limit_a=b.max_charge_current_a, grid_default=s.grid_available_default, line_v=s.grid_voltage_v,
+        line_r=s.grid_resistance_ohm, line_regen_w=s.grid_max_regen_power_w, inverter=inverter.prepare(p.inverter),
+        rc_decay=None, one=None,
     )
 
 
@@ -96,25 +127,50 @@ class Held(NamedTuple):
     hold: Any           # commanded standstill of a stopped bus: the service brake holds it
     u_b: Any            # terminal voltage of the last step (V)
     u_max: Any          # phase-voltage limit from it
-    p_batt_max: Any     # BMS discharge-power limit (terminal voltage >= derating voltage)
+    p_batt_max: Any     # discharge-power limit: the BMS's (terminal voltage >= derating voltage), or the line's
     ocv_pack: Any       # open-circuit voltage at the step's start SOC
     grade: Any
     sin_t: Any
     cos_t: Any
+    mass: Any           # mass with the payload on board (kg)
+    m_eq: Any           # equivalent mass with it (kg)
+    aero_k: Any         # 0.5 C_d rho A at the step's ambient temperature (kg/m)
+    on_wire: Any        # the overhead line supplies the DC link (else the battery)
 
 
-def block_inputs(p: BusParams, pl: Plant, v_cmd, a_cmd, aux_base, active):
-    """What the inputs of one block give without the state, computed for the whole block at once (S,)."""
+class Varying(NamedTuple):
+    """Per-step inputs that change during a run (S,) per block, or None where the parameters' constant
+    holds (``state.ModelInputs``): what the block turns them into."""
+
+    mass: Any           # kg, vehicle.mass_kg + passengers x vehicle.passenger_mass_kg
+    aero_k: Any         # kg/m, from the ambient temperature
+    grid: Any           # 0/1
+
+
+def block_inputs(p: BusParams, pl: Plant, v_cmd, a_cmd, aux_base, active, passengers=None, ambient_c=None,
+                 grid=None):
+    """What the inputs of one block give without the state, computed for the whole block at once (S,):
+    auxiliary power (with the HVAC offset of each step's ambient temperature when it varies), the
+    commanded standstill and the ``Varying`` inputs."""
     aux_base = jnp.where(jnp.isnan(aux_base), p.auxiliary.constant_power_w, aux_base)
-    aux_w = auxiliary.aux_power(p.auxiliary, aux_base, pl.hvac_offset_w) * active
+    hvac = pl.hvac_offset_w if ambient_c is None else auxiliary.hvac_offset(p.auxiliary, ambient_c)
+    aux_w = auxiliary.aux_power(p.auxiliary, aux_base, hvac) * active
     stop_cmd = (v_cmd == 0.0) & (a_cmd <= 0.0)  # commanded standstill (the hold also needs a stopped bus)
-    return aux_w, stop_cmd
+    mass = None if passengers is None else p.vehicle.mass_kg + passengers * p.vehicle.passenger_mass_kg
+    aero_k = None if ambient_c is None else aero_coefficient(p, ambient_c)
+    return aux_w, stop_cmd, Varying(mass, aero_k, grid)
 
 
 def hold_values(p: BusParams, pl: Plant, s, x, grade_table, grade_dx) -> Held:
     """The step's held values from the state ``s`` at its start and the step's inputs ``x``."""
-    v_cmd, a_cmd, aux_w, active, stop_cmd, pos_total, soc = x
-    regen_ok = braking.regen_allowed(p.braking, soc, s.speed, jnp.maximum(-a_cmd, 0.0))
+    v_cmd, a_cmd, aux_w, active, stop_cmd, varying, pos_total, soc = x
+    mass = pl.mass if varying.mass is None else varying.mass
+    m_eq = pl.m_eq if varying.mass is None else pl.m_eq + (varying.mass - pl.mass)
+    aero_k = pl.aero_k if varying.aero_k is None else varying.aero_k
+    on_wire = (pl.grid_default if varying.grid is None else varying.grid) > 0.5
+    # on the wire the line takes the regenerated energy whatever the battery's SOC (Table 1's SOC rule is
+    # the battery's)
+    regen_ok = braking.regen_allowed(p.braking, jnp.where(on_wire, 0.0, soc), s.speed, jnp.maximum(-a_cmd, 0.0))
     hold = stop_cmd & (s.speed < p.control.standstill_speed_mps)
     grade = lookup(grade_table, grade_dx, pos_total)
     sin_t, cos_t = road.grade_trig(grade)
@@ -122,8 +178,11 @@ def hold_values(p: BusParams, pl: Plant, s, x, grade_table, grade_dx) -> Held:
     ocv_pack = p.battery.cells_series * battery.ocv_cell(p.battery.ocv_coefficients, soc)
     u_derate = p.battery.cells_series * p.battery.derate_cell_voltage_v
     p_batt_max = u_derate * jnp.maximum(ocv_pack - s.u_tau - u_derate, 0.0) / pl.r_ss
-    return Held(v_cmd, a_cmd, aux_w, active, regen_ok, hold, s.u_b, u_max, p_batt_max, ocv_pack, grade, sin_t,
-                cos_t)
+    # on the wire: the line's maximum power E^2 / 4R (no BMS derating)
+    p_line_max = pl.line_v * pl.line_v / (4.0 * jnp.maximum(pl.line_r, 1e-6))
+    p_max = jnp.where(on_wire, p_line_max, p_batt_max)
+    return Held(v_cmd, a_cmd, aux_w, active, regen_ok, hold, s.u_b, u_max, p_max, ocv_pack, grade, sin_t,
+                cos_t, mass, m_eq, aero_k, on_wire)
 
 
 class Drive(NamedTuple):
@@ -142,17 +201,17 @@ def driver(p: BusParams, pl: Plant, h: Held, speed, force_cmd, xi_speed, tau) ->
     v_cmd = h.speed_cmd + h.accel_cmd * tau
     moving_cmd = v_cmd > 0.0
     coast = h.speed_cmd < 0.0
-    ff = (pl.m_eq * h.accel_cmd
-          + road.rolling_force(veh.rolling_resistance, veh.mass_kg, veh.gravity_mps2, h.cos_t, moving_cmd)
-          + road.aero_force(pl.aero_k, v_cmd, p.environment.headwind_mps)
-          + road.grade_force(veh.mass_kg, veh.gravity_mps2, h.sin_t))
+    ff = (h.m_eq * h.accel_cmd
+          + road.rolling_force(veh.rolling_resistance, h.mass, veh.gravity_mps2, h.cos_t, moving_cmd)
+          + road.aero_force(h.aero_k, v_cmd, p.environment.headwind_mps)
+          + road.grade_force(h.mass, veh.gravity_mps2, h.sin_t))
     error = jnp.where(coast, 0.0, v_cmd - speed)
     demand = jnp.where(h.hold | coast, 0.0, ff + pl.kp_v * error + xi_speed)
     dforce = control.force_filter_derivative(p.control, demand, force_cmd)
     omega_r = speed * pl.gear
     t_lim = jnp.minimum(motor.torque_limit(p.motor, omega_r),
                         DERATE_EFFICIENCY * jnp.maximum(h.p_batt_max - h.aux_w, 0.0) / jnp.maximum(omega_r, 1e-3))
-    regen_power = pl.charge_limit_a * jnp.maximum(h.u_b, 1.0) + h.aux_w
+    regen_power = jnp.where(h.on_wire, pl.line_regen_w, pl.charge_limit_a * jnp.maximum(h.u_b, 1.0)) + h.aux_w
     t_regen = jnp.minimum(p.motor.max_torque_nm, regen_power / jnp.maximum(omega_r, 1e-3))
     torque_ref, brake_force = braking.split_force_demand(force_cmd, pl.gear, veh.gear_efficiency, t_lim, t_regen,
                                                          h.regen_ok)
@@ -177,11 +236,11 @@ def road_forces(p: BusParams, pl: Plant, h: Held, speed, torque, brake_force) ->
     veh = p.vehicle
     moving = speed > 0.0
     f_motor = braking.wheel_force(torque, pl.gear, veh.gear_efficiency)
-    f_roll = road.rolling_force(veh.rolling_resistance, veh.mass_kg, veh.gravity_mps2, h.cos_t, moving)
-    f_aero = road.aero_force(pl.aero_k, speed, p.environment.headwind_mps)
-    f_grade = road.grade_force(veh.mass_kg, veh.gravity_mps2, h.sin_t)
+    f_roll = road.rolling_force(veh.rolling_resistance, h.mass, veh.gravity_mps2, h.cos_t, moving)
+    f_aero = road.aero_force(h.aero_k, speed, p.environment.headwind_mps)
+    f_grade = road.grade_force(h.mass, veh.gravity_mps2, h.sin_t)
     f_brake = jnp.where(moving, brake_force, 0.0)
-    accel = (f_motor - f_roll - f_aero - f_grade - f_brake) / pl.m_eq
+    accel = (f_motor - f_roll - f_aero - f_grade - f_brake) / h.m_eq
     return Forces(accel, f_motor, f_roll, f_aero, f_grade, f_brake)
 
 
@@ -203,6 +262,17 @@ def battery_state(p: BusParams, pl: Plant, soc, u_tau, p_term, ocv_pack=None):
     return i_b, u_b, ocv_pack, feasible
 
 
+def supply_state(p: BusParams, pl: Plant, soc, u_tau, p_term, on_wire, ocv_pack=None):
+    """(battery current, line current, DC-link voltage, open-circuit voltage, feasible) delivering ``p_term``
+    at the DC link: from the overhead line (no-load voltage E behind resistance R, P = (E - R i) i) while
+    ``on_wire``, from the battery otherwise (then the line current is 0, and on the wire the battery's)."""
+    i_b, u_b, ocv_pack, feasible = battery_state(p, pl, soc, u_tau, p_term, ocv_pack)
+    i_line, line_ok = battery.current_for_power(pl.line_v, pl.line_r, p_term)
+    zero = jnp.zeros_like(i_b)
+    return (jnp.where(on_wire, zero, i_b), jnp.where(on_wire, i_line, zero),
+            jnp.where(on_wire, pl.line_v - pl.line_r * i_line, u_b), ocv_pack, jnp.where(on_wire, line_ok, feasible))
+
+
 class Instant(NamedTuple):
     """The quantities of one instant the energy terms' powers are computed from (``energy.py``)."""
 
@@ -222,6 +292,7 @@ class Instant(NamedTuple):
     i_d: Any            # dq currents (A)
     i_q: Any
     i_b: Any            # battery current (A)
+    i_line: Any         # overhead-line current (A), 0 off the wire
     ocv_pack: Any       # open-circuit voltage (V)
     rc_loss_w: Any      # power dissipated in the battery's RC resistance (W)
     error: Any          # speed error (m/s)

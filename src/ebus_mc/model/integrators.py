@@ -44,7 +44,7 @@ import jax.numpy as jnp
 from ..physics import battery, control, motor
 from ..physics.mathops import safe_sqrt
 from .energy import CLAMP_TERM, ENERGY_NAMES, STEP_TERMS, Energies, term_powers
-from .instant import Held, Instant, Plant, battery_state, driver, electrical_power, once, road_forces
+from .instant import Held, Instant, Plant, driver, electrical_power, once, road_forces, supply_state
 from .state import Fast, Slow, State
 
 
@@ -87,12 +87,12 @@ def _rk4_derivative(p, pl: Plant, h: Held, y, tau, soc_of):
     torque = pl.kt * i_q
     f = road_forces(p, pl, h, speed, torque, d.brake_force)
     p_ac, p_dc, p_term = electrical_power(p, pl, torque, omega_r, u_d, u_q, i_d, i_q, h.aux_w)
-    i_b, u_b, ocv_pack, feasible = battery_state(p, pl, soc_of(dq), u_tau, p_term)
+    i_b, i_line, u_b, ocv_pack, feasible = supply_state(p, pl, soc_of(dq), u_tau, p_term, h.on_wire)
     du_tau = battery.rc_derivative(u_tau, i_b, pl.r_tau, pl.c_tau)
     x = Instant(active=h.active, v=speed, omega_r=omega_r, torque=torque, f_motor=f.f_motor, f_roll=f.f_roll,
                 f_aero=f.f_aero, f_grade=f.f_grade, f_brake=f.f_brake, p_ac=p_ac, p_dc=p_dc, p_term=p_term,
-                aux_w=h.aux_w, i_d=i_d, i_q=i_q, i_b=i_b, ocv_pack=ocv_pack, rc_loss_w=u_tau * u_tau / pl.r_tau,
-                error=d.error)
+                aux_w=h.aux_w, i_d=i_d, i_q=i_q, i_b=i_b, i_line=i_line, ocv_pack=ocv_pack,
+                rc_loss_w=u_tau * u_tau / pl.r_tau, error=d.error)
     dy = (f.accel, d.dforce, d.dxi_speed, did, diq, dxi_d, dxi_q, du_tau, speed, i_b)
     extra = dict(i_b=i_b, u_b=u_b, torque=torque, p_term=p_term, feasible=feasible)
     return dy, x, extra
@@ -141,7 +141,7 @@ def step_rk4(p, pl: Plant, s: State, h: Held, dt, soc_of) -> StepResult:
     speed_unclamped = s.speed + dy[0]
     stop = h.hold | (speed_unclamped < 0.0)
     speed = jnp.where(stop, 0.0, speed_unclamped)
-    energy[CLAMP_TERM] = energy[CLAMP_TERM] + 0.5 * pl.m_eq * (speed_unclamped**2 - speed**2) * h.active
+    energy[CLAMP_TERM] = energy[CLAMP_TERM] + 0.5 * h.m_eq * (speed_unclamped**2 - speed**2) * h.active
     energy["batt_out"] = jnp.maximum(energy["terminal"], 0.0)
     energy["batt_in"] = jnp.maximum(-energy["terminal"], 0.0)
     fast = Fast(i_d=s.i_d + dy[3], i_q=s.i_q + dy[4], u_tau=s.u_tau + dy[7], u_b=e4["u_b"],
@@ -203,16 +203,16 @@ def step_semi_implicit(p, pl: Plant, s: State, h: Held, dt, soc_of) -> StepResul
     v_mid = 0.5 * (s.speed + speed_unclamped)  # makes sum(F v_mid dt) = delta KE exactly
     omega_mid = v_mid * pl.gear
     p_ac, p_dc, p_term = electrical_power(p, pl, torque, omega_mid, u_ds, u_qs, i_d, i_q, h.aux_w)
-    i_b, u_b, ocv_pack, feasible = battery_state(p, pl, None, s.u_tau, p_term, h.ocv_pack)
+    i_b, i_line, u_b, ocv_pack, feasible = supply_state(p, pl, None, s.u_tau, p_term, h.on_wire, h.ocv_pack)
     decay = pl.rc_decay
     u_tau = battery.rc_exact_step(s.u_tau, i_b, pl.r_tau, decay)
     rc_loss = battery.rc_exact_loss(s.u_tau, i_b, pl.r_tau, pl.tau, dt, decay)
     x = Instant(active=h.active, v=v_mid, omega_r=omega_mid, torque=torque, f_motor=f.f_motor, f_roll=f.f_roll,
                 f_aero=f.f_aero, f_grade=f.f_grade, f_brake=f.f_brake, p_ac=p_ac, p_dc=p_dc, p_term=p_term,
-                aux_w=h.aux_w, i_d=i_d, i_q=i_q, i_b=i_b, ocv_pack=ocv_pack, rc_loss_w=rc_loss / dt,
-                error=d.error)
+                aux_w=h.aux_w, i_d=i_d, i_q=i_q, i_b=i_b, i_line=i_line, ocv_pack=ocv_pack,
+                rc_loss_w=rc_loss / dt, error=d.error)
     energy = {n: pw * dt for n, pw in term_powers(p, pl, x, STEP_TERMS).items()}
-    clamp = 0.5 * pl.m_eq * (speed_unclamped**2 - speed**2)
+    clamp = 0.5 * h.m_eq * (speed_unclamped**2 - speed**2)
     energy[CLAMP_TERM] = energy[CLAMP_TERM] + clamp * h.active
     fast = Fast(i_d=i_d, i_q=i_q, u_tau=u_tau, u_b=u_b, accel=(speed - s.speed) / dt)
     incr = Slow(speed=dt * f.accel, force_cmd=dt * d.dforce, xi_speed=dt * d.dxi_speed, xi_d=xi_d - s.xi_d,

@@ -23,7 +23,7 @@ from ..params import BusParams, float_dtype, load_params
 from ..physics import battery
 from .energy import ENERGY_NAMES, ENERGY_TERMS, STEP_TERMS, Energies
 from .inputs import prepare_inputs
-from .instant import Plant, block_inputs, hold_values, lookup, make_plant
+from .instant import Plant, block_inputs, equivalent_drive, hold_values, lookup, make_plant
 from .integrators import STEPPERS
 from .outputs import Extremes, Outputs, scalars, traces_frame
 from .state import SLOW, ModelInputs, SimConfig, Slow, State
@@ -47,7 +47,7 @@ def _with_slow(s: State, base: State, delta: Slow) -> State:
 @partial(jax.jit, static_argnames=("config",))
 def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig) -> Outputs:
     """Run one sample over a prepared cycle. Pure; vmap it for batches."""
-    p = params
+    p = equivalent_drive(params)
     dt = config.dt
     pl = make_plant(p)
     pl = pl._replace(rc_decay=jnp.exp(-dt / pl.tau), one=pl.m_eq / pl.m_eq)
@@ -66,12 +66,12 @@ def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig) -> Outpu
         def inner(c, x):
             # slow states are carried as (value at block start) + (in-block increment), see state.Slow
             fast_state, delta, acc, ext = c
-            v_cmd, a_cmd, aux_w, active, stop_cmd = x
+            v_cmd, a_cmd, aux_w, active, stop_cmd, varying = x
             s = _with_slow(fast_state, s_base, delta)
             soc_of = lambda dq: soc0 - (s_base.charge + delta.charge + (dq - s.charge)) / pl.capacity_c
             soc = soc_of(s.charge)
-            h = hold_values(p, pl, s, (v_cmd, a_cmd, aux_w, active, stop_cmd, s.position, soc), inputs.grade,
-                            inputs.grade_dx)
+            h = hold_values(p, pl, s, (v_cmd, a_cmd, aux_w, active, stop_cmd, varying, s.position, soc),
+                            inputs.grade, inputs.grade_dx)
             r = step(p, pl, s, h, dt, soc_of)
             delta = Slow(*(d + i for d, i in zip(delta, r.increments)))
             delta = delta._replace(speed=jnp.where(r.stop, -s_base.speed, delta.speed),
@@ -86,11 +86,12 @@ def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig) -> Outpu
                            infeasible=ext.infeasible + jnp.where(r.feasible, 0.0, active))
             return (fast_state._replace(**r.fast._asdict()), delta, acc, ext), (r.i_b, r.u_b, r.torque, h.aux_w)
 
-        v_cmd_b, a_cmd_b, aux_base_b, active_b = xs_block
-        aux_w_b, stop_b = block_inputs(p, pl, v_cmd_b, a_cmd_b, aux_base_b, active_b)
+        v_cmd_b, a_cmd_b, aux_base_b, active_b, passengers_b, ambient_b, grid_b = xs_block
+        aux_w_b, stop_b, varying_b = block_inputs(p, pl, v_cmd_b, a_cmd_b, aux_base_b, active_b, passengers_b,
+                                                  ambient_b, grid_b)
         zero = {k: _f(0.0) for k in STEP_TERMS}
         (s_fast, delta, blk, ext), last = jax.lax.scan(inner, (s_base, zero_delta, zero, ext),
-                                                       (v_cmd_b, a_cmd_b, aux_w_b, active_b, stop_b))
+                                                       (v_cmd_b, a_cmd_b, aux_w_b, active_b, stop_b, varying_b))
         blk = Energies(**{k: blk.get(k, _f(0.0)) for k in ENERGY_NAMES})
         blk = blk._replace(**{t.name: t.per_block(blk, active_b, dt) for t in ENERGY_TERMS if t.per_block})
         totals = Energies(*(a + b for a, b in zip(totals, blk)))
@@ -106,7 +107,8 @@ def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig) -> Outpu
                          motor_speed=s_out.speed * pl.gear, aux_power=blk.aux / blk_time)
         return (s_out, totals, ext), trace
 
-    xs = (inputs.speed_cmd, inputs.accel_cmd, inputs.aux_base_w, inputs.active)
+    xs = (inputs.speed_cmd, inputs.accel_cmd, inputs.aux_base_w, inputs.active, inputs.passengers,
+          inputs.ambient_c, inputs.grid)
     (s_end, tot, ext), traces = jax.lax.scan(block, (s0, acc0, ext0), xs)
     return Outputs(scalars=scalars(p, pl, tot, ext, s0, s_end, soc0), traces=traces)
 

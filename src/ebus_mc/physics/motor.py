@@ -9,9 +9,28 @@ The drivetrain is rigid, so eq 16's omega_r is tied to the bus speed
 Amplitude-invariant dq: electrical power is 3/2 (u_d i_d + u_q i_q).
 """
 
+import dataclasses
+
 import jax.numpy as jnp
 
 from .mathops import safe_sqrt
+
+
+def parallel_equivalent(motor):
+    """One motor equivalent to ``motor.count`` identical motors on one DC link and one shaft speed,
+    sharing the torque equally (each with its own inverter and controller).
+
+    Per motor u = R i + L di/dt + j w (L i + psi_f); the equivalent carries the summed current
+    I = n i, so u = (R/n) I + (L/n) dI/dt + j w ((L/n) I + psi_f): the same flux linkage and voltage,
+    R/n and L/n, and n times the torque, power and current limits. Torque (3/2 p psi_f I_q), copper
+    loss (3/2 (R/n) I^2) and magnetic energy are then the sums over the motors exactly. count = 1
+    returns the same values.
+    """
+    n = motor.count
+    return dataclasses.replace(motor, inductance_h=motor.inductance_h / n,
+                               stator_resistance_ohm=motor.stator_resistance_ohm / n,
+                               max_torque_nm=motor.max_torque_nm * n, max_power_w=motor.max_power_w * n,
+                               max_current_a=motor.max_current_a * n, count=motor.count / n)
 
 
 def torque_constant(motor):
