@@ -26,7 +26,8 @@ def _paper_file(tmp_path, edit=None, drop=None, add=None):
 
 def test_every_field_has_metadata_and_the_views_follow_it():
     assert set(P.FIELDS) == set(P.field_paths())
-    assert P.COUNT_FIELDS == {"battery.cells_series", "battery.cells_parallel", "motor.pole_pairs"}
+    assert P.COUNT_FIELDS == {"battery.cells_series", "battery.cells_parallel", "motor.pole_pairs", "motor.count",
+                              "supply.grid_available_default"}
     assert "environment.ambient_temperature_c" in P.TEMPERATURE_FIELDS
     assert "vehicle.mass_kg" in P.POSITIVE_FIELDS
     assert P.ARRAY_FIELDS["inverter.efficiency"] == 2

@@ -188,12 +188,12 @@ class FieldInfo:
 
 
 #: The kinds of quantity a parameter can be (what a value means to a reader or a sampler): ``count`` is a
-#: whole number, ``temperature`` is in degrees Celsius (not an interval: a relative change is meaningless),
-#: ``fraction`` lies in [0, 1], ``table`` is an array.
+#: whole number, ``occupancy`` a mean number of people (not whole), ``temperature`` is in degrees Celsius
+#: (not an interval: a relative change is meaningless), ``fraction`` lies in [0, 1], ``table`` is an array.
 KINDS = ("mass", "length", "area", "inertia", "acceleration", "speed", "angular_speed", "ratio", "fraction",
          "count", "temperature", "pressure", "gas_constant", "voltage", "current", "resistance", "capacitance",
          "inductance", "flux", "charge", "torque", "power", "power_per_kelvin", "force_rate", "time",
-         "coefficient", "table", "cycles")
+         "coefficient", "table", "cycles", "occupancy")
 
 _POS = dict(low=0.0, low_open=True)   # strictly positive
 _NONNEG = dict(low=0.0)
@@ -217,8 +217,8 @@ FIELDS: dict[str, FieldInfo] = {
     "vehicle.tyre_radius_m": _f("m", "length", "dynamic tyre radius r_t", **_POS),
     "vehicle.inertia_kgm2": _f("kg m2", "inertia", "rotating inertia reduced to the motor shaft J_t", **_NONNEG),
     "vehicle.gravity_mps2": _f("m/s2", "acceleration", "gravitational acceleration g", **_POS),
-    "vehicle.passengers": _f("-", "count", "passengers on board when the cycle has no passenger channel (a "
-                             "measured mission's count replaces it step by step)", **_NONNEG, high=1e4),
+    "vehicle.passengers": _f("-", "occupancy", "mean passengers on board when the cycle has no passenger channel "
+                             "(a measured mission's count replaces it step by step)", **_NONNEG, high=1e4),
     "vehicle.passenger_mass_kg": _f("kg", "mass", "mass of one passenger; the payload (passengers x this) adds "
                                     "to vehicle.mass_kg", **_NONNEG),
     # environment --------------------------------------------------------------------------------
