@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from ebus_mc import params as P
-from ebus_mc.noise.apply import apply_factors, batch_axes, batch_size, mission_cycles, parameter_values
+from ebus_mc.noise.apply import apply_factors, mission_cycles, parameter_values
 from ebus_mc.noise.samplers import sample_unit
 from ebus_mc.noise.spec import SpecError, load_spec
 
@@ -35,7 +35,8 @@ def leaf_items(tree):
 
 def test_apply_factors_batches_the_varied_leaves(spec, table):
     params = P.load_params(overrides={"motor.stator_resistance_ohm": 0.06})  # relative factors follow params
-    batched = apply_factors(params, table, spec)
+    batch = apply_factors(params, table, spec)
+    batched = batch.params
     targets = {f.target: f for f in spec.parameter_factors}
     for path, leaf in leaf_items(batched):
         nominal = np.asarray(P.get_path(params, path))
@@ -52,7 +53,7 @@ def test_apply_factors_batches_the_varied_leaves(spec, table):
     np.testing.assert_allclose(batched.motor.stator_resistance_ohm, 0.06 * table["motor_resistance"], rtol=2e-7)
     np.testing.assert_allclose(batched.vehicle.mass_kg, table["payload"], rtol=2e-7)
     np.testing.assert_allclose(batched.environment.ambient_temperature_c, table["ambient_temperature"], rtol=2e-7)
-    assert batch_size(batched) == len(table) and batch_size(params) is None
+    assert batch.n == len(table) and set(batch.batched_paths) == set(targets)
 
 
 def test_additive_and_relative_follow_the_given_params(tmp_path):
@@ -78,7 +79,7 @@ why = "test"
     spec = load_spec(tmp_path / "s.toml")
     params = P.load_params(overrides={"vehicle.mass_kg": 11500.0, "vehicle.drag_coefficient": 0.7})
     table = pd.DataFrame({"passengers": [0.0, 750.0, 6750.0], "drag": [0.9, 1.0, 1.1]})
-    batched = apply_factors(params, table, spec)
+    batched, _ = apply_factors(params, table, spec)
     np.testing.assert_allclose(batched.vehicle.mass_kg, [11500.0, 12250.0, 18250.0], rtol=1e-7)
     np.testing.assert_allclose(batched.vehicle.drag_coefficient, [0.63, 0.7, 0.77], rtol=1e-6)
 
@@ -86,16 +87,16 @@ why = "test"
 def test_nominal_row_reproduces_the_nominal_parameters(spec):
     params = P.load_params()
     row = pd.DataFrame([spec.nominal_row(params)])
-    batched = apply_factors(params, row, spec)
+    batched, _ = apply_factors(params, row, spec)
     for path, leaf in leaf_items(batched):
         np.testing.assert_allclose(np.reshape(np.asarray(leaf), np.shape(P.get_path(params, path))),
                                    np.asarray(P.get_path(params, path)), rtol=1e-7, err_msg=path)
 
 
 def test_batch_axes_drive_vmap(spec, table):
+    """The in_axes come with the batch (not guessed from shapes): 0 exactly on the varied leaves."""
     params = P.load_params()
-    batched = apply_factors(params, table, spec)
-    axes = batch_axes(batched)
+    batched, axes = apply_factors(params, table, spec)
     varied = {f.target for f in spec.parameter_factors}
     for path, ax in leaf_items(axes):
         assert ax == (0 if path in varied else None), path
@@ -131,7 +132,7 @@ def test_out_of_range_values_are_refused_with_the_sample(spec, table):
     with pytest.raises(SpecError, match=r"factor 'rolling_resistance': sample 0"):
         apply_factors(params, bad, spec)
     # check=False lets an absurd value through (e.g. to test the engine's NaN flagging)
-    batched = apply_factors(params, bad, spec, check=False)
+    batched, _ = apply_factors(params, bad, spec, check=False)
     assert np.isnan(np.asarray(batched.vehicle.rolling_resistance)[0])
 
 
@@ -183,8 +184,8 @@ def test_mission_cycles_seeded_per_sample(mission_spec):
     for a, b in zip(chunk, cycles[3:5]):
         np.testing.assert_array_equal(a.speed_mps, b.speed_mps)
     # parameters are batched as for the default spec; mission columns do not touch them
-    batched = apply_factors(P.load_params(), table, mission_spec)
-    assert batch_size(batched) == 5
+    batch = apply_factors(P.load_params(), table, mission_spec)
+    assert batch.n == 5 and set(batch.batched_paths) == {f.target for f in mission_spec.parameter_factors}
 
 
 def test_nominal_mission_row_is_the_reference_route(mission_spec):
@@ -220,3 +221,43 @@ def test_bad_mission_factor(tmp_path, fields, field, value):
         load_spec(path)
     msg = str(info.value)
     assert str(path.resolve()) in msg and "factor 'm'" in msg and f"field '{field}' = {value}" in msg, msg
+
+
+def test_batch_take_and_sample_follow_the_axes(spec, table):
+    batch = apply_factors(P.load_params(), table, spec)
+    part = batch.take(np.array([4, 1]))
+    assert part.in_axes == batch.in_axes and part.n == 2
+    np.testing.assert_array_equal(np.asarray(part.params.vehicle.mass_kg),
+                                  np.asarray(batch.params.vehicle.mass_kg)[[4, 1]])
+    one = batch.sample(4)
+    for path, leaf in leaf_items(one):
+        assert np.shape(leaf) == np.shape(P.get_path(P.load_params(), path)), path  # unbatched again
+    assert float(one.vehicle.mass_kg) == float(np.asarray(batch.params.vehicle.mass_kg)[4])
+
+
+def test_mission_only_spec_batches_the_cycles_not_the_parameters(tmp_path):
+    """A spec of mission factors only: no parameter leaf gets a sample axis (nothing is faked); the engine
+    vmaps over the per-sample cycles alone, and each sample drives the route it was given."""
+    from ebus_mc import engine
+    from ebus_mc.cycles.core import Cycle
+
+    (tmp_path / "m.toml").write_text("""
+[factors.route]
+kind = "mission"
+target = "mission.route_length_km"
+mode = "absolute"
+distribution = "uniform"
+lower = 0.8
+upper = 1.6
+why = "test: short routes"
+""")
+    spec = load_spec(tmp_path / "m.toml")
+    table = pd.DataFrame({"sample": np.arange(2, dtype=np.int64), "route": [0.8, 1.6]})
+    batch = apply_factors(P.load_params(), table, spec)
+    assert batch.n is None and batch.batched_paths == ()
+    dummy = Cycle("unused", np.array([0.0, 1.0]), np.zeros(2), np.array([0.0, 1.0]), np.zeros(2))
+    out = engine.evaluate(spec, table, cycle=dummy, seed=3)
+    cycles = mission_cycles(table, spec, base_seed=3)
+    for i, c in enumerate(cycles):
+        assert out.distance_km.iloc[i] == pytest.approx(c.distance_m / 1000.0, rel=0.02)
+    assert out.distance_km.iloc[1] > 1.5 * out.distance_km.iloc[0]

@@ -403,19 +403,13 @@ class _Worker:
 
     def batched_params(self, n: int):
         """n parameter sets drawn from the paper-2018 spec (plain Monte Carlo, seed 0)."""
-        from .noise.apply import apply_factors, batch_size
+        from .noise.apply import apply_factors
         from .noise.samplers import sample_unit
-        from .params import get_path, replace_path
 
         spec = self.spec()
         table = spec.ppf(sample_unit(spec.d, n, "mc", 0))
         table.insert(0, "sample", np.arange(n, dtype=np.int64))
-        pb = apply_factors(self.params, table, spec)
-        if batch_size(pb) is None:  # a spec with no parameter factor: batch the mass (a no-op value-wise)
-            import jax.numpy as jnp
-
-            pb = replace_path(pb, "vehicle.mass_kg", jnp.full((n,), get_path(pb, "vehicle.mass_kg")))
-        return pb
+        return apply_factors(self.params, table, spec)
 
     def device_memory(self):
         try:
@@ -507,7 +501,7 @@ class _Worker:
                 return engine.run_batch(pb, inputs, cfg, chunk_size=chunk)
 
             scalars, first, compile_s, runs = self.timed(call, job["repeats"], job["repeat_budget_s"])
-            status = engine.status_column(scalars, pb)
+            status = engine.status_column(scalars, pb.params)
         run_s = float(np.median(runs))
         self.cost[key] = run_s / max(lanes * steps, 1)
         energy = np.asarray(scalars["energy_per_km_kwh"], float)

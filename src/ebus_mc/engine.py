@@ -1,8 +1,9 @@
 """Batched runs: one jitted, vmapped call per shard of samples, the shards of a chunk run concurrently.
 
 Only this module knows about chunks, shards, threads and resuming. The model
-is ``vmap``-ed over the leaves a noise spec batches (``noise.apply.batch_axes``)
-and, for stochastic missions, over per-sample cycles padded to one grid.
+is ``vmap``-ed over the leaves a noise spec batches, with the ``in_axes`` that
+come with the batch (``noise.apply.Batch``), and, for stochastic missions,
+over per-sample cycles padded to one grid.
 Every chunk has the same shape (the last one is padded with copies of its
 last sample and trimmed), so a sweep compiles once. A chunk is split into
 one equal shard per worker thread (one per CPU core; one per device on a
@@ -42,6 +43,7 @@ import pandas as pd
 from . import model, warn_if_slow_loops
 from .cycles.core import Cycle
 from .model import ModelInputs, SimConfig
+from .noise.apply import Batch
 from .params import BusParams, load_params
 
 #: Per-sample status flags (``;``-joined in the ``status`` column; ``ok`` when none).
@@ -76,9 +78,19 @@ def n_workers() -> int:
     return len(devices)
 
 
+def per_sample_bytes(config: SimConfig, mission_duration_s: float | None = None) -> int:
+    """Memory one sample takes in a chunk: about 4 kB of state and outputs on a shared cycle; with a cycle
+    of its own (mission factors, up to ``mission_duration_s`` long) also its per-step inputs (four float32
+    arrays) and about 200 kB of grade table."""
+    if mission_duration_s is None:
+        return 4096
+    return int(mission_duration_s / config.dt) * 4 * 4 + 200_000
+
+
 def default_chunk_size(n: int, per_sample_bytes: int = 4096, budget_bytes: int | None = None) -> int:
-    """Samples per call: bounded by a memory budget (a quarter of free RAM, at most 2 GiB), whole 16-lane
-    shards for every worker thread (``_round_chunk``), and no larger than needed."""
+    """Samples per call: bounded by a memory budget (a quarter of free RAM, at most 2 GiB) for
+    ``per_sample_bytes`` (see ``per_sample_bytes``), whole 16-lane shards for every worker thread
+    (``_round_chunk``), and no larger than needed."""
     if budget_bytes is None:
         try:
             free = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
@@ -104,11 +116,12 @@ def _round_chunk(chunk: int) -> int:
 
 
 @lru_cache(maxsize=32)
-def _batched_fn(config: SimConfig, axes_key, inputs_batched: bool):
-    """The jitted, vmapped model for one parameter-batching layout (compiled once per device it runs on)."""
-    axes = _AXES[axes_key]
+def _batched_fn(config: SimConfig, in_axes: BusParams, inputs_batched: bool):
+    """The jitted, vmapped model for one parameter-batching layout (compiled once per device it runs on).
+
+    ``in_axes`` comes with the batch (``noise.apply.Batch``) and keys this cache (it is hashable)."""
     inputs_axes = 0 if inputs_batched else None
-    return jax.jit(jax.vmap(lambda p, inp: model.simulate.__wrapped__(p, inp, config), in_axes=(axes, inputs_axes)))
+    return jax.jit(jax.vmap(lambda p, inp: model.simulate(p, inp, config), in_axes=(in_axes, inputs_axes)))
 
 
 _POOL: tuple[int, ThreadPoolExecutor] | None = None  # (threads, pool)
@@ -124,58 +137,27 @@ def _pool(threads: int) -> ThreadPoolExecutor:
         return _POOL[1]
 
 
-_AXES: dict = {}
-
-
-def _axes_key(axes) -> tuple:
-    leaves, treedef = jax.tree_util.tree_flatten(axes, is_leaf=lambda x: x is None)
-    key = (str(treedef), tuple(leaves))
-    _AXES[key] = axes
-    return key
-
-
-def _batch_axes(params_batched: BusParams):
-    from .noise.apply import batch_axes
-
-    return batch_axes(params_batched)
-
-
-def _slice_params(params_batched: BusParams, axes, idx: np.ndarray) -> BusParams:
-    return jax.tree_util.tree_map(lambda leaf, a: leaf[idx] if a == 0 else leaf, params_batched, axes,
-                                  is_leaf=lambda x: x is None)
-
-
-def _ensure_batched(params: BusParams, n: int) -> BusParams:
-    """Give the (always varied-friendly) mass leaf a batch axis when nothing is batched, so one
-    compiled function serves every spec shape (a no-op value-wise)."""
-    axes = _batch_axes(params)
-    if any(a == 0 for a in jax.tree_util.tree_leaves(axes)):
-        return params
-    from .params import get_path, replace_path
-
-    return replace_path(params, "vehicle.mass_kg", jnp.full((n,), get_path(params, "vehicle.mass_kg")))
-
-
-def run_batch(params_batched: BusParams, inputs: ModelInputs, config: SimConfig, *, inputs_batched: bool = False,
+def run_batch(batch: Batch, inputs: ModelInputs, config: SimConfig, *, inputs_batched: bool = False,
               chunk_size: int | None = None, on_chunk: Callable[[int, int], None] | None = None) -> dict:
-    """Scalar outputs of every sample, as NumPy arrays (n,), computed chunk by chunk."""
-    from .noise.apply import batch_size
+    """Scalar outputs of every sample, as NumPy arrays (n,), computed chunk by chunk.
 
-    n = batch_size(params_batched)
+    ``batch`` is ``(params, in_axes)`` from ``noise.apply.apply_factors``; with ``inputs_batched`` the
+    inputs carry a leading sample axis too (per-sample cycles, ``prepare_batch_inputs``)."""
+    n = batch.n if batch.n is not None else (int(np.shape(inputs.speed_cmd)[0]) if inputs_batched else None)
     if n is None:
-        raise ValueError("run_batch needs parameters with a batch axis (noise.apply.apply_factors)")
+        raise ValueError("run_batch needs a batch: parameters with a batched leaf (noise.apply.apply_factors) "
+                         "or per-sample inputs (inputs_batched=True)")
     warn_if_slow_loops()
-    axes = _batch_axes(params_batched)
     devices = jax.devices()
     nw = n_workers()
     chunk = _round_chunk(chunk_size or default_chunk_size(n))
     shard = chunk // nw  # a multiple of LANES (see _round_chunk)
-    fn = _batched_fn(config, _axes_key(axes), inputs_batched)
+    fn = _batched_fn(config, batch.in_axes, inputs_batched)
     shared_inputs = None if inputs_batched else [jax.device_put(inputs, d) for d in devices]
 
     def run_shard(k: int, idx: np.ndarray) -> dict:
         dev = devices[k % len(devices)]
-        p = jax.device_put(_slice_params(params_batched, axes, idx), dev)
+        p = jax.device_put(batch.take(idx).params, dev)
         inp = jax.device_put(jax.tree_util.tree_map(lambda x: x[idx], inputs), dev) if inputs_batched \
             else shared_inputs[k % len(devices)]
         out = fn(p, inp)
@@ -253,30 +235,27 @@ def evaluate(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | Non
     config = config or SimConfig()
     table = table.reset_index(drop=True) if "sample" not in table.columns else table
     n = len(table)
-    pb = _ensure_batched(apply_factors(params, table, spec, check=check), n)
+    batch = apply_factors(params, table, spec, check=check)
     cycles = mission_cycles(table, spec, base_seed=seed)
     if cycles is None:
         inputs = model.prepare_inputs(cycle, config)
-        outputs = run_batch(pb, inputs, config, chunk_size=chunk_size, on_chunk=on_chunk)
+        outputs = run_batch(batch, inputs, config, chunk_size=chunk_size, on_chunk=on_chunk)
     else:
-        per_sample = inputs_bytes_per_sample(cycles, config)
-        chunk = chunk_size or default_chunk_size(n, per_sample_bytes=per_sample)
-        outputs = {}
-        axes = _batch_axes(pb)
-        n_steps = _round_steps(max(c.duration_s for c in cycles), config)
+        longest_s = max(c.duration_s for c in cycles)
+        chunk = chunk_size or default_chunk_size(n, per_sample_bytes=per_sample_bytes(config, longest_s))
+        n_steps = _round_steps(longest_s, config)
         parts = []
         for start in range(0, n, chunk):
             idx = np.arange(start, min(start + chunk, n))
             inp = prepare_batch_inputs([cycles[i] for i in idx], config, n_steps=n_steps)
-            parts.append(run_batch(_slice_params(pb, axes, idx), inp, config, inputs_batched=True,
-                                   chunk_size=chunk))
+            parts.append(run_batch(batch.take(idx), inp, config, inputs_batched=True, chunk_size=chunk))
             if on_chunk:
                 on_chunk(start, idx.size)
         outputs = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     df = table.copy()
     for k in model.SCALAR_OUTPUTS:
         df[k] = outputs[k].astype(np.float64)
-    df["status"] = status_column(outputs, pb)
+    df["status"] = status_column(outputs, batch.params)
     return df
 
 
@@ -284,11 +263,6 @@ def _round_steps(duration_s: float, config: SimConfig, quantum_s: float = 300.0)
     """Pad mission batches to a multiple of 5 min so chunks share a compiled shape."""
     padded = math.ceil(duration_s / quantum_s) * quantum_s
     return int(math.floor(padded / config.dt + 1e-9))
-
-
-def inputs_bytes_per_sample(cycles: list[Cycle], config: SimConfig) -> int:
-    longest = max(c.duration_s for c in cycles)
-    return int(longest / config.dt) * 4 * 4 + 200_000
 
 
 def trace_samples(spec, table: pd.DataFrame, rows: dict[str, int], *, cycle: Cycle, params: BusParams | None = None,
@@ -308,24 +282,18 @@ def trace_samples(spec, table: pd.DataFrame, rows: dict[str, int], *, cycle: Cyc
     sub = table.iloc[[rows[k] for k in labels]]
     ids = sub["sample"].to_numpy() if "sample" in sub.columns else np.asarray([rows[k] for k in labels])
     cycles = mission_cycles(sub, spec, base_seed=seed)
+    batch = apply_factors(params, sub, spec, check=False)
     out = {}
     if cycles is None:
-        pb = _ensure_batched(apply_factors(params, sub, spec, check=False), len(sub))
-        axes = _batch_axes(pb)
         inputs = model.prepare_inputs(cycle, config)
-        fn = jax.jit(jax.vmap(lambda p, inp: model.simulate.__wrapped__(p, inp, config), in_axes=(axes, None)))
-        traces = fn(pb, inputs).traces
+        traces = _batched_fn(config, batch.in_axes, False)(batch.params, inputs).traces
         for i, label in enumerate(labels):
             df = model.traces_frame({k: np.asarray(v)[i] for k, v in traces.items()}, config, inputs)
             df.insert(0, "sample", int(ids[i]))
             out[label] = df
         return out
     for i, label in enumerate(labels):
-        one = sub.iloc[[i]]
-        pb = apply_factors(params, one, spec, check=False)
-        p1 = jax.tree_util.tree_map(lambda leaf, a: leaf[0] if a == 0 else leaf, pb, _batch_axes(pb),
-                                    is_leaf=lambda x: x is None)
-        _, df = model.run(cycles[i], p1, config, trace=True)
+        _, df = model.run(cycles[i], batch.sample(i), config, trace=True)
         df.insert(0, "sample", int(ids[i]))
         out[label] = df
     return out

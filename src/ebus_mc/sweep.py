@@ -32,6 +32,8 @@ from .params import BusParams, load_params, to_flat_dict
 from .results import cycle_hash, summarize, write_json, write_parquet
 
 TRACE_QUANTILES = {"p05": 0.05, "p50": 0.50, "p95": 0.95}
+#: Longest synthesized mission the default chunk size is planned for (s): the cycles are drawn chunk by chunk.
+MISSION_BOUND_S = 1.5 * 3600
 
 
 class SweepError(RuntimeError):
@@ -97,9 +99,7 @@ def sweep(spec, cycle: Cycle, *, n: int = 4096, sampler: str = "sobol", seed: in
     t_start = time.perf_counter()
 
     table = draw_table(spec, n, sampler, seed)
-    per_sample = 4096
-    if spec.has_mission:
-        per_sample = int(1.5 * 3600 / config.dt) * 16 + 200_000  # bound for a 1.5 h synthesized mission
+    per_sample = engine.per_sample_bytes(config, MISSION_BOUND_S if spec.has_mission else None)
     settings_file = chunks_dir / "settings.json"
     old = json.loads(settings_file.read_text()) if settings_file.exists() else None
     if chunk_size is None and old is not None:

@@ -1,11 +1,14 @@
-"""Sampled factor values -> batched parameters (and per-sample mission cycles).
+"""Sampled factor values -> batched parameters with their vmap axes (and per-sample mission cycles).
 
 ``apply_factors`` gives every parameter a spec varies a leading sample axis of
 length n and leaves the others as they are (scalars, or the fixed arrays of
-the efficiency map and OCV polynomial), so the model is ``vmap``-ed with the
-``in_axes`` of ``batch_axes``: 0 on the batched leaves, None elsewhere. This
-is the only place that knows which leaves are batched (brax's
-DomainRandomizationVmapWrapper pattern: the sampler decides the batch axes).
+the efficiency map and OCV polynomial). It returns the batched parameters
+together with their ``in_axes`` (a ``Batch``): 0 on the leaves it batched,
+None elsewhere, so the model is ``vmap``-ed with axes that come with the
+batch instead of being guessed from array shapes later (brax's
+DomainRandomizationVmapWrapper pattern: the randomisation returns the vmap
+axes alongside the batch). This is the only place that decides which leaves
+are batched.
 
 Values are checked here, once, before anything is jitted: a parameter made
 non-positive, out of range or non-integer raises ``SpecError`` naming the
@@ -16,7 +19,9 @@ push an absurd value through on purpose).
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
+import jax
 import numpy as np
 import pandas as pd
 
@@ -80,52 +85,68 @@ def parameter_values(params: _params.BusParams, table: pd.DataFrame, spec: Spec,
     return out
 
 
-def apply_factors(params: _params.BusParams, table: pd.DataFrame, spec: Spec, *, check: bool = True
-                  ) -> _params.BusParams:
-    """``params`` with a leading axis of length n on every leaf the spec varies.
+class Batch(NamedTuple):
+    """Batched parameters and the ``vmap`` ``in_axes`` that go with them.
+
+    ``in_axes`` is a ``BusParams`` of the same structure as ``params`` holding
+    0 on every leaf with a leading sample axis and None on the leaves shared
+    by all samples. It is hashable (frozen dataclasses of 0/None), so it can
+    key a cache of compiled functions. Unpacks as ``params, in_axes = batch``.
+    """
+
+    params: _params.BusParams
+    in_axes: _params.BusParams
+
+    @property
+    def n(self) -> int | None:
+        """Samples in the batch (the length of its batched leaves); None when no leaf is batched."""
+        paths = self.batched_paths
+        return int(np.shape(_params.get_path(self.params, paths[0]))[0]) if paths else None
+
+    def take(self, idx) -> "Batch":
+        """The samples at positions ``idx`` (an integer array) of the batch; shared leaves stay shared."""
+        idx = np.asarray(idx)
+        params = jax.tree_util.tree_map(lambda leaf, a: leaf[idx] if a == 0 else leaf, self.params, self.in_axes,
+                                        is_leaf=lambda x: x is None)
+        return Batch(params, self.in_axes)
+
+    def sample(self, i: int) -> _params.BusParams:
+        """Unbatched parameters of the sample at position ``i``."""
+        return jax.tree_util.tree_map(lambda leaf, a: leaf[i] if a == 0 else leaf, self.params, self.in_axes,
+                                      is_leaf=lambda x: x is None)
+
+    @property
+    def batched_paths(self) -> tuple[str, ...]:
+        """The ``section.field`` paths with a sample axis."""
+        return tuple(p for p in _params.field_paths() if _params.get_path(self.in_axes, p) == 0)
+
+
+def unbatched_axes() -> _params.BusParams:
+    """``in_axes`` with every leaf shared (None)."""
+    return _params.BusParams(**{name: cls(**{f.name: None for f in dataclasses.fields(cls)})
+                                for name, cls in _params.SECTIONS.items()})
+
+
+def _with_axis(axes: _params.BusParams, path: str) -> _params.BusParams:
+    section, name = path.split(".", 1)
+    return dataclasses.replace(axes, **{section: dataclasses.replace(getattr(axes, section), **{name: 0})})
+
+
+def apply_factors(params: _params.BusParams, table: pd.DataFrame, spec: Spec, *, check: bool = True) -> Batch:
+    """``Batch(params_batched, in_axes)``: ``params`` with a leading axis of length n = len(table) on every
+    leaf the spec varies, and the ``vmap`` axes of exactly those leaves.
 
     Relative factors multiply the leaf of ``params`` (not of nominal.toml, so a
     modified parameter set is varied around its own values), additive ones add
     to it, absolute ones replace it. Mission factors do not touch ``params``
-    (see ``mission_cycles``).
+    (see ``mission_cycles``); a spec of mission factors only gives a batch with
+    no batched leaf (the per-sample cycles carry the sample axis).
     """
-    batched = params
+    batched, axes = params, unbatched_axes()
     for path, values in parameter_values(params, table, spec, check=check).items():
         batched = _params.replace_path(batched, path, values)
-    return batched
-
-
-def _axes_of(section, path_prefix: str):
-    kwargs = {}
-    for f in dataclasses.fields(section):
-        leaf = getattr(section, f.name)
-        base_ndim = _params.ARRAY_FIELDS.get(f"{path_prefix}.{f.name}", 0)
-        kwargs[f.name] = 0 if np.ndim(leaf) == base_ndim + 1 else None
-    return type(section)(**kwargs)
-
-
-def batch_axes(params_batched: _params.BusParams) -> _params.BusParams:
-    """The ``vmap`` ``in_axes`` PyTree of ``params_batched``: 0 on batched leaves, None elsewhere.
-
-    A leaf is batched when it has one dimension more than the parameter has
-    unbatched (0 for scalars, 1 for the OCV coefficients and the map grids,
-    2 for the efficiency map).
-    """
-    sections = {name: _axes_of(getattr(params_batched, name), name) for name in _params.SECTIONS}
-    return _params.BusParams(**sections)
-
-
-def batch_size(params_batched: _params.BusParams) -> int | None:
-    """n of the batched leaves (None if none is batched); raises if they disagree."""
-    sizes = set()
-    for name in _params.SECTIONS:
-        sec, axes = getattr(params_batched, name), getattr(batch_axes(params_batched), name)
-        for f in dataclasses.fields(sec):
-            if getattr(axes, f.name) == 0:
-                sizes.add(int(np.shape(getattr(sec, f.name))[0]))
-    if len(sizes) > 1:
-        raise ValueError(f"batched parameters disagree on the sample count: {sorted(sizes)}")
-    return sizes.pop() if sizes else None
+        axes = _with_axis(axes, path)
+    return Batch(batched, axes)
 
 
 def mission_rows(table: pd.DataFrame, spec: Spec) -> list[dict] | None:
@@ -169,22 +190,17 @@ def mission_cycles(table: pd.DataFrame, spec: Spec, base_seed: int = 0) -> list 
 
     Sample i (its ``sample`` column, else its index label, so a chunk of a
     larger table gets the same cycles as the whole) is
-    ``synthesize(MissionFactors(**defaults, **its factors), seed=base_seed + i)``.
+    ``synthesize(MissionFactors(**defaults, **its factors), seed=base_seed + i)``
+    (``cycles.synth.synthesize_batch``).
     """
     rows = mission_rows(table, spec)
     if rows is None:
         return None
     from ..cycles import synth
 
-    ids = _sample_ids(table)
-    cycles = []
-    for i, kwargs in zip(ids, rows):
-        try:
-            cycles.append(synth.synthesize(synth.MissionFactors(**kwargs), seed=synth.sample_seed(base_seed, i),
-                                           name=f"mission-{int(i)}"))
-        except synth.MissionFactorError as e:
-            raise SpecError(f"spec '{spec.name}': sample {int(i)} ({kwargs}): the synthesizer refused it: {e}") from None
-    return cycles
+    try:
+        return synth.synthesize_batch(rows, base_seed=base_seed, samples=_sample_ids(table))
+    except synth.MissionFactorError as e:
+        raise SpecError(f"spec '{spec.name}': {e}") from None
 
-
-__all__ = ["apply_factors", "batch_axes", "batch_size", "parameter_values", "mission_rows", "mission_cycles"]
+__all__ = ["Batch", "apply_factors", "unbatched_axes", "parameter_values", "mission_rows", "mission_cycles"]

@@ -280,8 +280,22 @@ def sample_seed(base_seed: int, sample: int) -> int:
 
 
 def synthesize_batch(rows: Iterable[Mapping[str, Any]], base_seed: int = 0,
-                     base: MissionFactors | None = None, params=None) -> list[Cycle]:
-    """One cycle per row of factor values; sample i uses ``sample_seed(base_seed, i)``."""
-    return [synthesize(factors_from_mapping(r, base), seed=sample_seed(base_seed, i), name=f"mission-{i}",
-                       params=params)
-            for i, r in enumerate(rows)]
+                     base: MissionFactors | None = None, params=None,
+                     samples: Iterable[int] | None = None) -> list[Cycle]:
+    """One cycle per row of factor values; the row of sample i uses ``sample_seed(base_seed, i)``.
+
+    ``samples`` gives each row's sample number (default 0, 1, 2, ...), so the
+    rows of a chunk of a larger batch get the same cycles as in the whole
+    batch. A row the synthesizer refuses raises ``MissionFactorError`` naming
+    its sample.
+    """
+    rows = list(rows)
+    samples = range(len(rows)) if samples is None else [int(i) for i in samples]
+    cycles = []
+    for i, r in zip(samples, rows):
+        try:
+            cycles.append(synthesize(factors_from_mapping(r, base), seed=sample_seed(base_seed, i),
+                                     name=f"mission-{i}", params=params))
+        except MissionFactorError as e:
+            raise MissionFactorError(f"sample {i} ({dict(r)}): the synthesizer refused it: {e}") from None
+    return cycles
