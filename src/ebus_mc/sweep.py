@@ -6,10 +6,14 @@ The folder (see docs/INTERFACES.md):
   manifest.json     what was run (spec, sampler, seed, parameters, cycle + hash, versions)
   timings.json      how long it took (kept apart so reruns give identical manifests)
   traces/*.parquet  1 Hz traces of the best, worst and quantile samples
-  chunks/           finished chunks; a killed sweep restarted on the same folder skips them
+  chunks/           finished chunks (checksums in chunks/index.json); a killed sweep restarted on the
+                    same folder skips them, and recomputes any that are damaged
+  run.lock          while a run uses the folder (a second run on it refuses)
 
 Samples are drawn for the whole sweep first (deterministic for the seed), so a
-chunk's rows do not depend on which chunks ran before it.
+chunk's rows do not depend on which chunks ran before it, nor on where it
+runs: with ``workers``/``scheduler`` the chunks are Dask tasks
+(``run_chunk``), and the folder is the same as a local run's.
 """
 
 from __future__ import annotations
@@ -18,9 +22,11 @@ import hashlib
 import json
 import platform
 import shutil
+import sys
 import time
 from importlib import metadata
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -29,7 +35,9 @@ from . import engine
 from .cycles.core import Cycle
 from .model import SimConfig
 from .params import BusParams, load_params, to_flat_dict
+from .distributed import open_runner
 from .results import cycle_hash, summarize, write_json, write_parquet
+from .store import LOCK_NAME, ChunkStore, FolderLocked, folder_lock
 
 TRACE_QUANTILES = {"p05": 0.05, "p50": 0.50, "p95": 0.95}
 #: Longest synthesized mission the default chunk size is planned for (s): the cycles are drawn chunk by chunk.
@@ -85,30 +93,125 @@ def _hash(obj) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
 
 
+class SweepJob(NamedTuple):
+    """Everything a chunk's samples follow from (sent once to every worker of a cluster)."""
+
+    spec: object
+    cycle: Cycle
+    params: BusParams
+    config: SimConfig
+    n: int
+    sampler: str
+    seed: int
+    chunk: int
+
+
+_TABLES: dict[int, tuple[SweepJob, pd.DataFrame]] = {}
+
+
+def _job_table(job: SweepJob) -> pd.DataFrame:
+    """The sweep's sample table, drawn from the seed (once per process and job)."""
+    hit = _TABLES.get(id(job))
+    if hit is None or hit[0] is not job:
+        _TABLES.clear()
+        hit = _TABLES[id(job)] = (job, draw_table(job.spec, job.n, job.sampler, job.seed))
+    return hit[1]
+
+
+def run_chunk(job: SweepJob, start: int) -> pd.DataFrame:
+    """One chunk of a sweep: samples ``start`` .. ``start + chunk - 1`` of the table drawn from the seed,
+    through the engine. A pure function of its arguments: the same on any machine, process or worker."""
+    rows = _job_table(job).iloc[start:start + job.chunk]
+    return engine.evaluate(job.spec, rows, cycle=job.cycle, params=job.params, config=job.config, seed=job.seed,
+                           chunk_size=job.chunk)
+
+
+def _stderr(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _clear_folder(out: Path) -> None:
+    """Remove a folder's results (for ``overwrite``), keeping the lock this run holds."""
+    for child in out.iterdir():
+        if child.name == LOCK_NAME:
+            continue
+        if child.is_dir() and not child.is_symlink():
+            shutil.rmtree(child)
+        else:
+            child.unlink()
+
+
+def _read_settings(settings_file: Path, log) -> dict | None:
+    """The settings record of a previous run of this folder; None when there is none or it is damaged
+    (reported in one line; the caller decides whether the chunks can still be trusted)."""
+    if not settings_file.exists():
+        return None
+    try:
+        old = json.loads(settings_file.read_text())
+        if not isinstance(old, dict) or not isinstance(old.get("settings"), dict):
+            raise ValueError("no settings record in it")
+        if _hash(old["settings"]) != old.get("hash"):
+            raise ValueError("its content does not match its own hash")
+    except (OSError, ValueError) as e:
+        log(f"{settings_file}: damaged ({str(e).splitlines()[0][:100] if str(e) else type(e).__name__})")
+        return {"damaged": True}
+    return old
+
+
 def sweep(spec, cycle: Cycle, *, n: int = 4096, sampler: str = "sobol", seed: int = 0, out_dir: str | Path,
           params: BusParams | None = None, config: SimConfig | None = None, chunk_size: int | None = None,
-          progress: bool = True, traces: bool = True, overwrite: bool = False, on_chunk=None) -> Path:
-    """Run a sweep into ``out_dir`` (resuming finished chunks); returns the folder."""
+          progress: bool = True, traces: bool = True, overwrite: bool = False, on_chunk=None,
+          workers: int | None = None, scheduler: str | None = None, log=None) -> Path:
+    """Run a sweep into ``out_dir`` (resuming finished chunks); returns the folder.
+
+    ``workers``/``scheduler`` run the chunks as tasks on a Dask cluster (``ebus_mc.distributed``); the
+    folder is the same, byte for byte, as a local run's, and either kind of run resumes the other's.
+    ``log`` receives one-line notes (repaired or recomputed files, the Dask dashboard; default stderr).
+    Raises ``SweepError`` (one line) for a folder holding another sweep, locked by another run, or damaged
+    beyond repair.
+    """
     params = load_params() if params is None else params
     config = config or SimConfig()
+    log = log or _stderr
     out = Path(out_dir)
-    chunks_dir = out / "chunks"
-    if overwrite and out.exists():
-        shutil.rmtree(out)
-    chunks_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        with folder_lock(out, log=log):
+            return _sweep_locked(spec, cycle, n=n, sampler=sampler, seed=seed, out=out, params=params,
+                                 config=config, chunk_size=chunk_size, progress=progress, traces=traces,
+                                 overwrite=overwrite, on_chunk=on_chunk, workers=workers, scheduler=scheduler,
+                                 log=log)
+    except FolderLocked as e:
+        raise SweepError(str(e)) from None
+
+
+def _sweep_locked(spec, cycle, *, n, sampler, seed, out: Path, params, config, chunk_size, progress, traces,
+                  overwrite, on_chunk, workers, scheduler, log) -> Path:
     t_start = time.perf_counter()
+    if overwrite:
+        _clear_folder(out)
+    chunks_dir = out / "chunks"
+    chunks_dir.mkdir(parents=True, exist_ok=True)
 
     table = draw_table(spec, n, sampler, seed)
     per_sample = engine.per_sample_bytes(config, MISSION_BOUND_S if spec.has_mission else None)
     settings_file = chunks_dir / "settings.json"
-    old = json.loads(settings_file.read_text()) if settings_file.exists() else None
-    if chunk_size is None and old is not None:
+    old = _read_settings(settings_file, log)
+    damaged = old is not None and old.get("damaged", False)
+    if chunk_size is None and old is not None and not damaged:
         chunk_size = old["settings"]["chunk_size"]  # resume with the chunks already on disk
     chunk = chunk_size or engine.default_chunk_size(n, per_sample_bytes=per_sample)
     chunk = engine._round_chunk(chunk)
     settings = _settings(spec, cycle, n, sampler, seed, params, config, chunk)
     key = _hash(settings)
-    if old is not None:
+    store = ChunkStore(chunks_dir, key, log=log)
+    if damaged:
+        if store.recorded_settings_hash() not in (None, key):
+            raise SweepError(f"{settings_file} is damaged and the chunks in {chunks_dir} were written for other "
+                             f"settings (their index says so): use --overwrite to start this sweep afresh, "
+                             f"or another --out")
+        log(f"{settings_file}: rewritten from this run's settings (the chunks' index matches them)")
+        write_json(settings_file, {"hash": key, "settings": settings})
+    elif old is not None:
         if old.get("hash") != key:
             raise SweepError(f"{out}: this folder holds a different sweep (other spec, seed, n, parameters, "
                              f"cycle or chunk size); use another --out, or --overwrite to replace it")
@@ -116,21 +219,25 @@ def sweep(spec, cycle: Cycle, *, n: int = 4096, sampler: str = "sobol", seed: in
         write_json(settings_file, {"hash": key, "settings": settings})
 
     starts = list(range(0, n, chunk))
-    done = {s for s in starts if (chunks_dir / f"chunk_{s:08d}.parquet").is_file()}
+    size = {s: min(chunk, n - s) for s in starts}
+    done = {s for s in starts if store.verified(s, rows=size[s])}
     todo = [s for s in starts if s not in done]
+    job = SweepJob(spec, cycle, params, config, int(n), sampler, int(seed), int(chunk))
     t_run = time.perf_counter()
-    with _progress(progress, n, len(done) and sum(min(chunk, n - s) for s in done)) as advance:
-        for s in todo:
-            rows = table.iloc[s:s + chunk]
-            df = engine.evaluate(spec, rows, cycle=cycle, params=params, config=config, seed=seed, chunk_size=chunk)
-            write_parquet(chunks_dir / f"chunk_{s:08d}.parquet", df)
-            advance(len(rows))
-            if on_chunk:
-                on_chunk(s, len(rows))
+    with open_runner(workers, scheduler, log=log) as runner:
+        with _progress(progress, n, sum(size[s] for s in done)) as advance:
+            for s, df in runner.map(run_chunk, todo, job):
+                if len(df) != size[s] or df["sample"].to_numpy()[0] != s:
+                    raise SweepError(f"chunk {s}: a worker returned {len(df)} rows starting at sample "
+                                     f"{df['sample'].iloc[0] if len(df) else '-'}; expected {size[s]} from {s}")
+                store.write(s, df)
+                advance(len(df))
+                if on_chunk:
+                    on_chunk(s, len(df))
+        executor = runner.describe()
     t_ran = time.perf_counter()
 
-    samples = pd.concat([pd.read_parquet(chunks_dir / f"chunk_{s:08d}.parquet") for s in starts],
-                        ignore_index=True)
+    samples = pd.concat([store.read(s) for s in starts], ignore_index=True)
     samples = samples.sort_values("sample", kind="stable").reset_index(drop=True)
     write_parquet(out / "samples.parquet", samples)
     summary = summarize(samples, seed=seed)
@@ -150,7 +257,8 @@ def sweep(spec, cycle: Cycle, *, n: int = 4096, sampler: str = "sobol", seed: in
     write_json(out / "timings.json", {
         "total_s": t_end - t_start, "run_s": t_ran - t_run, "traces_s": t_end - t_tr,
         "chunks_run": len(todo), "chunks_resumed": len(done), "samples": n,
-        "samples_per_s": (sum(min(chunk, n - s) for s in todo) / (t_ran - t_run)) if todo else None})
+        "samples_per_s": (sum(size[s] for s in todo) / (t_ran - t_run)) if todo else None,
+        **executor})
     return out
 
 
