@@ -216,6 +216,25 @@ def test_killed_worker_loses_nothing(spec, cycle, local_run, cluster, tmp_path):
     assert samples["sample"].tolist() == list(range(N))
 
 
+def test_sensitivity_rows_on_the_cluster_match_local(spec, cycle, cluster):
+    """The sensitivity evaluator cut into chunk tasks (3 chunks here) gives the local DataFrame, bit for bit."""
+    from ebus_mc.distributed import DaskRunner
+    from ebus_mc.sensitivity import bus_evaluator
+    from ebus_mc.sweep import draw_table
+
+    table = draw_table(spec, 40, "lhs", 2).drop(columns="sample")
+    local = bus_evaluator(spec, cycle)(table)
+    with distributed.Client(cluster) as client:
+        runner = DaskRunner(client)
+        from ebus_mc import engine
+
+        remote = engine.evaluate_on(runner, spec, table, cycle=cycle, chunk_size=16)
+        assert len(runner.timings) == 3
+        via_evaluator = bus_evaluator(spec, cycle, runner=runner)(table)
+    pd.testing.assert_frame_equal(remote, engine.evaluate(spec, table, cycle=cycle), check_exact=True)
+    pd.testing.assert_frame_equal(via_evaluator, local, check_exact=True)
+
+
 def test_workers_option_starts_a_local_cluster(spec, cycle, local_run, tmp_path):
     notes = []
     out = _run(spec, cycle, tmp_path / "s", workers=2, log=notes.append)
@@ -233,3 +252,27 @@ def test_bad_executor_options_are_refused(spec, cycle, tmp_path):
     with pytest.raises(DistributedError, match=">= 1"):
         with open_runner(workers=0):
             pass
+
+
+def test_cli_refuses_a_locked_folder_in_one_line(tmp_path):
+    """`ebus-mc sweep` on a folder another live run holds: exit code 2, one line on stderr, nothing changed."""
+    from typer.testing import CliRunner
+
+    from ebus_mc.cli import app
+
+    out = tmp_path / "s"
+    out.mkdir()
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (out / LOCK_NAME).write_text(json.dumps({"pid": holder.pid, "host": socket.gethostname(),
+                                                  "started_utc": "2026-01-01T00:00:00Z"}))
+        before = {p: p.read_bytes() for p in out.rglob("*")}
+        res = CliRunner().invoke(app, ["sweep", "-n", "8", "--out", str(out), "--no-progress"])
+    finally:
+        holder.kill()
+        holder.wait()
+    assert res.exit_code == 2
+    lines = [line for line in res.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "another run is using this folder" in lines[0]
+    assert f"pid {holder.pid}" in lines[0]
+    assert {p: p.read_bytes() for p in out.rglob("*")} == before

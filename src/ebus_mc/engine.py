@@ -33,7 +33,7 @@ import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -257,6 +257,45 @@ def evaluate(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | Non
         df[k] = outputs[k].astype(np.float64)
     df["status"] = status_column(outputs, batch.params)
     return df
+
+
+class EvaluateJob(NamedTuple):
+    """The arguments of ``evaluate`` shared by every chunk task of ``evaluate_on`` (sent once per worker)."""
+
+    spec: object
+    table: pd.DataFrame
+    cycle: Cycle
+    params: BusParams | None
+    config: SimConfig | None
+    seed: int
+    check: bool
+
+
+def evaluate_rows(job: EvaluateJob, bounds: tuple[int, int]) -> pd.DataFrame:
+    """Chunk task: ``evaluate`` of rows ``bounds[0]:bounds[1]`` of the job's table."""
+    start, stop = bounds
+    return evaluate(job.spec, job.table.iloc[start:stop], cycle=job.cycle, params=job.params, config=job.config,
+                    seed=job.seed, check=job.check)
+
+
+def evaluate_on(runner, spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | None = None,
+                config: SimConfig | None = None, seed: int = 0, chunk_size: int | None = None,
+                check: bool = True) -> pd.DataFrame:
+    """``evaluate`` with the rows cut into chunk tasks on ``runner`` (``ebus_mc.distributed.open_runner``);
+    the same DataFrame, bit for bit (results do not depend on the chunking). A local runner (or None)
+    runs ``evaluate`` directly."""
+    if runner is None or runner.kind == "local":
+        return evaluate(spec, table, cycle=cycle, params=params, config=config, seed=seed, chunk_size=chunk_size,
+                        check=check)
+    n = len(table)
+    numbered = "sample" in table.columns
+    # rows keep their sample numbers across chunks (mission cycles are seeded by them)
+    full = table if numbered else table.reset_index(drop=True).assign(sample=np.arange(n, dtype=np.int64))
+    chunk = chunk_size or min(default_chunk_size(n), _round_chunk(-(-n // max(runner.workers, 1))))
+    bounds = [(s, min(s + chunk, n)) for s in range(0, n, chunk)]
+    parts = dict(runner.map(evaluate_rows, bounds, EvaluateJob(spec, full, cycle, params, config, seed, check)))
+    out = pd.concat([parts[b] for b in bounds], ignore_index=True)
+    return out if numbered else out.drop(columns="sample")
 
 
 def _round_steps(duration_s: float, config: SimConfig, quantum_s: float = 300.0) -> int:

@@ -45,7 +45,11 @@ MISSION_BOUND_S = 1.5 * 3600
 
 
 class SweepError(RuntimeError):
-    pass
+    """The sweep cannot run on this folder (the message, one line, says why)."""
+
+
+class SweepMismatch(SweepError):
+    """The folder holds a different sweep (other spec, seed, n, parameters, cycle or chunk size)."""
 
 
 def versions() -> dict:
@@ -213,7 +217,7 @@ def _sweep_locked(spec, cycle, *, n, sampler, seed, out: Path, params, config, c
         write_json(settings_file, {"hash": key, "settings": settings})
     elif old is not None:
         if old.get("hash") != key:
-            raise SweepError(f"{out}: this folder holds a different sweep (other spec, seed, n, parameters, "
+            raise SweepMismatch(f"{out}: this folder holds a different sweep (other spec, seed, n, parameters, "
                              f"cycle or chunk size); use another --out, or --overwrite to replace it")
     else:
         write_json(settings_file, {"hash": key, "settings": settings})
@@ -319,4 +323,4 @@ class _progress:
         return False
 
 
-__all__ = ["sweep", "draw_table", "trace_rows", "SweepError", "versions"]
+__all__ = ["sweep", "run_chunk", "SweepJob", "draw_table", "trace_rows", "SweepError", "SweepMismatch", "versions"]

@@ -138,6 +138,16 @@ def sim_config(dt: float, integrator: str, trace_dt: float = 1.0):
         return SimConfig(dt=dt, integrator=integrator, trace_dt=trace_dt)
 
 
+WORKERS_HELP = ("run the chunks as tasks on a Dask LocalCluster of N worker processes on this machine, one "
+                "thread each (needs the dask extra; results identical to a local run)")
+SCHEDULER_HELP = "run the chunks as tasks on the Dask cluster at ADDRESS, e.g. tcp://head:8786 (docs/scaleout.md)"
+
+
+def note(message: str) -> None:
+    """A one-line note on stderr (a repaired file, the Dask dashboard), not an error."""
+    typer.echo(str(message), err=True)
+
+
 def table_console(stderr: bool = False):
     """A rich Console; 150 columns wide when the output is not a terminal (pipes and files get whole names)."""
     from rich.console import Console

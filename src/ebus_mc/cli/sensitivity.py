@@ -10,7 +10,8 @@ from typing import Optional
 
 import typer
 
-from ._common import VEHICLE_HELP, fail, load_cycle_arg, load_params_arg, load_spec_arg, user_errors
+from ._common import (SCHEDULER_HELP, VEHICLE_HELP, WORKERS_HELP, fail, load_cycle_arg, load_params_arg, load_spec_arg,
+                      user_errors)
 
 
 class Method(str, Enum):
@@ -49,6 +50,8 @@ def sensitivity(
              "energy_imbalance are never accepted. Pass --accept none to be strict."),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Write a PNG per method and output."),
     json_out: bool = typer.Option(False, "--json", help="Print the rankings as one JSON object (only that)."),
+    workers: Optional[int] = typer.Option(None, "--workers", metavar="N", help=WORKERS_HELP),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP),
 ) -> None:
     """Rank the noise factors of a spec: Sobol', Morris, OAT tornado, elasticities, sweep correlations."""
     from rich.console import Console
@@ -73,12 +76,16 @@ def sensitivity(
         bus_params = load_params_arg(params, None, vehicle)
     if needs_spec:
         problem = load_spec_arg(spec)
-    with user_errors(sens.SensitivityError, ValueError, FileNotFoundError):
+    from ..distributed import DistributedError, open_runner
+
+    log = lambda msg: console.print(f"[dim]{msg}[/dim]")  # noqa: E731
+    with user_errors(sens.SensitivityError, ValueError, FileNotFoundError, DistributedError), \
+            open_runner(workers, scheduler, log=log) as runner:
         results = sens.run_methods(
             methods, problem=problem, cycle=cyc, params=bus_params, sweep=sweep, n=n,
             trajectories=trajectories, levels=levels, seed=seed, q_low=q_low, q_high=q_high,
             max_failed_fraction=max_failed_fraction, accept=tuple(a for a in accept if a != "none"),
-            log=lambda msg: console.print(f"[dim]{msg}[/dim]"))
+            log=log, runner=runner)
 
     run_meta = {"methods": methods, "spec": spec if needs_spec else None, "cycle": cycle if needs_model else None,
                 "params": str(params) if params else "nominal", "sweep": str(sweep) if sweep else None,

@@ -9,7 +9,8 @@ from typing import List, Optional
 import typer
 
 from .. import DEFAULT_DT
-from ._common import VEHICLE_HELP, fail, load_inputs, load_spec_arg, sim_config, table_console, user_errors
+from ._common import (SCHEDULER_HELP, VEHICLE_HELP, WORKERS_HELP, fail, load_inputs, load_spec_arg, note, sim_config,
+                      table_console, user_errors)
 
 SAMPLERS = ("mc", "lhs", "sobol")
 
@@ -28,6 +29,8 @@ def sweep(
     integrator: str = typer.Option("semi-implicit", "--integrator"),
     chunk_size: Optional[int] = typer.Option(None, "--chunk-size", help="samples per batched call (default: from memory)"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing, different sweep in --out"),
+    workers: Optional[int] = typer.Option(None, "--workers", metavar="N", help=WORKERS_HELP),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP),
     as_json: bool = typer.Option(False, "--json", help="print summary.json"),
     no_progress: bool = typer.Option(False, "--no-progress"),
 ):
@@ -39,13 +42,15 @@ def sweep(
     sp = load_spec_arg(spec)
     cyc, p = load_inputs(cycle, params, set_, vehicle)
     cfg = sim_config(dt, integrator)
+    from ..distributed import DistributedError
     from ..noise.spec import SpecError
     from ..sweep import SweepError, sweep as run_sweep
 
     out = out or Path("runs") / f"sweep-{sp.name}-{cyc.name}-n{n}-s{seed}"
-    with user_errors(SweepError, SpecError):
+    with user_errors(SweepError, SpecError, DistributedError):
         folder = run_sweep(sp, cyc, n=n, sampler=sampler, seed=seed, out_dir=out, params=p, config=cfg,
-                           chunk_size=chunk_size, progress=not (no_progress or as_json), overwrite=overwrite)
+                           chunk_size=chunk_size, progress=not (no_progress or as_json), overwrite=overwrite,
+                           workers=workers, scheduler=scheduler, log=note)
     if as_json:
         typer.echo((folder / "summary.json").read_text())
     else:
@@ -88,13 +93,15 @@ def run(
     """The main job on built-in defaults: the default sweep on the reference cycle, then its report."""
     cyc, p = load_inputs("reference", None, None)
     spec = load_spec_arg("paper-2018")
-    from ..sweep import SweepError, sweep as run_sweep
+    from ..sweep import SweepError, SweepMismatch, sweep as run_sweep
 
-    try:
-        folder = run_sweep(spec, cyc, n=n, sampler="sobol", seed=0, out_dir=out, params=p)
-    except SweepError:
-        typer.echo(f"{out} holds an older or different sweep: replacing it")
-        folder = run_sweep(spec, cyc, n=n, sampler="sobol", seed=0, out_dir=out, params=p, overwrite=True)
+    with user_errors(SweepError):
+        try:
+            folder = run_sweep(spec, cyc, n=n, sampler="sobol", seed=0, out_dir=out, params=p, log=note)
+        except SweepMismatch:
+            typer.echo(f"{out} holds an older or different sweep: replacing it")
+            folder = run_sweep(spec, cyc, n=n, sampler="sobol", seed=0, out_dir=out, params=p, overwrite=True,
+                               log=note)
     summary(folder)
     from ..report import ReportError, build_report
 

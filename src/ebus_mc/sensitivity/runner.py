@@ -32,7 +32,7 @@ def run_methods(methods: Sequence[str], *, problem=None, evaluate=None, cycle=No
                 levels: int = 4, seed: int = 0, q_low: float = 0.05, q_high: float = 0.95,
                 outputs: Sequence[str] = DEFAULT_OUTPUTS, max_failed_fraction: float = 0.05,
                 batch_rows: int | None = None, accept: Sequence[str] = (),
-                log: Callable[[str], None] | None = None
+                log: Callable[[str], None] | None = None, runner=None
                 ) -> dict[str, SensitivityResult]:
     """Run ``methods`` (names of :data:`METHODS`) and return {method: result}.
 
@@ -40,6 +40,8 @@ def run_methods(methods: Sequence[str], *, problem=None, evaluate=None, cycle=No
     ``problem``, ``cycle``, ``params``, ``config``, ``seed``); grad
     differentiates ``grad_fn = (fn, args)`` or, by default, the bus model on
     ``cycle``; corr reads ``sweep`` (a folder or DataFrame) and runs nothing.
+    ``runner`` (``ebus_mc.distributed.open_runner``) runs the default
+    evaluator's rows as Dask tasks (sobol, morris, oat); grad stays local.
     """
     log = log or (lambda msg: None)
     unknown = [m for m in methods if m not in METHODS]
@@ -51,7 +53,7 @@ def run_methods(methods: Sequence[str], *, problem=None, evaluate=None, cycle=No
     if design and evaluate is None:
         if cycle is None:
             raise SensitivityError(f"{design} need a cycle (or an evaluate function)")
-        evaluate = bus_evaluator(problem, cycle, params=params, config=config, seed=seed)
+        evaluate = bus_evaluator(problem, cycle, params=params, config=config, seed=seed, runner=runner)
     results: dict[str, SensitivityResult] = {}
     for m in methods:
         t0 = time.perf_counter()
