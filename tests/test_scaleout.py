@@ -168,10 +168,14 @@ def cluster():
 
 
 def test_cluster_run_gives_identical_files_and_resumes_a_local_run(spec, cycle, local_run, cluster, tmp_path):
-    out = _run(spec, cycle, tmp_path / "dask", scheduler=cluster.scheduler_address)
+    """--workers 2 (a LocalCluster of two processes): the local run's files, byte for byte; and a local run
+    stopped after one chunk is finished by a cluster, which runs only the missing chunks."""
+    notes = []
+    out = _run(spec, cycle, tmp_path / "dask", workers=2, log=notes.append)
     assert _files(out) == local_run
+    assert any("LocalCluster of 2 worker processes" in m and "dashboard" in m for m in notes)
     timings = json.loads((out / "timings.json").read_text())
-    assert timings["executor"] == "dask" and timings["chunks_run"] == N // CHUNK
+    assert timings["executor"] == "dask" and timings["workers"] == 2 and timings["chunks_run"] == N // CHUNK
     assert len({t["worker_pid"] for t in timings["tasks"]}) == 2  # both workers took chunks
 
     class Stop(Exception):
@@ -217,30 +221,23 @@ def test_killed_worker_loses_nothing(spec, cycle, local_run, cluster, tmp_path):
 
 
 def test_sensitivity_rows_on_the_cluster_match_local(spec, cycle, cluster):
-    """The sensitivity evaluator cut into chunk tasks (3 chunks here) gives the local DataFrame, bit for bit."""
+    """The sensitivity evaluator cut into chunk tasks (the sweeps' 32-sample shape, compiled already) gives the
+    local DataFrame, bit for bit."""
     from ebus_mc.distributed import DaskRunner
     from ebus_mc.sensitivity import bus_evaluator
     from ebus_mc.sweep import draw_table
 
-    table = draw_table(spec, 40, "lhs", 2).drop(columns="sample")
+    table = draw_table(spec, 64, "lhs", 2).drop(columns="sample")
     local = bus_evaluator(spec, cycle)(table)
     with distributed.Client(cluster) as client:
         runner = DaskRunner(client)
         from ebus_mc import engine
 
-        remote = engine.evaluate_on(runner, spec, table, cycle=cycle, chunk_size=16)
-        assert len(runner.timings) == 3
+        remote = engine.evaluate_on(runner, spec, table, cycle=cycle, chunk_size=32)
+        assert len(runner.timings) == 2
         via_evaluator = bus_evaluator(spec, cycle, runner=runner)(table)
     pd.testing.assert_frame_equal(remote, engine.evaluate(spec, table, cycle=cycle), check_exact=True)
     pd.testing.assert_frame_equal(via_evaluator, local, check_exact=True)
-
-
-def test_workers_option_starts_a_local_cluster(spec, cycle, local_run, tmp_path):
-    notes = []
-    out = _run(spec, cycle, tmp_path / "s", workers=2, log=notes.append)
-    assert _files(out) == local_run
-    assert any("LocalCluster of 2 worker processes" in m and "dashboard" in m for m in notes)
-    assert json.loads((out / "timings.json").read_text())["workers"] == 2
 
 
 def test_bad_executor_options_are_refused(spec, cycle, tmp_path):

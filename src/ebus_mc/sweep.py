@@ -227,6 +227,8 @@ def _sweep_locked(spec, cycle, *, n, sampler, seed, out: Path, params, config, c
     done = {s for s in starts if store.verified(s, rows=size[s])}
     todo = [s for s in starts if s not in done]
     job = SweepJob(spec, cycle, params, config, int(n), sampler, int(seed), int(chunk))
+    _TABLES.clear()
+    _TABLES[id(job)] = (job, table)  # drawn above already (a worker process draws its own)
     t_run = time.perf_counter()
     with open_runner(workers, scheduler, log=log) as runner:
         with _progress(progress, n, sum(size[s] for s in done)) as advance:
