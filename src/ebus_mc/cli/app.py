@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from . import bench, cycles, missions, report, sensitivity, simulate, sweep
+from . import bench, cycles, missions, report, sensitivity, simulate, sweep, validate
 
 app = typer.Typer(help="ebus-mc: electric city bus energy demand under uncertainty.", no_args_is_help=True,
                   pretty_exceptions_enable=False, add_completion=False)
@@ -15,6 +15,7 @@ app.command("summary")(sweep.summary)
 app.command("run")(sweep.run)
 app.add_typer(cycles.app, name="cycles")
 app.add_typer(missions.app, name="missions")
+app.command("validate")(validate.validate)
 app.command("sensitivity")(sensitivity.sensitivity)
 app.command("report")(report.report)
 app.command("bench")(bench.bench)

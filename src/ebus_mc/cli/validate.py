@@ -1,0 +1,62 @@
+"""``ebus-mc validate`` and ``ebus-mc calibrate``: a bus against a measured mission, and fitted to it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from .._xla import DEFAULT_DT
+from ._common import (ELEVATION_HELP, MISSION_HELP, RESAMPLE_HELP, SMOOTH_HELP, VEHICLE_HELP, fail, load_mission_arg,
+                      load_params_arg, sim_config, table_console, user_errors)
+
+
+def validate(
+    mission: Path = typer.Option(..., "--mission", help=MISSION_HELP),
+    vehicle: Optional[str] = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
+    params: Optional[Path] = typer.Option(None, "--params", help="TOML parameter file (entries to change)"),
+    set_: Optional[List[str]] = typer.Option(None, "--set", help="override a parameter: section.name=value"),
+    resample_s: Optional[float] = typer.Option(None, "--resample-s", help=RESAMPLE_HELP),
+    speed_smoothing_s: float = typer.Option(0.0, "--speed-smoothing-s", help=SMOOTH_HELP),
+    elevation_window_m: float = typer.Option(200.0, "--elevation-window-m", help=ELEVATION_HELP),
+    dt: float = typer.Option(DEFAULT_DT, "--dt", help="time step (s)"),
+    integrator: str = typer.Option("semi-implicit", "--integrator", help="semi-implicit (default) or rk4"),
+    out: Optional[Path] = typer.Option(None, "--out", help="folder for validation.json, plots and the trace"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+):
+    """Simulate a measured mission and compare with its measured electric power: energy per km, positive and
+    recuperated energy, power RMSE and correlation at 1 Hz (plots with --out)."""
+    from ..validate import ValidationError, validate as run_validate
+
+    cyc = load_mission_arg(mission, None, resample_s, speed_smoothing_s, elevation_window_m)
+    p = load_params_arg(params, set_, vehicle)
+    cfg = sim_config(dt, integrator)
+    with user_errors(ValidationError):
+        result = run_validate(cyc, p, cfg, out_dir=out, vehicle_name=str(vehicle or "paper-2018"))
+    if as_json:
+        typer.echo(json.dumps(result))
+        return
+    _print(result, f"ebus-mc validate: {result['vehicle']} on {result['mission']}")
+    if out is not None:
+        typer.echo(f"results: {out}")
+
+
+def _print(r: dict, title: str) -> None:
+    from rich.table import Table
+
+    t = Table(title=title)
+    for c in ("quantity", "measured", "simulated"):
+        t.add_column(c, justify="right")
+    t.add_row("energy per km (kWh/km)", f"{r['measured_kwh_per_km']:.3f}", f"{r['simulated_kwh_per_km']:.3f}")
+    t.add_row("net energy (kWh)", f"{r['measured_energy_kwh']:.2f}", f"{r['simulated_energy_kwh']:.2f}")
+    t.add_row("positive (kWh)", f"{r['measured_positive_kwh']:.2f}", f"{r['simulated_positive_kwh']:.2f}")
+    t.add_row("recuperated (kWh)", f"{r['measured_recuperated_kwh']:.2f}", f"{r['simulated_recuperated_kwh']:.2f}")
+    t.add_row("distance (km)", f"{r['measured_distance_km']:.2f}", f"{r['simulated_distance_km']:.2f}")
+    c = table_console()
+    c.print(t)
+    c.print(f"relative error {100 * r['rel_error']:+.1f} %, power RMSE {r['power_rmse_kw']:.1f} kW, "
+            f"correlation {r['power_corr']:.3f} (1 s)")
+    if r.get("citation"):
+        c.print(f"data: {r['citation']}")
