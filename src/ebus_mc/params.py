@@ -310,7 +310,8 @@ FIELDS: dict[str, FieldInfo] = {
                                       low=-60.0, high=60.0),
     "supply.grid_available_default": _f("-", "count", "1: the bus draws from the overhead line, 0: from its "
                                         "battery, where the cycle has no grid channel", **_NONNEG, high=1.0),
-    "supply.grid_voltage_v": _f("V", "voltage", "no-load voltage of the overhead line at the bus", **_POS),
+    "supply.grid_voltage_v": _f("V", "voltage", "no-load voltage of the overhead line at the bus; 0: the bus has "
+                                "no current collectors (a mission's grid channel is then ignored)", **_NONNEG),
     "supply.grid_resistance_ohm": _f("ohm", "resistance", "source resistance of the line seen by the bus "
                                      "(substation, feeder, contact wire, return)", **_NONNEG),
     "supply.grid_max_regen_power_w": _f("W", "power", "regenerative power the DC link can return on the wire "

@@ -167,7 +167,8 @@ def hold_values(p: BusParams, pl: Plant, s, x, grade_table, grade_dx) -> Held:
     mass = pl.mass if varying.mass is None else varying.mass
     m_eq = pl.m_eq if varying.mass is None else pl.m_eq + (varying.mass - pl.mass)
     aero_k = pl.aero_k if varying.aero_k is None else varying.aero_k
-    on_wire = (pl.grid_default if varying.grid is None else varying.grid) > 0.5
+    # a mission's grid channel counts only for a bus with current collectors (line voltage > 0)
+    on_wire = ((pl.grid_default if varying.grid is None else varying.grid) > 0.5) & (pl.line_v > 0.0)
     # on the wire the line takes the regenerated energy whatever the battery's SOC (Table 1's SOC rule is
     # the battery's)
     regen_ok = braking.regen_allowed(p.braking, jnp.where(on_wire, 0.0, soc), s.speed, jnp.maximum(-a_cmd, 0.0))
@@ -267,10 +268,11 @@ def supply_state(p: BusParams, pl: Plant, soc, u_tau, p_term, on_wire, ocv_pack=
     at the DC link: from the overhead line (no-load voltage E behind resistance R, P = (E - R i) i) while
     ``on_wire``, from the battery otherwise (then the line current is 0, and on the wire the battery's)."""
     i_b, u_b, ocv_pack, feasible = battery_state(p, pl, soc, u_tau, p_term, ocv_pack)
-    i_line, line_ok = battery.current_for_power(pl.line_v, pl.line_r, p_term)
+    line_v = jnp.maximum(pl.line_v, 1.0)  # finite (and differentiable) for a bus without a line too
+    i_line, line_ok = battery.current_for_power(line_v, pl.line_r, p_term)
     zero = jnp.zeros_like(i_b)
     return (jnp.where(on_wire, zero, i_b), jnp.where(on_wire, i_line, zero),
-            jnp.where(on_wire, pl.line_v - pl.line_r * i_line, u_b), ocv_pack, jnp.where(on_wire, line_ok, feasible))
+            jnp.where(on_wire, line_v - pl.line_r * i_line, u_b), ocv_pack, jnp.where(on_wire, line_ok, feasible))
 
 
 class Instant(NamedTuple):
