@@ -87,3 +87,8 @@ def warn_if_slow_loops() -> None:
 
 
 _configure_xla()
+
+# the persistent compilation cache, by JAX's environment variables, for the same reason (compile_cache.py)
+from . import compile_cache as _compile_cache  # noqa: E402  (standard library only)
+
+_compile_cache.configure_env()

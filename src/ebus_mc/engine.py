@@ -40,11 +40,13 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from . import model, warn_if_slow_loops
+from . import compile_cache, model, warn_if_slow_loops
 from .cycles.core import Cycle
 from .model import ModelInputs, SimConfig
 from .noise.apply import Batch
 from .params import BusParams, load_params
+
+compile_cache.enable()  # a no-op when ebus_mc was imported before JAX (it set the cache up then)
 
 #: Per-sample status flags (``;``-joined in the ``status`` column; ``ok`` when none).
 STATUS_RULES = {

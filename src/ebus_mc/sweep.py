@@ -31,7 +31,7 @@ from typing import NamedTuple
 import numpy as np
 import pandas as pd
 
-from . import engine
+from . import compile_cache, engine
 from .cycles.core import Cycle
 from .model import SimConfig
 from .params import BusParams, load_params, to_flat_dict
@@ -230,6 +230,7 @@ def _sweep_locked(spec, cycle, *, n, sampler, seed, out: Path, params, config, c
     _TABLES.clear()
     _TABLES[id(job)] = (job, table)  # drawn above already (a worker process draws its own)
     t_run = time.perf_counter()
+    run_clock = compile_cache.CompileClock()
     with open_runner(workers, scheduler, log=log) as runner:
         with _progress(progress, n, sum(size[s] for s in done)) as advance:
             for s, df in runner.map(run_chunk, todo, job):
@@ -242,6 +243,7 @@ def _sweep_locked(spec, cycle, *, n, sampler, seed, out: Path, params, config, c
                     on_chunk(s, len(df))
         executor = runner.describe()
     t_ran = time.perf_counter()
+    run_compile_s = run_clock.seconds()
 
     samples = pd.concat([store.read(s) for s in starts], ignore_index=True)
     samples = samples.sort_values("sample", kind="stable").reset_index(drop=True)
@@ -257,11 +259,14 @@ def _sweep_locked(spec, cycle, *, n, sampler, seed, out: Path, params, config, c
     write_json(out / "manifest.json", manifest)
 
     t_tr = time.perf_counter()
+    trace_clock = compile_cache.CompileClock()
     if traces:
         write_traces(spec, samples, table, out, cycle=cycle, params=params, config=config, seed=seed)
     t_end = time.perf_counter()
     write_json(out / "timings.json", {
         "total_s": t_end - t_start, "run_s": t_ran - t_run, "traces_s": t_end - t_tr,
+        "run_compile_s": run_compile_s, "traces_compile_s": trace_clock.seconds(),
+        "compile_cache": compile_cache.active_dir() is not None,
         "chunks_run": len(todo), "chunks_resumed": len(done), "samples": n,
         "samples_per_s": (sum(size[s] for s in todo) / (t_ran - t_run)) if todo else None,
         **executor})

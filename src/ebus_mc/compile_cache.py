@@ -1,0 +1,183 @@
+"""JAX's persistent compilation cache, kept in the user's cache directory.
+
+A sweep compiles its batched model once per shape (samples per call, cycle
+length, integrator, time step, which parameters vary): ~3 s on 2 cores. With
+the cache, the next process that runs the same shape loads the executable
+from disk instead (well under a second).
+
+Where: ``$XDG_CACHE_HOME/ebus-mc/jax`` (default ``~/.cache/ebus-mc/jax``;
+``~/Library/Caches/ebus-mc/jax`` on macOS, ``%LOCALAPPDATA%\\ebus-mc\\jax`` on
+Windows). ``EBUS_MC_COMPILE_CACHE`` changes it: ``0`` (or off/false/no) turns
+the cache off, a path puts it there. ``JAX_COMPILATION_CACHE_DIR`` set by the
+user wins over both.
+
+JAX keys every entry on the program, the XLA flags, the backend and the JAX
+version, so a cache written by another version or with other flags is simply
+not used (a stale entry is a miss). An entry that cannot be read (a corrupt
+file) is compiled again: JAX warns ("Error reading persistent compilation
+cache entry") and carries on. A cache directory that cannot be created
+disables the cache with a warning. Nothing else changes: a loaded executable
+is the one the compiler wrote, so results are bit-identical with and without
+the cache.
+
+``configure_env()`` runs when ``ebus_mc`` is imported, before JAX is, and
+sets JAX's own environment variables (JAX reads them when it is imported, so
+even the first compile of the process uses the cache). If JAX was imported
+first, ``enable()`` (called by the engine) sets the same through
+``jax.config`` and then covers every compile that follows.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import warnings
+from pathlib import Path
+
+ENV = "EBUS_MC_COMPILE_CACHE"
+_OFF = ("0", "false", "no", "off")
+_ON = ("", "1", "true", "yes", "on")
+
+#: Compiles shorter than this are not written (tiny eager-op kernels would only fill the folder).
+MIN_COMPILE_S = 0.3
+
+
+def user_cache_root() -> Path:
+    """The platform's per-user cache folder (as platformdirs' user_cache_dir)."""
+    if sys.platform == "darwin":
+        return Path.home() / "Library" / "Caches"
+    if os.name == "nt":
+        return Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
+    xdg = os.environ.get("XDG_CACHE_HOME", "").strip()
+    return Path(xdg) if xdg and os.path.isabs(xdg) else Path.home() / ".cache"
+
+
+def cache_dir() -> Path | None:
+    """The folder the cache uses, or None when ``EBUS_MC_COMPILE_CACHE`` turns it off."""
+    value = os.environ.get(ENV, "").strip()
+    if value.lower() in _OFF:
+        return None
+    if value.lower() in _ON:
+        return user_cache_root() / "ebus-mc" / "jax"
+    return Path(value).expanduser()
+
+
+def _usable(path: Path) -> bool:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        warnings.warn(f"ebus_mc: compilation cache off: cannot create {path} ({e.strerror or e}); "
+                      f"every run compiles (set {ENV}=0 to silence this, or {ENV}=DIR to move it)", stacklevel=3)
+        return False
+    if not os.access(path, os.W_OK | os.X_OK):
+        warnings.warn(f"ebus_mc: compilation cache off: {path} is not writable; every run compiles "
+                      f"(set {ENV}=0 to silence this, or {ENV}=DIR to move it)", stacklevel=3)
+        return False
+    return True
+
+
+def _settings() -> dict | None:
+    path = cache_dir()
+    if path is None or not _usable(path):
+        return None
+    return {"jax_compilation_cache_dir": str(path),
+            "jax_persistent_cache_min_compile_time_secs": MIN_COMPILE_S}
+
+
+_DECIDED_OFF = False
+
+
+def configure_env() -> None:
+    """Before JAX is imported: set JAX's environment variables for the cache (the user's own win)."""
+    global _DECIDED_OFF
+    if "jax" in sys.modules or os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return
+    settings = _settings()
+    if settings is None:
+        _DECIDED_OFF = True
+        return
+    for name, value in settings.items():
+        os.environ.setdefault(name.upper(), str(value))
+
+
+_ENABLED = False
+
+
+def enable() -> str | None:
+    """Make sure this process uses the cache (after JAX is imported); returns its folder, or None (off)."""
+    global _ENABLED
+    import jax
+
+    current = jax.config.jax_compilation_cache_dir
+    if _ENABLED or current:
+        _ENABLED = True
+        return current
+    if _DECIDED_OFF or os.environ.get(ENV, "").strip().lower() in _OFF:
+        return None
+    settings = _settings()
+    if settings is None:
+        return None
+    for name, value in settings.items():
+        jax.config.update(name, value)
+    try:  # JAX decides once, at the first compile of the process, whether it uses a cache: ask it again
+        from jax._src import compilation_cache as _jax_cache
+
+        _jax_cache.reset_cache()
+    except (ImportError, AttributeError):  # a JAX without it: the cache starts with the next process
+        pass
+    _ENABLED = True
+    return settings["jax_compilation_cache_dir"]
+
+
+def active_dir() -> str | None:
+    """The cache folder JAX uses in this process (None: off). Imports JAX."""
+    import jax
+
+    if not jax.config.jax_enable_compilation_cache:
+        return None
+    return jax.config.jax_compilation_cache_dir or None
+
+
+# ----------------------------------------------------------------------------------------------
+# how long a process spent compiling (tracing, lowering, XLA compile or loading from the cache)
+# ----------------------------------------------------------------------------------------------
+
+_EVENTS: list[tuple[float, float]] = []   # (start, end) on time.perf_counter's clock
+_LISTENING = False
+
+
+def _listen(name: str, secs: float, **_kw) -> None:
+    if name.startswith("/jax/core/compile/") or name.startswith("/jax/compilation_cache/cache_retrieval"):
+        import time
+
+        end = time.perf_counter()
+        _EVENTS.append((end - float(secs), end))
+
+
+def covered_seconds(intervals) -> float:
+    """Wall-clock seconds covered by any of the intervals (trace, lowering and compile events nest, and
+    compiles for several threads may run at once, so their durations do not add up)."""
+    total, end = 0.0, float("-inf")
+    for a, b in sorted(intervals):
+        if b > end:
+            total += b - max(a, end)
+            end = b
+    return total
+
+
+class CompileClock:
+    """Wall seconds spent compiling since it was made (``seconds()``), from JAX's own monitoring events."""
+
+    def __init__(self):
+        global _LISTENING
+        import time
+
+        from jax import monitoring
+
+        if not _LISTENING:
+            monitoring.register_event_duration_secs_listener(_listen)
+            _LISTENING = True
+        self._start = time.perf_counter()
+
+    def seconds(self) -> float:
+        return covered_seconds([(max(a, self._start), b) for a, b in list(_EVENTS) if b > self._start])
