@@ -225,11 +225,13 @@ def prepare_batch_inputs(cycles: list[Cycle], config: SimConfig, n_steps: int | 
 
 def evaluate(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | None = None,
              config: SimConfig | None = None, seed: int = 0, chunk_size: int | None = None,
-             check: bool = True, on_chunk=None) -> pd.DataFrame:
+             check: bool = True, on_chunk=None, set_paths: dict | None = None) -> pd.DataFrame:
     """Run the bus model for each row of a factor table; returns the table + outputs + ``status``.
 
     Mission factors (when the spec has them) synthesize one cycle per sample
     (seeded by ``seed`` and the sample number) instead of ``cycle``.
+    ``set_paths`` ({parameter path: (n,) values}) sets per-sample parameters
+    after the factors (a block sets each trip's initial SOC this way).
     """
     from .noise.apply import apply_factors, mission_cycles
 
@@ -238,6 +240,8 @@ def evaluate(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | Non
     table = table.reset_index(drop=True) if "sample" not in table.columns else table
     n = len(table)
     batch = apply_factors(params, table, spec, check=check)
+    for path, values in (set_paths or {}).items():
+        batch = batch.replace(path, np.asarray(values, dtype=np.float64).reshape(n))
     cycles = mission_cycles(table, spec, base_seed=seed)
     if cycles is None:
         inputs = model.prepare_inputs(cycle, config)

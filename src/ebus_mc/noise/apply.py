@@ -115,6 +115,10 @@ class Batch(NamedTuple):
         return jax.tree_util.tree_map(lambda leaf, a: leaf[i] if a == 0 else leaf, self.params, self.in_axes,
                                       is_leaf=lambda x: x is None)
 
+    def replace(self, path: str, values) -> "Batch":
+        """The batch with the leaf at ``path`` set to per-sample ``values`` (n,) and batched."""
+        return Batch(_params.replace_path(self.params, path, values), _with_axis(self.in_axes, path))
+
     @property
     def batched_paths(self) -> tuple[str, ...]:
         """The ``section.field`` paths with a sample axis."""

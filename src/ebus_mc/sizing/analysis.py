@@ -1,0 +1,248 @@
+"""Sizing from block rows: required battery energy, probability of finishing, trips, charger power.
+
+Everything works on the rows of a block sweep (``samples.parquet``, one row
+per block; ``run.py`` documents the columns) and counts every block: a block
+with a trip whose status is not ``ok`` (voltage limit, tracking, NaN,
+imbalance) is infeasible in every probability, and needs an unbounded battery
+in every quantile (``inf``; JSON ``null``): a bigger pack is not known to cure
+a bus that cannot follow the cycle.
+
+Definitions (per block i, K trips, SOC floor = window low + reserve):
+
+- trip k is *completed* when its status is ``ok``, the SOC at its start and
+  its minimum during it are >= the floor, and every earlier trip completed;
+  ``trips_completed`` counts them, ``feasible`` = all K completed;
+- ``required_usable_kwh`` = (SOC at the start of the block - min SOC over the
+  block + reserve) x capacity_kwh: the usable energy, from the charged state
+  down to the window floor, this bus's day needs. ``feasible`` is the same as
+  ``required_usable_kwh <= (start SOC - window low) x capacity_kwh``.
+  capacity_kwh = Q (eqs 8, 11-12, with the sample's fade) x cells in series x
+  the cell's nominal voltage;
+- at end of life the pack holds f1(N_nom) = 80 % of its new capacity (eq 12):
+  a new pack must hold ``required / 0.8`` to still do the day then. The
+  energy drawn is taken as independent of the capacity (resistance growth
+  with age is not in eq 12, and is not modelled);
+- ``min_charger_kw``: the charge/SOC recursion is replayed (``replay``) with
+  another terminus charger power on the block's charging layovers, from the
+  stored per-trip SOC changes. Approximation: a trip's SOC change and its
+  dip are taken as independent of the SOC it starts at. In the model they
+  depend on it only through the OCV (a lower OCV needs a little more current
+  for the same power: the LFP plateau makes this a fraction of a percent)
+  and through Table 1's regeneration cut-off above 90 % SOC (a trip that
+  starts fuller regenerates less at first). At the block's own charger power
+  the replay reproduces the simulated SOCs exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+
+from ..blocks import Block
+from .charging import Pack, layover
+
+RELIABILITIES = (0.95, 0.99, 0.999)
+N_BOOT = 400
+#: Charger powers of the replayed grid (kW): from none to where the BMS limit makes more useless.
+GRID_POINTS = 41
+
+
+def eol_capacity_fraction() -> float:
+    """f1 at N = N_nom (eq 12): the capacity left at end of life (0.8)."""
+    from ..physics.battery import capacity_fade
+
+    return round(float(capacity_fade(1.0, 1.0)), 6)  # float32 in the model: 0.80000001
+
+
+# --- per-trip matrices and outcomes -------------------------------------------------------------
+
+def trip_matrix(samples: pd.DataFrame, block: Block, field: str) -> np.ndarray:
+    """(n, K) array of ``trip{k}_{field}``."""
+    return np.stack([samples[f"trip{k + 1}_{field}"].to_numpy() for k in range(block.n_trips)], axis=1)
+
+
+def _completed(status_ok: np.ndarray, soc_start: np.ndarray, soc_min: np.ndarray, floor: float) -> np.ndarray:
+    """Trips completed per block (leading run of good trips), from (..., K) arrays."""
+    with np.errstate(invalid="ignore"):
+        good = status_ok & (soc_start >= floor) & (soc_min >= floor)
+    return np.cumprod(good, axis=-1).sum(axis=-1)
+
+
+def block_outcomes(samples: pd.DataFrame, block: Block) -> pd.DataFrame:
+    """Per block: min_soc, feasible, trips_completed, first_failing_trip (0: none), required_usable_kwh, status."""
+    status = trip_matrix(samples, block, "status").astype(str)
+    ok = status == "ok"
+    start, smin = trip_matrix(samples, block, "soc_start").astype(float), trip_matrix(samples, block, "soc_min")
+    smin = smin.astype(float)
+    lay = [samples[f"layover{k + 1}_soc_end"].to_numpy(dtype=float) for k in range(block.n_trips - 1)]
+    lowest = np.nanmin(np.column_stack([start, smin, *lay]) if lay else np.column_stack([start, smin]), axis=1)
+    lowest = np.where(np.isfinite(smin).all(axis=1), lowest, np.nan)
+    done = _completed(ok, start, smin, block.floor_soc)
+    k_all = block.n_trips
+    first = np.where(done < k_all, done + 1, 0)
+    reasons = []
+    for i in range(len(samples)):
+        if first[i] == 0:
+            reasons.append("ok")
+            continue
+        k = first[i] - 1
+        why = status[i, k] if not ok[i, k] else "below_reserve"
+        reasons.append(f"trip{first[i]}:{why}")
+    return pd.DataFrame({"min_soc": lowest, "feasible": done == k_all, "trips_completed": done.astype(np.int64),
+                         "first_failing_trip": first.astype(np.int64),
+                         "required_usable_kwh": required_usable_kwh(samples, block, ok.all(axis=1), lowest),
+                         "status": reasons}, index=samples.index)
+
+
+def required_usable_kwh(samples: pd.DataFrame, block: Block, all_ok: np.ndarray, min_soc: np.ndarray) -> np.ndarray:
+    """(start SOC - min SOC + reserve) x capacity_kwh; inf where a trip's status is not ok."""
+    start = samples["trip1_soc_start"].to_numpy(dtype=float)
+    need = (start - min_soc + block.reserve) * samples["capacity_kwh"].to_numpy(dtype=float)
+    return np.where(all_ok & np.isfinite(need), need, np.inf)
+
+
+# --- replaying the day with another charger -----------------------------------------------------
+
+def replay(samples: pd.DataFrame, block: Block, pack: Pack, charger_kw) -> dict[str, np.ndarray]:
+    """The SOC recursion of the day with terminus charger power ``charger_kw`` (scalar or (G,) grid).
+
+    Returns arrays of shape (G, n) (G = 1 for a scalar): ``trips_completed``, ``feasible``,
+    ``min_soc``, and (G, n, K) ``soc_start``, ``soc_end``, ``soc_min``.
+    """
+    p_w = np.atleast_1d(np.asarray(charger_kw, dtype=np.float64))[:, None] * 1e3  # (G, 1)
+    d_end = (trip_matrix(samples, block, "soc_end") - trip_matrix(samples, block, "soc_start")).astype(float)
+    d_min = (trip_matrix(samples, block, "soc_min") - trip_matrix(samples, block, "soc_start")).astype(float)
+    ok = trip_matrix(samples, block, "status").astype(str) == "ok"
+    g, n, k_all = p_w.shape[0], len(samples), block.n_trips
+    soc = np.broadcast_to(samples["trip1_soc_start"].to_numpy(dtype=float), (g, n)).copy()
+    starts, ends, mins, lows = [], [], [], [soc]
+    for k in range(k_all):
+        starts.append(soc)
+        end, low = soc + d_end[:, k], soc + d_min[:, k]
+        ends.append(end)
+        mins.append(low)
+        lows.append(low)
+        if k < k_all - 1:
+            power = p_w if block.charging[k] else np.zeros_like(p_w)
+            soc = layover(end, block.layover_s[k], power, block.layover_aux_kw * 1e3, pack, soc_max=block.soc_max).soc
+            lows.append(soc)
+    start, end, smin = (np.stack(x, axis=-1) for x in (starts, ends, mins))
+    done = _completed(ok[None], start, smin, block.floor_soc)
+    return {"trips_completed": done, "feasible": done == k_all, "min_soc": np.min(np.stack(lows, -1), axis=-1),
+            "soc_start": start, "soc_end": end, "soc_min": smin}
+
+
+def charger_grid(pack: Pack, block: Block, points: int = GRID_POINTS) -> np.ndarray:
+    """Charger powers (kW) from 0 to the most any block can take (BMS limit at the charge voltage + aux)."""
+    top = float(np.nanmax(pack.max_charge_current_a * pack.cv_voltage_v)) / 1e3 + block.layover_aux_kw
+    top = max(10.0, math.ceil(top / 10.0) * 10.0)
+    return np.linspace(0.0, top, points)
+
+
+# --- statistics ---------------------------------------------------------------------------------
+
+def quantile_needed(values: np.ndarray, r: float) -> float:
+    """The least x with share(values <= x) >= r (inverted empirical CDF; inf when not reachable)."""
+    v = np.sort(np.asarray(values, dtype=float))
+    if v.size == 0:
+        return math.nan
+    return float(v[max(math.ceil(r * v.size - 1e-12), 1) - 1])
+
+
+def max_trips(trips_completed: np.ndarray, r: float) -> int:
+    """The largest k with share(trips_completed >= k) >= r (0 always qualifies)."""
+    t = np.asarray(trips_completed)
+    best = 0
+    for k in range(1, int(t.max(initial=0)) + 1):
+        if np.mean(t >= k) >= r:
+            best = k
+    return best
+
+
+def min_power(grid_kw: np.ndarray, p_feasible: np.ndarray, r: float) -> float:
+    """The least grid power whose probability of finishing is >= r (inf when none reaches it)."""
+    hit = np.flatnonzero(np.asarray(p_feasible) >= r)
+    return float(grid_kw[hit[0]]) if hit.size else math.inf
+
+
+def _boot(n: int, n_boot: int, seed: int):
+    rng = np.random.default_rng(seed)
+    for _ in range(n_boot):
+        yield rng.integers(0, n, size=n)
+
+
+def _ci(values: list[float]) -> list[float | None]:
+    v = np.asarray(values, dtype=float)
+    if not v.size:
+        return [None, None]
+    # order statistics, no interpolation: an unbounded (inf) bootstrap value gives an open upper end
+    return [_num(np.quantile(v, 0.025, method="lower")), _num(np.quantile(v, 0.975, method="higher"))]
+
+
+def _num(x) -> float | int | None:
+    """A JSON-safe number: inf and NaN become None."""
+    if x is None:
+        return None
+    x = float(x)
+    if not math.isfinite(x):
+        return None
+    return int(x) if x.is_integer() and abs(x) < 2**53 else x
+
+
+def size(samples: pd.DataFrame, block: Block, ocv_coefficients, *, reliabilities: Sequence[float] = RELIABILITIES,
+         n_boot: int = N_BOOT, seed: int = 0, grid_kw: np.ndarray | None = None) -> dict:
+    """The sizing answers of a block sweep (``ebus-mc size --json``), with 95 % bootstrap intervals."""
+    for r in reliabilities:
+        if not 0.0 < r < 1.0:
+            raise ValueError(f"reliability {r!r}: expected a probability strictly between 0 and 1")
+    n = len(samples)
+    req = samples["required_usable_kwh"].to_numpy(dtype=float)
+    feasible = samples["feasible"].to_numpy(dtype=bool)
+    trips = samples["trips_completed"].to_numpy()
+    eol = eol_capacity_fraction()
+    pack = Pack.from_columns(samples, ocv_coefficients)
+    charging = block.n_trips > 1 and any(block.charging)
+    if charging:
+        grid = charger_grid(pack, block) if grid_kw is None else np.asarray(grid_kw, dtype=float)
+        feas_grid = replay(samples, block, pack, grid)["feasible"]   # (G, n)
+        p_grid = feas_grid.mean(axis=1)
+    keys = [_rkey(r) for r in reliabilities]
+    out = {
+        "block": block.name, "n": n, "trips": block.n_trips, "floor_soc": block.floor_soc,
+        "charger_kw": block.charger_power_kw,
+        "status_failed": int((~(trip_matrix(samples, block, "status").astype(str) == "ok").all(axis=1)).sum()),
+        "eol_capacity_fraction": eol,
+        "required_usable_kwh": {k: {"new": _num(quantile_needed(req, r)),
+                                    "end_of_life": _num(quantile_needed(req, r) / eol)}
+                                for k, r in zip(keys, reliabilities)},
+        "p_feasible": float(feasible.mean()) if n else math.nan,
+        "max_trips": {k: max_trips(trips, r) for k, r in zip(keys, reliabilities)},
+        "min_charger_kw": {k: (_num(min_power(grid, p_grid, r)) if charging else None)
+                           for k, r in zip(keys, reliabilities)},
+    }
+    boots = {"req": {k: [] for k in keys}, "p": [], "trips": {k: [] for k in keys}, "charger": {k: [] for k in keys}}
+    for idx in _boot(n, n_boot if n > 1 else 0, seed):
+        boots["p"].append(feasible[idx].mean())
+        for k, r in zip(keys, reliabilities):
+            boots["req"][k].append(quantile_needed(req[idx], r))
+            boots["trips"][k].append(max_trips(trips[idx], r))
+            if charging:
+                boots["charger"][k].append(min_power(grid, feas_grid[:, idx].mean(axis=1), r))
+    out["ci"] = {
+        "level": 0.95, "n_boot": n_boot,
+        "required_usable_kwh": {k: {"new": _ci(boots["req"][k]),
+                                    "end_of_life": _ci(np.asarray(boots["req"][k]) / eol)} for k in keys},
+        "p_feasible": _ci(boots["p"]),
+        "max_trips": {k: _ci(boots["trips"][k]) for k in keys},
+        "min_charger_kw": {k: (_ci(boots["charger"][k]) if charging else None) for k in keys},
+    }
+    if charging:
+        out["charger_curve"] = {"charger_kw": grid.tolist(), "p_feasible": p_grid.tolist()}
+    return out
+
+
+def _rkey(r: float) -> str:
+    return f"{r:g}"

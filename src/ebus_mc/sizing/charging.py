@@ -1,0 +1,116 @@
+"""What happens to the battery during a layover: auxiliaries on, and at a charger CC-CV charging.
+
+Vectorised NumPy over samples (any array shape), on the pack's own equations
+(``physics.battery``): the open-circuit voltage of eq 7 and the steady-state
+internal resistance R_int = R_ss + R_tau (the RC branch of eq 10 settles in
+milliseconds, far below a layover's time scale). Per sub-step of ``dt_s``:
+
+- battery terminal power p = P_aux - P_charger (W, positive = discharge);
+  its current from p = (E - R i) i (``battery.current_for_power``);
+- when charging, the current is the smallest of: what the charger's power
+  allows (constant power), the BMS charge limit (constant current, CC), the
+  current that holds the terminal voltage at the charge voltage,
+  ``(U_cv - E(SOC)) / R`` (constant voltage, CV: the taper near full), and
+  what reaches the window top ``soc_max`` in this sub-step (the charger
+  stops there; the auxiliaries then run from the charger);
+- SOC += i dt / Q (eq 8).
+
+The BMS charge limit is per string: ``battery.max_charge_current_a`` of the
+vehicle file (a pack of ``cells_parallel`` strings) scaled by the sample's
+strings over the vehicle's, so a pack running on one string takes half.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+DEFAULT_DT_S = 5.0  # s: sub-step of the layover integration (CV time constant R Q / (dE/dSOC) is minutes)
+
+
+@dataclasses.dataclass(frozen=True)
+class Pack:
+    """Per-sample pack constants for charging: arrays broadcastable against the SOC (shape (n,) each)."""
+
+    ocv_coefficients: np.ndarray   # (m,) eq 7 coefficients per cell, V
+    cells_series: np.ndarray       # -
+    resistance_ohm: np.ndarray     # pack R_ss + R_tau at the battery temperature, ohm
+    capacity_c: np.ndarray         # pack capacity with fade (eqs 11-12), C
+    max_charge_current_a: np.ndarray  # BMS charge limit of this pack, A
+    cv_voltage_v: np.ndarray       # pack charge voltage (cells in series x charge voltage per cell), V
+
+    #: The per-sample columns a block sweep stores (samples.parquet), so sizing can replay the charging.
+    COLUMNS = ("cells_series", "resistance_ohm", "capacity_c", "max_charge_current_a", "cv_voltage_v")
+
+    def columns(self) -> dict[str, np.ndarray]:
+        return {f"pack_{k}": np.asarray(getattr(self, k), dtype=np.float64) for k in self.COLUMNS}
+
+    @classmethod
+    def from_columns(cls, df, ocv_coefficients) -> "Pack":
+        return cls(ocv_coefficients=np.asarray(ocv_coefficients, dtype=np.float64),
+                   **{k: df[f"pack_{k}"].to_numpy(dtype=np.float64) for k in cls.COLUMNS})
+
+    def take(self, idx) -> "Pack":
+        return dataclasses.replace(self, **{k: getattr(self, k)[idx] for k in self.COLUMNS})
+
+
+def pack_from_params(params_batched, n: int, base_cells_parallel: float, cv_cell_voltage_v: float) -> Pack:
+    """The pack constants of (possibly batched) parameters, as float64 arrays of shape (n,)."""
+    from ..physics import battery
+
+    b = params_batched.battery
+    r_ss, r_tau, _, capacity_c = battery.pack_constants(b)
+    full = lambda x: np.broadcast_to(np.asarray(x, dtype=np.float64), (n,)).copy()  # noqa: E731
+    coeffs = np.asarray(b.ocv_coefficients, dtype=np.float64)
+    if coeffs.ndim != 1:
+        raise ValueError("charging: battery.ocv_coefficients vary per sample; the layover model takes one curve")
+    series = full(b.cells_series)
+    return Pack(ocv_coefficients=coeffs, cells_series=series, resistance_ohm=full(r_ss) + full(r_tau),
+                capacity_c=full(capacity_c),
+                max_charge_current_a=full(b.max_charge_current_a) * full(b.cells_parallel) / float(base_cells_parallel),
+                cv_voltage_v=series * float(cv_cell_voltage_v))
+
+
+def open_circuit_voltage(pack: Pack, soc) -> np.ndarray:
+    """Pack OCV (V) at ``soc``, eq 7 times the cells in series."""
+    from ..physics import battery
+
+    return pack.cells_series * np.asarray(battery.ocv_cell(pack.ocv_coefficients, np.asarray(soc, dtype=np.float64)),
+                                          dtype=np.float64)
+
+
+@dataclasses.dataclass(frozen=True)
+class LayoverResult:
+    soc: np.ndarray              # SOC at the end of the layover
+    charged_kwh: np.ndarray      # energy into the battery terminals (net of the auxiliaries drawn from it)
+    max_current_a: np.ndarray    # largest charge current during the layover (A, >= 0)
+
+
+def layover(soc0, duration_s: float, charger_power_w, aux_power_w: float, pack: Pack, *, soc_max: float,
+            dt_s: float = DEFAULT_DT_S) -> LayoverResult:
+    """Integrate one layover of ``duration_s`` for every sample (``soc0`` and ``charger_power_w`` broadcast)."""
+    from ..physics import battery
+
+    soc = np.array(soc0, dtype=np.float64, copy=True)
+    power = np.asarray(charger_power_w, dtype=np.float64)
+    steps = int(np.ceil(duration_s / dt_s - 1e-9)) if duration_s > 0 else 0
+    h = duration_s / steps if steps else 0.0
+    energy_j = np.zeros(np.broadcast(soc, power).shape)
+    i_max = np.zeros_like(energy_j)
+    soc = np.broadcast_to(soc, energy_j.shape).copy()
+    r, q = pack.resistance_ohm, pack.capacity_c
+    for _ in range(steps):
+        e = open_circuit_voltage(pack, soc)
+        p_dis = aux_power_w - power                       # W, positive: the battery supplies it
+        current, _ = battery.current_for_power(e, r, p_dis)
+        current = np.asarray(current, dtype=np.float64)   # A, positive = discharge
+        charging = p_dis < 0.0
+        i_cv = np.maximum((pack.cv_voltage_v - e) / r, 0.0)
+        i_full = np.maximum((soc_max - soc) * q / h, 0.0)
+        i_charge = np.minimum(np.minimum(-current, pack.max_charge_current_a), np.minimum(i_cv, i_full))
+        i_in = np.where(charging, i_charge, -current)     # A, positive = into the battery
+        energy_j += (e + r * i_in) * i_in * h
+        i_max = np.maximum(i_max, np.where(charging, i_charge, 0.0))
+        soc = soc + i_in * h / q
+    return LayoverResult(soc=soc, charged_kwh=energy_j / 3.6e6, max_current_a=i_max)

@@ -1,0 +1,255 @@
+"""Block sweeps: N Monte Carlo blocks, trip by trip through the batched engine, into a resumable folder.
+
+For each chunk of blocks (the engine's memory-bounded chunk size) and each
+trip k in turn, one ``engine.evaluate`` call runs every block of the chunk
+on trip k's cycle, with the initial SOC of each sample set to where the
+previous trip and layover left it (``set_paths``). The layover that follows
+is integrated in NumPy (``charging.layover``). Each finished (chunk, trip)
+is written to ``chunks/`` before the next starts, so an interrupted run
+resumes at the first missing trip of the first unfinished chunk.
+
+Factors: the bus's own (tolerances, battery, motor: ``blocks.factor_scopes``)
+come from one draw of the spec per block (the sweep's draw for the seed);
+the per-trip factors (mission, weather, load, road) from a fresh draw per
+trip, seeded by (seed, trip). A spec factor on ``battery.initial_soc`` is
+overridden by the block's SOC.
+
+Folder::
+
+    samples.parquet   one row per block: sample, factor columns, pack_* constants, capacity_kwh,
+                      per trip k: trip{k}_status, _soc_start, _soc_end, _soc_min, _energy_kwh,
+                      _energy_per_km_kwh, _distance_km, _duration_s, _min_voltage_v, _peak_power_kw,
+                      the per-trip factors as trip{k}.{factor};
+                      per layover k: layover{k}_soc_end, _charged_kwh, _max_current_a;
+                      and the block's outcome: min_soc, feasible, trips_completed, first_failing_trip,
+                      required_usable_kwh, status
+    summary.json      ``sizing.size`` at the default reliabilities (the same as ``ebus-mc size --json``)
+    manifest.json     kind "block", the block, spec, sampler, seed, parameters, cycles (+ sha256), versions
+    timings.json      how long it took
+    chunks/           settings.json; trip{k}/chunk_{start}.parquet per finished chunk and trip, with their
+                      checksums (``store.ChunkStore``); run.lock while a run holds the folder
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .. import engine
+from ..blocks import BLOCK_SET_PATHS, Block, factor_scopes
+from ..model import SimConfig
+from ..params import BusParams, load_params, to_flat_dict
+from ..results import cycle_hash, write_json, write_parquet
+from ..store import ChunkStore, FolderLocked, folder_lock
+from ..sweep import (MISSION_BOUND_S, SweepError, SweepMismatch, _clear_folder, _hash, _progress, _read_settings,
+                     _stderr, draw_table, model_fingerprint, versions)
+from .charging import Pack, layover, pack_from_params
+
+#: Trip outputs kept per trip (samples.parquet ``trip{k}_<name>``), from the engine's scalar outputs.
+TRIP_OUTPUTS = {"energy_kwh": "net_battery_energy_kwh", "energy_per_km_kwh": "energy_per_km_kwh",
+                "distance_km": "distance_km", "duration_s": "duration_s", "soc_end": "final_soc",
+                "soc_min": "min_soc", "min_voltage_v": "min_voltage_v", "peak_power_kw": "peak_power_kw"}
+
+
+def trip_seed(seed: int, trip: int) -> int:
+    """The sampling (and mission-synthesis) seed of trip ``trip`` (0-based) of a block sweep."""
+    return int(np.random.SeedSequence([int(seed), int(trip) + 1]).generate_state(1)[0] % (2**31 - 1))
+
+
+def trip_tables(spec, block: Block, n: int, sampler: str, seed: int) -> tuple[pd.DataFrame, list[pd.DataFrame]]:
+    """(block table, one factor table per trip): per-block factors from the seed's draw, per-trip ones redrawn."""
+    per_block, per_trip = factor_scopes(spec, block)
+    base = draw_table(spec, n, sampler, seed)
+    tables = []
+    for k in range(block.n_trips):
+        t = base.copy()
+        if per_trip:
+            fresh = draw_table(spec, n, sampler, trip_seed(seed, k))
+            t[per_trip] = fresh[per_trip].to_numpy()
+        tables.append(t)
+    return base[["sample", *per_block]], tables
+
+
+def _settings(block: Block, spec, n, sampler, seed, params: BusParams, config: SimConfig, chunk: int,
+              cycles) -> dict:
+    return {
+        "kind": "block", "model_sha256": model_fingerprint(), "block": block.to_dict(),
+        "spec": spec.to_dict(), "sampler": sampler, "seed": int(seed), "n": int(n), "chunk_size": int(chunk),
+        "params": to_flat_dict(params),
+        "cycles": [{"name": c.name, "source": c.source, "synthesized": bool(c.synthesized), "sha256": cycle_hash(c),
+                    "duration_s": c.duration_s} for c in cycles],
+        "config": {"dt": config.dt, "integrator": config.integrator, "trace_dt": config.trace_dt},
+    }
+
+
+def run_blocks(block: Block, spec, *, n: int = 4096, sampler: str = "sobol", seed: int = 0, out_dir: str | Path,
+               params: BusParams | None = None, config: SimConfig | None = None, chunk_size: int | None = None,
+               progress: bool = True, overwrite: bool = False, on_trip=None, log=None) -> Path:
+    """Run ``n`` Monte Carlo blocks into ``out_dir`` (resuming finished trips); returns the folder.
+
+    ``on_trip(start, k, rows)`` is called after trip ``k`` (0-based) of the chunk at ``start`` is written.
+    The folder is locked while the run holds it, and every chunk file is checksummed before reuse
+    (``ebus_mc.store``, as for sweeps). Raises ``SweepError`` (one line) for a folder holding another run.
+    """
+    params = load_params() if params is None else params
+    config = config or SimConfig()
+    log = log or _stderr
+    out = Path(out_dir)
+    try:
+        with folder_lock(out, log=log):
+            return _run_locked(block, spec, n=n, sampler=sampler, seed=seed, out=out, params=params, config=config,
+                               chunk_size=chunk_size, progress=progress, overwrite=overwrite, on_trip=on_trip,
+                               log=log)
+    except FolderLocked as e:
+        raise SweepError(str(e)) from None
+
+
+def _run_locked(block: Block, spec, *, n, sampler, seed, out: Path, params, config, chunk_size, progress, overwrite,
+                on_trip, log) -> Path:
+    from ..cycles.io import load_cycle
+
+    t_start = time.perf_counter()
+    if overwrite:
+        _clear_folder(out)
+    chunks_dir = out / "chunks"
+    chunks_dir.mkdir(parents=True, exist_ok=True)
+
+    loaded = {c: load_cycle(c) for c in dict.fromkeys(block.cycles)}
+    cycles = [loaded[c] for c in block.cycles]
+    per_block, per_trip = factor_scopes(spec, block)
+    block_table, tables = trip_tables(spec, block, n, sampler, seed)
+
+    settings_file = chunks_dir / "settings.json"
+    old = _read_settings(settings_file, log)
+    damaged = old is not None and old.get("damaged", False)
+    if chunk_size is None and old is not None and not damaged:
+        chunk_size = old["settings"]["chunk_size"]  # resume with the chunks already on disk
+    per_sample = engine.per_sample_bytes(config, MISSION_BOUND_S if spec.has_mission else None)
+    chunk = engine._round_chunk(chunk_size or engine.default_chunk_size(n, per_sample_bytes=per_sample))
+    settings = _settings(block, spec, n, sampler, seed, params, config, chunk, cycles)
+    key = _hash(settings)
+    if old is not None and not damaged and old.get("hash") != key:
+        raise SweepMismatch(f"{out}: this folder holds a different block sweep (other block, spec, seed, n, "
+                            "parameters, cycles or chunk size); use another --out, or --overwrite to replace it")
+    if old is None or damaged:
+        write_json(settings_file, {"hash": key, "settings": settings})  # chunks of other settings are not reused
+    stores = [ChunkStore(chunks_dir / f"trip{k + 1:02d}", key, log=log) for k in range(block.n_trips)]
+
+    starts = list(range(0, n, chunk))
+    size = {s: min(chunk, n - s) for s in starts}
+    trips_run = trips_resumed = 0
+    t_run = time.perf_counter()
+    with _progress(progress, n * block.n_trips, 0) as advance:
+        for s in starts:
+            idx = slice(s, s + size[s])
+            m = size[s]
+            soc = np.full(m, block.depot_soc)
+            pack = _pack(block, spec, params, block_table.iloc[idx])
+            for k in range(block.n_trips):
+                if stores[k].verified(s, rows=m):
+                    soc = stores[k].read(s)["soc_next"].to_numpy(dtype=np.float64)
+                    trips_resumed += 1
+                    advance(m)
+                    continue
+                rec = _run_trip(block, spec, k, tables[k].iloc[idx], soc, cycles[k], params, config, seed, chunk,
+                                pack, per_trip)
+                stores[k].write(s, rec)
+                trips_run += 1
+                soc = rec["soc_next"].to_numpy(dtype=np.float64)
+                advance(m)
+                if on_trip:
+                    on_trip(s, k, m)
+    t_ran = time.perf_counter()
+
+    from .analysis import block_outcomes, size as size_rows
+
+    samples = assemble(block, spec, params, block_table, stores, starts, chunk, n, per_trip)
+    samples = pd.concat([samples, block_outcomes(samples, block)], axis=1)
+    write_parquet(out / "samples.parquet", samples)
+    manifest = {"tool": "ebus-mc", **settings, "versions": versions(),
+                "ocv_coefficients": np.asarray(params.battery.ocv_coefficients, dtype=float).tolist(),
+                "per_block_factors": per_block, "per_trip_factors": per_trip,
+                "block_set_paths": list(BLOCK_SET_PATHS),
+                "machine": {"platform": platform.platform(), "processor": platform.processor(),
+                            "devices": engine.n_devices()},
+                "status_rules": engine.STATUS_RULES}
+    write_json(out / "manifest.json", manifest)
+    write_json(out / "summary.json", size_rows(samples, block, manifest["ocv_coefficients"], seed=seed))
+    t_end = time.perf_counter()
+    write_json(out / "timings.json", {
+        "total_s": t_end - t_start, "run_s": t_ran - t_run, "summary_s": t_end - t_ran, "trips_run": trips_run,
+        "trips_resumed": trips_resumed, "blocks": n, "trips": block.n_trips,
+        "trip_samples_per_s": (trips_run * chunk / (t_ran - t_run)) if trips_run else None})
+    return out
+
+
+def _run_trip(block: Block, spec, k: int, rows: pd.DataFrame, soc: np.ndarray, cycle, params, config, seed: int,
+              chunk: int, pack: Pack, per_trip: list[str]) -> pd.DataFrame:
+    """Trip ``k`` of the blocks in ``rows`` from SOC ``soc``, then the layover after it: one chunk file."""
+    m = len(rows)
+    set_paths = {"battery.initial_soc": soc}
+    if block.ambient_c is not None:
+        set_paths["environment.ambient_temperature_c"] = np.full(m, block.ambient_c[k])
+    res = engine.evaluate(spec, rows, cycle=cycle, params=params, config=config, seed=trip_seed(seed, k),
+                          chunk_size=chunk, set_paths=set_paths)
+    rec = pd.DataFrame({"sample": rows["sample"].to_numpy(), "status": res["status"].to_numpy(), "soc_start": soc})
+    for name, col in TRIP_OUTPUTS.items():
+        rec[name] = res[col].to_numpy(dtype=np.float64)
+    for f in per_trip:
+        rec[f] = rows[f].to_numpy()
+    soc_next = rec["soc_end"].to_numpy(dtype=np.float64)
+    if k < block.n_trips - 1:
+        power_w = block.charger_power_kw * 1e3 if block.charging[k] else 0.0
+        lay = layover(soc_next, block.layover_s[k], power_w, block.layover_aux_kw * 1e3, pack, soc_max=block.soc_max)
+        rec["layover_soc_end"] = lay.soc
+        rec["layover_charged_kwh"] = lay.charged_kwh
+        rec["layover_max_current_a"] = lay.max_current_a
+        soc_next = lay.soc
+    rec["soc_next"] = soc_next
+    return rec
+
+
+def assemble(block: Block, spec, params: BusParams, block_table: pd.DataFrame, stores, starts, chunk: int,
+             n: int, per_trip: list[str]) -> pd.DataFrame:
+    """One row per block from the chunk files: block factors, pack constants, trip{k}_* and layover{k}_* columns."""
+    parts = []
+    for s in starts:
+        idx = slice(s, min(s + chunk, n))
+        rows = block_table.iloc[idx].reset_index(drop=True)
+        pack = _pack(block, spec, params, rows)
+        cols = {**{c: rows[c].to_numpy() for c in rows.columns}, **pack.columns()}
+        nominal_v = float(np.asarray(params.battery.cell_nominal_voltage_v))
+        cols["capacity_kwh"] = pack.capacity_c / 3600.0 * pack.cells_series * nominal_v / 1e3
+        for k in range(block.n_trips):
+            rec = stores[k].read(s)
+            if not np.array_equal(rec["sample"].to_numpy(), rows["sample"].to_numpy()):
+                raise SweepError(f"{stores[k].path(s)}: holds other samples than chunk {s}; rerun with --overwrite")
+            for c in ("status", "soc_start", *TRIP_OUTPUTS):
+                cols[f"trip{k + 1}_{c}"] = rec[c].to_numpy()
+            for f in per_trip:
+                cols[f"trip{k + 1}.{f}"] = rec[f].to_numpy()
+            if k < block.n_trips - 1:
+                for c in ("soc_end", "charged_kwh", "max_current_a"):
+                    cols[f"layover{k + 1}_{c}"] = rec[f"layover_{c}"].to_numpy()
+        parts.append(pd.DataFrame(cols))
+    return pd.concat(parts, ignore_index=True)
+
+
+def _pack(block: Block, spec, params: BusParams, block_rows: pd.DataFrame) -> Pack:
+    """The pack constants of each block in ``block_rows``, from the per-block factors only.
+
+    The layover charging uses these for every layover of the day: a battery factor forced per trip
+    (``factors.per_trip``) acts on the trips but not on the charging.
+    """
+    from ..noise.apply import apply_factors
+
+    names = [c for c in block_rows.columns if c != "sample"]
+    only = dataclasses.replace(spec, factors=tuple(f for f in spec.factors if f.name in names))
+    pb = apply_factors(params, block_rows, only, check=False).params
+    return pack_from_params(pb, len(block_rows), float(np.asarray(params.battery.cells_parallel)),
+                            block.cv_cell_voltage_v)
