@@ -229,7 +229,7 @@ def test_charger_power_curve_is_monotone_and_the_minimum_is_the_first_that_reach
         i = int(np.flatnonzero(grid == pmin)[0])
         assert p[i] >= r and (i == 0 or p[i - 1] < r)
     # the replay at the block's own charger power reproduces the rows' SOCs
-    again = analysis.replay(rows, block, pack, block.charger_power_kw)
+    again = analysis.replay(rows, block, pack, block.charger_power_kw, socs=True, chunk=64)
     np.testing.assert_allclose(again["soc_start"][0], analysis.trip_matrix(rows, block, "soc_start"), atol=1e-12)
     assert np.array_equal(again["trips_completed"][0], rows["trips_completed"].to_numpy())
 
@@ -357,3 +357,52 @@ def test_charger_that_covers_each_trip_never_runs_down(folder):
     socs = rows[[c for c in rows.columns if c.endswith(("_soc_start", "_soc_end", "_soc_min"))]]
     assert (socs.loc[ok] <= block.soc_max + 0.01).all().all() and (socs.loc[ok] > 0.7).all().all()
     assert math.isclose(rows.loc[ok, "min_soc"].min(), socs.loc[ok].min().min())
+
+
+# --- command line, plain sweeps, report -----------------------------------------------------------
+
+def test_cli_block_size_and_report(fixed_run, folder, tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from ebus_mc.cli import app
+
+    block, out = fixed_run
+    runner = CliRunner()
+    res = runner.invoke(app, ["size", str(out), "--json", "--reliability", "0.9,0.99", "--n-boot", "20"])
+    assert res.exit_code == 0, res.output
+    data = json.loads(res.output)
+    assert set(data) >= {"required_usable_kwh", "p_feasible", "max_trips", "min_charger_kw", "ci"}
+    assert set(data["required_usable_kwh"]["0.9"]) == {"new", "end_of_life"} and data["max_trips"]["0.99"] == 3
+    res = runner.invoke(app, ["report", str(out), "--out", str(tmp_path / "r")])
+    assert res.exit_code == 0, res.output
+    text = (tmp_path / "r" / "index.html").read_text()
+    for png in ("block_soc_fan.png", "block_required_energy.png", "block_charger.png"):
+        assert (tmp_path / "r" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png in text
+    # bad input: one line on stderr, exit code 2
+    bad = write_block(folder, name="nanpower", power="nan")
+    res = runner.invoke(app, ["block", str(bad), "-n", "8", "--out", str(tmp_path / "x")])
+    assert res.exit_code == 2 and "charger.power_kw" in res.output and "nan" in res.output
+    assert len(res.output.strip().splitlines()) == 1
+    res = runner.invoke(app, ["size", str(out), "--reliability", "0.9,1"])
+    assert res.exit_code == 2 and "strictly between 0 and 1" in res.output
+
+
+def test_a_plain_sweep_sizes_as_one_trip(folder, fixed_spec):
+    from ebus_mc import model
+    from ebus_mc.sizing import size_folder
+    from ebus_mc.sweep import sweep
+
+    cycle = load_cycle(folder / "short.csv")
+    out = sweep(fixed_spec, cycle, n=32, sampler="mc", seed=0, out_dir=folder / "plain", progress=False,
+                traces=False)
+    params = load_params()
+    s, _ = model.run(cycle, params)
+    b = params.battery
+    cap = float(b.cell_capacity_ah) * float(b.cells_parallel) * float(b.cells_series) * float(b.cell_nominal_voltage_v) / 1e3
+    res = size_folder(out, reliabilities=(0.9,), n_boot=10, soc_window=(0.1, 0.9))
+    expected = (float(b.initial_soc) - float(s["min_soc"])) * cap
+    assert res["source"].startswith("plain sweep") and res["trips"] == 1
+    assert res["required_usable_kwh"]["0.9"]["new"] == pytest.approx(expected, rel=1e-4)
+    assert res["p_feasible"] == 1.0 and res["max_trips"]["0.9"] == 1 and res["min_charger_kw"]["0.9"] is None

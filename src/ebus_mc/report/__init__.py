@@ -78,8 +78,16 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
     Cycle}, for the inputs table) defaults to ``nominal_cycles`` and the sweep's
     cycle.
     Parts that cannot be made are listed at the top of the page and warned
-    about; with ``strict=True`` they raise instead.
+    about; with ``strict=True`` they raise instead. A block sweep folder
+    (``ebus-mc block``) gets the block report instead (``report.blocks``).
     """
+    from ..sizing.folder import is_block_folder
+
+    if is_block_folder(sweep_dir):  # a block sweep (ebus-mc block) has its own page
+        from .blocks import build_block_report
+
+        return build_block_report(sweep_dir, Path(out_dir) if out_dir is not None else default_out_dir(sweep_dir),
+                                  dpi=dpi, strict=strict)
     sweep = load_sweep(sweep_dir)
     out = Path(out_dir) if out_dir is not None else default_out_dir(sweep_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -106,33 +106,49 @@ def required_usable_kwh(samples: pd.DataFrame, block: Block, all_ok: np.ndarray,
 
 # --- replaying the day with another charger -----------------------------------------------------
 
-def replay(samples: pd.DataFrame, block: Block, pack: Pack, charger_kw) -> dict[str, np.ndarray]:
+def replay(samples: pd.DataFrame, block: Block, pack: Pack, charger_kw, *, socs: bool = False,
+           chunk: int = 4096) -> dict[str, np.ndarray]:
     """The SOC recursion of the day with terminus charger power ``charger_kw`` (scalar or (G,) grid).
 
-    Returns arrays of shape (G, n) (G = 1 for a scalar): ``trips_completed``, ``feasible``,
-    ``min_soc``, and (G, n, K) ``soc_start``, ``soc_end``, ``soc_min``.
+    Returns (G, n) arrays (G = 1 for a scalar) ``trips_completed``, ``feasible``, ``min_soc``; with
+    ``socs=True`` also (G, n, K) ``soc_start``, ``soc_end``, ``soc_min``. Blocks are replayed
+    ``chunk`` at a time, so memory stays bounded for any n.
     """
     p_w = np.atleast_1d(np.asarray(charger_kw, dtype=np.float64))[:, None] * 1e3  # (G, 1)
-    d_end = (trip_matrix(samples, block, "soc_end") - trip_matrix(samples, block, "soc_start")).astype(float)
-    d_min = (trip_matrix(samples, block, "soc_min") - trip_matrix(samples, block, "soc_start")).astype(float)
+    start0 = trip_matrix(samples, block, "soc_start").astype(float)
+    d_end = trip_matrix(samples, block, "soc_end").astype(float) - start0
+    d_min = trip_matrix(samples, block, "soc_min").astype(float) - start0
     ok = trip_matrix(samples, block, "status").astype(str) == "ok"
-    g, n, k_all = p_w.shape[0], len(samples), block.n_trips
-    soc = np.broadcast_to(samples["trip1_soc_start"].to_numpy(dtype=float), (g, n)).copy()
-    starts, ends, mins, lows = [], [], [], [soc]
-    for k in range(k_all):
-        starts.append(soc)
-        end, low = soc + d_end[:, k], soc + d_min[:, k]
-        ends.append(end)
-        mins.append(low)
-        lows.append(low)
-        if k < k_all - 1:
-            power = p_w if block.charging[k] else np.zeros_like(p_w)
-            soc = layover(end, block.layover_s[k], power, block.layover_aux_kw * 1e3, pack, soc_max=block.soc_max).soc
-            lows.append(soc)
-    start, end, smin = (np.stack(x, axis=-1) for x in (starts, ends, mins))
-    done = _completed(ok[None], start, smin, block.floor_soc)
-    return {"trips_completed": done, "feasible": done == k_all, "min_soc": np.min(np.stack(lows, -1), axis=-1),
-            "soc_start": start, "soc_end": end, "soc_min": smin}
+    n, k_all, floor = len(samples), block.n_trips, block.floor_soc
+    parts: dict[str, list] = {}
+    for a in range(0, max(n, 1), chunk):
+        sl = slice(a, min(a + chunk, n))
+        sub = pack.take(sl)
+        soc = np.broadcast_to(start0[sl, 0], (p_w.shape[0], sl.stop - sl.start)).copy()
+        alive = np.ones(soc.shape, dtype=bool)
+        done = np.zeros(soc.shape, dtype=np.int64)
+        low = soc.copy()
+        rec = {"soc_start": [], "soc_end": [], "soc_min": []}
+        for k in range(k_all):
+            end, dip = soc + d_end[sl, k], soc + d_min[sl, k]
+            with np.errstate(invalid="ignore"):
+                alive &= ok[sl, k] & (soc >= floor) & (dip >= floor)
+            done += alive
+            low = np.fmin(low, dip)
+            if socs:
+                for key, v in (("soc_start", soc), ("soc_end", end), ("soc_min", dip)):
+                    rec[key].append(v)
+            if k < k_all - 1:
+                power = p_w if block.charging[k] else np.zeros_like(p_w)
+                soc = layover(end, block.layover_s[k], power, block.layover_aux_kw * 1e3, sub,
+                              soc_max=block.soc_max).soc
+                low = np.fmin(low, soc)
+        out = {"trips_completed": done, "feasible": done == k_all, "min_soc": low}
+        if socs:
+            out.update({key: np.stack(v, axis=-1) for key, v in rec.items()})
+        for key, v in out.items():
+            parts.setdefault(key, []).append(v)
+    return {key: np.concatenate(v, axis=1) for key, v in parts.items()}
 
 
 def charger_grid(pack: Pack, block: Block, points: int = GRID_POINTS) -> np.ndarray:

@@ -1,0 +1,187 @@
+"""The report of a block sweep: SOC over the day, required energy against reliability, P(finish) against charger power.
+
+    block folder --sizing.load_block_sweep--> rows (one per block) + Block
+        --> block_soc_fan.png, block_required_energy.png, block_charger.png, sizing.json, index.html
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import html
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .. import __version__
+from ._format import _fmt, _numbers
+from .data import ReportError
+from .figures import FigureEntry, _figure, _save
+from .page import _CSS, _figure_html, _html_table, _manifest_html
+
+#: Reliabilities drawn on the required-energy curve (more points toward 1).
+CURVE_RELIABILITIES = (0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.97, 0.98, 0.99, 0.995, 0.999)
+
+_GENERATED = ("block_*.png", "index.html", "sizing.json", "blocks_table.csv")
+
+
+def day_timeline(samples: pd.DataFrame, block) -> tuple[np.ndarray, np.ndarray, list[tuple[float, float]]]:
+    """(event times in h, (n, m) SOC at them, trip spans in h): trip starts and ends, then layover ends.
+
+    Times use the median trip duration of each trip (every block of a fixed cycle has the same).
+    """
+    times, cols, spans = [0.0], [samples["trip1_soc_start"].to_numpy(dtype=float)], []
+    t = 0.0
+    for k in range(block.n_trips):
+        dur = float(np.nanmedian(samples[f"trip{k + 1}_duration_s"].to_numpy(dtype=float))) / 3600.0
+        spans.append((t, t + dur))
+        t += dur
+        times.append(t)
+        cols.append(samples[f"trip{k + 1}_soc_end"].to_numpy(dtype=float))
+        if k < block.n_trips - 1:
+            t += block.layover_s[k] / 3600.0
+            times.append(t)
+            cols.append(samples[f"layover{k + 1}_soc_end"].to_numpy(dtype=float))
+    return np.array(times), np.column_stack(cols), spans
+
+
+def block_figures(bs, res: dict, out: Path, dpi: int) -> list[FigureEntry]:
+    """The three block figures (``bs``: ``sizing.folder.BlockSweep``; ``res``: its ``sizing.size``)."""
+    from ..sizing.analysis import quantile_needed
+    from . import plots
+
+    rows, block = bs.samples, bs.block
+    entries = []
+    t, soc, spans = day_timeline(rows, block)
+    fig, (ax,) = _figure(height=4.2, width=9.0)
+    plots.soc_fan(t, soc, ax, floor=block.floor_soc, top=block.soc_max, trip_spans=spans)
+    ax.set_title(f"{block.name}: SOC over the day, {len(rows)} Monte Carlo blocks")
+    end = rows[f"trip{block.n_trips}_soc_end"].to_numpy(dtype=float)
+    entries.append(FigureEntry(
+        _save(fig, out, "block_soc_fan.png", dpi), "SOC over the day",
+        "SOC of every block at each trip's start and end and at the end of each layover (lines between), as "
+        "p1-p99, p5-p95 and p25-p75 bands across blocks, with the median. Every block is in the bands, also those "
+        "with a flagged trip.",
+        _numbers([("SOC at the end of the day, p1 / p50 / p99 (%)",
+                   " / ".join(_fmt(100 * np.nanquantile(end, q)) for q in (0.01, 0.5, 0.99))),
+                  ("lowest SOC of the day, p1 (%)", 100 * float(np.nanquantile(rows["min_soc"], 0.01))),
+                  ("floor (%)", 100 * block.floor_soc)])))
+
+    req = rows["required_usable_kwh"].to_numpy(dtype=float)
+    eol = res["eol_capacity_fraction"]
+    new = [quantile_needed(req, r) for r in CURVE_RELIABILITIES]
+    pack = float(np.nanmedian((rows["trip1_soc_start"] - block.soc_min) * rows["capacity_kwh"]))
+    fig, (ax,) = _figure(height=4.0)
+    plots.required_energy_curve(CURVE_RELIABILITIES, new, np.asarray(new) / eol, ax, pack_kwh=pack)
+    ax.set_title("Required usable battery energy against reliability")
+    entries.append(FigureEntry(
+        _save(fig, out, "block_required_energy.png", dpi), "Required energy against reliability",
+        "Usable energy (from the charged state down to the window floor, plus the reserve) that makes a share r of "
+        "the blocks feasible, for a new pack and for a pack at end of life (80 % capacity, eq 12). A block with a "
+        "flagged trip needs an unbounded pack: the curve stops where their share exceeds 1 - r.",
+        _numbers([(f"r = {k}: new / end of life (kWh)", f"{_fmt(v['new'])} / {_fmt(v['end_of_life'])}"
+                   if v["new"] is not None else "unbounded") for k, v in res["required_usable_kwh"].items()]
+                 + [("usable energy of this block's pack, median (kWh)", pack)])))
+
+    curve = res.get("charger_curve")
+    if curve:
+        fig, (ax,) = _figure(height=4.0)
+        plots.finish_probability_curve(curve["charger_kw"], curve["p_feasible"], ax, block_kw=block.charger_power_kw,
+                                       reliabilities=[float(k) for k in res["min_charger_kw"]])
+        ax.set_title("Probability of finishing against terminus charger power")
+        entries.append(FigureEntry(
+            _save(fig, out, "block_charger.png", dpi), "P(finish) against charger power",
+            "Share of blocks that finish when the charger on the block's charging layovers delivers this power "
+            "(the day replayed from each block's stored trip SOC changes; docs/sizing.md explains the approximation).",
+            _numbers([(f"least power for r = {k} (kW)", "unreachable" if v is None else v)
+                      for k, v in res["min_charger_kw"].items()]
+                     + [("P(finish) at this block's charger", res["p_feasible"])])))
+    return entries
+
+
+def sizing_table(res: dict) -> pd.DataFrame:
+    """The sizing answers as a table: one row per reliability."""
+    ci = res.get("ci", {})
+    rows = []
+    for key, req in res["required_usable_kwh"].items():
+        rci = ci.get("required_usable_kwh", {}).get(key, {})
+        rows.append({"reliability": key, "usable kWh, new": req["new"], "new 95% CI": _ci(rci.get("new")),
+                     "usable kWh, end of life": req["end_of_life"], "end of life 95% CI": _ci(rci.get("end_of_life")),
+                     "trips completed": res["max_trips"][key],
+                     "least charger kW": res["min_charger_kw"][key],
+                     "charger 95% CI": _ci((ci.get("min_charger_kw") or {}).get(key))})
+    return pd.DataFrame(rows).set_index("reliability")
+
+
+def _ci(pair) -> str:
+    if not pair:
+        return "-"
+    return f"{_fmt(pair[0]) if pair[0] is not None else '-'} - {_fmt(pair[1]) if pair[1] is not None else 'unbounded'}"
+
+
+def build_block_report(folder: str | Path, out_dir: str | Path, *, dpi: int = 110, strict: bool = False) -> Path:
+    """Write the report of a block sweep folder into ``out_dir``; return the path of its index.html."""
+    from ..sizing import SizingError, load_block_sweep, size
+
+    try:
+        bs = load_block_sweep(folder)
+    except SizingError as e:
+        raise ReportError(str(e)) from None
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if (out / "index.html").is_file():
+        for pattern in _GENERATED:
+            for f in out.glob(pattern):
+                f.unlink()
+    summary_path = Path(folder) / "summary.json"
+    res = (json.loads(summary_path.read_text()) if summary_path.is_file()
+           else size(bs.samples, bs.block, bs.ocv_coefficients))
+    (out / "sizing.json").write_text(json.dumps(res, indent=2) + "\n")
+    figs = block_figures(bs, res, out, dpi)
+    table = sizing_table(res)
+    table.to_csv(out / "blocks_table.csv")
+    block, rows = bs.block, bs.samples
+    name = Path(folder).resolve().name
+    status = rows["status"].astype(str).str.replace(r"^trip\d+:", "", regex=True).value_counts()
+    first = rows.loc[rows["first_failing_trip"] > 0, "first_failing_trip"].value_counts().sort_index()
+    block_info = pd.DataFrame({"field": ["trips", "cycles", "layovers (s)", "charger", "charging layovers",
+                                         "depot charge", "SOC window", "reserve"],
+                               "value": [block.n_trips, ", ".join(dict.fromkeys(Path(c).name for c in block.cycles)),
+                                         ", ".join(f"{v:g}" for v in block.layover_s) or "-",
+                                         f"{block.charger_power_kw:g} kW (CV {block.cv_cell_voltage_v:g} V/cell)",
+                                         ", ".join(str(i + 1) for i, c in enumerate(block.charging) if c) or "none",
+                                         f"{100 * block.depot_soc:g} %",
+                                         f"{100 * block.soc_min:g}-{100 * block.soc_max:g} %",
+                                         f"{100 * block.reserve:g} %"]})
+    p_ci = res.get("ci", {}).get("p_feasible") or [None, None]
+    parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+             f"<meta name='viewport' content='width=device-width, initial-scale=1'>"
+             f"<title>ebus-mc block report: {html.escape(name)}</title><style>{_CSS}</style></head><body>",
+             f"<h1>ebus-mc block report: {html.escape(name)}</h1>",
+             f"<p>Block <b>{html.escape(block.name)}</b> ({html.escape(block.description)}); spec "
+             f"<b>{html.escape(str(bs.manifest.get('spec', {}).get('name', '?')))}</b>, sampler "
+             f"<b>{html.escape(str(bs.manifest.get('sampler', '?')))}</b>, seed "
+             f"<b>{html.escape(str(bs.manifest.get('seed', '?')))}</b>, N = <b>{len(rows)}</b> blocks. Written by "
+             f"ebus-mc {__version__} on {_dt.datetime.now().astimezone().strftime('%Y-%m-%d %H:%M %Z')}.</p>",
+             "<nav><a href='#sizing'>sizing</a><a href='#figures'>figures</a><a href='#block'>block</a>"
+             "<a href='#manifest'>manifest</a></nav>",
+             "<h2 id='sizing'>Sizing (ebus-mc size)</h2>",
+             f"<p>Probability of finishing with this battery and charger: <b>{_fmt(res['p_feasible'])}</b> "
+             f"(95 % CI {_ci(p_ci)}). Every block counts: {res.get('status_failed', 0)} blocks have a flagged trip "
+             "(voltage limit, tracking, NaN or energy imbalance) and count as failures in every probability and "
+             "as needing an unbounded battery in every quantile. Also in <a href='sizing.json'>sizing.json</a>.</p>",
+             _html_table(table),
+             "<p>Why blocks fail (block status, samples.parquet):</p>" +
+             _html_table(status.rename("blocks").rename_axis("reason").to_frame()),
+             ("<p>First failing trip:</p>" + _html_table(first.rename("blocks").rename_axis("trip").to_frame())
+              if len(first) else ""),
+             "<h2 id='figures'>Figures</h2>", *(_figure_html(f) for f in figs),
+             "<h2 id='block'>The block</h2>", _html_table(block_info, index=False, css="left"),
+             "<h2 id='manifest'>Manifest (manifest.json)</h2>", _manifest_html(bs.manifest),
+             "</body></html>"]
+    if strict and len(figs) < (3 if res.get("charger_curve") else 2):
+        raise ReportError(f"{folder}: not every block figure could be made")
+    index = out / "index.html"
+    index.write_text("\n".join(parts), encoding="utf-8")
+    return index
