@@ -117,7 +117,8 @@ def test_charging_never_exceeds_the_bms_limit_and_stops_at_the_window_top():
     soc0 = np.array([0.15, 0.5, 0.85, 0.9])
     res = layover(soc0, 1800.0, 1e6, 2600.0, pack, soc_max=0.9)   # a 1 MW charger for 30 min
     assert np.all(res.max_current_a <= pack.max_charge_current_a * (1 + 1e-12))
-    assert np.all(res.soc <= 0.9 + 1e-12) and np.all(res.soc >= soc0 - 1e-12)
+    # the layover state is float32, as the model's: SOC bounds hold to its rounding (6e-8 at 0.9)
+    assert np.all(res.soc <= 0.9 + 1e-7) and np.all(res.soc >= soc0 - 1e-7)
     # from 15 % the big charger is held at the BMS current: CC at 180 A
     first = layover(soc0[:1], 5.0, 1e6, 2600.0, pack.take(slice(0, 1)), soc_max=0.9)
     assert first.max_current_a[0] == pytest.approx(180.0, rel=1e-12)

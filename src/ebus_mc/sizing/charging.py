@@ -23,7 +23,10 @@ strings over the vehicle's, so a pack running on one string takes half.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 DEFAULT_DT_S = 5.0  # s: sub-step of the layover integration (CV time constant R Q / (dE/dSOC) is minutes)
@@ -89,28 +92,42 @@ class LayoverResult:
 
 def layover(soc0, duration_s: float, charger_power_w, aux_power_w: float, pack: Pack, *, soc_max: float,
             dt_s: float = DEFAULT_DT_S) -> LayoverResult:
-    """Integrate one layover of ``duration_s`` for every sample (``soc0`` and ``charger_power_w`` broadcast)."""
+    """Integrate one layover of ``duration_s`` for every sample (``soc0`` and ``charger_power_w`` broadcast).
+
+    One jitted loop over the sub-steps (float32, as the model), vectorised over every element.
+    """
+    steps = int(np.ceil(duration_s / dt_s - 1e-9)) if duration_s > 0 else 0
+    soc = np.asarray(soc0, dtype=np.float64)
+    power = np.asarray(charger_power_w, dtype=np.float64)
+    shape = np.broadcast_shapes(soc.shape, power.shape, np.shape(pack.resistance_ohm))
+    if steps == 0:
+        return LayoverResult(soc=np.broadcast_to(soc, shape).copy(), charged_kwh=np.zeros(shape),
+                             max_current_a=np.zeros(shape))
+    full = lambda x: np.broadcast_to(np.asarray(x, dtype=np.float64), shape).ravel()  # noqa: E731
+    args = [full(x) for x in (soc, power, pack.cells_series, pack.resistance_ohm, pack.capacity_c,
+                              pack.max_charge_current_a, pack.cv_voltage_v)]
+    out = _layover_kernel(*args, np.asarray(pack.ocv_coefficients, dtype=np.float64), float(aux_power_w),
+                          float(soc_max), float(duration_s / steps), steps)
+    soc_end, energy_j, i_max = (np.asarray(x, dtype=np.float64).reshape(shape) for x in out)
+    return LayoverResult(soc=soc_end, charged_kwh=energy_j / 3.6e6, max_current_a=i_max)
+
+
+@functools.partial(jax.jit, static_argnums=(11,))
+def _layover_kernel(soc, power_w, cells_series, r, q, i_bms, v_cv, coefficients, aux_w, soc_max, h, steps):
     from ..physics import battery
 
-    soc = np.array(soc0, dtype=np.float64, copy=True)
-    power = np.asarray(charger_power_w, dtype=np.float64)
-    steps = int(np.ceil(duration_s / dt_s - 1e-9)) if duration_s > 0 else 0
-    h = duration_s / steps if steps else 0.0
-    energy_j = np.zeros(np.broadcast(soc, power).shape)
-    i_max = np.zeros_like(energy_j)
-    soc = np.broadcast_to(soc, energy_j.shape).copy()
-    r, q = pack.resistance_ohm, pack.capacity_c
-    for _ in range(steps):
-        e = open_circuit_voltage(pack, soc)
-        p_dis = aux_power_w - power                       # W, positive: the battery supplies it
-        current, _ = battery.current_for_power(e, r, p_dis)
-        current = np.asarray(current, dtype=np.float64)   # A, positive = discharge
+    def step(_, carry):
+        soc, energy, i_max = carry
+        e = cells_series * battery.ocv_cell(coefficients, soc)
+        p_dis = aux_w - power_w                               # W, positive: the battery supplies it
+        current, _ = battery.current_for_power(e, r, p_dis)   # A, positive = discharge
         charging = p_dis < 0.0
-        i_cv = np.maximum((pack.cv_voltage_v - e) / r, 0.0)
-        i_full = np.maximum((soc_max - soc) * q / h, 0.0)
-        i_charge = np.minimum(np.minimum(-current, pack.max_charge_current_a), np.minimum(i_cv, i_full))
-        i_in = np.where(charging, i_charge, -current)     # A, positive = into the battery
-        energy_j += (e + r * i_in) * i_in * h
-        i_max = np.maximum(i_max, np.where(charging, i_charge, 0.0))
-        soc = soc + i_in * h / q
-    return LayoverResult(soc=soc, charged_kwh=energy_j / 3.6e6, max_current_a=i_max)
+        i_cv = jnp.maximum((v_cv - e) / r, 0.0)
+        i_full = jnp.maximum((soc_max - soc) * q / h, 0.0)
+        i_charge = jnp.minimum(jnp.minimum(-current, i_bms), jnp.minimum(i_cv, i_full))
+        i_in = jnp.where(charging, i_charge, -current)       # A, positive = into the battery
+        return (soc + i_in * h / q, energy + (e + r * i_in) * i_in * h,
+                jnp.maximum(i_max, jnp.where(charging, i_charge, 0.0)))
+
+    zero = jnp.zeros_like(soc)
+    return jax.lax.fori_loop(0, steps, step, (soc, zero, zero))
