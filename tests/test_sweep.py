@@ -262,3 +262,22 @@ def test_mission_spec_runs_per_sample_cycles(short_cycle):
     assert out.distance_km.nunique() == 4  # each sample drove its own synthesized mission
     again = engine.evaluate(spec, table, cycle=short_cycle, seed=7, chunk_size=2)
     np.testing.assert_allclose(out.energy_per_km_kwh, again.energy_per_km_kwh, rtol=1e-6)
+
+
+def test_mission_batch_inputs_are_each_cycles_own_inputs():
+    """Per-sample cycles padded to one grid (cycles.core.pad_cycles) and put on the step grid give, row by
+    row, exactly the inputs of each cycle alone padded by the model (standstill, inactive): padding keeps
+    the samples and adds nothing the model would integrate."""
+    from ebus_mc.cycles import synth
+
+    cfg = model.SimConfig()
+    cycles = synth.synthesize_batch([{"route_length_km": 1.0}, {"route_length_km": 1.6}], base_seed=5)
+    n_steps = engine._round_steps(max(c.duration_s for c in cycles), cfg)
+    batch = engine.prepare_batch_inputs(cycles, cfg, n_steps=n_steps)
+    for i, c in enumerate(cycles):
+        alone = model.prepare_inputs(c, cfg, n_steps=n_steps)
+        for name in ("speed_cmd", "accel_cmd", "aux_base_w", "active", "initial_speed"):
+            assert np.array_equal(np.asarray(getattr(batch, name))[i], np.asarray(getattr(alone, name)),
+                                  equal_nan=True), name
+        active_steps = int(np.asarray(batch.active)[i].sum())
+        assert active_steps == int(np.floor(c.duration_s / cfg.dt + 1e-9)) < n_steps

@@ -41,7 +41,7 @@ import numpy as np
 import pandas as pd
 
 from . import compile_cache, model, warn_if_slow_loops
-from .cycles.core import Cycle
+from .cycles.core import Cycle, pad_cycles
 from .model import ModelInputs, SimConfig
 from .noise.apply import Batch
 from .params import BusParams, load_params
@@ -199,15 +199,19 @@ def status_column(outputs: dict, params_batched: BusParams) -> np.ndarray:
 
 
 def prepare_batch_inputs(cycles: list[Cycle], config: SimConfig, n_steps: int | None = None) -> ModelInputs:
-    """Per-sample cycles on one grid: padded with standstill (inactive) to the longest, stacked.
+    """Per-sample cycles on one grid, stacked: padded with standstill (``cycles.core.pad_cycles``) to
+    ``n_steps`` steps (default: the longest), the padding inactive (``model.prepare_inputs(active_s=...)``).
 
-    The grade tables are padded (with their last value) to the longest too.
+    The grade tables (by position) are put on one distance grid covering the longest route.
     """
     steps = [int(math.floor(c.duration_s / config.dt + 1e-9)) for c in cycles]
     n_steps = max(steps) if n_steps is None else n_steps
-    prepared = [model.prepare_inputs(c, config, n_steps=n_steps) for c in cycles]
-    m = max(p.grade.shape[0] for p in prepared)
-    dx = max(float(p.grade_dx) for p in prepared)
+    padded, _ = pad_cycles(cycles, duration_s=max(n_steps * config.dt, max(c.duration_s for c in cycles)))
+    prepared = [model.prepare_inputs(p, config, n_steps=n_steps, active_s=c.duration_s)
+                for p, c in zip(padded, cycles)]
+    own = [model.grade_table(c) for c in cycles]
+    m = max(g.shape[0] for g, _, _ in own)
+    dx = max(float(d) for _, _, d in own)
     tables = []
     for c in cycles:
         g, e, _ = model.grade_table(c, fixed_dx=dx, n_points=m)

@@ -159,12 +159,16 @@ def pad_cycles(cycles: list[Cycle], duration_s: float | None = None) -> tuple[li
 
     Every cycle must be sampled at the same uniform step (``resample`` first if
     not). Each is extended at its end with standstill (speed 0, aux 0, no stop
-    markers) up to ``duration_s`` (default: the longest). Returns the padded
-    cycles, all with the identical ``time_s``, and ``valid`` of shape
-    (n_cycles, n_samples), True on the original samples. A batched model must
-    not integrate losses or auxiliary power where ``valid`` is False (the
-    model's own ``prepare_inputs(..., n_steps)`` pads in the same way with its
-    ``active`` mask). Grade tables stay per cycle (they are by position).
+    markers, no coasting, measured channels held at their last value) up to
+    ``duration_s`` (default: the longest). Returns the padded cycles, all with
+    the identical ``time_s``, and ``valid`` of shape (n_cycles, n_samples), True
+    on the original samples. The common grid keeps the longest cycle's own
+    time stamps and extends them by whole steps, so cycles built on one grid
+    (a synthesized batch) keep their samples exactly. A batched model must not
+    integrate losses or auxiliary power where ``valid`` is False
+    (``model.prepare_inputs(padded, config, active_s=original.duration_s)``
+    marks those steps inactive). Grade tables stay per cycle (they are by
+    position).
     """
     if not cycles:
         return [], np.zeros((0, 0), dtype=bool)
@@ -180,7 +184,8 @@ def pad_cycles(cycles: list[Cycle], duration_s: float | None = None) -> tuple[li
     if target < longest - 1e-9:
         raise CycleError(f"pad_cycles: duration_s={target:g} is shorter than the longest cycle ({longest:g} s)")
     n = int(np.round(target / dt)) + 1
-    t = np.round(np.arange(n) * dt, 12)
+    base = np.asarray(max(cycles, key=lambda c: c.time_s.size).time_s, dtype=float)
+    t = np.concatenate([base, base[-1] + dt * np.arange(1, n - base.size + 1)])[:n]
     out, valid = [], np.zeros((len(cycles), n), dtype=bool)
     for i, c in enumerate(cycles):
         m = c.time_s.size
@@ -191,12 +196,20 @@ def pad_cycles(cycles: list[Cycle], duration_s: float | None = None) -> tuple[li
         if c.aux_power_w is not None:
             aux = np.zeros(n)
             aux[:m] = c.aux_power_w
-        stop = None
+        stop = coast = None
         if c.stop is not None:
             stop = np.zeros(n, dtype=bool)
             stop[:m] = c.stop
+        if c.coast is not None:
+            coast = np.zeros(n, dtype=bool)
+            coast[:m] = c.coast
+        channels = None
+        if c.channels is not None:
+            channels = {k: np.concatenate([np.asarray(v), np.full(n - m, np.asarray(v)[-1])])
+                        for k, v in c.channels.items()}
         meta = dict(c.meta)
         meta["valid_samples"] = int(m)
         meta["valid_duration_s"] = float(c.duration_s)
-        out.append(dataclasses.replace(c, time_s=t.copy(), speed_mps=speed, aux_power_w=aux, stop=stop, meta=meta))
+        out.append(dataclasses.replace(c, time_s=t.copy(), speed_mps=speed, aux_power_w=aux, stop=stop, coast=coast,
+                                       channels=channels, meta=meta))
     return out, valid

@@ -24,15 +24,18 @@ def as_cycle(cycle: Cycle | str | os.PathLike) -> Cycle:
     raise TypeError(f"cycle: expected a Cycle, a built-in cycle name or a file path, got {type(cycle).__name__}")
 
 
-def prepare_inputs(cycle: Cycle | str | os.PathLike, config: SimConfig, n_steps: int | None = None) -> ModelInputs:
+def prepare_inputs(cycle: Cycle | str | os.PathLike, config: SimConfig, n_steps: int | None = None,
+                   active_s: float | None = None) -> ModelInputs:
     """Resample a cycle onto the step grid (explicit linear interpolation) and block it.
 
     ``cycle`` is a Cycle, a built-in cycle name or a file path. ``n_steps`` pads (standstill,
-    inactive) to a common length so cycles of a batch share one grid.
+    inactive) to a common length so cycles of a batch share one grid. ``active_s``: the duration of
+    the cycle's real part when it was padded already (``cycles.core.pad_cycles``); the steps after it
+    are standstill and inactive too.
     """
     cycle = as_cycle(cycle)
     dt, spb = config.dt, config.steps_per_block
-    n_cycle = int(math.floor(cycle.duration_s / dt + 1e-9))
+    n_cycle = int(math.floor((cycle.duration_s if active_s is None else active_s) / dt + 1e-9))
     n = n_cycle if n_steps is None else int(n_steps)
     if n < n_cycle:
         raise ValueError(f"n_steps={n} is shorter than cycle {cycle.name!r} ({n_cycle} steps)")
