@@ -77,9 +77,9 @@ def main() -> None:
     print(f"{res['block']}: {res['n']} blocks x {res['trips']} trips in {res['wall_s']:.1f} s wall "
           f"(trips and layovers {res['run_s']:.1f} s, peak RSS {res['peak_rss_mib']:.0f} MiB, "
           f"{res['cpu_count']} cores): {'meets' if res['met'] else 'misses'} the {res['target_s']:g} s target")
-    print(json.dumps(res, indent=2))
     if args.out:
         args.out.write_text(json.dumps(res, indent=2) + "\n")
+    print(json.dumps(res, indent=2))
 
 
 if __name__ == "__main__":
