@@ -407,3 +407,28 @@ def test_a_plain_sweep_sizes_as_one_trip(folder, fixed_spec):
     assert res["source"].startswith("plain sweep") and res["trips"] == 1
     assert res["required_usable_kwh"]["0.9"]["new"] == pytest.approx(expected, rel=1e-4)
     assert res["p_feasible"] == 1.0 and res["max_trips"]["0.9"] == 1 and res["min_charger_kw"]["0.9"] is None
+
+
+def test_block_plots_draw_on_the_given_axes():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    from ebus_mc.report import plots
+
+    rng = np.random.default_rng(0)
+    t = np.array([0.0, 0.4, 0.6, 1.0])
+    soc = 0.9 - np.cumsum(rng.uniform(0, 0.1, (50, 4)), axis=1)
+    for fn, args, kw in [(plots.soc_fan, (t, soc), {"floor": 0.1, "top": 0.9, "trip_spans": [(0, 0.4)]}),
+                         (plots.required_energy_curve, ([0.5, 0.9, 0.99], [20.0, 25.0, np.inf], [25.0, 31.25, np.inf]),
+                          {"pack_kwh": 40.0}),
+                         (plots.finish_probability_curve, ([0, 50, 100], [0.0, 0.6, 0.97]),
+                          {"block_kw": 150.0, "reliabilities": [0.95, 0.99]})]:
+        ax = Figure().subplots()
+        assert fn(*args, ax, **kw) is ax
+        assert ax.lines and ax.get_xlabel() and ax.get_ylabel()
+    # the infinite requirement is left out of the curve, not drawn at the top of the axis
+    ax = Figure().subplots()
+    plots.required_energy_curve([0.5, 0.9, 0.99], [20.0, 25.0, np.inf], [25.0, 31.25, np.inf], ax)
+    assert all(np.isfinite(line.get_ydata()).all() and len(line.get_ydata()) == 2 for line in ax.lines[:2])
