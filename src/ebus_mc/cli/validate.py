@@ -60,3 +60,57 @@ def _print(r: dict, title: str) -> None:
             f"correlation {r['power_corr']:.3f} (1 s)")
     if r.get("citation"):
         c.print(f"data: {r['citation']}")
+
+
+def calibrate(
+    mission: Path = typer.Option(..., "--mission", help=MISSION_HELP),
+    out: Path = typer.Option(..., "--out", help="folder for vehicle.toml, noise_spec.toml, calibration.json, plots"),
+    vehicle: Optional[str] = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
+    free: Optional[str] = typer.Option(None, "--free", help="parameters to fit, comma-separated section.field "
+                                                            "(default: calibrate.DEFAULT_FREE)"),
+    train_fraction: float = typer.Option(0.5, "--train-fraction", help="fit on this first share of the mission's "
+                                                                       "time, predict the rest"),
+    average_s: float = typer.Option(1.0, "--average-s", help="fit power means over this many seconds (1: the 1 s "
+                                                             "power)"),
+    max_evaluations: int = typer.Option(30, "--max-evaluations", help="optimiser budget (model evaluations)"),
+    params: Optional[Path] = typer.Option(None, "--params", help="TOML parameter file (entries to change)"),
+    set_: Optional[List[str]] = typer.Option(None, "--set", help="override a parameter: section.name=value"),
+    resample_s: Optional[float] = typer.Option(None, "--resample-s", help=RESAMPLE_HELP),
+    speed_smoothing_s: float = typer.Option(0.0, "--speed-smoothing-s", help=SMOOTH_HELP),
+    elevation_window_m: float = typer.Option(200.0, "--elevation-window-m", help=ELEVATION_HELP),
+    dt: float = typer.Option(DEFAULT_DT, "--dt", help="time step (s)"),
+    integrator: str = typer.Option("semi-implicit", "--integrator", help="semi-implicit (default) or rk4"),
+    as_json: bool = typer.Option(False, "--json", help="print calibration.json"),
+):
+    """Fit parameters to a measured mission's power (least squares, JAX derivatives through the whole
+    mission), with their uncertainty; write the calibrated vehicle file and a noise spec from the fit, and
+    predict the held-back part."""
+    from ..calibrate import DEFAULT_FREE, CalibrationError, calibrate as run_calibrate, write_calibration
+    from ..params import ParameterError, vehicle_values, parameter_table
+    from ..validate import ValidationError
+
+    cyc = load_mission_arg(mission, None, resample_s, speed_smoothing_s, elevation_window_m)
+    p = load_params_arg(params, set_, vehicle)
+    cfg = sim_config(dt, integrator)
+    names = DEFAULT_FREE if free is None else [f for f in free.split(",") if f.strip()]
+    name = str(vehicle or "paper-2018")
+    with user_errors(CalibrationError, ValidationError, ParameterError):
+        sources = {row["name"]: row["source"] for row in parameter_table(vehicle or "paper-2018")}
+        cal = run_calibrate(cyc, p, names, train_fraction, cfg, max_evaluations=max_evaluations, average_s=average_s)
+        result = write_calibration(cal, cyc, sources, out, Path(name).stem, cfg)
+    if as_json:
+        typer.echo(json.dumps(result))
+        return
+    c = table_console()
+    from rich.table import Table
+
+    t = Table(title=f"ebus-mc calibrate: {name} on {cyc.name}, fitted on t <= {cal.train_end_s:g} s")
+    for col in ("parameter", "start", "fitted", "1 sigma", "unit"):
+        t.add_column(col, justify="right")
+    for f, x0, x, s in zip(cal.free, cal.start, cal.value, cal.std):
+        t.add_row(f, f"{x0:.5g}", f"{x:.5g}", f"{s:.2g}", result["calibration"]["units"][cal.free.index(f)])
+    c.print(t)
+    held = result["held_back"]
+    if held:
+        _print(held, "held-back part, predicted with the fitted bus")
+    typer.echo(f"vehicle: {result['vehicle_file']}\nnoise spec: {result['noise_spec']}\nresults: {out}")

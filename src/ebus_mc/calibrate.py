@@ -1,0 +1,270 @@
+"""Fit unknown parameters of a bus to a measured mission's electric power, with their uncertainty.
+
+Least squares on the 1 s power: the residuals are the simulated minus the measured DC-link power (kW) over
+the training part of the mission (its first ``train_fraction`` of time; ``average_s`` > 1 fits means over
+that many seconds instead, which weighs energy over timing). The free parameters are fitted
+as ratios to their starting values (theta = value / start, all near 1, so the problem is well scaled),
+within their ``params.FIELDS`` ranges. The optimiser is SciPy's trust-region reflective least squares
+(``scipy.optimize.least_squares``, method ``trf``, bounds) with the Jacobian from JAX forward-mode
+differentiation through the whole simulated training part (``jax.jacfwd`` of ``model.simulate``: one
+tangent per free parameter, carried through every time step; nothing is differenced numerically).
+
+Uncertainty (Gauss-Newton): cov(theta) = s^2 (J^T J)^-1 with s^2 = RSS / (n - k). The 1 s residuals of a
+model against a measurement are autocorrelated (a missed hill lasts many seconds), which that formula
+ignores; the covariance is therefore inflated by n / n_eff, n_eff = n (1 - rho) / (1 + rho) with rho the
+lag-1 autocorrelation of the residuals at the fit (an AR(1) effective sample size). Both are reported;
+the inflated one is used for the noise spec.
+
+Outputs (``write_calibration``): ``vehicle.toml`` (the whole bus with the fitted values, each source
+naming the fit; usable as ``--vehicle DIR/vehicle.toml``), ``noise_spec.toml`` (one truncated-normal
+factor per fitted parameter: mean = fit, sigma = its standard error, cut at 3 sigma and at the
+parameter's range), ``calibration.json`` (fit, uncertainty, correlation, training and held-back
+figures) and the held-back part's validation plots.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from .cycles.core import Cycle
+from .params import FIELDS, BusParams, ParameterError, get_path, replace_path, to_flat_dict
+
+#: Parameters fitted when none are named: the rolling resistance (tyres on the mission's streets), the base
+#: auxiliary load and the regenerative power the DC link returns on the wire (line receptivity, storage,
+#: blending with the friction brake: none published). Heating and cooling slopes are left out: one mission
+#: at one temperature cannot identify them (name them with --free on cold or hot missions).
+DEFAULT_FREE = ("vehicle.rolling_resistance", "auxiliary.constant_power_w", "supply.grid_max_regen_power_w")
+
+class CalibrationError(ValueError):
+    """A calibration cannot be set up (unknown or non-scalar parameter, a bad training fraction)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Calibration:
+    free: tuple[str, ...]
+    start: np.ndarray            # starting values (parameter units)
+    value: np.ndarray            # fitted values
+    std: np.ndarray              # standard errors, autocorrelation-inflated (parameter units)
+    std_white: np.ndarray        # standard errors assuming independent residuals
+    correlation: np.ndarray      # (k, k) correlation of the fitted values
+    params: BusParams            # the bus with the fitted values
+    train_end_s: float
+    rmse_train_kw: float
+    residual_lag1: float
+    n_train: int
+    optimizer: dict[str, Any]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"free": list(self.free), "start": self.start.tolist(), "value": self.value.tolist(),
+                "std": self.std.tolist(), "std_white_residuals": self.std_white.tolist(),
+                "correlation": self.correlation.tolist(), "units": [FIELDS[f].unit for f in self.free],
+                "train_end_s": self.train_end_s, "power_rmse_train_kw": self.rmse_train_kw,
+                "residual_lag1_autocorrelation": self.residual_lag1, "n_train": self.n_train,
+                "optimizer": self.optimizer}
+
+
+def check_free(free: Sequence[str]) -> tuple[str, ...]:
+    out = []
+    for name in free:
+        name = name.strip()
+        if name not in FIELDS:
+            close = [k for k in FIELDS if k.endswith("." + name.split(".")[-1])]
+            hint = f" (did you mean {close[0]}?)" if close else ""
+            raise CalibrationError(f"--free: unknown parameter '{name}'{hint}")
+        info = FIELDS[name]
+        if info.ndim or info.kind == "count":
+            raise CalibrationError(f"--free: '{name}' is a {'table' if info.ndim else 'whole count'}; only "
+                                   f"continuous scalar parameters can be fitted")
+        if name in out:
+            raise CalibrationError(f"--free: '{name}' is named twice")
+        out.append(name)
+    if not out:
+        raise CalibrationError("--free: no parameter named")
+    return tuple(out)
+
+
+def head(mission: Cycle, end_s: float) -> Cycle:
+    """The mission's samples with time <= end_s (a prefix: the grade by position is unchanged)."""
+    keep = mission.time_s <= end_s + 1e-9
+    ch = None if mission.channels is None else {k: np.asarray(v)[keep] for k, v in mission.channels.items()}
+    stop = None if mission.stop is None else mission.stop[keep]
+    return dataclasses.replace(mission, time_s=mission.time_s[keep], speed_mps=mission.speed_mps[keep],
+                               aux_power_w=None if mission.aux_power_w is None else mission.aux_power_w[keep],
+                               stop=stop, channels=ch, name=f"{mission.name} (0-{end_s:g} s)")
+
+
+def _bounds(free, start):
+    lo, hi = [], []
+    for name, x0 in zip(free, start):
+        info = FIELDS[name]
+        a = -np.inf if info.low is None else info.low
+        b = np.inf if info.high is None else info.high
+        if info.low_open:
+            a = a + max(1e-6 * abs(x0), 1e-12)
+        lo.append(a / x0)
+        hi.append(b / x0)
+    return np.array(lo), np.array(hi)
+
+
+def calibrate(mission: Cycle, params: BusParams, free: Sequence[str] = DEFAULT_FREE, train_fraction: float = 0.5,
+              config=None, max_evaluations: int = 30, average_s: float = 1.0) -> Calibration:
+    """Least-squares fit of ``free`` to the measured power of the mission's first ``train_fraction``."""
+    import jax
+    import jax.numpy as jnp
+    from scipy.optimize import least_squares
+
+    from . import model
+    from .validate import aligned_power
+
+    free = check_free(free)
+    if not (0.0 < train_fraction <= 1.0):
+        raise CalibrationError(f"--train-fraction {train_fraction!r}: expected a number in (0, 1]")
+    config = config or model.SimConfig()
+    config = dataclasses.replace(config, trace=True, trace_dt=1.0)
+    end_s = float(mission.time_s[0] + train_fraction * mission.duration_s)
+    train = head(mission, end_s)
+    # a limit has no derivative until it binds: a fit starting above every measured regeneration could never
+    # move it, so it starts at the training part's 99th percentile of measured regenerative power when the
+    # vehicle file's value lies above that (the start is reported)
+    if "supply.grid_max_regen_power_w" in free and train.channels and "measured_power_w" in train.channels:
+        regen = -np.minimum(train.channels["measured_power_w"], 0.0)
+        if np.any(regen > 0):
+            p99 = float(np.percentile(regen[regen > 0], 99))
+            if float(np.asarray(params.supply.grid_max_regen_power_w)) > p99:
+                params = replace_path(params, "supply.grid_max_regen_power_w", p99)
+    start = np.array([float(np.asarray(get_path(params, f))) for f in free])
+    zero = [f for f, x in zip(free, start) if x == 0.0]
+    if zero:
+        raise CalibrationError(f"--free: '{zero[0]}' starts at 0; the fit works in ratios to the start value "
+                               f"(set a non-zero start with --set)")
+    inputs = model.prepare_inputs(train, config)
+    n_blocks = int(np.asarray(inputs.active).shape[0])
+    frame = {"time_s": np.arange(1, n_blocks + 1, dtype=float) * config.trace_dt,
+             "battery_power_kw": np.zeros(n_blocks), "position_m": np.zeros(n_blocks)}
+    measured_kw = aligned_power(train, frame)["measured_kw"]
+    active = np.asarray(inputs.active).reshape(n_blocks, -1).min(axis=1) > 0   # whole 1 s blocks only
+    w = max(int(round(average_s / config.trace_dt)), 1)
+    idx = np.flatnonzero(active)
+    idx = idx[: (idx.size // w) * w]
+    measured = jnp.asarray(measured_kw[idx].reshape(-1, w).mean(axis=1), dtype=inputs.active.dtype)
+
+    def residuals(theta):
+        p = params
+        for name, x0, th in zip(free, start, theta):
+            p = replace_path(p, name, x0 * th)
+        out = model.simulate(p, inputs, config)
+        return (out.traces["battery_power"][idx] / 1000.0).reshape(-1, w).mean(axis=1) - measured
+
+    res_and_jac = jax.jit(lambda th: (residuals(th), jax.jacfwd(residuals)(th)))
+    cache: dict = {}
+
+    def evaluate(theta):
+        key = tuple(np.round(np.asarray(theta, float), 15))
+        if key not in cache:
+            cache.clear()
+            r, j = res_and_jac(jnp.asarray(theta, dtype=inputs.active.dtype))
+            cache[key] = (np.asarray(r, float), np.asarray(j, float))
+        return cache[key]
+
+    lo, hi = _bounds(free, start)
+    theta0 = np.clip(np.ones(len(free)), lo + 1e-9, hi - 1e-9)
+    fit = least_squares(lambda th: evaluate(th)[0], theta0, jac=lambda th: evaluate(th)[1], bounds=(lo, hi),
+                        method="trf", x_scale="jac", max_nfev=max_evaluations, xtol=1e-6, ftol=1e-8)
+    r, jac = evaluate(fit.x)
+    n, k = r.size, len(free)
+    rss = float(r @ r)
+    s2 = rss / max(n - k, 1)
+    jtj = jac.T @ jac
+    cov_theta = s2 * np.linalg.pinv(jtj)
+    rho = float(np.corrcoef(r[:-1], r[1:])[0, 1]) if n > 3 and np.std(r) > 0 else 0.0
+    rho = min(max(rho, 0.0), 0.999)
+    inflation = (1.0 + rho) / (1.0 - rho)
+    std_white = np.sqrt(np.maximum(np.diag(cov_theta), 0.0)) * np.abs(start)
+    std = std_white * math.sqrt(inflation)
+    d = np.sqrt(np.maximum(np.diag(cov_theta), 1e-300))
+    corr = cov_theta / np.outer(d, d)
+    value = fit.x * start
+    fitted = params
+    for name, x in zip(free, value):
+        fitted = replace_path(fitted, name, x)
+    return Calibration(free=free, start=start, value=value, std=std, std_white=std_white, correlation=corr,
+                       params=fitted, train_end_s=end_s, rmse_train_kw=math.sqrt(rss / n), residual_lag1=rho,
+                       n_train=n, optimizer={"method": "scipy.optimize.least_squares (trf) with jax.jacfwd",
+                                             "status": int(fit.status), "message": str(fit.message),
+                                             "evaluations": int(fit.nfev), "cost": float(fit.cost)})
+
+
+def _num(x: float) -> str:
+    return f"{x:.6g}"
+
+
+def write_calibration(cal: Calibration, mission: Cycle, base_sources: dict[str, str], out_dir: str | Path,
+                      vehicle_name: str, config=None) -> dict[str, Any]:
+    """Write vehicle.toml, noise_spec.toml, calibration.json and the held-back validation; returns the JSON."""
+    from .params import write_vehicle
+    from .validate import compare, simulate_mission, write_outputs
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    what = f"mission {mission.name}"
+    values = to_flat_dict(cal.params)
+    sources = dict(base_sources)
+    for name, x, s in zip(cal.free, cal.value, cal.std):
+        sources[name] = (f"calibrated by ebus-mc calibrate on the measured power of {what}, t <= "
+                         f"{cal.train_end_s:g} s: {_num(x)} +- {_num(s)} {FIELDS[name].unit} (1 sigma); started from "
+                         f"{vehicle_name}'s value. Was: {base_sources.get(name, '')}")
+    citation = mission.meta.get("citation", "")
+    header = (f"{vehicle_name}, calibrated with ebus-mc calibrate on {what}.\n"
+              f"Fitted: {', '.join(cal.free)}; every other value is {vehicle_name}'s."
+              + (f"\nData: {citation}" if citation else ""))
+    write_vehicle(out / "vehicle.toml", values, sources,
+                  meta={"name": f"{vehicle_name}-calibrated", "description": f"{vehicle_name} fitted to {what}"},
+                  header=header)
+    _write_spec(cal, out / "noise_spec.toml", vehicle_name, what)
+    scalars, trace = simulate_mission(mission, cal.params, config)
+    train = compare(mission, trace, end_s=cal.train_end_s)
+    held = None
+    if cal.train_end_s < mission.time_s[-1] - 2.0:
+        held = compare(mission, trace, start_s=cal.train_end_s)
+        write_outputs(mission, trace, {**held, "citation": citation}, out / "held_back")
+    result = {"vehicle": vehicle_name, "mission": mission.name, "calibration": cal.as_dict(), "train": train,
+              "held_back": held, "whole_mission": compare(mission, trace), "citation": citation,
+              "vehicle_file": str(out / "vehicle.toml"), "noise_spec": str(out / "noise_spec.toml")}
+    (out / "calibration.json").write_text(json.dumps(result, indent=2) + "\n")
+    return result
+
+
+def _write_spec(cal: Calibration, path: Path, vehicle_name: str, what: str) -> None:
+    lines = [f"# Parameter uncertainty of {vehicle_name} after ebus-mc calibrate on {what}: one truncated-normal",
+             "# factor per fitted parameter, mean = fit, sigma = its standard error (Gauss-Newton, inflated for",
+             "# the residuals' autocorrelation), cut at 3 sigma and at the parameter's range. The factors are",
+             "# independent here; calibration.json gives their correlation.",
+             "", "[meta]", f'name = "{vehicle_name}-calibrated"',
+             f'description = "Fitted parameter uncertainty of {vehicle_name} ({what})"']
+    for name, x, s in zip(cal.free, cal.value, cal.std):
+        info = FIELDS[name]
+        key = name.replace(".", "_")
+        sigma = max(float(s), 1e-9 * max(abs(float(x)), 1e-12))
+        lines += ["", f"[factors.{key}]", 'kind = "tolerance"', f'target = "{name}"', 'mode = "absolute"',
+                  'distribution = "truncnormal"', f"mean = {float(x)!r}", f"sigma = {sigma!r}"]
+        lower = max(float(x) - 3 * sigma, info.low + (1e-9 if info.low_open else 0.0)) if info.low is not None \
+            else float(x) - 3 * sigma
+        upper = min(float(x) + 3 * sigma, info.high) if info.high is not None else float(x) + 3 * sigma
+        lines += [f"lower = {lower!r}", f"upper = {upper!r}", f'unit = "{info.unit}"',
+                  f'why = "fitted to {what}: {_num(x)} +- {_num(s)} {info.unit} (1 sigma); {info.doc}"']
+    path.write_text("\n".join(lines) + "\n")
+    from .noise.spec import load_spec
+
+    try:
+        load_spec(path)
+    except Exception as e:  # a spec this module cannot write is a bug here, not the user's input
+        raise ParameterError(f"{path}: the written noise spec does not load: {e}") from None
+
+
+__all__ = ["calibrate", "write_calibration", "Calibration", "CalibrationError", "DEFAULT_FREE", "check_free", "head"]
