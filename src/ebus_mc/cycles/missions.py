@@ -437,4 +437,58 @@ def mission_summary(cycle: Cycle) -> dict[str, float]:
 
 __all__ = ["MissionOptions", "load_mission", "read_ztbus", "read_mission_parquet", "save_mission",
            "mission_frame", "mission_summary", "detect_format", "elevation_profile", "FORMATS", "MISSION_COLUMNS",
-           "ZTBUS_COLUMNS", "ZTBUS_CITATION"]
+           "ZTBUS_COLUMNS", "ZTBUS_CITATION", "route_statistics", "metadata_quantiles", "metadata_energy_per_km"]
+
+
+# ---------------------------------------------------------------------------------------------------------
+# statistics for mission specs (noise_specs/ztbus-zurich.toml says which numbers come from here)
+# ---------------------------------------------------------------------------------------------------------
+
+def route_statistics(cycle: Cycle, layover_s: float = 120.0) -> dict[str, float]:
+    """Route and stop statistics of a measured mission: stops (a standstill, with or without a door opening,
+    shorter than ``layover_s``) per km and their mean duration and spread, terminus layovers (longer
+    standstills with the doors open) per km, speeds, the 1 s acceleration extremes and the climb per km."""
+    t, v = cycle.time_s, cycle.speed_mps
+    still = v < 0.3
+    door = (cycle.channels or {}).get("door_open", np.zeros_like(v))
+    runs, i = [], 0
+    while i < v.size:
+        if still[i]:
+            j = i
+            while j < v.size and still[j]:
+                j += 1
+            runs.append((float(t[min(j, v.size - 1)] - t[i]), bool(door[i:j].max() > 0.5)))
+            i = j
+        else:
+            i += 1
+    km = cycle.distance_m / 1000.0
+    stops = np.array([d for d, _ in runs if d <= layover_s])
+    layovers = np.array([d for d, o in runs if d > layover_s and o])
+    a = np.diff(v) / np.diff(t)
+    elev = (cycle.channels or {}).get("elevation_m")
+    climb = float(np.sum(np.maximum(np.diff(elev), 0.0))) if elev is not None else 0.0
+    moving = v > 0.3
+    return {"distance_km": km, "stops_per_km": stops.size / km, "dwell_mean_s": float(stops.mean()),
+            "dwell_cv": float(stops.std() / stops.mean()), "layover_s_per_km": float(layovers.sum()) / km,
+            "layovers": int(layovers.size), "max_speed_kmh": float(3.6 * v.max()),
+            "p95_moving_speed_kmh": float(3.6 * np.percentile(v[moving], 95)),
+            "max_accel_mps2": float(a.max()), "max_decel_mps2": float(-a.min()), "climb_m_per_km": climb / km,
+            "p95_abs_grade": float(np.percentile(np.abs(cycle.grade), 95))}
+
+
+def metadata_quantiles(path: str | Path, column: str, n: int = 20, offset: float = 0.0) -> list[float]:
+    """``n`` equally likely values of a column of a ZTBus metaData file (its quantiles at (k + 0.5) / n),
+    plus ``offset`` (e.g. -273.15 for kelvin to Celsius): a discrete stand-in for its distribution."""
+    import pandas as pd
+
+    x = pd.to_numeric(pd.read_csv(path)[column], errors="coerce").dropna().to_numpy(float) + offset
+    return [float(q) for q in np.quantile(x, (np.arange(n) + 0.5) / n)]
+
+
+def metadata_energy_per_km(path: str | Path):
+    """(energy per km in kWh/km, mission-mean ambient temperature in C) of every mission of a metaData file."""
+    import pandas as pd
+
+    d = pd.read_csv(path)
+    return (d["energyConsumption"].to_numpy(float) / 3.6e6 / (d["drivenDistance"].to_numpy(float) / 1000.0),
+            d["temperature_ambient_mean"].to_numpy(float) - KELVIN)

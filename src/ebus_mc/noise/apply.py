@@ -153,6 +153,14 @@ def apply_factors(params: _params.BusParams, table: pd.DataFrame, spec: Spec, *,
     return Batch(batched, axes)
 
 
+def mission_base(spec: Spec):
+    """The MissionFactors every sample's mission starts from: the synthesizer's reference route with the
+    spec's ``[mission]`` fields."""
+    from ..cycles import synth
+
+    return dataclasses.replace(synth.MissionFactors(), **dict(spec.mission_base))
+
+
 def mission_rows(table: pd.DataFrame, spec: Spec) -> list[dict] | None:
     """Per sample, the MissionFactors fields the spec's mission factors set (None without any).
 
@@ -165,7 +173,7 @@ def mission_rows(table: pd.DataFrame, spec: Spec) -> list[dict] | None:
         return None
     from ..cycles import synth
 
-    base = synth.MissionFactors()
+    base = mission_base(spec)
     ids = _sample_ids(table)
     columns: dict[str, np.ndarray] = {}
     for f in spec.mission_factors:
@@ -203,7 +211,7 @@ def mission_cycles(table: pd.DataFrame, spec: Spec, base_seed: int = 0) -> list 
     from ..cycles import synth
 
     try:
-        return synth.synthesize_batch(rows, base_seed=base_seed, samples=_sample_ids(table))
+        return synth.synthesize_batch(rows, base_seed=base_seed, base=mission_base(spec), samples=_sample_ids(table))
     except synth.MissionFactorError as e:
         raise SpecError(f"spec '{spec.name}': {e}") from None
 

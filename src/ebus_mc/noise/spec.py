@@ -123,6 +123,9 @@ class Spec:
     path: str = ""
     files: tuple[tuple[str, str], ...] = ()  # (path, sha256) of the file and the specs it extends
     notes: str = ""
+    #: fixed MissionFactors fields of every sample's synthesized mission (the spec's ``[mission]`` table):
+    #: the route the mission factors vary around, instead of the synthesizer's reference route
+    mission_base: tuple[tuple[str, Any], ...] = ()
 
     # -- lookup -----------------------------------------------------------
     @property
@@ -149,7 +152,8 @@ class Spec:
 
     @property
     def has_mission(self) -> bool:
-        return any(f.is_mission for f in self.factors)
+        """Each sample drives its own synthesized mission (mission factors, or a ``[mission]`` route)."""
+        return bool(self.mission_base) or any(f.is_mission for f in self.factors)
 
     # -- transforms ---------------------------------------------------------
     def ppf(self, u) -> pd.DataFrame:
@@ -191,7 +195,9 @@ class Spec:
         """Everything needed to rebuild the sampling, for manifests (JSON-serialisable)."""
         return {"name": self.name, "description": self.description, "path": self.path,
                 "files": [{"path": p, "sha256": h} for p, h in self.files],
-                "factors": {f.name: f.to_dict() for f in self.factors}}
+                "factors": {f.name: f.to_dict() for f in self.factors},
+                **({"mission": {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.mission_base}}
+                   if self.mission_base else {})}
 
 
 # ---------------------------------------------------------------------------
@@ -256,8 +262,8 @@ def _load(path: Path, chain: tuple[Path, ...]) -> Spec:
     sha = hashlib.sha256(raw_bytes).hexdigest()
 
     for key in raw:
-        if key not in ("meta", "factors"):
-            raise SpecError(f"{origin}: unknown section [{key}]; expected [meta] and [factors.NAME]")
+        if key not in ("meta", "factors", "mission"):
+            raise SpecError(f"{origin}: unknown section [{key}]; expected [meta], [mission] and [factors.NAME]")
     meta = raw.get("meta", {})
     if not isinstance(meta, Mapping):
         raise SpecError(f"{origin}: [meta] must be a table")
@@ -271,6 +277,7 @@ def _load(path: Path, chain: tuple[Path, ...]) -> Spec:
 
     factors: dict[str, Factor] = {}
     files: list[tuple[str, str]] = []
+    mission_base: dict[str, Any] = {}
     if "extends" in meta:
         try:
             parent_path = resolve_spec(meta["extends"], relative_to=path.parent)
@@ -279,13 +286,20 @@ def _load(path: Path, chain: tuple[Path, ...]) -> Spec:
         parent = _load(parent_path, chain + (path,))
         factors.update({f.name: f for f in parent.factors})
         files += list(parent.files)
+        mission_base.update(dict(parent.mission_base))
     files.insert(0, (origin, sha))
 
+    mission_base.update(_parse_mission_base(origin, raw.get("mission", {})))
     table = raw.get("factors", {})
     if not isinstance(table, Mapping):
         raise SpecError(f"{origin}: 'factors' must be tables [factors.NAME]")
     if not table and not factors:
         raise SpecError(f"{origin}: no [factors.NAME] tables: a spec must vary at least one factor")
+    for f_name, entry in table.items():
+        target = entry.get("target", "") if isinstance(entry, Mapping) else ""
+        if isinstance(target, str) and target.startswith("mission.") and target[8:] in mission_base:
+            raise SpecError(f"{origin}: factor '{f_name}': field 'target' = {target!r} is fixed by [mission] "
+                            f"({target[8:]} = {mission_base[target[8:]]!r}); vary it or fix it, not both")
     nominal = nominal_table()
     for name, entry in table.items():
         factor = _parse_factor(origin, path.parent, name, entry, nominal)
@@ -299,7 +313,41 @@ def _load(path: Path, chain: tuple[Path, ...]) -> Spec:
         seen[f.target] = f.name
 
     return Spec(name=meta.get("name", path.stem), description=meta.get("description", ""),
-                factors=tuple(factors.values()), path=origin, files=tuple(files), notes=meta.get("notes", ""))
+                factors=tuple(factors.values()), path=origin, files=tuple(files), notes=meta.get("notes", ""),
+                mission_base=tuple(mission_base.items()))
+
+
+def _parse_mission_base(origin: str, table: Any) -> dict[str, Any]:
+    """The ``[mission]`` table: MissionFactors fields fixed for every sample ("none" for an optional
+    field left unset, a two-number list for a band), each checked with ``MissionFactors.validate``."""
+    if not isinstance(table, Mapping):
+        raise SpecError(f"{origin}: [mission] must be a table of MissionFactors fields")
+    if not table:
+        return {}
+    defaults = mission_defaults()
+    out: dict[str, Any] = {}
+    for key, value in table.items():
+        if key not in defaults:
+            raise SpecError(f"{origin}: [mission]: unknown field '{key}' = {value!r}; expected one of "
+                            f"{', '.join(defaults)}")
+        if isinstance(value, str) and value.strip().lower() == "none":
+            value = None
+        elif isinstance(value, list):
+            value = tuple(float(x) for x in value)
+        elif isinstance(defaults[key], str):
+            value = str(value)
+        elif isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SpecError(f"{origin}: [mission]: field '{key}' = {value!r} must be a number (or \"none\")")
+        else:
+            value = float(value)
+        out[key] = value
+    from ..cycles import synth
+
+    try:
+        dataclasses.replace(synth.MissionFactors(), **out).validate()
+    except (synth.MissionFactorError, TypeError) as e:
+        raise SpecError(f"{origin}: [mission]: {e}") from None
+    return out
 
 
 def _err(origin: str, factor: str, field: str, value: Any, expected: str) -> SpecError:

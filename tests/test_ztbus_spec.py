@@ -1,0 +1,63 @@
+"""noise_specs/ztbus-zurich.toml: the [mission] route of a spec, and the spec's numbers against the data."""
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ebus_mc.noise.apply import mission_cycles
+from ebus_mc.noise.spec import SpecError, load_spec, resolve_spec
+
+ZTBUS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ztbus"
+MISSION = ZTBUS / "B183_2021-07-26_03-53-27_2021-07-26_07-18-47.csv"
+META = ZTBUS / "metaData_bus183.csv"
+
+
+def test_mission_table_fixes_the_route_of_every_sample():
+    spec = load_spec("ztbus-zurich")
+    assert spec.has_mission and dict(spec.mission_base)["route_length_km"] == 8.0
+    table = spec.ppf(np.full((2, spec.d), 0.5))
+    table.insert(0, "sample", [0, 1])
+    cycles = mission_cycles(table, spec, base_seed=0)
+    for c in cycles:
+        assert c.distance_m == pytest.approx(8000.0, rel=0.01)
+        assert c.aux_power_w is None                       # the vehicle's own auxiliary model
+        assert 3.6 * c.speed_mps.max() <= 50.0 + 1e-6
+    assert "mission" in spec.to_dict()
+
+
+@pytest.mark.parametrize("body, expect", [
+    ("[mission]\nroute_lenght_km = 8.0\n", "[mission]: unknown field 'route_lenght_km'"),
+    ("[mission]\nroute_length_km = -3.0\n", "[mission]: "),
+    ("[mission]\nroute_length_km = true\n", "must be a number"),
+])
+def test_bad_mission_table_is_named(tmp_path, body, expect):
+    path = tmp_path / "s.toml"
+    path.write_text(body + '\n[factors.t]\nkind = "extensive"\ntarget = "environment.ambient_temperature_c"\n'
+                    'mode = "absolute"\ndistribution = "uniform"\nlower = 0.0\nupper = 10.0\nunit = "degC"\n'
+                    'why = "test"\n')
+    with pytest.raises(SpecError) as e:
+        load_spec(path)
+    assert str(path) in str(e.value) and expect in str(e.value)
+
+
+@pytest.mark.skipif(not (MISSION.is_file() and META.is_file()), reason="../shared/data/ztbus not available")
+def test_spec_numbers_are_the_datas():
+    from ebus_mc.cycles.missions import load_mission, metadata_quantiles, route_statistics
+
+    raw = tomllib.loads(resolve_spec("ztbus-zurich").read_text())
+    f, m = raw["factors"], raw["mission"]
+    np.testing.assert_allclose(f["ambient_temperature"]["values"],
+                               metadata_quantiles(META, "temperature_ambient_mean", 20, -273.15), atol=0.006)
+    np.testing.assert_allclose(f["passengers"]["values"],
+                               metadata_quantiles(META, "itcs_numberOfPassengers_mean", 20), atol=0.006)
+    s = route_statistics(load_mission(MISSION))
+    assert f["stops_per_km"]["median"] == pytest.approx(s["stops_per_km"], abs=0.006)
+    assert f["dwell_time"]["median"] == pytest.approx(s["dwell_mean_s"], abs=0.06)
+    assert m["dwell_cv"] == pytest.approx(s["dwell_cv"], abs=0.006)
+    assert m["final_standstill_s"] == pytest.approx(s["layover_s_per_km"] * m["route_length_km"], abs=1.0)
+    assert m["accel_mps2"] == pytest.approx(s["max_accel_mps2"], abs=0.006)
+    assert m["decel_mps2"] == pytest.approx(s["max_decel_mps2"], abs=0.006)
+    assert m["max_grade"] == pytest.approx(s["p95_abs_grade"], abs=0.0006)
+    assert m["total_climb_m"] == pytest.approx(s["climb_m_per_km"] * m["route_length_km"], abs=0.5)
