@@ -399,22 +399,12 @@ def save_mission(cycle: Cycle, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     table = pa.Table.from_pandas(mission_frame(cycle), preserve_index=False)
+    from .io import _jsonable
+
     header = {"name": cycle.name, "source": cycle.source, "meta": _jsonable(cycle.meta)}
     table = table.replace_schema_metadata({**(table.schema.metadata or {}), b"ebus_mc": json.dumps(header).encode()})
     pq.write_table(table, path)
     return path
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    return x
 
 
 def mission_summary(cycle: Cycle) -> dict[str, float]:
