@@ -54,8 +54,10 @@ STATUS_RULES = {
     "energy_imbalance": "|energy balance residual| > 1 % (the integration went wrong)",
     "tracking": "speed RMSE > 2 km/h (the bus could not follow the speed command)",
     "voltage_limit": "the battery could not deliver the demanded power or fell below its cut-off voltage",
+    "incomplete": "the bus covered a distance more than 0.5 % off the cycle's (e.g. derated below the command)",
 }
 RESIDUAL_LIMIT = 0.01
+DISTANCE_LIMIT = 0.005
 TRACKING_LIMIT_KMH = 2.0
 
 
@@ -178,6 +180,11 @@ def run_batch(batch: Batch, inputs: ModelInputs, config: SimConfig, *, inputs_ba
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
+def run_status(scalars: dict, params: BusParams) -> str:
+    """The status of one run (``model.run``'s scalars), by the same rules as a sweep's."""
+    return str(status_column({k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in scalars.items()}, params)[0])
+
+
 def status_column(outputs: dict, params_batched: BusParams) -> np.ndarray:
     """Per-sample status: ``ok`` or the ``;``-joined reasons of STATUS_RULES."""
     n = len(next(iter(outputs.values())))
@@ -191,6 +198,8 @@ def status_column(outputs: dict, params_batched: BusParams) -> np.ndarray:
             "energy_imbalance": finite & (np.abs(outputs["energy_balance_residual"]) > RESIDUAL_LIMIT),
             "tracking": finite & (outputs["speed_rmse_kmh"] > TRACKING_LIMIT_KMH),
             "voltage_limit": finite & ((outputs["infeasible_steps"] > 0) | (outputs["min_voltage_v"] < cutoff)),
+            "incomplete": finite & (np.abs(outputs["distance_km"] - outputs["cycle_distance_km"])
+                                    > DISTANCE_LIMIT * outputs["cycle_distance_km"]),
         }
     status = np.full(n, "", dtype=object)
     for name, bad in flags.items():
@@ -224,7 +233,8 @@ def prepare_batch_inputs(cycles: list[Cycle], config: SimConfig, n_steps: int | 
                        active=stack([p.active for p in prepared]),
                        grade=stack([t[0] for t in tables]), elevation=stack([t[1] for t in tables]),
                        grade_dx=jnp.full((len(cycles),), dx, dtype=dtype),
-                       initial_speed=stack([p.initial_speed for p in prepared]))
+                       initial_speed=stack([p.initial_speed for p in prepared]),
+                       cycle_distance_m=stack([p.cycle_distance_m for p in prepared]))
 
 
 def evaluate(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | None = None,

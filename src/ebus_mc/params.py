@@ -72,7 +72,9 @@ class Battery:
     age_cycles: Any
     nominal_cycles: Any
     ocv_coefficients: Any
-    max_charge_current_a: Any
+    cell_max_charge_current_a: Any
+    charge_derate_onset_fraction: Any
+    charge_derate_zero_fraction: Any
     derate_cell_voltage_v: Any
     min_cell_voltage_v: Any
 
@@ -86,6 +88,7 @@ class Motor:
     max_torque_nm: Any
     max_power_w: Any
     max_current_a: Any
+    max_current_regen_a: Any
     voltage_utilisation: Any
     field_weakening_margin: Any
     count: Any
@@ -93,6 +96,14 @@ class Motor:
 
 @_pytree
 class Inverter:
+    loss_constant_w: Any
+    loss_linear_w_per_a: Any
+    loss_quadratic_ohm: Any
+    loss_speed_w_rad_s: Any
+    torque_min_nm: Any
+    torque_max_nm: Any
+    speed_min_rad_s: Any
+    speed_max_rad_s: Any
     torque_grid_nm: Any
     speed_grid_rad_s: Any
     efficiency: Any
@@ -112,6 +123,7 @@ class Control:
 class Braking:
     regen_max_soc: Any
     regen_min_speed_mps: Any
+    regen_full_speed_mps: Any
     regen_max_decel_mps2: Any
 
 
@@ -120,11 +132,14 @@ class Auxiliary:
     constant_power_w: Any
     scale: Any
     hvac_reference_temperature_c: Any
+    base_power_w: Any
     heating_w_per_k: Any
+    heating_electric_share: Any
+    heating_cop: Any
     cooling_w_per_k: Any
+    cooling_cop: Any
     comfort_heating_c: Any
     comfort_cooling_c: Any
-    min_power_w: Any
 
 
 @_pytree
@@ -252,8 +267,13 @@ FIELDS: dict[str, FieldInfo] = {
     "battery.nominal_cycles": _f("cycles", "cycles", "cycle life N_nom to 80 % capacity (eq 12)", **_POS),
     "battery.ocv_coefficients": _f("V", "table", "coefficients c_k of u_oc = sum c_k (1 - SOC)^k (eq 7)",
                                    ndim=1),
-    "battery.max_charge_current_a": _f("A", "current", "pack charge-current limit (regeneration off the wire)",
-                                       **_POS),
+    "battery.cell_max_charge_current_a": _f("A", "current", "charge-current limit of one cell string (the pack's "
+                                            "is this x cells_parallel)", **_POS),
+    "battery.charge_derate_onset_fraction": _f("-", "fraction", "BMS charge derating starts when the terminal "
+                                               "voltage exceeds the open-circuit voltage by this share", **_NONNEG,
+                                               high=1.0),
+    "battery.charge_derate_zero_fraction": _f("-", "fraction", "BMS charge current reaches zero at this terminal "
+                                              "overvoltage share (> onset)", **_POS, high=1.0),
     "battery.derate_cell_voltage_v": _f("V", "voltage", "cell voltage the BMS keeps the terminal above", **_POS),
     "battery.min_cell_voltage_v": _f("V", "voltage", "cell cut-off voltage; below it a sample is flagged",
                                      **_NONNEG),
@@ -264,7 +284,9 @@ FIELDS: dict[str, FieldInfo] = {
     "motor.stator_resistance_ohm": _f("ohm", "resistance", "stator resistance R_s (one motor)", **_POS),
     "motor.max_torque_nm": _f("N m", "torque", "peak shaft torque of one motor", **_POS),
     "motor.max_power_w": _f("W", "power", "peak shaft power of one motor", **_POS),
-    "motor.max_current_a": _f("A", "current", "peak phase-current amplitude of one motor", **_POS),
+    "motor.max_current_a": _f("A", "current", "phase-current amplitude cap of one motor while motoring", **_POS),
+    "motor.max_current_regen_a": _f("A", "current", "phase-current amplitude cap of one motor while "
+                                    "regenerating", **_POS),
     "motor.voltage_utilisation": _f("-", "fraction", "phase-voltage amplitude per DC-link volt (SVPWM 1/sqrt3)",
                                     **_POS, high=1.0),
     "motor.field_weakening_margin": _f("-", "fraction", "share of the voltage limit field weakening uses",
@@ -273,8 +295,23 @@ FIELDS: dict[str, FieldInfo] = {
                       "equally; the model drives one equivalent motor (physics.motor.parallel_equivalent)", **_POS,
                       high=100.0),
     # inverter -----------------------------------------------------------------------------------
-    "inverter.torque_grid_nm": _f("N m", "table", "torque grid of the efficiency map (one motor's |T|)",
-                                  ndim=1),
+    "inverter.loss_constant_w": _f("W", "power", "loss model: load-independent loss P0 (switching, gate drive, "
+                                   "DC link)", **_NONNEG),
+    "inverter.loss_linear_w_per_a": _f("W/A", "coefficient", "loss model: conduction loss per ampere of phase "
+                                       "current (device threshold voltage)", **_NONNEG),
+    "inverter.loss_quadratic_ohm": _f("ohm", "resistance", "loss model: ohmic conduction loss per A^2 of phase "
+                                      "current", **_NONNEG),
+    "inverter.loss_speed_w_rad_s": _f("W rad/s", "coefficient", "loss model: low-speed loss c / omega (the map's "
+                                      "shape at low motor speed)", **_NONNEG),
+    "inverter.torque_min_nm": _f("N m", "torque", "efficiency is looked up at |T| clipped to [torque_min, "
+                                 "torque_max]", **_POS),
+    "inverter.torque_max_nm": _f("N m", "torque", "upper clip of |T| for the efficiency lookup", **_POS),
+    "inverter.speed_min_rad_s": _f("rad/s", "angular_speed", "efficiency is looked up at the motor speed clipped "
+                                   "to [speed_min, speed_max]", **_POS),
+    "inverter.speed_max_rad_s": _f("rad/s", "angular_speed", "upper clip of the motor speed for the lookup",
+                                   **_POS),
+    "inverter.torque_grid_nm": _f("N m", "table", "torque grid of a measured efficiency map (one motor's |T|); "
+                                  "empty: the loss model applies", ndim=1),
     "inverter.speed_grid_rad_s": _f("rad/s", "table", "motor-speed grid of the efficiency map", ndim=1),
     "inverter.efficiency": _f("-", "table", "inverter efficiency at (torque, speed)", ndim=2),
     # control ------------------------------------------------------------------------------------
@@ -290,8 +327,10 @@ FIELDS: dict[str, FieldInfo] = {
     # braking ------------------------------------------------------------------------------------
     "braking.regen_max_soc": _f("-", "fraction", "regeneration only below this SOC (Table 1)", **_NONNEG,
                                 high=1.0),
-    "braking.regen_min_speed_mps": _f("m/s", "speed", "regeneration only above this speed (Table 1)", **_NONNEG,
+    "braking.regen_min_speed_mps": _f("m/s", "speed", "no regeneration below this speed", **_NONNEG,
                                       high=50.0),
+    "braking.regen_full_speed_mps": _f("m/s", "speed", "full regeneration above this speed (linear blend from "
+                                       "regen_min_speed_mps)", **_POS, high=50.0),
     "braking.regen_max_decel_mps2": _f("m/s2", "acceleration", "regeneration only below this demanded "
                                        "deceleration (Table 1)", **_NONNEG),
     # auxiliary ----------------------------------------------------------------------------------
@@ -300,10 +339,18 @@ FIELDS: dict[str, FieldInfo] = {
     "auxiliary.scale": _f("-", "ratio", "multiplier on the auxiliary power (trace or constant)", **_POS),
     "auxiliary.hvac_reference_temperature_c": _f("degC", "temperature", "ambient temperature at which the aux "
                                                  "trace / constant holds", low=-60.0, high=60.0),
-    "auxiliary.heating_w_per_k": _f("W/K", "power_per_kelvin", "electric heating per kelvin below the heating "
-                                    "point", **_NONNEG),
-    "auxiliary.cooling_w_per_k": _f("W/K", "power_per_kelvin", "electric cooling per kelvin above the cooling "
-                                    "point", **_NONNEG),
+    "auxiliary.base_power_w": _f("W", "power", "base electric load without heating or cooling (compressor, "
+                                 "steering, 24 V, fans); the relation never goes below it", **_NONNEG, high=1e6),
+    "auxiliary.heating_w_per_k": _f("W/K", "power_per_kelvin", "heat the cabin needs per kelvin below the heating "
+                                    "point (thermal)", **_NONNEG),
+    "auxiliary.heating_electric_share": _f("-", "fraction", "share of the heat supplied electrically (1: "
+                                           "electric heating, 0: fuel-fired heater)", **_NONNEG, high=1.0),
+    "auxiliary.heating_cop": _f("-", "ratio", "coefficient of performance of electric heating (1: resistive, "
+                                "> 1: heat pump)", **_POS),
+    "auxiliary.cooling_w_per_k": _f("W/K", "power_per_kelvin", "heat to remove per kelvin above the cooling "
+                                    "point (thermal)", **_NONNEG),
+    "auxiliary.cooling_cop": _f("-", "ratio", "coefficient of performance of the electric air conditioning",
+                                **_POS),
     "auxiliary.comfort_heating_c": _f("degC", "temperature", "no heating above this ambient temperature",
                                       low=-60.0, high=60.0),
     "auxiliary.comfort_cooling_c": _f("degC", "temperature", "cooling starts above this ambient temperature",
@@ -316,7 +363,6 @@ FIELDS: dict[str, FieldInfo] = {
                                      "(substation, feeder, contact wire, return)", **_NONNEG),
     "supply.grid_max_regen_power_w": _f("W", "power", "regenerative power the DC link can return on the wire "
                                         "(line receptivity and on-board storage)", **_NONNEG),
-    "auxiliary.min_power_w": _f("W", "power", "floor of the auxiliary power", **_NONNEG, high=1e6),
 }
 
 #: Parameters whose value is an array (not a scalar) and its expected ndim.
@@ -542,14 +588,23 @@ def _build(values: Mapping[str, Any], origin: str) -> BusParams:
 def _check_consistency(p: BusParams, origin: str) -> None:
     tg, sg, eff = (np.asarray(p.inverter.torque_grid_nm), np.asarray(p.inverter.speed_grid_rad_s),
                    np.asarray(p.inverter.efficiency))
-    if eff.shape != (tg.size, sg.size):
+    if tg.size == 0 and sg.size == 0 and eff.size == 0:
+        pass  # no measured map: the loss model applies
+    elif eff.shape != (tg.size, sg.size):
         raise ParameterError(f"{origin}: 'inverter.efficiency' has shape {eff.shape}, expected "
                              f"({tg.size}, {sg.size}) = (torque_grid_nm, speed_grid_rad_s)")
     for name, g in (("torque_grid_nm", tg), ("speed_grid_rad_s", sg)):
-        if g.size < 2 or np.any(np.diff(g) <= 0):
+        if g.size and (g.size < 2 or np.any(np.diff(g) <= 0)):
             raise ParameterError(f"{origin}: 'inverter.{name}' must be strictly increasing with >= 2 points")
     if np.any(eff <= 0) or np.any(eff > 1):
         raise ParameterError(f"{origin}: 'inverter.efficiency' values must lie in (0, 1]")
+    for low, high in (("battery.charge_derate_onset_fraction", "battery.charge_derate_zero_fraction"),
+                      ("braking.regen_min_speed_mps", "braking.regen_full_speed_mps"),
+                      ("inverter.torque_min_nm", "inverter.torque_max_nm"),
+                      ("inverter.speed_min_rad_s", "inverter.speed_max_rad_s")):
+        lo, hi = np.asarray(get_path(p, low)), np.asarray(get_path(p, high))
+        if np.any(lo >= hi):
+            raise ParameterError(f"{origin}: '{high}' = {hi.tolist()} must be greater than '{low}' = {lo.tolist()}")
 
 
 def parse_value(text: str) -> Any:

@@ -35,7 +35,7 @@ def simulate(
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ):
     """Simulate one bus on one cycle with the full dynamic model."""
-    from .. import model
+    from .. import engine, model
 
     if mission is not None and cycle is not None:
         fail("give --cycle or --mission, not both")
@@ -53,21 +53,24 @@ def simulate(
         out = {k: scalars[k] for k in model.SCALAR_OUTPUTS}
         out["cycle"] = cyc.name
         out["cycle_synthesized"] = bool(cyc.synthesized)
+        out["status"] = engine.run_status(scalars, p)
         typer.echo(json.dumps(out))
         return
-    _print_run(cyc, scalars, cfg)
+    _print_run(cyc, scalars, cfg, engine.run_status(scalars, p))
     if trace_out is not None:
         typer.echo(f"traces: {trace_out}")
 
 
-def _print_run(cyc, s: dict, cfg) -> None:
+def _print_run(cyc, s: dict, cfg, status: str) -> None:
     from rich.table import Table
 
     label = f"{cyc.name}" + (" (SYNTHESIZED cycle)" if cyc.synthesized else "")
     t = Table(title=f"ebus-mc simulate: {label}, {cfg.integrator} dt={cfg.dt:g} s")
     t.add_column("quantity")
     t.add_column("value", justify="right")
-    rows = [("energy per km", f"{s['energy_per_km_kwh']:.4f} kWh/km"),
+    rows = [("energy per km (terminal)", f"{s['energy_per_km_kwh']:.4f} kWh/km"),
+            ("energy per km from the cells / pack energy used", f"{s['cell_energy_per_km_kwh']:.4f} kWh/km / "
+                                                                f"{s['pack_energy_used_kwh']:.2f} kWh"),
             ("distance / duration", f"{s['distance_km']:.2f} km / {s['duration_s']:.0f} s"),
             ("battery energy out / regenerated in", f"{s['battery_energy_out_kwh']:.2f} / {s['regen_energy_kwh']:.2f} kWh"),
             ("auxiliary energy", f"{s['aux_energy_kwh']:.2f} kWh"),
@@ -75,7 +78,8 @@ def _print_run(cyc, s: dict, cfg) -> None:
             ("SOC min / final", f"{s['min_soc']:.3f} / {s['final_soc']:.3f}"),
             ("min terminal voltage", f"{s['min_voltage_v']:.1f} V"),
             ("speed-tracking RMSE", f"{s['speed_rmse_kmh']:.3f} km/h"),
-            ("energy-balance residual", f"{s['energy_balance_residual']:.2e}")]
+            ("energy-balance residual", f"{s['energy_balance_residual']:.2e}"),
+            ("status", status)]
     for r in rows:
         t.add_row(*r)
     losses = Table(title="where the energy went (kWh)")

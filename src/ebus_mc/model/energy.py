@@ -40,7 +40,7 @@ class EnergyTerm(NamedTuple):
 
 
 ENERGY_TERMS: tuple[EnergyTerm, ...] = (
-    EnergyTerm("chem", +1, None, lambda p, pl, x: x.ocv_pack * x.i_b,
+    EnergyTerm("chem", +1, "cell_energy_kwh", lambda p, pl, x: x.ocv_pack * x.i_b,
                doc="drawn from the cells' open-circuit voltage, u_oc i_b (negative while charging)"),
     EnergyTerm("line", +1, "grid_energy_kwh", lambda p, pl, x: pl.line_v * x.i_line,
                doc="drawn from the overhead line at its no-load voltage, E i_line (negative while feeding back)"),

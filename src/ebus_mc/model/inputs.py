@@ -43,6 +43,7 @@ def prepare_inputs(cycle: Cycle | str | os.PathLike, config: SimConfig, n_steps:
     total = n_blocks * spb
     t = cycle.time_s[0] + dt * np.arange(total + 1)
     speed = np.interp(t, cycle.time_s, cycle.speed_mps)  # held at its last value past the end
+    cycle_distance = float(np.sum(0.5 * (speed[:n_cycle] + speed[1:n_cycle + 1])) * dt)  # as the model integrates
     accel = np.diff(speed) / dt
     speed = speed[:-1]
     inside = np.arange(total) < n_cycle
@@ -66,7 +67,8 @@ def prepare_inputs(cycle: Cycle | str | os.PathLike, config: SimConfig, n_steps:
     return ModelInputs(speed_cmd=f32(speed.reshape(shape)), accel_cmd=f32(accel.reshape(shape)),
                        aux_base_w=f32(aux.reshape(shape)), active=f32(active.reshape(shape)),
                        grade=f32(grade), elevation=f32(elevation), grade_dx=f32(dx),
-                       initial_speed=f32(float(cycle.speed_mps[0])), **varying)
+                       initial_speed=f32(float(cycle.speed_mps[0])), cycle_distance_m=f32(cycle_distance),
+                       **varying)
 
 
 def _channel_inputs(cycle: Cycle, t_steps: np.ndarray) -> dict:

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 from ..params import BusParams
 from ..physics import auxiliary, battery, braking, control, inverter, motor, road
 
-DERATE_EFFICIENCY = 0.9  # motor + inverter efficiency assumed by the BMS power derating (nominal.toml)
+DERATE_EFFICIENCY = 0.9  # inverter efficiency assumed by the BMS power derating (copper losses counted)
 
 
 def barrier(x):
@@ -68,12 +68,11 @@ class Plant(NamedTuple):
     ki_i: Any
     kt: Any             # torque constant (N m / A)
     hvac_offset_w: Any  # HVAC offset of the auxiliary power from its reference temperature (W)
-    charge_limit_a: Any  # pack charge-current limit (A)
     grid_default: Any   # 1: on the wire when the cycle gives no grid channel
     line_v: Any         # overhead-line no-load voltage (V)
     line_r: Any         # line source resistance (ohm)
     line_regen_w: Any   # regenerative power the DC link returns on the wire (W)
-    inverter: Any       # inverter.Table
+    inverter: Any       # inverter.LossModel or inverter.Table
     rc_decay: Any       # exp(-dt / tau), filled in by simulate
     one: Any            # exactly 1.0, a runtime value (see ``once``), filled in by simulate
 
@@ -102,8 +101,8 @@ def make_plant(p: BusParams) -> Plant:
         r_ss=r_ss, r_tau=r_tau, c_tau=c_tau, tau=r_tau * c_tau, capacity_c=capacity_c, kp_v=kp_v, ki_v=ki_v,
         kp_i=kp_i, ki_i=ki_i, kt=motor.torque_constant(m),
         hvac_offset_w=auxiliary.hvac_offset(p.auxiliary, p.environment.ambient_temperature_c),
-        charge_limit_a=b.max_charge_current_a, grid_default=s.grid_available_default, line_v=s.grid_voltage_v,
-        line_r=s.grid_resistance_ohm, line_regen_w=s.grid_max_regen_power_w, inverter=inverter.prepare(p.inverter),
+        grid_default=s.grid_available_default, line_v=s.grid_voltage_v, line_r=s.grid_resistance_ohm,
+        line_regen_w=s.grid_max_regen_power_w, inverter=inverter.prepare(p.inverter, m),
         rc_decay=None, one=None,
     )
 
@@ -123,7 +122,7 @@ class Held(NamedTuple):
     accel_cmd: Any      # m/s2
     aux_w: Any          # auxiliary power (W)
     active: Any         # 1 inside the cycle, 0 in padding
-    regen_ok: Any       # Table 1 braking mode: regeneration allowed
+    regen_blend: Any    # Table 1 braking mode and the 4-5 km/h blend: share of braking the motor may take
     hold: Any           # commanded standstill of a stopped bus: the service brake holds it
     u_b: Any            # terminal voltage of the last step (V)
     u_max: Any          # phase-voltage limit from it
@@ -171,7 +170,7 @@ def hold_values(p: BusParams, pl: Plant, s, x, grade_table, grade_dx) -> Held:
     on_wire = ((pl.grid_default if varying.grid is None else varying.grid) > 0.5) & (pl.line_v > 0.0)
     # on the wire the line takes the regenerated energy whatever the battery's SOC (Table 1's SOC rule is
     # the battery's)
-    regen_ok = braking.regen_allowed(p.braking, jnp.where(on_wire, 0.0, soc), s.speed, jnp.maximum(-a_cmd, 0.0))
+    regen_blend = braking.regen_blend(p.braking, jnp.where(on_wire, 0.0, soc), s.speed, jnp.maximum(-a_cmd, 0.0))
     hold = stop_cmd & (s.speed < p.control.standstill_speed_mps)
     grade = lookup(grade_table, grade_dx, pos_total)
     sin_t, cos_t = road.grade_trig(grade)
@@ -182,7 +181,7 @@ def hold_values(p: BusParams, pl: Plant, s, x, grade_table, grade_dx) -> Held:
     # on the wire: the line's maximum power E^2 / 4R (no BMS derating)
     p_line_max = pl.line_v * pl.line_v / (4.0 * jnp.maximum(pl.line_r, 1e-6))
     p_max = jnp.where(on_wire, p_line_max, p_batt_max)
-    return Held(v_cmd, a_cmd, aux_w, active, regen_ok, hold, s.u_b, u_max, p_max, ocv_pack, grade, sin_t,
+    return Held(v_cmd, a_cmd, aux_w, active, regen_blend, hold, s.u_b, u_max, p_max, ocv_pack, grade, sin_t,
                 cos_t, mass, m_eq, aero_k, on_wire)
 
 
@@ -210,12 +209,22 @@ def driver(p: BusParams, pl: Plant, h: Held, speed, force_cmd, xi_speed, tau) ->
     demand = jnp.where(h.hold | coast, 0.0, ff + pl.kp_v * error + xi_speed)
     dforce = control.force_filter_derivative(p.control, demand, force_cmd)
     omega_r = speed * pl.gear
-    t_lim = jnp.minimum(motor.torque_limit(p.motor, omega_r),
-                        DERATE_EFFICIENCY * jnp.maximum(h.p_batt_max - h.aux_w, 0.0) / jnp.maximum(omega_r, 1e-3))
-    regen_power = jnp.where(h.on_wire, pl.line_regen_w, pl.charge_limit_a * jnp.maximum(h.u_b, 1.0)) + h.aux_w
-    t_regen = jnp.minimum(p.motor.max_torque_nm, regen_power / jnp.maximum(omega_r, 1e-3))
+    # discharge derating (BMS, or the line's maximum power): the torque whose electrical power (shaft + copper,
+    # through an inverter of DERATE_EFFICIENCY) fits the limit less the auxiliaries:
+    # eta P = T w + c T^2, c = 3/2 R_s / k_t^2
+    p_avail = DERATE_EFFICIENCY * jnp.maximum(h.p_batt_max - h.aux_w, 0.0)
+    c_cu = 1.5 * p.motor.stator_resistance_ohm / (pl.kt * pl.kt)
+    t_bms = 2.0 * p_avail / (omega_r + jnp.sqrt(omega_r * omega_r + 4.0 * c_cu * p_avail))
+    t_lim = jnp.minimum(motor.torque_limit(p.motor, omega_r), t_bms)
+    # regeneration: the motor's limits (regenerating phase-current cap) and the BMS charge-current limit,
+    # derated by the last step's terminal overvoltage (or the line's regenerative power on the wire); the
+    # auxiliaries take their share of the power
+    charge_power = battery.charge_current_limit(p.battery, h.ocv_pack, h.u_b) * jnp.maximum(h.u_b, 1.0)
+    regen_power = jnp.where(h.on_wire, pl.line_regen_w, charge_power) + h.aux_w
+    t_regen = jnp.minimum(motor.torque_limit(p.motor, omega_r, regenerating=True),
+                          regen_power / jnp.maximum(omega_r, 1e-3))
     torque_ref, brake_force = braking.split_force_demand(force_cmd, pl.gear, veh.gear_efficiency, t_lim, t_regen,
-                                                         h.regen_ok)
+                                                         h.regen_blend)
     at_limit = (force_cmd > 0.0) & (force_cmd / (pl.gear * veh.gear_efficiency) >= t_lim) & (error > 0.0)
     dxi = jnp.where(h.hold | at_limit | coast, 0.0, pl.ki_v * error)
     return Drive(torque_ref, brake_force, dforce, dxi, error)

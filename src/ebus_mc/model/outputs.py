@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from ..physics import motor
+from ..physics import battery, motor
 from ..physics.mathops import safe_sqrt
 from .energy import ENERGY_TERMS
 from .state import ModelInputs, SimConfig, State
@@ -17,7 +17,7 @@ J_PER_KWH = 3.6e6
 
 #: Scalar outputs of a run, in the order they are reported: the run's totals, one kWh entry per
 #: declared energy term with an output (``energy.ENERGY_TERMS``), then the extremes and checks.
-SCALAR_OUTPUTS = (["energy_per_km_kwh", "distance_km", "duration_s"]
+SCALAR_OUTPUTS = (["energy_per_km_kwh", "cell_energy_per_km_kwh", "pack_energy_used_kwh", "distance_km", "duration_s"]
                   + [t.output for t in ENERGY_TERMS if t.output is not None]
                   + ["peak_power_kw", "peak_regen_power_kw", "min_soc", "final_soc", "min_voltage_v",
                      "speed_rmse_kmh", "energy_balance_residual"])
@@ -62,20 +62,30 @@ def balance_residual(tot, stored_change):
     return (total_in - total_out) / gross
 
 
-def scalars(p, pl, tot, ext: Extremes, s0: State, s_end: State, soc0) -> dict:
+def pack_energy_used(p, pl, soc0, soc_end):
+    """Energy the pack's open-circuit voltage gives over the run's SOC window (J): cells in series x pack
+    capacity (C) x the integral of the cell OCV over SOC (eq 7, exact). Equals the cells' energy
+    (integral of u_oc i_b dt) up to the integration error, but comes from the SOC drop alone."""
+    return p.battery.cells_series * pl.capacity_c * battery.ocv_energy_cell(p.battery.ocv_coefficients, soc0, soc_end)
+
+
+def scalars(p, pl, tot, ext: Extremes, s0: State, s_end: State, soc0, cycle_distance_m) -> dict:
     """The scalar outputs of a run from its energy totals (energy.Energies), extremes and end state."""
     kwh = lambda e: e / J_PER_KWH
     distance = s_end.position
     duration = tot.time
-    out = dict(energy_per_km_kwh=kwh(tot.terminal) / jnp.maximum(distance / 1000.0, 1e-6),
+    per_km = lambda e: kwh(e) / jnp.maximum(distance / 1000.0, 1e-6)
+    soc_final = soc0 - s_end.charge / pl.capacity_c
+    out = dict(energy_per_km_kwh=per_km(tot.terminal), cell_energy_per_km_kwh=per_km(tot.chem),
+               pack_energy_used_kwh=kwh(pack_energy_used(p, pl, soc0, soc_final)),
                distance_km=distance / 1000.0, duration_s=duration)
     out.update({t.output: kwh(getattr(tot, t.name)) for t in ENERGY_TERMS if t.output is not None})
     out.update(
         peak_power_kw=ext.p_max / 1000.0, peak_regen_power_kw=jnp.maximum(-ext.p_min, 0.0) / 1000.0,
-        min_soc=jnp.minimum(ext.soc_min, soc0), final_soc=soc0 - s_end.charge / pl.capacity_c,
+        min_soc=jnp.minimum(ext.soc_min, soc0), final_soc=soc_final,
         min_voltage_v=ext.u_min, speed_rmse_kmh=3.6 * safe_sqrt(tot.sq_err / jnp.maximum(duration, 1e-9)),
         energy_balance_residual=balance_residual(tot, stored_energy(p, pl, s_end) - stored_energy(p, pl, s0)),
-        infeasible_steps=ext.infeasible,
+        infeasible_steps=ext.infeasible, cycle_distance_km=cycle_distance_m / 1000.0,
         kinetic_energy_end_kwh=kwh(0.5 * pl.m_eq * s_end.speed**2),
     )
     return out

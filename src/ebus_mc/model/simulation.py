@@ -110,7 +110,7 @@ def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig) -> Outpu
     xs = (inputs.speed_cmd, inputs.accel_cmd, inputs.aux_base_w, inputs.active, inputs.passengers,
           inputs.ambient_c, inputs.grid)
     (s_end, tot, ext), traces = jax.lax.scan(block, (s0, acc0, ext0), xs)
-    return Outputs(scalars=scalars(p, pl, tot, ext, s0, s_end, soc0), traces=traces)
+    return Outputs(scalars=scalars(p, pl, tot, ext, s0, s_end, soc0, inputs.cycle_distance_m), traces=traces)
 
 
 def run(cycle: Cycle | str | os.PathLike, params: BusParams | None = None, config: SimConfig | None = None,

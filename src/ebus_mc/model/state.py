@@ -57,6 +57,7 @@ class ModelInputs(NamedTuple):
     elevation: Any      # (G,) m, elevation on the same grid
     grade_dx: Any       # () m, grid spacing
     initial_speed: Any  # () m/s, the cycle's first speed (0 for a cycle from standstill)
+    cycle_distance_m: Any  # () m, the distance the speed command covers in the simulated time
     # inputs that change during a run, from a measured mission's channels (cycles.core.CHANNELS);
     # None (no leaves): the parameter's constant holds for the whole run
     passengers: Any = None  # (B, S) passengers on board (payload = count x vehicle.passenger_mass_kg)

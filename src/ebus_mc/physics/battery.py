@@ -6,6 +6,8 @@ SOC = SOC_0 - (1/Q_r) int i_b dt                                (8)
 du_tau/dt = (i_b - u_tau / R_tau) / C_tau                       (10)
 Q_r = 3600 Q_Ah x2 f1(N),  f1(N) = 1 - 0.2 N / N_nom            (11, 12)
 R_int(T_b) = R_ref exp(k (T_ref - T_b))                         (Fig 5b shape; assumption)
+I_ch,max = x2 I_cell,max clip((f_0 - (u_b/u_oc - 1)) / (f_0 - f_1), 0, 1)
+                                            (BMS charge derating by terminal overvoltage)
 
 Pack values: series cells add resistance and divide capacitance, parallel
 strings do the opposite, so tau = R_tau C_tau is the cell's.
@@ -46,6 +48,26 @@ def pack_constants(battery):
     capacity_c = 3600.0 * battery.cell_capacity_ah * battery.cells_parallel * capacity_fade(
         battery.age_cycles, battery.nominal_cycles)
     return r_ss, r_tau, c_tau, capacity_c
+
+
+def charge_current_limit(battery, ocv_pack_v, terminal_v):
+    """BMS charge-current limit of the pack (A, >= 0): the per-string limit times the strings in
+    parallel, derated linearly from full at an overvoltage u_b / u_oc - 1 = onset to zero at
+    ``charge_derate_zero_fraction``."""
+    over = terminal_v / jnp.maximum(ocv_pack_v, 1e-3) - 1.0
+    onset, zero = battery.charge_derate_onset_fraction, battery.charge_derate_zero_fraction
+    derate = jnp.clip((zero - over) / (zero - onset), 0.0, 1.0)
+    return battery.cells_parallel * battery.cell_max_charge_current_a * derate
+
+
+def ocv_energy_cell(coefficients, soc_start, soc_end):
+    """Integral of u_oc over SOC from soc_end to soc_start (V; times a cell's charge capacity it is the
+    energy the cell's open-circuit voltage delivers over that SOC window). Exact for eq 7's polynomial."""
+    z0, z1 = 1.0 - soc_start, 1.0 - soc_end
+    out = jnp.zeros_like(z0 + z1)
+    for k in range(coefficients.shape[-1]):
+        out = out + coefficients[..., k] * (z1 ** (k + 1) - z0 ** (k + 1)) / (k + 1)
+    return out
 
 
 def current_for_power(source_v, r_ss, power_w):

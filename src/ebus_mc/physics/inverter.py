@@ -1,6 +1,19 @@
-"""Inverter efficiency map over motor torque and speed (Fig 6 of the reference paper).
+"""Inverter efficiency over motor torque and speed (Fig 6 of the reference paper).
 
-Bilinear interpolation written as products of hat-function weights, unrolled
+Two forms, chosen by the parameters (statically: an empty ``torque_grid_nm`` means no map):
+
+* the loss model (default): a converter loss of physical form,
+  P_loss = P0 + a I + b I^2 + c / omega   (load-independent + conduction losses in the phase
+  current I = |T| / k_t, plus the low-speed loss of Fig 6's shape), and
+  eta = P_el / (P_el + P_loss), P_el = |T| omega + 3/2 R_s I^2 the motor's electrical power,
+  with |T| and omega clipped to the map's edges as the paper clips its lookup. Coefficients
+  fitted to Fig 6 (benchmarks/inverter_fit.py, docs/model.md).
+* a tabulated map (a user's measured inverter): bilinear in (|T|, omega), held at the edges.
+
+Either way eta is applied to the motor's electrical power in both directions, as the paper does
+(``dc_power``): motoring draws P / eta, regeneration returns P eta.
+
+Map: bilinear interpolation written as products of hat-function weights, unrolled
 over the (small, static-size) grid into plain elementwise arithmetic: no
 gather and no dot, so XLA fuses it with the rest of the step (a dot per step
 under vmap made the whole model 3x slower). Outside the grid the edge values
@@ -29,7 +42,38 @@ def _spacings(grid):
     return up, down
 
 
-def prepare(inverter) -> Table:
+class LossModel(NamedTuple):
+    p0: Any           # W
+    a: Any            # W/A
+    b: Any            # ohm
+    c: Any            # W rad/s
+    kt: Any           # N m / A
+    rs: Any           # ohm (motor copper, part of P_el)
+    torque_min: Any
+    torque_max: Any
+    speed_min: Any
+    speed_max: Any
+
+
+def loss_w(model: LossModel, current_a, speed_rad_s):
+    """P_loss (W) at a phase current and motor speed (already clipped)."""
+    return model.p0 + model.a * current_a + model.b * current_a * current_a + model.c / speed_rad_s
+
+
+def uses_map(inverter) -> bool:
+    """Whether a tabulated map is given (static: decided by the table's shape)."""
+    return inverter.torque_grid_nm.shape[-1] > 0
+
+
+def prepare(inverter, motor=None):
+    """The per-run form of the inverter: a ``Table`` when a map is given, else a ``LossModel``."""
+    if not uses_map(inverter):
+        from .motor import torque_constant
+
+        return LossModel(inverter.loss_constant_w, inverter.loss_linear_w_per_a, inverter.loss_quadratic_ohm,
+                         inverter.loss_speed_w_rad_s, torque_constant(motor), motor.stator_resistance_ohm,
+                         inverter.torque_min_nm, inverter.torque_max_nm, inverter.speed_min_rad_s,
+                         inverter.speed_max_rad_s)
     tu, td = _spacings(inverter.torque_grid_nm)
     su, sd = _spacings(inverter.speed_grid_rad_s)
     return Table(inverter.torque_grid_nm, tu, td, inverter.speed_grid_rad_s, su, sd, inverter.efficiency)
@@ -53,7 +97,14 @@ def _hat_weights(grid, up, down, x):
     return weights
 
 
-def efficiency(table: Table, torque_nm, speed_rad_s):
+def efficiency(table, torque_nm, speed_rad_s):
+    """eta at a motor torque and speed (either sign; looked up at the magnitudes)."""
+    if isinstance(table, LossModel):
+        t = jnp.clip(jnp.abs(torque_nm), table.torque_min, table.torque_max)
+        w = jnp.clip(jnp.abs(speed_rad_s), table.speed_min, table.speed_max)
+        i = t / table.kt
+        p_el = t * w + 1.5 * table.rs * i * i
+        return p_el / (p_el + loss_w(table, i, w))
     wt = _hat_weights(table.torque, table.torque_up, table.torque_down, jnp.abs(torque_nm))
     ws = _hat_weights(table.speed, table.speed_up, table.speed_down, jnp.abs(speed_rad_s))
     out = 0.0

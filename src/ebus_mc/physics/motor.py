@@ -46,9 +46,14 @@ def current_derivatives(motor, i_d, i_q, u_d, u_q, omega_e):
     return did, diq
 
 
-def torque_limit(motor, omega_r):
-    """Available shaft torque: the lesser of the torque and power limits (N m)."""
-    return jnp.minimum(motor.max_torque_nm, motor.max_power_w / jnp.maximum(omega_r, 1e-3))
+def torque_limit(motor, omega_r, regenerating=False):
+    """Available shaft torque magnitude: the least of the torque, phase-current and power limits (N m).
+
+    The phase-current cap is the motoring one, or the regenerating one when ``regenerating``.
+    """
+    i_max = motor.max_current_regen_a if regenerating else motor.max_current_a
+    return jnp.minimum(jnp.minimum(motor.max_torque_nm, torque_constant(motor) * i_max),
+                       motor.max_power_w / jnp.maximum(omega_r, 1e-3))
 
 
 def current_references(motor, torque_ref, omega_e, max_phase_v):
@@ -56,9 +61,11 @@ def current_references(motor, torque_ref, omega_e, max_phase_v):
 
     Field weakening keeps the flux linkage within margin * u_max / omega_s:
     (psi_f + L i_d)^2 + (L i_q)^2 <= psi_max^2, with |i_s| <= I_max. Torque is
-    reduced where both limits bind.
+    reduced where both limits bind. I_max is the motoring cap, or the regenerating one for a braking
+    torque.
     """
-    L, psi_f, i_max = motor.inductance_h, motor.magnet_flux_vs, motor.max_current_a
+    L, psi_f = motor.inductance_h, motor.magnet_flux_vs
+    i_max = jnp.where(torque_ref < 0.0, motor.max_current_regen_a, motor.max_current_a)
     psi_max = motor.field_weakening_margin * max_phase_v / jnp.maximum(jnp.abs(omega_e), 1.0)
     i_q = torque_ref / torque_constant(motor)
     flux_room = safe_sqrt(psi_max * psi_max - (L * i_q) ** 2)

@@ -1,0 +1,87 @@
+"""Least-squares fit of the inverter loss model to the Fig 6 points (docs/model.md, "Inverter").
+
+    .venv/bin/python benchmarks/inverter_fit.py [--json FILE]
+
+Model (``physics.inverter.loss_w``): P_loss = P0 + a I + b I^2 + c / omega, with I = |T| / k_t the
+torque-producing phase-current amplitude and omega the motor speed, both clipped to the map's
+edges as the paper clips its lookup; efficiency eta = P_el / (P_el + P_loss) with
+P_el = |T| omega + 3/2 R_s I^2 (the motor's electrical power, copper included). Fitted to
+efficiency (the table's quantity) by least squares on every point except (109 N m, 8 rad/s),
+which no loss that grows with current can meet together with (326 N m, 8 rad/s): the first needs
+>= 4.4 kW of loss at 30 A, the second <= 3.6 kW at 91 A (both within 0.02 of their efficiency).
+Prints the coefficients as nominal.toml lines and the residual at every point.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ebus_mc.params import load_params
+
+#: Fig 6 as read from the authors' model (shared/reference/paper-model-facts.md); NaN: outside the envelope.
+TORQUE_NM = np.array([109.0, 326.0, 655.0, 1093.0, 1532.0, 2078.0])
+SPEED_RAD_S = np.array([8.0, 25.0, 50.0, 100.0, 150.0, 200.0, 300.0])
+EFFICIENCY = np.array([
+    [0.15, 0.57, 0.74, 0.86, 0.91, 0.92, 0.96],
+    [0.50, 0.78, 0.87, 0.93, 0.95, 0.97, 0.98],
+    [0.67, 0.85, 0.91, 0.95, 0.97, 0.98, 0.98],
+    [0.74, 0.87, 0.93, 0.96, 0.97, 0.98, np.nan],
+    [0.81, 0.89, 0.94, 0.96, 0.98, np.nan, np.nan],
+    [0.83, 0.90, 0.94, 0.96, np.nan, np.nan, np.nan],
+])
+EXCLUDED = ((109.0, 8.0),)
+
+
+def points():
+    tt, ww = np.meshgrid(TORQUE_NM, SPEED_RAD_S, indexing="ij")
+    m = ~np.isnan(EFFICIENCY)
+    return tt[m], ww[m], EFFICIENCY[m]
+
+
+def model_efficiency(x, torque, speed, kt, rs):
+    p0, a, b, c = x
+    i = np.abs(torque) / kt
+    p_el = np.abs(torque) * speed + 1.5 * rs * i * i
+    loss = p0 + a * i + b * i * i + c / speed
+    return p_el / (p_el + loss)
+
+
+def fit():
+    p = load_params()
+    kt = 1.5 * float(p.motor.pole_pairs) * float(p.motor.magnet_flux_vs)
+    rs = float(p.motor.stator_resistance_ohm)
+    t, w, e = points()
+    keep = np.ones(t.size, bool)
+    for te, we in EXCLUDED:
+        keep &= ~((t == te) & (w == we))
+    res = least_squares(lambda x: (model_efficiency(x, t, w, kt, rs) - e)[keep], x0=[1500.0, 5.0, 0.01, 5000.0],
+                        bounds=(0.0, np.inf), x_scale=[1000.0, 5.0, 0.01, 5000.0])
+    r = model_efficiency(res.x, t, w, kt, rs) - e
+    return dict(p0_w=res.x[0], a_w_per_a=res.x[1], b_ohm=res.x[2], c_w_rad_s=res.x[3], kt=kt, rs=rs,
+                residual=[dict(torque_nm=float(a), speed_rad_s=float(b), table=float(c), fit=float(c + d),
+                               error=float(d), fitted=bool(k)) for a, b, c, d, k in zip(t, w, e, r, keep)],
+                max_abs_error_fitted=float(np.abs(r[keep]).max()), rms_error_fitted=float(np.sqrt(np.mean(r[keep] ** 2))))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", help="write the fit and residuals to this file")
+    args = ap.parse_args(argv)
+    f = fit()
+    print(f"loss_constant_w = {f['p0_w']:.1f}\nloss_linear_w_per_a = {f['a_w_per_a']:.4f}\n"
+          f"loss_quadratic_ohm = {f['b_ohm']:.6f}\nloss_speed_w_rad_s = {f['c_w_rad_s']:.1f}")
+    print(f"max |error| {f['max_abs_error_fitted']:.4f}, rms {f['rms_error_fitted']:.4f} (fitted points)")
+    for r in f["residual"]:
+        print(f"  {r['torque_nm']:6.0f} N m {r['speed_rad_s']:5.0f} rad/s  table {r['table']:.2f}  fit {r['fit']:.3f}  "
+              f"error {r['error']:+.3f}{'' if r['fitted'] else '  (not fitted)'}")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(f, fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()
