@@ -13,7 +13,6 @@ import textwrap
 
 import numpy as np
 import pytest
-from scipy.interpolate import RegularGridInterpolator
 
 from ebus_mc import model
 from ebus_mc.cycles.core import Cycle, flat_grade
@@ -38,6 +37,18 @@ def pf(p, path):
     return float(np.asarray(get_path(p, path)))
 
 
+def inverter_efficiency(p, torque, omega):
+    """The inverter loss model re-derived: eta = P_el / (P_el + P0 + a I + b I^2 + c / omega) at the clipped
+    operating point, I = T / k_t, P_el = T omega + 3/2 R_s I^2 (physics/inverter.py, nominal.toml)."""
+    t = min(max(abs(torque), pf(p, "inverter.torque_min_nm")), pf(p, "inverter.torque_max_nm"))
+    w = min(max(abs(omega), pf(p, "inverter.speed_min_rad_s")), pf(p, "inverter.speed_max_rad_s"))
+    i = t / (1.5 * pf(p, "motor.pole_pairs") * pf(p, "motor.magnet_flux_vs"))
+    p_el = t * w + 1.5 * pf(p, "motor.stator_resistance_ohm") * i * i
+    loss = (pf(p, "inverter.loss_constant_w") + pf(p, "inverter.loss_linear_w_per_a") * i
+            + pf(p, "inverter.loss_quadratic_ohm") * i * i + pf(p, "inverter.loss_speed_w_rad_s") / w)
+    return p_el / (p_el + loss)
+
+
 def test_constant_speed_matches_closed_form_road_load():
     """Flat road at 8 m/s (below base speed): battery power and voltage equal the road load carried
     through gear, copper, inverter map and the battery's total resistance (eqs 1-10, 13-15)."""
@@ -57,9 +68,7 @@ def test_constant_speed_matches_closed_form_road_load():
     kt = 1.5 * pf(p, "motor.pole_pairs") * pf(p, "motor.magnet_flux_vs")
     i_q = torque / kt
     p_ac = torque * omega + 1.5 * pf(p, "motor.stator_resistance_ohm") * i_q**2
-    interp = RegularGridInterpolator((np.asarray(p.inverter.torque_grid_nm), np.asarray(p.inverter.speed_grid_rad_s)),
-                                     np.asarray(p.inverter.efficiency))
-    eta = float(interp([[torque, omega]])[0])
+    eta = inverter_efficiency(p, torque, omega)
     p_term = p_ac / eta + pf(p, "auxiliary.constant_power_w")
     # 2e-3: the closed form neglects the speed PI's residual and the (tiny) i_d; float32 run
     np.testing.assert_allclose(steady.battery_power_kw.mean() * 1e3, p_term, rtol=2e-3)
@@ -157,21 +166,25 @@ def test_speed_never_negative_and_hill_is_held():
     _, tr = model.run(make_cycle(t, v, "hill", grade=grade), trace=True)
     assert tr.speed_kmh.min() >= 0.0
     assert tr.loc[(tr.time_s > 33) & (tr.time_s < 40), "speed_kmh"].max() < 0.2
-    assert tr.loc[tr.time_s > 55, "speed_kmh"].min() > 25.0
+    # the restart asks 0.8 m/s2 up 15 %: 29 kN, at the motor's phase-current cap (2011 N m, 29.4 kN at the
+    # wheels), so the bus lags the command by a few seconds and then catches up
+    assert tr.loc[tr.time_s > 58, "speed_kmh"].min() > 25.0
 
 
 def test_regen_thresholds_table1_function():
-    from ebus_mc.physics.braking import regen_allowed
+    """Table 1's conditions, with the speed condition blended linearly from 4 km/h (off) to 5 km/h (full)."""
+    from ebus_mc.physics.braking import regen_blend
 
     p = load_params()
     b = p.braking
-    ok = lambda soc, v_kmh, dec: bool(regen_allowed(b, soc, v_kmh / 3.6, dec))
-    assert ok(0.89, 30, 1.0)
-    assert not ok(0.905, 30, 1.0)   # SOC above 90 %
-    assert not ok(0.89, 4.9, 1.0)   # below 5 km/h
-    assert ok(0.89, 5.1, 1.0)
-    assert not ok(0.89, 30, 4.1)    # harder than 4 m/s2
-    assert ok(0.89, 30, 3.9)
+    share = lambda soc, v_kmh, dec: float(regen_blend(b, soc, v_kmh / 3.6, dec))
+    assert share(0.89, 30, 1.0) == 1.0
+    assert share(0.905, 30, 1.0) == 0.0   # SOC above 90 %
+    assert share(0.89, 3.9, 1.0) == 0.0   # below 4 km/h
+    assert share(0.89, 4.5, 1.0) == pytest.approx(0.5, abs=1e-5)
+    assert share(0.89, 5.1, 1.0) == 1.0
+    assert share(0.89, 30, 4.1) == 0.0    # harder than 4 m/s2
+    assert share(0.89, 30, 3.9) == 1.0
 
 
 def decel_cycle(decel, v0=11.0):
@@ -185,9 +198,9 @@ def test_regen_switches_off_at_table1_thresholds():
     fine = SimConfig(trace_dt=0.1)
     s, tr = model.run(decel_cycle(1.5), load_params(), fine, trace=True)
     assert s["regen_energy_kwh"] > 0.05
-    # regenerative (negative) battery power only while faster than 5 km/h (plus the 1 trace-step of lag)
+    # regenerative (negative) battery power only while faster than 4 km/h (plus the 1 trace-step of lag)
     charging = tr[tr.battery_power_kw < -1.0]
-    assert charging.speed_kmh.min() > 5.0 - 0.2
+    assert charging.speed_kmh.min() > 4.0 - 0.2
     # SOC above 90 %: no regeneration at all
     s_full, _ = model.run(decel_cycle(1.5), load_params(overrides={"battery.initial_soc": 0.95}), fine)
     assert s_full["regen_energy_kwh"] < 1e-4
@@ -239,8 +252,10 @@ ORDER_SCRIPT = textwrap.dedent('''
     from ebus_mc import model
     from ebus_mc.cycles.core import Cycle, flat_grade
     from ebus_mc.params import load_params
-    # smooth right-hand side: flat efficiency map (the real map is piecewise linear), no rate-limit clipping
-    p = load_params(overrides={"inverter.efficiency": np.full((7, 7), 0.95).tolist(),
+    # smooth right-hand side: a flat tabulated efficiency map (the loss model's lookup is clipped at the
+    # map's edges, a kink), no rate-limit clipping
+    p = load_params(overrides={"inverter.torque_grid_nm": [0.0, 2100.0], "inverter.speed_grid_rad_s": [0.0, 450.0],
+                               "inverter.efficiency": np.full((2, 2), 0.95).tolist(),
                                "control.force_rate_limit_n_per_s": 1e9})
     t = np.array([0.0, 4.0]); v = np.array([8.0, 8.0])
     gx, g = flat_grade()

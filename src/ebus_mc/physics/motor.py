@@ -59,21 +59,25 @@ def torque_limit(motor, omega_r, regenerating=False):
 def current_references(motor, torque_ref, omega_e, max_phase_v):
     """(i_d*, i_q*) for a torque request: i_d = 0 below base speed, field weakening above.
 
-    Field weakening keeps the flux linkage within margin * u_max / omega_s:
-    (psi_f + L i_d)^2 + (L i_q)^2 <= psi_max^2, with |i_s| <= I_max. Torque is
-    reduced where both limits bind. I_max is the motoring cap, or the regenerating one for a braking
-    torque.
+    Field weakening keeps the flux linkage within psi_max = margin * u_max / omega_s:
+    (psi_f + L i_d)^2 + (L i_q)^2 <= psi_max^2, with |i_s| <= I_max (the motoring cap, or the
+    regenerating one for a braking torque). The request is first clipped to the torque-speed envelope:
+    below base speed the current circle alone (i_q <= I_max); above it the intersection of the current
+    and voltage circles, i_d = (psi_max^2 - psi_f^2 - L^2 I_max^2) / (2 psi_f L), held at -psi_f / L
+    (full flux cancellation) beyond. Then i_d is the least field weakening that fits that i_q.
     """
     L, psi_f = motor.inductance_h, motor.magnet_flux_vs
     i_max = jnp.where(torque_ref < 0.0, motor.max_current_regen_a, motor.max_current_a)
     psi_max = motor.field_weakening_margin * max_phase_v / jnp.maximum(jnp.abs(omega_e), 1.0)
-    i_q = torque_ref / torque_constant(motor)
+    id_floor = -jnp.minimum(i_max, psi_f / L)
+    # the envelope at this speed: the largest i_q either circle allows
+    id_env = jnp.clip((psi_max * psi_max - psi_f * psi_f - (L * i_max) ** 2) / (2.0 * psi_f * L), id_floor, 0.0)
+    iq_max = jnp.minimum(safe_sqrt(i_max * i_max - id_env * id_env),
+                         safe_sqrt(psi_max * psi_max - (psi_f + L * id_env) ** 2) / L)
+    i_q = jnp.clip(torque_ref / torque_constant(motor), -iq_max, iq_max)
     flux_room = safe_sqrt(psi_max * psi_max - (L * i_q) ** 2)
-    i_d = jnp.clip((flux_room - psi_f) / L, -jnp.minimum(i_max, psi_f / L), 0.0)
-    iq_current_max = safe_sqrt(i_max * i_max - i_d * i_d)
-    iq_voltage_max = safe_sqrt(psi_max * psi_max - (psi_f + L * i_d) ** 2) / L
-    iq_max = jnp.minimum(iq_current_max, iq_voltage_max)
-    return i_d, jnp.clip(i_q, -iq_max, iq_max)
+    i_d = jnp.clip((flux_room - psi_f) / L, id_floor, 0.0)
+    return i_d, i_q
 
 
 def copper_loss(motor, i_d, i_q):
