@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-SUMMARY_OUTPUTS = ["energy_per_km_kwh", "peak_power_kw", "min_soc", "final_soc"]
+SUMMARY_OUTPUTS = ["energy_per_km_kwh", "cell_energy_per_km_kwh", "pack_energy_used_kwh", "peak_power_kw", "min_soc",
+                   "final_soc"]
 QUANTILES = {"p1": 0.01, "p5": 0.05, "p50": 0.50, "p95": 0.95, "p99": 0.99}
 
 
