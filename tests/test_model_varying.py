@@ -53,14 +53,17 @@ def test_passenger_channel_equals_the_constant_payload_and_rolling_loss_scales_w
 
 def test_ambient_channel_drives_hvac_and_air_density_step_by_step():
     t, v = trip()
-    p = load_params()
+    # electric heating (paper-2018's own heater is fuel-fired, which would leave the aux power constant)
+    p = load_params(overrides={"auxiliary.heating_electric_share": 1.0})
     const, _ = model.run(cycle(t, v), replace_path(p, "environment.ambient_temperature_c", 0.0))
     chan, _ = model.run(cycle(t, v, ambient_temperature_c=0.0), p)
     assert chan["energy_per_km_kwh"] == pytest.approx(const["energy_per_km_kwh"], rel=1e-5)
-    # paper-2018's HVAC relation: P = max(P0 + H(T) - H(T_ref), P_min), H = 400 W/K below 18 C, T_ref = 5 C
-    h = lambda temp: pf(p, "auxiliary.heating_w_per_k") * max(pf(p, "auxiliary.comfort_heating_c") - temp, 0.0)
-    aux = lambda temp: max(pf(p, "auxiliary.constant_power_w") + h(temp) - h(pf(p, "auxiliary.hvac_reference_temperature_c")),
-                           pf(p, "auxiliary.min_power_w"))
+    # the HVAC relation: P = max(P0 + H(T) - H(T_ref), min(P0, P_base)), H = Q / COP below 18 C, T_ref = 5 C
+    h = lambda temp: (pf(p, "auxiliary.heating_w_per_k") * max(pf(p, "auxiliary.comfort_heating_c") - temp, 0.0)
+                      / pf(p, "auxiliary.heating_cop"))
+    p0 = pf(p, "auxiliary.constant_power_w")
+    aux = lambda temp: max(p0 + h(temp) - h(pf(p, "auxiliary.hvac_reference_temperature_c")),
+                           min(p0, pf(p, "auxiliary.base_power_w")))
     temp = np.where(t < 60.0, 0.0, 20.0)
     mixed, _ = model.run(cycle(t, v, ambient_temperature_c=temp), p)
     duration = mixed["duration_s"]

@@ -43,10 +43,14 @@ def once(pl, *xs):
 
 def equivalent_drive(p: BusParams) -> BusParams:
     """The parameters with ``motor.count`` identical motors (each with its own inverter, all on the one
-    final drive) replaced by one equivalent motor and inverter map (``motor.parallel_equivalent``).
-    One motor (count = 1) gives the same values exactly."""
+    final drive) replaced by one equivalent motor and inverter (``motor.parallel_equivalent``): the
+    map's torque grid, or the loss model's n inverters each at 1/n of the current (P0 and c times n,
+    a unchanged, b / n, the lookup's torque clip times n). One motor (count = 1) gives the same values."""
     n = p.motor.count
-    inv = dataclasses.replace(p.inverter, torque_grid_nm=p.inverter.torque_grid_nm * n)
+    i = p.inverter
+    inv = dataclasses.replace(i, torque_grid_nm=i.torque_grid_nm * n, loss_constant_w=i.loss_constant_w * n,
+                              loss_quadratic_ohm=i.loss_quadratic_ohm / n, loss_speed_w_rad_s=i.loss_speed_w_rad_s * n,
+                              torque_min_nm=i.torque_min_nm * n, torque_max_nm=i.torque_max_nm * n)
     return dataclasses.replace(p, motor=motor.parallel_equivalent(p.motor), inverter=inv)
 
 

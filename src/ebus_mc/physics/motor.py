@@ -30,7 +30,8 @@ def parallel_equivalent(motor):
     return dataclasses.replace(motor, inductance_h=motor.inductance_h / n,
                                stator_resistance_ohm=motor.stator_resistance_ohm / n,
                                max_torque_nm=motor.max_torque_nm * n, max_power_w=motor.max_power_w * n,
-                               max_current_a=motor.max_current_a * n, count=motor.count / n)
+                               max_current_a=motor.max_current_a * n,
+                               max_current_regen_a=motor.max_current_regen_a * n, count=motor.count / n)
 
 
 def torque_constant(motor):
