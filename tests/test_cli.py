@@ -80,7 +80,8 @@ def test_sweep_and_summary_end_to_end(short_cycle_csv, tmp_path):
     assert res.exit_code == 0, res.output
     summary = json.loads(res.stdout)
     assert summary["n"] == 32
-    assert set(summary["outputs"]) == {"energy_per_km_kwh", "peak_power_kw", "min_soc", "final_soc"}
+    assert set(summary["outputs"]) == {"energy_per_km_kwh", "cell_energy_per_km_kwh", "pack_energy_used_kwh",
+                                       "peak_power_kw", "min_soc", "final_soc"}
     res = runner.invoke(app, ["summary", str(out)])
     assert res.exit_code == 0 and "energy_per_km_kwh" in res.output
     res = runner.invoke(app, ["sweep", "--cycle", str(short_cycle_csv), "--spec", "no-such-spec", "-n", "4"])

@@ -20,7 +20,7 @@ def _plant_and_held(p, speed, a_cmd=-1.0, soc=0.8):
     pl = instant.make_plant(p)
     s = simulation.initial_state(p, pl)._replace(speed=jnp.float32(speed))
     x = (jnp.float32(speed), jnp.float32(a_cmd), jnp.float32(0.0), jnp.float32(1.0), jnp.bool_(False),
-         jnp.float32(0.0), jnp.float32(soc))
+         instant.Varying(None, None, None), jnp.float32(0.0), jnp.float32(soc))
     return pl, instant.hold_values(p, pl, s, x, jnp.zeros(4, jnp.float32), jnp.float32(1.0))
 
 

@@ -69,7 +69,7 @@ def test_bus_rankings_agree_across_methods(short_cycle, grad_result):
 
     spec = noise.load_spec("paper-2018")
     results = run_methods(["sobol", "morris", "oat"], problem=spec, cycle=short_cycle, n=128, trajectories=16,
-                          accept=("voltage_limit", "tracking"), max_failed_fraction=0.25)
+                          accept=("voltage_limit", "tracking", "incomplete"), max_failed_fraction=0.25)
     results["grad"] = grad_result
     table, summary = compare_rankings(results, "energy_per_km_kwh", problem=spec, top=3)
     tops = summary["top"]
@@ -77,14 +77,15 @@ def test_bus_rankings_agree_across_methods(short_cycle, grad_result):
     assert len(set(tops["sobol"]) & set(tops["oat"])) >= 2, summary
     assert len(set(tops["sobol"]) & set(tops["morris"])) >= 2, summary
     if grad_result.meta["n_nonfinite"] == 0:  # (needs a differentiable model: see the FD test)
-        assert set(tops["grad_linear_swing"]) == set(tops["oat"]), summary
         t = table.set_index("factor")
-        # where the model is smooth over a factor's p5-p95 band, elasticity x spread = OAT swing
-        for name in ("rolling_resistance", "payload", "aux_power"):
+        # the gradient ranks only factors with a nonzero nominal value and a continuous range (not headwind,
+        # nominal 0; not the string count): compare with the OAT order among those
+        rankable = t[np.isfinite(t["grad_linear_swing"])].sort_values("oat_rank").index[:3]
+        assert set(tops["grad_linear_swing"]) == set(rankable), summary
+        # where the model is smooth over a factor's p5-p95 band, elasticity x spread = OAT swing; ambient
+        # temperature is smooth too on the paper's bus (fuel-fired heating: it acts through air density)
+        for name in ("rolling_resistance", "payload", "aux_power", "ambient_temperature"):
             assert t.at[name, "grad_linear_swing"] == pytest.approx(t.at[name, "oat_value"], rel=0.10), name
-        # ambient temperature is not: HVAC heating (400 W/K at nominal 5 C) stops at the 18 C comfort point,
-        # inside its band, so the local slope overstates the swing
-        assert t.at["ambient_temperature", "grad_linear_swing"] > 1.2 * t.at["ambient_temperature", "oat_value"]
     # the OAT tornado and the Sobol' intervals are in the results as promised
     assert {"ST_conf", "S1_conf"} <= set(results["sobol"].tables["energy_per_km_kwh"].columns)
     assert results["sobol"].meta["n_runs"] == 128 * (len(spec.factor_names) + 2)

@@ -25,6 +25,14 @@ def params():
     return load_params()
 
 
+@pytest.fixture(scope="module")
+def map_params():
+    """Nominal with a tabulated inverter map (the nominal bus has the loss model, no map): an array leaf."""
+    return load_params(overrides={"inverter.torque_grid_nm": [0.0, 1000.0, 2100.0],
+                                  "inverter.speed_grid_rad_s": [0.0, 450.0],
+                                  "inverter.efficiency": [[0.9, 0.95], [0.92, 0.97], [0.9, 0.96]]})
+
+
 def power_law(p):
     """Closed-form elasticities: energy ~ m^0.5 fr T_K^-1 aux^0.25; peak ~ m eta^-2."""
     m, fr = p.vehicle.mass_kg, p.vehicle.rolling_resistance
@@ -36,7 +44,8 @@ def power_law(p):
     }
 
 
-def test_continuous_paths_selection(params):
+def test_continuous_paths_selection(map_params):
+    params = map_params
     paths, skipped = continuous_paths(params)
     assert set(paths) | set(skipped) == set(field_paths())
     for count in ("battery.cells_series", "battery.cells_parallel", "motor.pole_pairs"):
@@ -72,7 +81,9 @@ def test_elasticities_match_closed_form(params):
     assert res.meta["skipped"]["motor.pole_pairs"] == "integer count"
 
 
-def test_array_leaf_scaled_as_a_whole(params):
+def test_array_leaf_scaled_as_a_whole(map_params):
+    params = map_params
+
     def fn(p):
         level = jnp.mean(p.inverter.efficiency)
         return {"energy_per_km_kwh": 1.0 / level, "peak_power_kw": level**3, "min_soc": p.battery.initial_soc}

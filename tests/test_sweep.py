@@ -227,7 +227,9 @@ def test_sweep_folder_and_median_near_nominal(spec, tmp_path):
 
     Exact agreement is not expected: several factors act asymmetrically (heating rises below 18 C but
     cannot go negative above it; a rolling-resistance winter tail), so the median sits a few percent
-    above nominal. With every factor at its own median the model gives the nominal value (checked to 1 %).
+    above nominal. With every factor at its own median the engine gives what the model gives with those
+    parameter values set directly (several factors' medians are off nominal: battery resistance x1.25,
+    which curtails regeneration through the BMS charge derating, +1.8 %; payload +0.9 %).
     """
     cyc = load_cycle("reference")
     folder = sweep(spec, cyc, n=128, sampler="sobol", seed=0, out_dir=tmp_path / "sw", progress=False)
@@ -241,7 +243,10 @@ def test_sweep_folder_and_median_near_nominal(spec, tmp_path):
     assert e["mean_ci"][0] <= e["mean"] <= e["mean_ci"][1]
     medians = pd.DataFrame([{f.name: float(f.ppf(np.array([0.5]))[0]) for f in spec.factors}])
     med = engine.evaluate(spec, medians, cycle=cyc)
-    assert abs(med.energy_per_km_kwh.iloc[0] / nominal["energy_per_km_kwh"] - 1.0) < 0.01
+    from ebus_mc.noise.apply import parameter_values
+    at_medians = {k: np.asarray(v)[0].tolist() for k, v in parameter_values(load_params(), medians, spec).items()}
+    direct, _ = model.run(cyc, load_params(overrides=at_medians))
+    assert med.energy_per_km_kwh.iloc[0] == pytest.approx(direct["energy_per_km_kwh"], rel=1e-5)
     manifest = json.loads((folder / "manifest.json").read_text())
     assert manifest["cycle"]["synthesized"] is True and len(manifest["cycle"]["sha256"]) == 64
     assert manifest["spec"]["name"] == "paper-2018" and manifest["sampler"] == "sobol"

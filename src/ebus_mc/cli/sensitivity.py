@@ -43,10 +43,11 @@ def sensitivity(
         0.05, "--max-failed-fraction",
         help="Sobol'/Morris: stop if more than this share of blocks/trajectories holds a failed run."),
     accept: list[str] = typer.Option(
-        ["voltage_limit", "tracking"], "--accept",
+        ["voltage_limit", "tracking", "incomplete"], "--accept",
         help="Status reason to count as a valid run when its outputs are finite (repeatable). Default: "
-             "voltage_limit and tracking: physical outcomes of the factors (one battery string in the cold "
-             "derates power and the bus falls behind the command), not numerical failures; nan and "
+             "voltage_limit, tracking and incomplete: physical outcomes of the factors (one battery string in "
+             "the cold derates power and the bus falls behind the command, short of the cycle's distance), "
+             "not numerical failures; nan and "
              "energy_imbalance are never accepted. Pass --accept none to be strict."),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Write a PNG per method and output."),
     json_out: bool = typer.Option(False, "--json", help="Print the rankings as one JSON object (only that)."),
