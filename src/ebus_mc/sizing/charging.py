@@ -15,9 +15,10 @@ milliseconds, far below a layover's time scale). Per sub-step of ``dt_s``:
   stops there; the auxiliaries then run from the charger);
 - SOC += i dt / Q (eq 8).
 
-The BMS charge limit is per string: ``battery.max_charge_current_a`` of the
-vehicle file (a pack of ``cells_parallel`` strings) scaled by the sample's
-strings over the vehicle's, so a pack running on one string takes half.
+The BMS charge limit is per string: ``battery.cell_max_charge_current_a`` times
+the sample's ``cells_parallel`` (as ``physics.battery.charge_current_limit``
+without its overvoltage derating, which the CV phase here stands for), so a
+pack running on one string takes half.
 """
 
 from __future__ import annotations
@@ -59,7 +60,9 @@ class Pack:
 
 
 def pack_from_params(params_batched, n: int, base_cells_parallel: float, cv_cell_voltage_v: float) -> Pack:
-    """The pack constants of (possibly batched) parameters, as float64 arrays of shape (n,)."""
+    """The pack constants of (possibly batched) parameters, as float64 arrays of shape (n,).
+
+    ``base_cells_parallel`` is no longer needed (the charge limit is per string in the parameters)."""
     from ..physics import battery
 
     b = params_batched.battery
@@ -71,7 +74,7 @@ def pack_from_params(params_batched, n: int, base_cells_parallel: float, cv_cell
     series = full(b.cells_series)
     return Pack(ocv_coefficients=coeffs, cells_series=series, resistance_ohm=full(r_ss) + full(r_tau),
                 capacity_c=full(capacity_c),
-                max_charge_current_a=full(b.max_charge_current_a) * full(b.cells_parallel) / float(base_cells_parallel),
+                max_charge_current_a=full(b.cell_max_charge_current_a) * full(b.cells_parallel),
                 cv_voltage_v=series * float(cv_cell_voltage_v))
 
 
