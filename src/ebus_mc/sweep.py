@@ -178,12 +178,17 @@ def sweep(spec, cycle: Cycle, *, n: int = 4096, sampler: str = "sobol", seed: in
     config = config or SimConfig()
     log = log or _stderr
     out = Path(out_dir)
+    return run_in_folder(out, log, _sweep_locked, spec, cycle, n=n, sampler=sampler, seed=seed, params=params,
+                         config=config, chunk_size=chunk_size, progress=progress, traces=traces,
+                         overwrite=overwrite, on_chunk=on_chunk, workers=workers, scheduler=scheduler)
+
+
+def run_in_folder(out: Path, log, fn, *args, **kwargs):
+    """``fn(*args, out=out, log=log, **kwargs)`` while this run holds ``out``'s lock (``store.folder_lock``);
+    a folder locked by another live run is a one-line ``SweepError``. Sweeps and block sweeps run this way."""
     try:
         with folder_lock(out, log=log):
-            return _sweep_locked(spec, cycle, n=n, sampler=sampler, seed=seed, out=out, params=params,
-                                 config=config, chunk_size=chunk_size, progress=progress, traces=traces,
-                                 overwrite=overwrite, on_chunk=on_chunk, workers=workers, scheduler=scheduler,
-                                 log=log)
+            return fn(*args, out=out, log=log, **kwargs)
     except FolderLocked as e:
         raise SweepError(str(e)) from None
 

@@ -76,6 +76,16 @@ def parse_sets(items: Optional[Iterable[str]], example: str = "vehicle.mass_kg=1
     return out
 
 
+def check_sampling(sampler: str, n: int, unit: str = "sample") -> None:
+    """``--sampler`` and ``-n`` of a Monte Carlo command: a known sampler and at least one ``unit``."""
+    from ..noise.samplers import SAMPLERS
+
+    if sampler not in SAMPLERS:
+        fail(f"--sampler {sampler!r}: expected {', '.join(SAMPLERS[:-1])} or {SAMPLERS[-1]}")
+    if n < 1:
+        fail(f"-n {n}: need at least one {unit}")
+
+
 def load_cycle_arg(cycle: str | Path, grade: Optional[Path] = None):
     """The Cycle named by ``--cycle`` (a built-in name or a CSV/Parquet path)."""
     from ..cycles.core import CycleError

@@ -9,9 +9,8 @@ from typing import List, Optional
 import typer
 
 from .. import DEFAULT_DT
-from ._common import VEHICLE_HELP, fail, load_params_arg, load_spec_arg, sim_config, table_console, user_errors
-
-SAMPLERS = ("mc", "lhs", "sobol")
+from ._common import (VEHICLE_HELP, check_sampling, fail, load_params_arg, load_spec_arg, sim_config, table_console,
+                      user_errors)
 
 
 def _fractions(text: str, option: str, count: int | None = None) -> list[float]:
@@ -42,10 +41,7 @@ def block(
     no_progress: bool = typer.Option(False, "--no-progress"),
 ):
     """Run N Monte Carlo blocks (a day's trips with layovers and charging); resumable: rerun to continue."""
-    if sampler not in SAMPLERS:
-        fail(f"--sampler {sampler!r}: expected mc, lhs or sobol")
-    if n < 1:
-        fail(f"-n {n}: need at least one block")
+    check_sampling(sampler, n, "block")
     from ..blocks import BlockError, load_block
 
     with user_errors(BlockError):

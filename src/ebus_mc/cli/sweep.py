@@ -9,10 +9,8 @@ from typing import List, Optional
 import typer
 
 from .. import DEFAULT_DT
-from ._common import (SCHEDULER_HELP, VEHICLE_HELP, WORKERS_HELP, fail, load_inputs, load_spec_arg, note, sim_config,
-                      table_console, user_errors)
-
-SAMPLERS = ("mc", "lhs", "sobol")
+from ._common import (SCHEDULER_HELP, VEHICLE_HELP, WORKERS_HELP, check_sampling, load_inputs, load_spec_arg,
+                      note, sim_config, table_console, user_errors)
 
 
 def sweep(
@@ -35,10 +33,7 @@ def sweep(
     no_progress: bool = typer.Option(False, "--no-progress"),
 ):
     """Monte Carlo sweep: sample a noise spec, run every sample in batched calls, write results."""
-    if sampler not in SAMPLERS:
-        fail(f"--sampler {sampler!r}: expected mc, lhs or sobol")
-    if n < 1:
-        fail(f"-n {n}: need at least one sample")
+    check_sampling(sampler, n, "sample")
     sp = load_spec_arg(spec)
     cyc, p = load_inputs(cycle, params, set_, vehicle)
     cfg = sim_config(dt, integrator)

@@ -45,9 +45,9 @@ from ..blocks import BLOCK_SET_PATHS, Block, factor_scopes
 from ..model import SimConfig
 from ..params import BusParams, load_params, to_flat_dict
 from ..results import cycle_hash, write_json, write_parquet
-from ..store import ChunkStore, FolderLocked, folder_lock
+from ..store import ChunkStore
 from ..sweep import (MISSION_BOUND_S, SweepError, SweepMismatch, _clear_folder, _hash, _progress, _read_settings,
-                     _stderr, draw_table, model_fingerprint, versions)
+                     _stderr, draw_table, model_fingerprint, run_in_folder, versions)
 from .charging import Pack, layover, pack_from_params
 
 #: Trip outputs kept per trip (samples.parquet ``trip{k}_<name>``), from the engine's scalar outputs.
@@ -100,13 +100,9 @@ def run_blocks(block: Block, spec, *, n: int = 4096, sampler: str = "sobol", see
     config = config or SimConfig()
     log = log or _stderr
     out = Path(out_dir)
-    try:
-        with folder_lock(out, log=log):
-            return _run_locked(block, spec, n=n, sampler=sampler, seed=seed, out=out, params=params, config=config,
-                               chunk_size=chunk_size, progress=progress, overwrite=overwrite, on_trip=on_trip,
-                               log=log)
-    except FolderLocked as e:
-        raise SweepError(str(e)) from None
+    return run_in_folder(out, log, _run_locked, block, spec, n=n, sampler=sampler, seed=seed, params=params,
+                         config=config, chunk_size=chunk_size, progress=progress, overwrite=overwrite,
+                         on_trip=on_trip)
 
 
 def _run_locked(block: Block, spec, *, n, sampler, seed, out: Path, params, config, chunk_size, progress, overwrite,
