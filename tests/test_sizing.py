@@ -109,7 +109,7 @@ def _pack(n=4, cells_parallel=2.0):
     p = load_params()
     if cells_parallel != 2.0:
         p = replace_path(p, "battery.cells_parallel", cells_parallel)
-    return pack_from_params(p, n, 2.0, 3.65)
+    return pack_from_params(p, n, 3.65)
 
 
 def test_charging_never_exceeds_the_bms_limit_and_stops_at_the_window_top():
@@ -292,7 +292,7 @@ def test_fixed_factors_give_the_nominal_block_in_closed_form(fixed_run, folder):
     # the same day rebuilt from single nominal runs and the layover function
     params = load_params()
     cycle = load_cycle(block.cycles[0])
-    pack = pack_from_params(params, 1, 2.0, block.cv_cell_voltage_v)
+    pack = pack_from_params(params, 1, block.cv_cell_voltage_v)
     soc, lowest = block.depot_soc, block.depot_soc
     for k in range(block.n_trips):
         s, _ = model.run(cycle, replace_path(params, "battery.initial_soc", soc))

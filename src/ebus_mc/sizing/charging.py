@@ -59,10 +59,8 @@ class Pack:
         return dataclasses.replace(self, **{k: getattr(self, k)[idx] for k in self.COLUMNS})
 
 
-def pack_from_params(params_batched, n: int, base_cells_parallel: float, cv_cell_voltage_v: float) -> Pack:
-    """The pack constants of (possibly batched) parameters, as float64 arrays of shape (n,).
-
-    ``base_cells_parallel`` is no longer needed (the charge limit is per string in the parameters)."""
+def pack_from_params(params_batched, n: int, cv_cell_voltage_v: float) -> Pack:
+    """The pack constants of (possibly batched) parameters, as float64 arrays of shape (n,)."""
     from ..physics import battery
 
     b = params_batched.battery

@@ -104,7 +104,7 @@ def _one_trip(folder: Path, samples: pd.DataFrame, manifest: dict, soc_window, r
     else:
         pb = params
     n = len(samples)
-    pack = pack_from_params(pb, n, float(np.asarray(params.battery.cells_parallel)), 3.65)
+    pack = pack_from_params(pb, n, 3.65)
     nominal_v = float(np.asarray(params.battery.cell_nominal_voltage_v))
     cycle = manifest.get("cycle", {}).get("name", "cycle") if isinstance(manifest.get("cycle"), dict) else "cycle"
     block = Block(name=f"{folder.name} (one trip)", description="a plain sweep read as a block of one trip",

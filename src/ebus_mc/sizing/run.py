@@ -247,5 +247,4 @@ def _pack(block: Block, spec, params: BusParams, block_rows: pd.DataFrame) -> Pa
     names = [c for c in block_rows.columns if c != "sample"]
     only = dataclasses.replace(spec, factors=tuple(f for f in spec.factors if f.name in names))
     pb = apply_factors(params, block_rows, only, check=False).params
-    return pack_from_params(pb, len(block_rows), float(np.asarray(params.battery.cells_parallel)),
-                            block.cv_cell_voltage_v)
+    return pack_from_params(pb, len(block_rows), block.cv_cell_voltage_v)
