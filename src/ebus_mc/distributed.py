@@ -65,7 +65,8 @@ class LocalRunner:
 
 
 def _on_worker(fn: Callable, job: Any, item: Any):
-    """Run a chunk task on a Dask worker: engine threads = the worker's threads (unless set), timed."""
+    """Run a chunk task on a Dask worker: engine threads = the worker's threads (unless set); timed, with
+    the seconds the worker spent compiling during it (JAX's monitoring events)."""
     if "EBUS_MC_THREADS" not in os.environ:
         try:
             from distributed import get_worker
@@ -73,9 +74,13 @@ def _on_worker(fn: Callable, job: Any, item: Any):
             os.environ["EBUS_MC_THREADS"] = str(max(1, int(get_worker().state.nthreads)))
         except (ImportError, ValueError, AttributeError):
             pass
+    from .compile_cache import CompileClock
+
+    clock = CompileClock()
     t0 = time.perf_counter()
     result = fn(job, item)
-    return result, {"worker_pid": os.getpid(), "seconds": time.perf_counter() - t0}
+    return result, {"worker_pid": os.getpid(), "seconds": time.perf_counter() - t0,
+                    "compile_s": clock.seconds()}
 
 
 class DaskRunner:
@@ -129,7 +134,7 @@ class DaskRunner:
 
     def describe(self) -> dict:
         return {"executor": "dask", "scheduler": self.address, "workers": self.workers,
-                "dashboard": self.dashboard, "tasks": sorted(self.timings, key=lambda t: str(t["item"]))}
+                "dashboard": self.dashboard, "tasks": list(self.timings)}  # in the order they finished
 
 
 @contextmanager
