@@ -119,7 +119,7 @@ def test_sweep_estimate_is_marked():
 
 
 def test_fastsim_missing_is_reported(monkeypatch):
-    monkeypatch.setattr(bench, "_fastsim_python", lambda: (None, ""))
+    monkeypatch.setattr(bench.peers, "fastsim_python", lambda: (None, ""))
     r = bench.run_fastsim(None, None, None, lambda m: None)
     assert r["status"] == "not installed" and "peers" in r["message"]
 
@@ -136,7 +136,7 @@ def test_fastsim_peer_on_a_short_cycle():
     quasi-static with constant efficiencies against the dynamic model. Measured 2026-12 with FASTSim 3.1.0:
     1.249 (1 s steps) and 1.260 against our 1.264 kWh/km on this 60 s crop, 3.3 % apart on the full cycle
     (benchmarks/README.md); bounded at 15 % here."""
-    py, _ = bench._fastsim_python()
+    py, _ = bench.fastsim_python()
     if py is None:
         pytest.skip("fastsim is not installed (the peers extra)")
     from ebus_mc import model
@@ -149,3 +149,36 @@ def test_fastsim_peer_on_a_short_cycle():
     for run in r["runs"]:
         assert _positive(run["build_and_walk_s"]) and _positive(run["rtf"]) and run["trace_met"]
         assert run["energy_per_km_kwh"] == pytest.approx(ours["energy_per_km_kwh"], rel=0.15)
+
+
+def test_fastsim_child_imports_only_the_standard_library():
+    """The FASTSim child may run in a Python without JAX or NumPy: it imports the standard library and fastsim."""
+    import ast
+    import sys
+    from pathlib import Path
+
+    from ebus_mc.bench import fastsim_peer
+
+    tree = ast.parse(Path(fastsim_peer.__file__).read_text())
+    names = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    names |= {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level == 0}
+    assert names - {"fastsim"} <= set(sys.stdlib_module_names), names
+    assert not any(isinstance(n, ast.ImportFrom) and n.level > 0 for n in ast.walk(tree))
+    xp, fp = [0.0, 1.0, 3.0], [0.0, 2.0, -2.0]
+    x = [-1.0, 0.0, 0.5, 2.0, 3.0, 4.0]
+    assert fastsim_peer._interp(x, xp, fp) == pytest.approx(np.interp(x, xp, fp))
+
+
+def test_fastsim_pool_mode_on_a_short_cycle():
+    """The multi-core mode runs the same matched runs on a pool of processes and reports runs a second."""
+    py, _ = bench.fastsim_python()
+    if py is None:
+        pytest.skip("fastsim is not installed (the peers extra)")
+    from ebus_mc.params import load_params
+
+    cyc = bench.cycle_of_duration(bench._reference_cycle(), 30.0)
+    r = bench.run_fastsim(cyc, load_params(), None, lambda m: None, pool_processes=2)
+    assert r["status"] == "ok", r.get("message")
+    pool = r["runs"][0]["pool"]
+    assert pool["processes"] == 2 and pool["runs"] >= 8 and _positive(pool["runs_per_s"])
+    assert "pool" not in r["runs"][1]  # only the 1 s-step run is repeated on the pool

@@ -75,3 +75,38 @@ def test_the_switch_turns_it_off_and_an_unusable_folder_warns(tmp_path):
     blocker.write_text("")
     bad = _run(str(blocker / "jax"))
     assert bad[1] == "None" and "compilation cache off" in bad[4]
+
+
+EXE_SCRIPT = """
+import sys
+import ebus_mc
+import jax, jax.numpy as jnp
+from ebus_mc import compile_cache
+f = compile_cache.Executables(jax.jit(lambda x, y: jnp.cumsum(jnp.sin(x) * y)), ("test", 1))
+x = jnp.linspace(0.0, 3.0, 64)
+print(repr(float(f(x, 2.0)[-1])), repr(float(jax.jit(lambda x, y: jnp.cumsum(jnp.sin(x) * y))(x, 2.0)[-1])))
+"""
+
+
+def _run_exe(cache: str):
+    env = {**os.environ, "EBUS_MC_COMPILE_CACHE": cache}
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    res = subprocess.run([sys.executable, "-c", EXE_SCRIPT], capture_output=True, text=True, env=env, timeout=300)
+    assert res.returncode == 0, res.stderr
+    return res.stdout.split(), res.stderr
+
+
+def test_executables_are_stored_loaded_and_a_damaged_one_recompiled(tmp_path):
+    """A whole executable is written once, loaded by the next process (same number, bit for bit), and a
+    damaged file is compiled again with a warning."""
+    cache = tmp_path / "cache"
+    (ours, plain), _ = _run_exe(str(cache))
+    assert ours == plain
+    files = list((cache / "executables").glob("*.bin"))
+    assert len(files) == 1
+    (again, _), err = _run_exe(str(cache))
+    assert again == ours and "cannot load" not in err
+    files[0].write_bytes(b"damaged")
+    (fixed, _), err = _run_exe(str(cache))
+    assert fixed == ours and "cannot load the cached executable" in err
+    (_, _), _ = _run_exe("0")  # with the cache off it compiles in memory and writes nothing

@@ -38,8 +38,9 @@ ENV = "EBUS_MC_COMPILE_CACHE"
 _OFF = ("0", "false", "no", "off")
 _ON = ("", "1", "true", "yes", "on")
 
-#: Compiles shorter than this are not written (tiny eager-op kernels would only fill the folder).
-MIN_COMPILE_S = 0.3
+#: Compiles shorter than this are not written. 0: every one, the small kernels of the eager array operations
+#: too (parameter batching, status flags): a dozen of them cost ~0.5-1.5 s to compile, a few ms to load.
+MIN_COMPILE_S = 0.0
 
 
 def user_cache_root() -> Path:
@@ -181,3 +182,135 @@ class CompileClock:
 
     def seconds(self) -> float:
         return covered_seconds([(max(a, self._start), b) for a, b in list(_EVENTS) if b > self._start])
+
+
+# ----------------------------------------------------------------------------------------------
+# whole executables of the batched model, keyed without tracing
+# ----------------------------------------------------------------------------------------------
+#
+# JAX's cache above still traces and lowers the model before it can look the program up (~1-2 s for the
+# full model on 2 cores). ``Executables`` skips that too: it keys a compiled program on what determines it
+# (the source of ebus_mc, the static settings, the argument shapes and dtypes, the device, the JAX
+# version and the XLA flags) and stores JAX's own serialized executable (jax.experimental.serialize_
+# executable) under ``<cache folder>/executables``. A file that cannot be loaded is compiled again with a
+# warning; with the cache off it only compiles once per process (and never twice at once: the threads
+# that run the shards of a chunk wait for the first one's compile instead of compiling the same program).
+
+import hashlib  # noqa: E402
+import threading  # noqa: E402
+
+_SOURCE_HASH: str | None = None
+
+
+def source_fingerprint() -> str:
+    """sha256 of every source and data file of the ebus_mc package (any change invalidates the executables)."""
+    global _SOURCE_HASH
+    if _SOURCE_HASH is None:
+        root = Path(__file__).resolve().parent
+        h = hashlib.sha256()
+        for path in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".toml") and p.is_file()):
+            h.update(str(path.relative_to(root)).encode())
+            h.update(path.read_bytes())
+        _SOURCE_HASH = h.hexdigest()
+    return _SOURCE_HASH
+
+
+class Executables:
+    """``Executables(jitted_fn, tag)(*args)``: call the program compiled for these argument shapes, compiled
+    or loaded once per process; ``tag`` names what the closure of ``jitted_fn`` holds (hashable, stable repr)."""
+
+    def __init__(self, fn, tag):
+        self.fn, self.tag = fn, tag
+        self._loaded: dict = {}
+        self._lock = threading.Lock()
+
+    def __call__(self, *args):
+        return self.compiled(*args)(*args)
+
+    def compiled(self, *args):
+        import jax
+
+        leaves, treedef = jax.tree_util.tree_flatten(args)
+        devices = tuple(sorted({str(d) for x in leaves for d in getattr(x, "devices", lambda: ())()}))
+        sig = (str(treedef), tuple((tuple(getattr(x, "shape", ())), str(getattr(x, "dtype", type(x).__name__)))
+                                   for x in leaves), devices)
+        exe = self._loaded.get(sig)
+        if exe is None:
+            with self._lock:
+                exe = self._loaded.get(sig)
+                if exe is None:
+                    exe = self._loaded[sig] = self._load_or_compile(sig, args)
+        return exe
+
+    def _key(self, sig) -> str:
+        import jax
+        import jaxlib
+
+        h = hashlib.sha256()
+        for part in ("ebus-mc executable 1", source_fingerprint(), repr(self.tag), repr(sig), jax.__version__, jaxlib.__version__,
+                     os.environ.get("XLA_FLAGS", ""), jax.devices()[0].device_kind, sys.version):
+            h.update(part.encode())
+            h.update(b"\0")
+        return h.hexdigest()
+
+    def _load_or_compile(self, sig, args):
+        import pickle
+
+        folder = active_dir()
+        path = Path(folder) / "executables" / f"{self._key(sig)}.bin" if folder else None
+        if path is not None and path.is_file():
+            try:
+                from jax.experimental.serialize_executable import deserialize_and_load
+
+                payload, in_tree, out_tree = pickle.loads(path.read_bytes())
+                return deserialize_and_load(payload, in_tree, out_tree, execution_devices=_arg_devices(args))
+            except Exception as e:  # a damaged or foreign file: compile again
+                warnings.warn(f"ebus_mc: cannot load the cached executable {path.name} ({type(e).__name__}: {e}); "
+                              "compiling again", stacklevel=4)
+        _THREAD.jax_cache_hit = False
+        _listen_for_cache_hits()
+        exe = self.fn.lower(*args).compile()
+        if path is not None and _THREAD.jax_cache_hit:
+            # JAX loaded this one from its own cache: an executable loaded from disk does not serialize again
+            # completely on the CPU (it then fails when run), so only fresh compiles are written
+            path = None
+        if path is not None:
+            try:
+                from jax.experimental.serialize_executable import serialize
+
+                blob = pickle.dumps(serialize(exe))
+                path.parent.mkdir(parents=True, exist_ok=True)
+                tmp = path.with_suffix(f".tmp{os.getpid()}")
+                tmp.write_bytes(blob)
+                os.replace(tmp, path)
+            except Exception as e:  # not serializable here, or the folder is full: run uncached
+                warnings.warn(f"ebus_mc: executable not cached ({type(e).__name__}: {e})", stacklevel=4)
+        return exe
+
+
+_THREAD = threading.local()
+_HIT_LISTENER = False
+
+
+def _on_event(name: str, **_kw) -> None:
+    if name == "/jax/compilation_cache/cache_hits":
+        _THREAD.jax_cache_hit = True
+
+
+def _listen_for_cache_hits() -> None:
+    global _HIT_LISTENER
+    if not _HIT_LISTENER:
+        from jax import monitoring
+
+        monitoring.register_event_listener(_on_event)
+        _HIT_LISTENER = True
+
+
+def _arg_devices(args):
+    import jax
+
+    for x in jax.tree_util.tree_leaves(args):
+        devs = getattr(x, "devices", None)
+        if devs is not None:
+            return sorted(devs(), key=lambda d: d.id)[:1]
+    return None

@@ -125,7 +125,8 @@ def _batched_fn(config: SimConfig, in_axes: BusParams, inputs_batched: bool):
 
     ``in_axes`` comes with the batch (``noise.apply.Batch``) and keys this cache (it is hashable)."""
     inputs_axes = 0 if inputs_batched else None
-    return jax.jit(jax.vmap(lambda p, inp: model.simulate(p, inp, config), in_axes=(in_axes, inputs_axes)))
+    fn = jax.jit(jax.vmap(lambda p, inp: model.simulate(p, inp, config), in_axes=(in_axes, inputs_axes)))
+    return compile_cache.Executables(fn, ("engine.batched", config, in_axes, inputs_batched))
 
 
 _POOL: tuple[int, ThreadPoolExecutor] | None = None  # (threads, pool)
@@ -322,6 +323,36 @@ def _round_steps(duration_s: float, config: SimConfig, quantum_s: float = 300.0)
     """Pad mission batches to a multiple of 5 min so chunks share a compiled shape."""
     padded = math.ceil(duration_s / quantum_s) * quantum_s
     return int(math.floor(padded / config.dt + 1e-9))
+
+
+def start_trace_compile(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | None = None,
+                        config: SimConfig | None = None, n_traced: int = 5) -> threading.Thread | None:
+    """Compile the executable ``trace_samples`` will use for ``n_traced`` samples, in a background thread.
+
+    A sweep starts it before its first chunk: the chunk's own compile keeps one core busy (the other shard
+    threads wait for it), so the trace executable compiles on the idle one, and the re-runs at the end of
+    the sweep only run. ``trace_samples`` waits for this compile instead of starting a second one.
+    Mission specs (one cycle per sample) are traced one by one and are not compiled ahead."""
+    from .noise.apply import apply_factors
+
+    if len(table) == 0 or spec.has_mission:
+        return None
+    params = load_params() if params is None else params
+    config = dataclasses.replace(config or SimConfig(), trace=True)
+    sub = table.iloc[[0] * n_traced]
+    batch = apply_factors(params, sub, spec, check=False)
+    inputs = model.prepare_inputs(cycle, config)
+    fn = _batched_fn(config, batch.in_axes, False)
+
+    def compile_only():
+        try:
+            fn.compiled(batch.params, inputs)
+        except Exception:  # noqa: BLE001  (trace_samples compiles again and reports any error itself)
+            pass
+
+    thread = threading.Thread(target=compile_only, name="ebus-mc-trace-compile", daemon=True)
+    thread.start()
+    return thread
 
 
 def trace_samples(spec, table: pd.DataFrame, rows: dict[str, int], *, cycle: Cycle, params: BusParams | None = None,

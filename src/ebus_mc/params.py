@@ -578,7 +578,8 @@ def _build(values: Mapping[str, Any], origin: str) -> BusParams:
             path = f"{section}.{f.name}"
             if path not in values:
                 raise ParameterError(f"{origin}: parameter '{path}' is missing")
-            kwargs[f.name] = jnp.asarray(_check_value(path, values[path], origin), dtype=float_dtype())
+            # converted on the host: a device-side conversion would compile a kernel per shape at start-up
+            kwargs[f.name] = jnp.asarray(np.asarray(_check_value(path, values[path], origin), dtype=float_dtype()))
         sections[section] = cls(**kwargs)
     params = BusParams(**sections)
     _check_consistency(params, origin)

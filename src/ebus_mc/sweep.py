@@ -42,6 +42,7 @@ from .store import LOCK_NAME, ChunkStore, FolderLocked, folder_lock
 TRACE_QUANTILES = {"p05": 0.05, "p50": 0.50, "p95": 0.95}
 #: Longest synthesized mission the default chunk size is planned for (s): the cycles are drawn chunk by chunk.
 MISSION_BOUND_S = 1.5 * 3600
+TRACE_LABELS = ("best", "worst", *TRACE_QUANTILES)  # the samples a sweep traces (trace_rows)
 
 
 class SweepError(RuntimeError):
@@ -236,6 +237,9 @@ def _sweep_locked(spec, cycle, *, n, sampler, seed, out: Path, params, config, c
     _TABLES[id(job)] = (job, table)  # drawn above already (a worker process draws its own)
     t_run = time.perf_counter()
     run_clock = compile_cache.CompileClock()
+    if traces and todo and workers is None and scheduler is None:  # on the core the first compile leaves idle
+        engine.start_trace_compile(spec, table, cycle=cycle, params=params, config=config,
+                                   n_traced=len(TRACE_LABELS))
     with open_runner(workers, scheduler, log=log) as runner:
         with _progress(progress, n, sum(size[s] for s in done)) as advance:
             for s, df in runner.map(run_chunk, todo, job):

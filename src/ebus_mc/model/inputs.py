@@ -61,7 +61,7 @@ def prepare_inputs(cycle: Cycle | str | os.PathLike, config: SimConfig, n_steps:
     aux = np.where(active > 0, aux, 0.0)
     grade, elevation, dx = grade_table(cycle)
     shape = (n_blocks, spb)
-    f32 = lambda a: jnp.asarray(np.asarray(a), dtype=float_dtype())
+    f32 = lambda a: jnp.asarray(np.asarray(a, dtype=float_dtype()))  # converted on the host (no kernel to compile)
     varying = {key: None if x is None else f32(x.reshape(shape))
                for key, x in _channel_inputs(cycle, t[:-1]).items()}
     return ModelInputs(speed_cmd=f32(speed.reshape(shape)), accel_cmd=f32(accel.reshape(shape)),

@@ -105,9 +105,9 @@ class Batch(NamedTuple):
 
     def take(self, idx) -> "Batch":
         """The samples at positions ``idx`` (an integer array) of the batch; shared leaves stay shared."""
-        idx = np.asarray(idx)
-        params = jax.tree_util.tree_map(lambda leaf, a: leaf[idx] if a == 0 else leaf, self.params, self.in_axes,
-                                        is_leaf=lambda x: x is None)
+        idx = np.asarray(idx)  # gathered on the host: a device gather compiles a kernel per shard shape
+        params = jax.tree_util.tree_map(lambda leaf, a: np.asarray(leaf)[idx] if a == 0 else leaf, self.params,
+                                        self.in_axes, is_leaf=lambda x: x is None)
         return Batch(params, self.in_axes)
 
     def sample(self, i: int) -> _params.BusParams:
