@@ -63,6 +63,28 @@ def test_synth_preset_reproduces_the_committed_file(tmp_path):
     assert (tmp_path / "reference.grade.csv").read_bytes() == (repo_cycles_dir() / "reference.grade.csv").read_bytes()
 
 
+@pytest.mark.parametrize("name", ["reference", "best", "worst"])
+def test_each_builtin_regenerates_bit_for_bit_from_its_recorded_command(tmp_path, name):
+    import shlex
+
+    committed = load_cycle(name)
+    args = shlex.split(committed.source)
+    assert args[:3] == ["ebus-mc", "cycles", "synth"] and "--seed" in args
+    out = tmp_path / f"{name}.csv"
+    args[args.index("--out") + 1] = str(out)
+    r = invoke(*args[2:])
+    assert r.exit_code == 0, r.output
+    assert out.read_bytes() == (repo_cycles_dir() / f"{name}.csv").read_bytes()
+    assert (tmp_path / f"{name}.grade.csv").read_bytes() == (repo_cycles_dir() / f"{name}.grade.csv").read_bytes()
+
+
+def test_stats_json_has_the_driving_statistics():
+    d = json.loads(invoke("stats", "reference", "--json").output)
+    for key in ("share_accel", "share_decel", "share_cruise", "share_standstill", "mean_accel_mps2",
+                "mean_decel_mps2", "rpa_mps2", "pke_mps2", "ki_per_km"):
+        assert isinstance(d[key], float) and d[key] > 0
+
+
 def test_synth_with_factors(tmp_path):
     out = tmp_path / "m.parquet"
     r = invoke("synth", "--seed", "5", "--route-length-km", "3", "--stops-per-km", "3", "--set",

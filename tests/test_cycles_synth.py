@@ -52,8 +52,13 @@ def test_driving_style_shape_reference():
     f = PRESETS["reference"][0]
     a = np.diff(c.speed_mps) / np.diff(c.time_s)
     v_mid = 0.5 * (c.speed_mps[1:] + c.speed_mps[:-1])
-    # accelerations fall with speed: at 36 km/h and above the power budget allows 11/v - g f_r < 1.1 m/s2
-    assert a[v_mid < 5].max() == pytest.approx(f.accel_mps2, rel=1e-3)
+    # a plateau of full acceleration longer than the smoothing window keeps the full level: with an
+    # 11 W/kg budget the full level lasts up to 6 m/s (the fitted reference driver uses less power)
+    strong = synthesize(dataclasses.replace(f, power_to_mass_w_per_kg=11.0), PRESETS["reference"][1])
+    a_strong = np.diff(strong.speed_mps) / np.diff(strong.time_s)
+    assert a_strong.max() == pytest.approx(f.accel_mps2, rel=1e-3)
+    # accelerations fall with speed: at 36 km/h and above the power budget allows P/v - g f_r < 1.1 m/s2
+    assert f.power_to_mass_w_per_kg <= 11.0
     assert a[v_mid > 10].max() < 1.1 < f.accel_mps2
     grade = grade_at(c, 0.5 * (position_m(c)[1:] + position_m(c)[:-1]))
     bound = f.power_to_mass_w_per_kg / np.maximum(v_mid, 1e-3) - 9.81 * (grade + 0.01)
@@ -125,7 +130,9 @@ N_SAMPLES = 120
 def missions():
     """Factors drawn per sample from stated distributions, one cycle per sample (seed = base + i)."""
     rng = np.random.default_rng(12345)
-    rows = [dict(route_length_km=2.0, elevation_band_m=None, slowdowns_per_km=0.0,
+    # dwell shape and power budget pinned (not the reference driver's): the checks below are of the mechanism
+    rows = [dict(route_length_km=2.0, elevation_band_m=None, slowdowns_per_km=0.0, dwell_cv=0.5, dwell_min_s=3.0,
+                 power_to_mass_w_per_kg=11.0, approach_speed_kmh=0.0,
                  stops_per_km=float(rng.uniform(1.0, 4.0)),
                  dwell_mean_s=float(rng.uniform(8.0, 30.0)),
                  traffic_level=float(rng.uniform(0.0, 1.0)),
@@ -166,7 +173,7 @@ def test_realized_dwell_matches_its_distribution(missions):
         ratios += [(c.time_s[i1] - c.time_s[i0]) / r["dwell_mean_s"] for i0, i1 in ep]
     ratios = np.array(ratios)
     assert ratios.size > 300
-    # dwell = mean x ratio with E[ratio] = 1 and CV 0.5 (MissionFactors.dwell_cv), up to the 0.1 s grid
+    # dwell = mean x ratio with E[ratio] = 1 and CV 0.5 (the rows' dwell_cv), up to the 0.1 s grid
     assert ratios.mean() == pytest.approx(1.0, abs=3 * 0.5 / np.sqrt(ratios.size) + 0.01)
     assert ratios.std() == pytest.approx(0.5, rel=0.15)
     assert ratios.min() >= 3.0 / 30.0 - 0.01          # never below dwell_min_s

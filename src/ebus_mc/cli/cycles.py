@@ -1,4 +1,4 @@
-"""``ebus-mc cycles list|show|stats|synth``: parses arguments and calls ebus_mc.cycles functions."""
+"""``ebus-mc cycles list|show|stats|synth|fit``: parses arguments and calls ebus_mc.cycles functions."""
 
 from __future__ import annotations
 
@@ -73,8 +73,39 @@ def stats_cmd(cycle: str = typer.Argument(..., help="Built-in name or CSV/Parque
                               indent=2))
         return
     typer.echo(f"{c.name}{' (synthesized)' if c.synthesized else ''}: {c.source}")
+    width = max(18, *(len(k) for k in s))
     for k, v in s.items():
-        typer.echo(f"  {k:<18} {_fmt(v)}")
+        typer.echo(f"  {k:<{width}} {_fmt(v)}")
+
+
+@app.command("fit")
+def fit_cmd(seed: Optional[int] = typer.Option(None, "--seed", help="Seed of the cycle fitted [default: the "
+                                                                    "reference preset's]."),
+            global_: bool = typer.Option(False, "--global", help="Rerun the global search (differential "
+                                                                "evolution, ~10 min) before the polish."),
+            as_json: bool = typer.Option(False, "--json", help="Print one JSON object.")) -> None:
+    """Fit the reference cycle's driving-style factors to the route's measured driving statistics.
+
+    Table 2 and the validation trace's statistics (cycles.synth.fit.REFERENCE_TARGETS) only: the energy
+    model is not run. Prints the fitted factors (the values the reference preset records, rounded to 4
+    digits) and the misfit.
+    """
+    from ..cycles.synth import REFERENCE_SEED
+    from ..cycles.synth.fit import REFERENCE_TARGETS, STYLE_BOUNDS, fit_style
+
+    s = REFERENCE_SEED if seed is None else seed
+    r = fit_style(seed=s, global_search=global_)
+    factors = {k: getattr(r.factors, k) for k in STYLE_BOUNDS}
+    if as_json:
+        typer.echo(json.dumps({"seed": s, "misfit": r.misfit, "evaluations": r.evaluations, "factors": factors,
+                               "stats": {k: r.stats[k] for k in REFERENCE_TARGETS},
+                               "targets": {k: v[0] for k, v in REFERENCE_TARGETS.items()}}, indent=2))
+        return
+    typer.echo(f"seed {s}: misfit {r.misfit:.5g} after {r.evaluations} cycles")
+    for k, v in factors.items():
+        typer.echo(f"  {k:<24} {v:.6g}")
+    for k, (target, _w, _src) in REFERENCE_TARGETS.items():
+        typer.echo(f"  {k:<24} {r.stats[k]:.4g} (target {target:g})")
 
 
 @app.command("synth")

@@ -29,6 +29,35 @@ Definitions (kept simple so that they can be checked by hand):
   ``min_grade`` and ``max_grade`` (rise/run, fractions, not percent).
 - Aux keys (only when the cycle has an aux trace): sample mean, 5th and 95th
   percentile and maximum, in kW.
+
+Driving statistics (``driving_stats``; the definitions of
+../shared/reference/validation-route-facts.md, so that a cycle can be compared
+with the measured trips of the reference route). The speed is interpolated
+linearly to a 1 s grid from the first time on (``DRIVING_DT_S``), the
+acceleration ``a_i`` is the central difference ``(v_{i+1} - v_{i-1}) / 2 s``
+(one-sided at the two ends). Each 1 s sample is one of four states:
+standstill ``v < 0.1 m/s`` (whatever ``a``), else accelerating ``a > 0.1
+m/s2``, decelerating ``a < -0.1 m/s2``, else cruising.
+
+- ``share_accel``, ``share_decel``, ``share_cruise``, ``share_standstill``:
+  the share of samples in each state (they sum to 1).
+- ``mean_accel_mps2`` / ``p95_accel_mps2``: mean and 95th percentile
+  (``numpy.percentile``, linear) of ``a`` over the accelerating samples;
+  ``mean_decel_mps2`` / ``p95_decel_mps2`` the same of ``-a`` over the
+  decelerating ones (positive magnitudes). NaN without such samples.
+- ``rpa_mps2``: relative positive acceleration, ``sum(v_i max(a_i, 0)) 1 s /
+  D``, ``D`` the trapezoid distance of the 1 s trace.
+- ``pke_mps2``: positive kinetic energy, ``sum(max(v_{i+1}^2 - v_i^2, 0)) /
+  D``.
+- ``aero_speed2_m2ps2``: aerodynamic speed squared, ``sum(v_i^3) 1 s / D``.
+- ``ki_per_km``: kinematic intensity (O'Keefe et al. 2007), the
+  characteristic acceleration ``PKE / 2`` (the positive kinetic-energy steps
+  per unit mass and distance; speed only, no elevation term) over the
+  aerodynamic speed squared, per km (x 1000).
+- ``standstill_events``: the number of maximal runs of standstill samples
+  (the initial and the final one included); ``standstill_median_s`` /
+  ``standstill_mean_s``: median and mean of their lengths, each sample
+  counting 1 s.
 """
 
 from __future__ import annotations
@@ -41,6 +70,15 @@ from .core import Cycle, cumulative_distance_m
 
 STANDSTILL_MPS = 0.1
 MIN_TRAVEL_M = 5.0
+
+DRIVING_DT_S = 1.0         # grid of the driving statistics
+ACCEL_THRESHOLD_MPS2 = 0.1  # |a| above this: accelerating or decelerating
+
+#: The keys of ``driving_stats``, in order.
+DRIVING_KEYS = ("share_accel", "share_decel", "share_cruise", "share_standstill", "mean_accel_mps2",
+                "mean_decel_mps2", "p95_accel_mps2", "p95_decel_mps2", "rpa_mps2", "pke_mps2",
+                "aero_speed2_m2ps2", "ki_per_km", "standstill_events", "standstill_median_s",
+                "standstill_mean_s")
 
 #: The keys docs/INTERFACES.md promises (Table 2), in order.
 TABLE2_KEYS = ("duration_s", "distance_km", "mean_speed_kmh", "max_speed_kmh", "stops", "stops_per_km",
@@ -99,8 +137,54 @@ def elevation_stats(cycle: Cycle, distance_m: float | None = None) -> dict[str, 
     }
 
 
+def driving_stats(time_s: np.ndarray, speed_mps: np.ndarray) -> dict[str, float]:
+    """The driving statistics of the module docstring for a speed trace."""
+    t = np.asarray(time_s, dtype=float)
+    v_in = np.asarray(speed_mps, dtype=float)
+    n = int(math.floor((t[-1] - t[0]) / DRIVING_DT_S + 1e-9)) + 1
+    grid = t[0] + DRIVING_DT_S * np.arange(n)
+    v = np.interp(grid, t, v_in)
+    a = np.gradient(v, DRIVING_DT_S) if n > 1 else np.zeros(n)
+    still = v < STANDSTILL_MPS
+    acc = ~still & (a > ACCEL_THRESHOLD_MPS2)
+    dec = ~still & (a < -ACCEL_THRESHOLD_MPS2)
+    cruise = ~still & ~acc & ~dec
+    dist = float(np.trapezoid(v, dx=DRIVING_DT_S)) if n > 1 else 0.0
+
+    def per_m(x: float) -> float:
+        return x / dist if dist > 0 else math.nan
+
+    def mean(x: np.ndarray) -> float:
+        return float(x.mean()) if x.size else math.nan
+
+    def p95(x: np.ndarray) -> float:
+        return float(np.percentile(x, 95)) if x.size else math.nan
+
+    rpa = per_m(float(np.sum(v * np.maximum(a, 0.0))) * DRIVING_DT_S)
+    pke = per_m(float(np.sum(np.maximum(np.diff(v * v), 0.0))))
+    aero = per_m(float(np.sum(v ** 3)) * DRIVING_DT_S)
+    runs = np.array([i1 - i0 + 1 for i0, i1 in standstill_episodes(grid, v)], dtype=float) * DRIVING_DT_S
+    return {
+        "share_accel": float(acc.mean()),
+        "share_decel": float(dec.mean()),
+        "share_cruise": float(cruise.mean()),
+        "share_standstill": float(still.mean()),
+        "mean_accel_mps2": mean(a[acc]),
+        "mean_decel_mps2": mean(-a[dec]),
+        "p95_accel_mps2": p95(a[acc]),
+        "p95_decel_mps2": p95(-a[dec]),
+        "rpa_mps2": rpa,
+        "pke_mps2": pke,
+        "aero_speed2_m2ps2": aero,
+        "ki_per_km": (0.5 * pke / aero * 1000.0) if aero > 0 else math.nan,
+        "standstill_events": int(runs.size),
+        "standstill_median_s": float(np.median(runs)) if runs.size else math.nan,
+        "standstill_mean_s": mean(runs),
+    }
+
+
 def cycle_stats(cycle: Cycle) -> dict[str, float]:
-    """Table 2 statistics plus standstill, dwell, elevation, grade and aux keys (module docstring)."""
+    """Table 2 statistics plus standstill, dwell, elevation, grade, driving and aux keys (module docstring)."""
     t = np.asarray(cycle.time_s, dtype=float)
     v = np.asarray(cycle.speed_mps, dtype=float)
     duration = float(t[-1] - t[0])
@@ -125,6 +209,7 @@ def cycle_stats(cycle: Cycle) -> dict[str, float]:
         "mean_dwell_s": float(np.mean(dwells)) if dwells else math.nan,
     }
     out.update(elevation_stats(cycle, dist_m))
+    out.update(driving_stats(t, v))
     if cycle.aux_power_w is not None:
         aux_kw = np.asarray(cycle.aux_power_w, dtype=float) / 1000.0
         out.update({"aux_mean_kw": float(aux_kw.mean()), "aux_p5_kw": float(np.percentile(aux_kw, 5)),
@@ -132,5 +217,6 @@ def cycle_stats(cycle: Cycle) -> dict[str, float]:
     return out
 
 
-__all__ = ["cycle_stats", "elevation_stats", "stop_episodes", "standstill_episodes", "TABLE2_KEYS",
+__all__ = ["cycle_stats", "driving_stats", "elevation_stats", "stop_episodes", "standstill_episodes", "TABLE2_KEYS",
+           "DRIVING_KEYS", "DRIVING_DT_S", "ACCEL_THRESHOLD_MPS2",
            "STANDSTILL_MPS", "MIN_TRAVEL_M"]

@@ -25,13 +25,21 @@ hills, mirrored):
    for ``traffic_pattern="periodic"``, e.g. level 0.5 = every other; random
    for ``"random"``), over ``traffic_length_m`` after the stop or the whole
    stretch (None).
-3. Driving style, on a 1 m position grid: a forward pass accelerates at
-   ``accel_mps2`` (per stretch lowered by up to ``accel_spread``; at least
+3. Driving style, on a 1 m position grid. The cruise speed drifts (stream
+   ``wobble``): it is multiplied by ``1 - cruise_wobble Phi(z(x))``, ``z`` a
+   smooth stationary Gaussian process of correlation length
+   ``cruise_wobble_length_m`` (correlation exp(-(d/L)^2)), so the driver
+   never exceeds the cruise speed and speeds up and slows down gently
+   between stops, as a bus in traffic does. A forward pass accelerates at
+   ``accel_mps2`` (per stretch times ``1 - accel_spread U^accel_spread_power``,
+   U uniform, so a power below 1 makes most departures gentle; at least
    one stretch uses the full level) but never beyond what the bus can give:
    ``power_to_mass_w_per_kg / v - g (grade + f_r)`` (so accelerations fall
    with speed like a real bus) and ``force_to_mass_n_per_kg - g (grade +
    f_r)`` (the motor torque limit on a hill); a backward pass brakes at
-   ``decel_mps2`` (same spread rule) for stops, slowdowns and lower limits.
+   ``decel_mps2`` (same spread rule) for stops, slowdowns and lower limits,
+   and below ``approach_speed_kmh`` (0: off) at the gentler
+   ``approach_decel_mps2`` (the last metres into a stop).
    The same power budget caps the cruise speed on steep climbs and descents.
    Position is converted to time exactly (constant acceleration per grid
    cell) and, after the dwells are inserted, sampled at ``dt_s`` (0.1 s by

@@ -24,42 +24,51 @@ class MissionFactors:
     """Everything that defines a synthesized mission. Defaults: the reference route (Espoo line 11).
 
     Sources: Table 2 of Vepsalainen et al. (2018) and
-    ../shared/reference/validation-route-facts.md; the rest are assumptions,
-    each tuned so that the reference seed reproduces those statistics (see
-    cycles/README.md).
+    ../shared/reference/validation-route-facts.md. The driving style (fields
+    marked "fitted") is fitted to the validation trace's driving statistics
+    and Table 2 with the reference seed, by ``cycles.synth.fit.fit_style()``
+    (never to the energy); the rest are assumptions (see cycles/README.md).
     """
     # --- route and stops
     route_length_km: float = 10.43            # validation-route-facts.md (Table 2: 10.4)
     stops_per_km: float = 18 / 10.43          # Table 2: 18 stops (the terminus counts as one)
-    stop_spacing_cv: float = 0.5              # assumption: suburban stop spacing varies +-50 %
+    stop_spacing_cv: float = 0.4265           # fitted (synth.fit); route unpublished
     min_stop_spacing_m: float = 150.0         # assumption
-    dwell_mean_s: float = 13.0                # tuned: gives Table 2's 1548 s with the reference seed
-    dwell_cv: float = 0.5                     # assumption
-    dwell_min_s: float = 3.0                  # assumption: door open and close
+    dwell_mean_s: float = 9.175               # solved: Table 2's 1548.3 s with the reference seed (synth.fit)
+    dwell_cv: float = 2.468                     # fitted (synth.fit): standstills median 5 s, mean 10 s
+    dwell_min_s: float = 3.612                 # fitted (synth.fit); door open and close
     initial_standstill_s: float = 5.0         # assumption
     final_standstill_s: float = 5.0           # assumption
     target_mean_speed_kmh: float | None = None  # None: durations follow from the dwells
     # --- speed limits
     speed_limit_kmh: float = 40.0             # Sec. 3: suburb, 40 km/h
     zone_speed_kmh: float = 60.0              # Sec. 3: a short 60 km/h zone
-    zone_length_km: float = 1.0               # assumption ("short")
+    zone_length_km: float = 2.57              # fitted (synth.fit) (the paper: "short")
     zone_start_km: float | None = None        # None: over the longest stop-to-stop stretch
-    cruise_fraction: float = 0.983            # 59.0 km/h max in the 60 zone (Table 2)
-    cruise_spread: float = 0.15               # assumption
+    cruise_fraction: float = 1.062            # fitted (synth.fit); with the wobble max 59.7 km/h (Table 2: 59)
+    cruise_spread: float = 0.0599             # fitted (synth.fit)
     slowdowns_per_km: float = 1.25            # Table 2: 3 roundabouts + 0.96 turns/km on 10.4 km
-    slowdown_kmh: float = 20.0                # assumption
+    slowdown_kmh: float = 20.41               # fitted (synth.fit)
     # --- traffic (the paper's device)
-    traffic_level: float = 0.25               # tuned: 13 % standstill with the reference seed
+    traffic_level: float = 0.02107             # fitted (synth.fit)
     traffic_speed_kmh: float = 20.0           # assumption (the paper's 20 km/h)
     traffic_length_m: float | None = 250.0    # assumption; None = the whole stretch to the next stop
     traffic_pattern: str = "random"           # "random" or "periodic" (every k-th acceleration)
     # --- driving style
     accel_mps2: float = 1.67                  # Table 2 max acceleration
     decel_mps2: float = 2.57                  # Table 2 max deceleration
-    accel_spread: float = 0.4                 # assumption: a driver's departures vary
-    decel_spread: float = 0.65                # assumption: most braking is far gentler than the harshest
-    jerk_mps3: float = 1.0                    # assumption: comfort jerk of a city bus
-    power_to_mass_w_per_kg: float | None = 11.0   # assumption: the driver uses ~136 kW of the 207 kW on 12.4 t
+    accel_spread: float = 0.355               # fitted (synth.fit)
+    decel_spread: float = 0.9386               # fitted (synth.fit): most braking far gentler than the harshest
+    accel_spread_power: float = 4.733         # fitted (synth.fit); per-stretch multiplier 1 - spread U^power
+    decel_spread_power: float = 0.5508        # fitted (synth.fit)
+    accel_scale: float = 1.0                  # the driver's accelerations (levels and power used) times this
+    decel_scale: float = 1.0                  # the driver's braking levels (service and approach) times this
+    approach_speed_kmh: float = 21.28          # fitted (synth.fit); below it braking uses approach_decel_mps2 (0: off)
+    approach_decel_mps2: float = 0.755        # fitted (synth.fit)
+    cruise_wobble: float = 0.1609              # fitted (synth.fit); cruise speed x (1 - wobble Phi(z(x)))
+    cruise_wobble_length_m: float = 444.1     # fitted (synth.fit); corr(d) of z = exp(-(d / L)^2)
+    jerk_mps3: float = 1.259                   # fitted (synth.fit)
+    power_to_mass_w_per_kg: float | None = 4.313  # fitted (synth.fit): the driver uses ~54 kW of the 207 kW
     force_to_mass_n_per_kg: float | None = 2.4    # assumption: 2080 N m x 6.5 x 0.97 / 0.43 m / 12.4 t
     # --- elevation
     max_grade: float = 0.045                  # validation-route-facts.md: +4.5 % (signed grade amplitude)
@@ -122,6 +131,14 @@ class MissionFactors:
         need("decel_mps2", 0.05 <= num("decel_mps2") <= 5, "0.05 to 5 m/s2")
         need("accel_spread", 0 <= num("accel_spread") < 1, "0 to < 1")
         need("decel_spread", 0 <= num("decel_spread") < 1, "0 to < 1")
+        need("accel_spread_power", 0.05 <= num("accel_spread_power") <= 20, "0.05 to 20")
+        need("decel_spread_power", 0.05 <= num("decel_spread_power") <= 20, "0.05 to 20")
+        need("accel_scale", 0.2 <= num("accel_scale") <= 3, "0.2 to 3")
+        need("decel_scale", 0.2 <= num("decel_scale") <= 3, "0.2 to 3")
+        need("approach_speed_kmh", 0 <= num("approach_speed_kmh") <= 60, "0 to 60 km/h")
+        need("approach_decel_mps2", 0.05 <= num("approach_decel_mps2") <= 5, "0.05 to 5 m/s2")
+        need("cruise_wobble", 0 <= num("cruise_wobble") < 1, "0 to < 1")
+        need("cruise_wobble_length_m", 5 <= num("cruise_wobble_length_m") <= 5000, "5 to 5000 m")
         need("jerk_mps3", 0.1 <= num("jerk_mps3") <= 20, "0.1 to 20 m/s3")
         if self.power_to_mass_w_per_kg is not None:
             need("power_to_mass_w_per_kg", 1 <= num("power_to_mass_w_per_kg") <= 200, "None or 1 to 200 W/kg")

@@ -20,7 +20,7 @@ from .factors import MissionFactorError, MissionFactors, factors_from_mapping
 from . import profiles
 
 #: Bumped whenever the algorithm changes the output for the same factors and seed.
-SYNTH_VERSION = 1
+SYNTH_VERSION = 2
 PLAN_DX_M = 1.0           # position grid of the speed planner
 MIN_PLAN_ACCEL = 0.05     # the planner never lets the commanded acceleration fall below this
 SLOWDOWN_HALF_WIDTH_M = 15.0
@@ -55,8 +55,14 @@ def _nominal_road_load() -> RoadLoad:
 
 
 def plan_stretch(vlim: list[float], grade: list[float], i0: int, i1: int, accel: float, decel: float,
-                 power: float | None, force: float | None, road: RoadLoad) -> list[float]:
-    """Speeds at grid points i0..i1 from standstill to standstill (forward accel, backward brake passes)."""
+                 power: float | None, force: float | None, road: RoadLoad,
+                 approach: tuple[float, float] | None = None) -> list[float]:
+    """Speeds at grid points i0..i1 from standstill to standstill (forward accel, backward brake passes).
+
+    ``approach = (speed_mps, decel_mps2)``: below that speed the braking for
+    the stop at the stretch's end (and for anything else) uses the gentler of
+    the two levels.
+    """
     n = i1 - i0
     v = [0.0] * (n + 1)
     dx = PLAN_DX_M
@@ -76,10 +82,17 @@ def plan_stretch(vlim: list[float], grade: list[float], i0: int, i1: int, accel:
         v[k + 1] = nv if nv < lim else lim
     v[n] = 0.0
     two_d_dx = 2.0 * decel * dx
-    for k in range(n - 1, 0, -1):
-        b = math.sqrt(v[k + 1] * v[k + 1] + two_d_dx)
-        if b < v[k]:
-            v[k] = b
+    if approach is None:
+        for k in range(n - 1, 0, -1):
+            b = math.sqrt(v[k + 1] * v[k + 1] + two_d_dx)
+            if b < v[k]:
+                v[k] = b
+    else:
+        v_a, two_da_dx = approach[0], 2.0 * min(decel, approach[1]) * dx
+        for k in range(n - 1, 0, -1):
+            b = math.sqrt(v[k + 1] * v[k + 1] + (two_da_dx if v[k + 1] < v_a else two_d_dx))
+            if b < v[k]:
+                v[k] = b
     v[0] = 0.0
     return v
 
@@ -123,14 +136,20 @@ def _speed_limits(f: MissionFactors, seed: int, xg: np.ndarray, stops: np.ndarra
     seg_of_x = np.clip(np.searchsorted(stops, xg, side="left"), 0, n - 1)
 
     style = profiles.stream_rng(seed, "style")
-    acc_m = profiles.spread(n, f.accel_spread, style)
-    dec_m = profiles.spread(n, f.decel_spread, style)
+    acc_m = profiles.spread(n, f.accel_spread, style, f.accel_spread_power)
+    dec_m = profiles.spread(n, f.decel_spread, style, f.decel_spread_power)
     cruise_m = 1.0 - f.cruise_spread * style.random(n)
     if zone is not None:
         cruise_m[seg_of_x[int(round(0.5 * (zone[0] + zone[1])))]] = 1.0
     else:
         cruise_m[int(np.argmax(stops - starts))] = 1.0
     vlim = limit * f.cruise_fraction * cruise_m[seg_of_x]
+    if f.cruise_wobble > 0:  # the driver's speed drifts around the cruise speed, smoothly, never above it
+        from scipy.special import ndtr
+
+        z = profiles.smooth_gaussian(xg.size, f.cruise_wobble_length_m, PLAN_DX_M,
+                                     profiles.stream_rng(seed, "wobble"))
+        vlim = vlim * (1.0 - f.cruise_wobble * ndtr(z))
 
     capped = profiles.traffic(f, n, profiles.stream_rng(seed, "traffic"))
     for j in np.flatnonzero(capped):
@@ -157,7 +176,7 @@ def _speed_limits(f: MissionFactors, seed: int, xg: np.ndarray, stops: np.ndarra
         f_r = road.rolling_resistance
         load = road.gravity_mps2 * np.abs(grade + np.where(grade >= 0, f_r, -f_r))
         steep = np.abs(grade) > f_r
-        cap = np.where(steep, f.power_to_mass_w_per_kg / np.maximum(load, 1e-6), np.inf)
+        cap = np.where(steep, f.power_to_mass_w_per_kg * f.accel_scale / np.maximum(load, 1e-6), np.inf)
         vlim = np.minimum(vlim, np.maximum(cap, 1.0))
     return _Limits(vlim, acc_m, dec_m, zone, capped, slowdowns)
 
@@ -193,10 +212,17 @@ def synthesize(factors: MissionFactors | None = None, seed: int = 0, name: str |
     # 3. plan each stretch, then time
     vlim_l, grade_l = lim.vlim.tolist(), grade.tolist()
     power, force = f.power_to_mass_w_per_kg, f.force_to_mass_n_per_kg
+    a_scale, d_scale = f.accel_scale, f.decel_scale   # (x 1.0 is exact: scales of 1 change nothing)
+    if power is not None:
+        power = power * a_scale
+    approach = ((f.approach_speed_kmh / 3.6, f.approach_decel_mps2 * d_scale) if f.approach_speed_kmh > 0
+                else None)
     motions = []
     for j in range(n):
-        v = plan_stretch(vlim_l, grade_l, int(starts[j]), int(stops[j]), f.accel_mps2 * lim.accel_mult[j],
-                         f.decel_mps2 * lim.decel_mult[j], power, force, road)
+        accel = f.accel_mps2 * lim.accel_mult[j] * a_scale
+        decel = f.decel_mps2 * lim.decel_mult[j] * d_scale
+        v = plan_stretch(vlim_l, grade_l, int(starts[j]), int(stops[j]), accel, decel, power, force, road,
+                         approach)
         motions.append((stretch_times(v), np.asarray(v)))
     t, speed, width = _timeline(f, motions, dwell_planned, length_m)
 
@@ -233,7 +259,8 @@ def _timeline(f: MissionFactors, motions: list[tuple[np.ndarray, np.ndarray]], d
     # the moving average takes half its width off each side of every standstill and
     # spreads the motion over it: the dwells get that time added back, so it counts as motion
     dt = f.dt_s
-    half = int(round(max(f.accel_mps2, f.decel_mps2) / f.jerk_mps3 / (2.0 * dt)))
+    top = max(f.accel_mps2 * f.accel_scale, f.decel_mps2 * f.decel_scale)
+    half = int(round(top / f.jerk_mps3 / (2.0 * dt)))
     width = 2 * half + 1
     pad = half * dt
     dwell = dwell_planned.copy()

@@ -30,6 +30,9 @@ _EXTREMES_COMMON = dict(
     cruise_fraction=1.0, cruise_spread=0.0,  # synthetic: at the limit
     slowdowns_per_km=0.0,                 # Fig 11: clean stop-to-stop profiles
     accel_spread=0.0, decel_spread=0.0,   # Sec. 4.2: constant accelerations and decelerations
+    accel_spread_power=1.0, decel_spread_power=1.0,
+    cruise_wobble=0.0,                    # synthetic: a steady speed between stops
+    approach_speed_kmh=0.0,               # ... and one braking level down to the stop
     jerk_mps3=1.0,
     max_grade=0.15,                       # Table 6: extreme road grade +-15 %
     counter_grade_ratio=0.2,              # assumption: the other sides at 3 %

@@ -16,7 +16,8 @@ from .factors import MissionFactorError, MissionFactors, aux_median_kw
 
 GRADE_STEP_M = 2.0        # spacing of the synthesized grade table
 
-STREAMS = {"stops": 0, "dwell": 1, "style": 2, "traffic": 3, "elevation": 4, "aux": 5, "slowdowns": 6}
+STREAMS = {"stops": 0, "dwell": 1, "style": 2, "traffic": 3, "elevation": 4, "aux": 5, "slowdowns": 6,
+           "wobble": 7}
 
 
 def stream_rng(seed: int, stream: str) -> np.random.Generator:
@@ -66,9 +67,14 @@ def dwells(f: MissionFactors, n: int, rng: np.random.Generator) -> np.ndarray:
     return lo + rng.gamma(shape, scale, size=n)
 
 
-def spread(n: int, spread_: float, rng: np.random.Generator) -> np.ndarray:
-    """Per-stretch multipliers in [1 - spread, 1]; one random stretch gets exactly 1."""
-    m = 1.0 - spread_ * rng.random(n)
+def spread(n: int, spread_: float, rng: np.random.Generator, power: float = 1.0) -> np.ndarray:
+    """Per-stretch multipliers 1 - spread U^power in [1 - spread, 1]; one random stretch gets exactly 1.
+
+    ``power`` < 1 puts most stretches near the low end (a gentle driver who
+    only now and then uses the full level).
+    """
+    u = rng.random(n)
+    m = 1.0 - spread_ * (u if power == 1.0 else u ** power)
     m[int(rng.integers(n))] = 1.0
     return m
 
@@ -223,3 +229,18 @@ def aux_profile(f: MissionFactors, n: int, dt_s: float, rng: np.random.Generator
     knots_kw = [f.aux_min_kw, f.aux_p5_kw, aux_median_kw(f), f.aux_p95_kw, f.aux_max_kw]
     return np.interp(u, knots_u, knots_kw) * 1000.0
 
+
+
+def smooth_gaussian(n: int, length_m: float, dx_m: float, rng: np.random.Generator) -> np.ndarray:
+    """A stationary, smooth, unit-variance Gaussian process on n points dx_m apart.
+
+    White noise convolved with a Gaussian kernel of standard deviation
+    ``length_m / 2``: the correlation at distance d is exp(-(d / length_m)^2).
+    """
+    from scipy.signal import fftconvolve
+
+    s = 0.5 * length_m / dx_m
+    half = int(math.ceil(4.0 * s))
+    k = np.exp(-0.5 * (np.arange(-half, half + 1) / s) ** 2)
+    k /= math.sqrt(float(np.sum(k * k)))
+    return fftconvolve(rng.standard_normal(n + 2 * half), k, mode="valid")
