@@ -364,3 +364,51 @@ def test_empirical_is_the_data_quantile(tmp_path):
     assert mean == pytest.approx(data.mean(), abs=0.05) and std == pytest.approx(data.std(), rel=0.02)
     d = spec.to_dict()["factors"]["ta"]
     assert d["file"] == "data/temps.csv" and len(d["sha256"]) == 64
+
+
+# --------------------------------------------------------------- driving style of the mission spec
+
+#: validation-route-facts.md: the eleven measured line-11 trips (the validation trace and ten others).
+MEASURED_SPREAD = {"mean_accel_mps2": (0.48, 0.66), "mean_decel_mps2": (0.49, 0.68), "rpa_mps2": (0.145, 0.26)}
+#: The synthesizer holds one trip's statistics to 10 % (the reference against the validation trace,
+#: tests/test_cycles_stats.py): the factor extremes are held to the same, on the median of three seeds
+#: (at fixed factors one seed's mean deceleration alone scatters by up to +40 %).
+SPREAD_TOL = 0.10
+SEEDS = (11, 12, 13)
+
+
+def _median_stat(spec, ends: dict, key: str) -> float:
+    import pandas as pd
+
+    from ebus_mc.cycles.stats import cycle_stats
+    from ebus_mc.noise.apply import mission_cycles
+
+    row = spec.nominal_row()
+    row.update(ends)
+    values = [cycle_stats(mission_cycles(pd.DataFrame([row], index=[0]), spec, base_seed=s)[0])[key] for s in SEEDS]
+    return float(np.median(values))
+
+
+def _ends(spec, name):
+    return spec.factor(name).dist.support()
+
+
+@pytest.mark.parametrize("factor, key", [("accel_level", "mean_accel_mps2"), ("decel_level", "mean_decel_mps2")])
+def test_mission_style_factors_span_the_measured_day_to_day_spread(factor, key):
+    spec = load_spec("paper-2018-missions")
+    lo, hi = _ends(spec, factor)
+    measured_lo, measured_hi = MEASURED_SPREAD[key]
+    assert _median_stat(spec, {factor: lo}, key) <= measured_lo * (1 + SPREAD_TOL)
+    assert _median_stat(spec, {factor: hi}, key) >= measured_hi * (1 - SPREAD_TOL)
+
+
+def test_mission_factors_span_the_measured_rpa():
+    # RPA counts the speed-ups per km: it follows the stops (traffic lights, requests) more than the style
+    spec = load_spec("paper-2018-missions")
+    names = ("accel_level", "decel_level", "stops_per_km")
+    low = {n: _ends(spec, n)[0] for n in names}
+    high = {n: _ends(spec, n)[1] for n in names}
+    measured_lo, measured_hi = MEASURED_SPREAD["rpa_mps2"]
+    assert _median_stat(spec, low, "rpa_mps2") <= measured_lo * (1 + SPREAD_TOL)
+    assert _median_stat(spec, high, "rpa_mps2") >= measured_hi * (1 - SPREAD_TOL)
+    assert _median_stat(spec, {}, "rpa_mps2") == pytest.approx(0.145, rel=SPREAD_TOL)  # nominal: the reference
