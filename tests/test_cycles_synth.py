@@ -203,3 +203,20 @@ def test_batch_padding_gives_one_grid(missions):
     for c, p, m in zip(cycles[:5], padded, valid):
         assert m.sum() == c.time_s.size and np.all(p.speed_mps[~m] == 0.0)
         assert p.distance_m == pytest.approx(c.distance_m)
+
+
+# ---------------------------------------------------------------------------
+# the reference style: fitted to driving statistics, reproducibly
+# ---------------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_reference_style_is_what_the_recorded_fit_gives():
+    """``fit_style()`` (statistics only, no energy model) reproduces the recorded reference factors."""
+    from ebus_mc.cycles.synth.fit import STYLE_BOUNDS, fit_style, misfit
+
+    result = fit_style()
+    recorded = MissionFactors()
+    for name in (*STYLE_BOUNDS, "dwell_mean_s"):
+        assert getattr(recorded, name) == pytest.approx(getattr(result.factors, name), rel=1e-3, abs=1e-3), name
+    assert recorded.target_mean_speed_kmh is None
+    assert misfit(cycle_stats(synthesize(*PRESETS["reference"]))) == pytest.approx(result.misfit, rel=0.05)
