@@ -9,3 +9,20 @@ __version__ = "0.1.0"
 # XLA flags are set when _xla is imported, which must happen before anything imports JAX
 from ._xla import (DEFAULT_DT, LOOP_KERNEL_BYTES, loop_kernels_active, loop_kernels_requested,  # noqa: F401
                    warn_if_slow_loops)
+
+#: The public API (``ebus_mc.api``), loaded on first use so that ``import ebus_mc`` stays light (the CLI's
+#: start-up does not pay for JAX until a command simulates).
+__all__ = ["simulate", "sweep", "load_sweep", "SimulationResult", "SweepResult", "DEFAULT_DT", "__version__"]
+_API = {"simulate", "load_sweep", "SimulationResult", "SweepResult"}
+
+
+def __getattr__(name):
+    if name in _API:
+        from . import api
+
+        return getattr(api, name)
+    if name == "sweep":  # the module ebus_mc.sweep, callable as ebus_mc.sweep(...) (see its end)
+        import importlib
+
+        return importlib.import_module(".sweep", __name__)
+    raise AttributeError(f"module 'ebus_mc' has no attribute {name!r}")

@@ -1,0 +1,179 @@
+"""The public Python API: what the command line does, callable from a notebook.
+
+Names and paths are accepted as on the command line (a built-in cycle, vehicle or noise spec by name, or a
+file), so a user needs no ``Cycle`` or ``BusParams`` to start::
+
+    import ebus_mc
+    run = ebus_mc.simulate(cycle="reference", vehicle="paper-2018", overrides={"vehicle.mass_kg": 15000})
+    run.scalars["energy_per_km_kwh"], run.status, run.trace.head()
+
+    result = ebus_mc.sweep(spec="paper-2018", cycle="reference", n=256, out="runs/nb")
+    result.summary["outputs"]["energy_per_km_kwh"]["p95"], result.samples.head()
+    result.plot_energy()                        # a matplotlib Axes
+
+    ebus_mc.load_sweep("runs/nb")               # the same object from a folder written earlier
+
+Every function here calls the same library code the CLI calls (``model.run``, ``sweep.sweep``,
+``results.load_summary``); nothing is computed differently.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from pathlib import Path
+from typing import Any, Mapping
+
+__all__ = ["SimulationResult", "SweepResult", "simulate", "sweep", "load_sweep"]
+
+
+def _cycle(cycle):
+    """A Cycle from a Cycle, a built-in name or a CSV/Parquet path."""
+    from .cycles.core import Cycle
+    from .cycles.io import load_cycle
+
+    return cycle if isinstance(cycle, Cycle) else load_cycle(cycle)
+
+
+def _params(vehicle, params_file, overrides):
+    from .params import BusParams, load_params
+
+    if isinstance(vehicle, BusParams):
+        if params_file is not None or overrides:
+            raise ValueError("give overrides with a vehicle name or file, not with a BusParams object")
+        return vehicle
+    return load_params(params_file, dict(overrides or {}), vehicle=vehicle)
+
+
+def _config(dt, integrator, trace_dt=1.0):
+    from ._xla import DEFAULT_DT
+    from .model import SimConfig
+
+    return SimConfig(dt=DEFAULT_DT if dt is None else dt, integrator=integrator, trace_dt=trace_dt)
+
+
+@dataclasses.dataclass(frozen=True)
+class SimulationResult:
+    """One simulated run: ``scalars`` (every ``model.SCALAR_OUTPUTS`` value, SI-derived units as named),
+    ``status`` (``"ok"`` or the ``;``-joined flags a sweep would give), ``trace`` (a DataFrame at
+    ``trace_dt``, columns ``model.TRACE_COLUMNS``; None when ``trace=False``), the cycle's name and whether it
+    is synthesized."""
+
+    scalars: dict[str, float]
+    status: str
+    trace: Any
+    cycle: str
+    cycle_synthesized: bool
+
+    def to_dict(self) -> dict:
+        """The object ``ebus-mc simulate --json`` prints."""
+        from .model import SCALAR_OUTPUTS
+
+        out = {k: self.scalars[k] for k in SCALAR_OUTPUTS}
+        out.update(cycle=self.cycle, cycle_synthesized=self.cycle_synthesized, status=self.status)
+        return out
+
+
+def simulate(cycle="reference", vehicle=None, overrides: Mapping[str, Any] | None = None, *,
+             params_file: str | os.PathLike | None = None, dt: float | None = None,
+             integrator: str = "semi-implicit", trace: bool = True, trace_dt: float = 1.0) -> SimulationResult:
+    """Simulate one bus on one cycle with the full dynamic model.
+
+    Arguments:
+        cycle: a built-in cycle name (``reference``, ``best``, ``worst``, ...), a CSV/Parquet path, or a Cycle.
+        vehicle: a built-in vehicle name (``paper-2018``, ``ztbus-19m``), a vehicle TOML path, a BusParams,
+            or None (``paper-2018``).
+        overrides: ``{"section.field": value}``, as ``--set`` on the command line.
+        params_file: a TOML file of entries to change (``--params``).
+        dt, integrator, trace_dt: as ``--dt``, ``--integrator``, ``--trace-dt``.
+        trace: keep the 1 Hz (``trace_dt``) trace.
+
+    Returns a SimulationResult. Bad input raises the library's own errors (``CycleError``,
+    ``ParameterError``, ``ValueError``), each naming the file, field and value.
+    """
+    from . import engine, model
+
+    cyc = _cycle(cycle)
+    p = _params(vehicle, params_file, overrides)
+    scalars, df = model.run(cyc, p, _config(dt, integrator, trace_dt), trace=trace)
+    return SimulationResult(scalars=scalars, status=engine.run_status(scalars, p), trace=df, cycle=cyc.name,
+                            cycle_synthesized=bool(cyc.synthesized))
+
+
+@dataclasses.dataclass
+class SweepResult:
+    """A sweep folder read back: ``summary`` (summary.json), ``manifest`` (manifest.json), ``samples``
+    (samples.parquet as a DataFrame: factors, outputs, ``status``), ``traces`` (name -> DataFrame of the
+    best, worst and quantile samples) and plot methods that take an optional Axes and return it."""
+
+    folder: Path
+    summary: dict
+    manifest: dict
+    samples: Any
+
+    @property
+    def ok(self):
+        """The samples that enter the statistics (status ``ok``)."""
+        return self.samples[self.samples["status"] == "ok"]
+
+    @property
+    def traces(self) -> dict:
+        import pandas as pd
+
+        folder = self.folder / "traces"
+        return {p.stem: pd.read_parquet(p) for p in sorted(folder.glob("*.parquet"))} if folder.is_dir() else {}
+
+    def plot_energy(self, ax=None, output: str = "energy_per_km_kwh"):
+        """Histogram of an output over the ok samples, with its quantiles marked."""
+        from .report.plots import energy_histogram
+
+        return energy_histogram(self.ok[output].to_numpy(), ax=ax)
+
+    def plot_cdf(self, ax=None, output: str = "energy_per_km_kwh"):
+        """Empirical CDF of an output over the ok samples."""
+        from .report.plots import energy_cdf
+
+        return energy_cdf(self.ok[output].to_numpy(), ax=ax)
+
+    def plot_soc_envelope(self, ax=None):
+        """SOC over time of the traced samples (best, worst, quantiles)."""
+        from .report.plots import soc_envelope
+
+        return soc_envelope(self.traces, ax=ax)
+
+
+def load_sweep(folder: str | os.PathLike) -> SweepResult:
+    """Read a sweep folder written by ``ebus-mc sweep`` or ``ebus_mc.sweep``."""
+    import pandas as pd
+
+    from .results import load_summary
+
+    folder = Path(folder)
+    samples_file = folder / "samples.parquet"
+    if not samples_file.is_file():
+        raise FileNotFoundError(f"{folder}: no samples.parquet (not a finished sweep folder)")
+    manifest_file = folder / "manifest.json"
+    manifest = json.loads(manifest_file.read_text()) if manifest_file.is_file() else {}
+    return SweepResult(folder=folder, summary=load_summary(folder), manifest=manifest,
+                       samples=pd.read_parquet(samples_file))
+
+
+def sweep(spec="paper-2018", cycle="reference", vehicle=None, overrides: Mapping[str, Any] | None = None, *,
+          n: int = 4096, sampler: str = "sobol", seed: int = 0, out: str | os.PathLike = "runs/sweep",
+          params_file: str | os.PathLike | None = None, dt: float | None = None,
+          integrator: str = "semi-implicit", progress: bool = False, overwrite: bool = False,
+          workers: int | None = None, scheduler: str | None = None) -> SweepResult:
+    """Run (or resume) a Monte Carlo sweep into ``out`` and return it read back, as ``ebus-mc sweep``.
+
+    ``spec`` is a noise-spec name in ``noise_specs/`` or a TOML path (or a Spec); ``cycle`` and ``vehicle`` as
+    in ``simulate``. ``workers``/``scheduler`` run the chunks on Dask (docs/scaleout.md).
+    """
+    from . import sweep as sweep_module
+    from .noise.spec import Spec, load_spec
+
+    s = spec if isinstance(spec, Spec) else load_spec(spec)
+    folder = sweep_module.sweep(s, _cycle(cycle), n=n, sampler=sampler, seed=seed, out_dir=out,
+                                params=_params(vehicle, params_file, overrides), config=_config(dt, integrator),
+                                progress=progress, overwrite=overwrite, workers=workers, scheduler=scheduler)
+    return load_sweep(folder)
