@@ -35,10 +35,13 @@ import numpy as np
 from .cycles.core import Cycle
 from .params import FIELDS, BusParams, ParameterError, get_path, replace_path, to_flat_dict
 
-#: Parameters fitted when none are named: the rolling resistance (tyres on the mission's streets), the base
-#: auxiliary load and the regenerative power the DC link returns on the wire (line receptivity, storage,
-#: blending with the friction brake: none published). Heating and cooling slopes are left out: one mission
-#: at one temperature cannot identify them (name them with --free on cold or hot missions).
+#: Parameters fitted when none are named: the rolling resistance (tyres on the mission's streets), the
+#: auxiliary load without heating or cooling and the regenerative power the DC link returns on the wire (line
+#: receptivity, storage, blending with the friction brake: none published). The auxiliary load is
+#: ``constant_power_w``, the flat trace at ``hvac_reference_temperature_c`` that a mission without an aux trace
+#: runs on; ``base_power_w`` is only the floor under a negative HVAC shift and has no effect while the reference
+#: temperature lies in the comfort band. Heating and cooling slopes are left out: one mission at one
+#: temperature cannot identify them (name them with --free on cold or hot missions).
 DEFAULT_FREE = ("vehicle.rolling_resistance", "auxiliary.constant_power_w", "supply.grid_max_regen_power_w")
 
 class CalibrationError(ValueError):
