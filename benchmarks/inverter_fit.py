@@ -20,19 +20,14 @@ import json
 import numpy as np
 from scipy.optimize import least_squares
 
+from ebus_mc.paper import paper_values
 from ebus_mc.params import load_params
 
-#: Fig 6 as read from the authors' model (shared/reference/paper-model-facts.md); NaN: outside the envelope.
-TORQUE_NM = np.array([109.0, 326.0, 655.0, 1093.0, 1532.0, 2078.0])
-SPEED_RAD_S = np.array([8.0, 25.0, 50.0, 100.0, 150.0, 200.0, 300.0])
-EFFICIENCY = np.array([
-    [0.15, 0.57, 0.74, 0.86, 0.91, 0.92, 0.96],
-    [0.50, 0.78, 0.87, 0.93, 0.95, 0.97, 0.98],
-    [0.67, 0.85, 0.91, 0.95, 0.97, 0.98, 0.98],
-    [0.74, 0.87, 0.93, 0.96, 0.97, 0.98, np.nan],
-    [0.81, 0.89, 0.94, 0.96, 0.98, np.nan, np.nan],
-    [0.83, 0.90, 0.94, 0.96, np.nan, np.nan, np.nan],
-])
+#: Fig 6 as read from the authors' model (data/paper_reference.toml); NaN: outside the envelope.
+_FIG6 = paper_values("fig6_inverter")
+TORQUE_NM = np.array(_FIG6["torque_nm"])
+SPEED_RAD_S = np.array(_FIG6["speed_rad_s"])
+EFFICIENCY = np.array(_FIG6["efficiency"])
 EXCLUDED = ((109.0, 8.0),)
 
 

@@ -4,21 +4,16 @@ import numpy as np
 import pytest
 
 from ebus_mc import model
+from ebus_mc.paper import paper_values
 from ebus_mc.params import load_params
 from ebus_mc.physics import inverter
 from physics_reference import make_cycle, pf
 
-# Fig 6 as read from the authors' model (shared/reference/paper-model-facts.md); NaN: outside the envelope
-FIG6_TORQUE = [109.0, 326.0, 655.0, 1093.0, 1532.0, 2078.0]
-FIG6_SPEED = [8.0, 25.0, 50.0, 100.0, 150.0, 200.0, 300.0]
-FIG6 = np.array([
-    [0.15, 0.57, 0.74, 0.86, 0.91, 0.92, 0.96],
-    [0.50, 0.78, 0.87, 0.93, 0.95, 0.97, 0.98],
-    [0.67, 0.85, 0.91, 0.95, 0.97, 0.98, 0.98],
-    [0.74, 0.87, 0.93, 0.96, 0.97, 0.98, np.nan],
-    [0.81, 0.89, 0.94, 0.96, 0.98, np.nan, np.nan],
-    [0.83, 0.90, 0.94, 0.96, np.nan, np.nan, np.nan],
-])
+# Fig 6 as read from the authors' model (data/paper_reference.toml); NaN: outside the envelope
+_FIG6 = paper_values("fig6_inverter")
+FIG6_TORQUE = list(_FIG6["torque_nm"])
+FIG6_SPEED = list(_FIG6["speed_rad_s"])
+FIG6 = np.array(_FIG6["efficiency"])
 #: the one point no loss growing with current can meet together with (326 N m, 8 rad/s)
 CORNER = (109.0, 8.0)
 

@@ -17,11 +17,18 @@ def _all_entries(node, prefix=""):
             yield from _all_entries(value, f"{prefix}{key}.")
 
 
+def _numeric(value) -> bool:
+    """A number, or a table of numbers (a list, nested for 2-D, such as Fig 6)."""
+    if isinstance(value, list):
+        return len(value) > 0 and all(_numeric(v) for v in value)
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def test_every_entry_has_value_unit_and_source():
     entries = list(_all_entries(paper._table()))
     assert len(entries) > 30
     for name, e in entries:
-        assert isinstance(e["value"], (int, float)), name
+        assert _numeric(e["value"]), name
         assert str(e.get("unit", "")).strip() and str(e.get("source", "")).strip(), name
 
 
