@@ -7,6 +7,11 @@ documented assumptions; every entry carries value, unit and source. A
 the ones a noise spec varies).
 
 Names are ``section.field`` paths, e.g. ``motor.stator_resistance_ohm``.
+
+This module stays longer than the others on purpose: it is one concept read top to bottom, the
+parameter tree (the dataclasses), its one metadata table ``FIELDS`` (unit, kind, range and doc of every
+field, one row each) and the loaders that validate against that table. Splitting the table from the
+dataclasses would put a field's declaration and its documentation in two files.
 """
 
 from __future__ import annotations

@@ -133,7 +133,7 @@ def sample_interval_s(cycle: Cycle) -> float:
 def resample(cycle: Cycle, dt_s: float) -> Cycle:
     """The cycle on a uniform time grid 0, dt, 2 dt, ... (linear interpolation of speed and aux).
 
-    Explicit resampling (the issue asks for it): the grade stays by position and
+    Explicit resampling (a user choice, never automatic): the grade stays by position and
     is untouched; stop markers move to the first new sample at or after the old
     marker. The last sample is at ``floor(duration / dt) * dt``.
     """

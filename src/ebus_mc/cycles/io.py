@@ -28,6 +28,10 @@ Cycle. Parquet files carry the same in the schema metadata key ``ebus_mc``.
 Every problem raises ``CycleError`` with the file, the column, the row (data
 row, 1-based, header and comments not counted; for CSV also the file line) and
 the offending value.
+
+This module is one concept read top to bottom (the file formats, their validation with one
+message per bad value, and the writers); it stays above 500 lines for that reason. Measured
+missions have their own reader, ``cycles.missions``.
 """
 
 from __future__ import annotations
@@ -45,7 +49,7 @@ from .core import Cycle, CycleError, cumulative_distance_m, flat_grade, grade_by
 #: Environment variable with extra folders of built-in cycles (os.pathsep-separated), searched first.
 CYCLES_DIR_ENV = "EBUS_MC_CYCLES_DIR"
 
-MAX_ACCEL_MPS2 = 5.0     # no bus accelerates or brakes harder (issue 3)
+MAX_ACCEL_MPS2 = 5.0     # no bus accelerates or brakes harder (a higher value is a spike or a unit error)
 MAX_ABS_GRADE = 0.30     # +-30 %
 ELEVATION_BASE_M = 5.0   # elevation is differentiated over this base length (noise in elevation data)
 GRADE_COVER_TOL_M = 10.0  # a grade file may end this much (or 1 %) short of the driven distance
