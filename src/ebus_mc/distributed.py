@@ -83,6 +83,10 @@ def _on_worker(fn: Callable, job: Any, item: Any):
                     "compile_s": clock.seconds()}
 
 
+#: How often one task lost by the cluster (not failed) is submitted again before the run stops.
+MAX_RESUBMITS = 5
+
+
 class DaskRunner:
     """Tasks on a Dask cluster, through a ``distributed.Client``."""
 
@@ -106,31 +110,54 @@ class DaskRunner:
         return self.client.dashboard_link
 
     def map(self, fn: Callable, items: Iterable, job: Any) -> Iterator[tuple[Any, Any]]:
+        """``(item, fn(job, item))`` as tasks finish. A task the cluster loses (its worker died and took the
+        scattered job with it, so the scheduler cancels the task as "forgotten") is submitted again with a
+        fresh copy of the job, up to ``MAX_RESUBMITS`` times; a task that kills every worker it runs on is a
+        ``DistributedError``. Each item is yielded once."""
+        from concurrent.futures import CancelledError
+
         from distributed import as_completed
         from distributed.scheduler import KilledWorker
 
         items = list(items)
         if not items:
             return
-        shared = self.client.scatter(job, broadcast=True, hash=False)
-        futures = {self.client.submit(_on_worker, fn, shared, item, pure=False,
-                                      key=f"{getattr(fn, '__name__', 'task')}-{item}-{os.urandom(4).hex()}"): item
-                   for item in items}
-        pending = set(futures)
+        name = getattr(fn, "__name__", "task")
+
+        def scatter():
+            return self.client.scatter(job, broadcast=True, hash=False)
+
+        def submit(item, shared):
+            return self.client.submit(_on_worker, fn, shared, item, pure=False,
+                                      key=f"{name}-{item}-{os.urandom(4).hex()}")
+
+        shared = scatter()
+        futures = {submit(item, shared): item for item in items}
+        resubmits = dict.fromkeys(items, 0)
+        queue = as_completed(list(futures))
         try:
-            for fut in as_completed(list(futures)):
-                item = futures[fut]
+            for fut in queue:
+                item = futures.pop(fut)
                 try:
                     result, timing = fut.result()
                 except KilledWorker as e:
                     raise DistributedError(f"task {item} killed every worker it ran on ({e}); "
                                            "see the workers' logs (memory limit?)") from None
-                pending.discard(fut)
+                except CancelledError as e:
+                    resubmits[item] += 1
+                    if resubmits[item] > MAX_RESUBMITS:
+                        raise DistributedError(f"task {item} was lost by the cluster {resubmits[item]} times "
+                                               f"({e}); is the scheduler restarting?") from None
+                    shared = scatter()
+                    again = submit(item, shared)
+                    futures[again] = item
+                    queue.add(again)
+                    continue
                 self.timings.append({"item": item, **timing})
                 yield item, result
         finally:
-            if pending:
-                self.client.cancel(list(pending))
+            if futures:
+                self.client.cancel(list(futures))
 
     def describe(self) -> dict:
         return {"executor": "dask", "scheduler": self.address, "workers": self.workers,
