@@ -432,3 +432,18 @@ def test_block_plots_draw_on_the_given_axes():
     ax = Figure().subplots()
     plots.required_energy_curve([0.5, 0.9, 0.99], [20.0, 25.0, np.inf], [25.0, 31.25, np.inf], ax)
     assert all(np.isfinite(line.get_ydata()).all() and len(line.get_ydata()) == 2 for line in ax.lines[:2])
+
+
+def test_block_sweep_on_a_dask_cluster_gives_the_local_files(fixed_run, fixed_spec, folder):
+    """`block --workers 2`: each chunk's trips run as one task on a LocalCluster; the client writes the same
+    samples.parquet and summary.json, byte for byte, as the local run."""
+    pytest.importorskip("distributed")
+    from ebus_mc.sizing import run_blocks
+
+    block, out = fixed_run
+    d = run_blocks(block, fixed_spec, n=32, sampler="mc", seed=0, out_dir=folder / "dask-run", progress=False,
+                   chunk_size=16, workers=2, log=lambda msg: None)
+    local = run_blocks(block, fixed_spec, n=32, sampler="mc", seed=0, out_dir=folder / "local-16", progress=False,
+                       chunk_size=16)
+    for name in ("samples.parquet", "summary.json"):
+        assert (d / name).read_bytes() == (local / name).read_bytes(), name

@@ -9,8 +9,8 @@ from typing import List, Optional
 import typer
 
 from .. import DEFAULT_DT
-from ._common import (VEHICLE_HELP, check_sampling, fail, load_params_arg, load_spec_arg, sim_config, table_console,
-                      user_errors)
+from ._common import (SCHEDULER_HELP, VEHICLE_HELP, WORKERS_HELP, check_sampling, fail, load_params_arg,
+                      load_spec_arg, note, sim_config, table_console, user_errors)
 
 
 def _fractions(text: str, option: str, count: int | None = None) -> list[float]:
@@ -39,6 +39,8 @@ def block(
     overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing, different block sweep in --out"),
     as_json: bool = typer.Option(False, "--json", help="print summary.json (the sizing at 0.95, 0.99, 0.999)"),
     no_progress: bool = typer.Option(False, "--no-progress"),
+    workers: Optional[int] = typer.Option(None, "--workers", metavar="N", help=WORKERS_HELP),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP),
 ):
     """Run N Monte Carlo blocks (a day's trips with layovers and charging); resumable: rerun to continue."""
     check_sampling(sampler, n, "block")
@@ -54,9 +56,12 @@ def block(
     from ..sweep import SweepError
 
     out = out or Path("runs") / f"block-{blk.name}-n{n}-s{seed}"
-    with user_errors(SweepError, SpecError, BlockError):
+    from ..distributed import DistributedError
+
+    with user_errors(SweepError, SpecError, BlockError, DistributedError):
         folder = run_blocks(blk, sp, n=n, sampler=sampler, seed=seed, out_dir=out, params=p, config=cfg,
-                            chunk_size=chunk_size, progress=not (no_progress or as_json), overwrite=overwrite)
+                            chunk_size=chunk_size, progress=not (no_progress or as_json), overwrite=overwrite,
+                            workers=workers, scheduler=scheduler, log=note)
     if as_json:
         typer.echo((folder / "summary.json").read_text())
     else:

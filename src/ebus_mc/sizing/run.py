@@ -36,11 +36,13 @@ import dataclasses
 import platform
 import time
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
 
 from .. import engine
+from ..distributed import open_runner
 from ..blocks import BLOCK_SET_PATHS, Block, factor_scopes
 from ..model import SimConfig
 from ..params import BusParams, load_params, to_flat_dict
@@ -89,8 +91,13 @@ def _settings(block: Block, spec, n, sampler, seed, params: BusParams, config: S
 
 def run_blocks(block: Block, spec, *, n: int = 4096, sampler: str = "sobol", seed: int = 0, out_dir: str | Path,
                params: BusParams | None = None, config: SimConfig | None = None, chunk_size: int | None = None,
-               progress: bool = True, overwrite: bool = False, on_trip=None, log=None) -> Path:
+               progress: bool = True, overwrite: bool = False, on_trip=None, log=None,
+               workers: int | None = None, scheduler: str | None = None) -> Path:
     """Run ``n`` Monte Carlo blocks into ``out_dir`` (resuming finished trips); returns the folder.
+
+    ``workers``/``scheduler`` run each chunk's remaining trips as one task on a Dask cluster
+    (``ebus_mc.distributed``, as sweeps do); the client writes every chunk file, so the folder is the same,
+    byte for byte, as a local run's.
 
     ``on_trip(start, k, rows)`` is called after trip ``k`` (0-based) of the chunk at ``start`` is written.
     The folder is locked while the run holds it, and every chunk file is checksummed before reuse
@@ -102,11 +109,11 @@ def run_blocks(block: Block, spec, *, n: int = 4096, sampler: str = "sobol", see
     out = Path(out_dir)
     return run_in_folder(out, log, _run_locked, block, spec, n=n, sampler=sampler, seed=seed, params=params,
                          config=config, chunk_size=chunk_size, progress=progress, overwrite=overwrite,
-                         on_trip=on_trip)
+                         on_trip=on_trip, workers=workers, scheduler=scheduler)
 
 
 def _run_locked(block: Block, spec, *, n, sampler, seed, out: Path, params, config, chunk_size, progress, overwrite,
-                on_trip, log) -> Path:
+                on_trip, log, workers=None, scheduler=None) -> Path:
     from ..cycles.io import load_cycle
 
     t_start = time.perf_counter()
@@ -140,26 +147,29 @@ def _run_locked(block: Block, spec, *, n, sampler, seed, out: Path, params, conf
     size = {s: min(chunk, n - s) for s in starts}
     trips_run = trips_resumed = 0
     t_run = time.perf_counter()
-    with _progress(progress, n * block.n_trips, 0) as advance:
-        for s in starts:
-            idx = slice(s, s + size[s])
-            m = size[s]
-            soc = np.full(m, block.depot_soc)
-            pack = _pack(block, spec, params, block_table.iloc[idx])
-            for k in range(block.n_trips):
-                if stores[k].verified(s, rows=m):
-                    soc = stores[k].read(s)["soc_next"].to_numpy(dtype=np.float64)
-                    trips_resumed += 1
-                    advance(m)
-                    continue
-                rec = _run_trip(block, spec, k, tables[k].iloc[idx], soc, cycles[k], params, config, seed, chunk,
-                                pack, per_trip)
-                stores[k].write(s, rec)
+    todo = {}  # chunk start -> (first trip to run, SOC before it)
+    resumed_samples = 0
+    for s in starts:
+        m = size[s]
+        soc, k0 = np.full(m, block.depot_soc), 0
+        while k0 < block.n_trips and stores[k0].verified(s, rows=m):
+            soc = stores[k0].read(s)["soc_next"].to_numpy(dtype=np.float64)
+            k0 += 1
+        trips_resumed += k0
+        resumed_samples += k0 * m
+        if k0 < block.n_trips:
+            todo[s] = (k0, soc)
+    job = _BlockJob(block, spec, block_table, tables, cycles, params, config, seed, chunk, per_trip, size, todo)
+    with _progress(progress, n * block.n_trips, resumed_samples) as advance, \
+            open_runner(workers, scheduler, log=log) as runner:
+        for s, recs in runner.map(_run_chunk, list(todo), job):
+            k0 = todo[s][0]
+            for j, rec in enumerate(recs):
+                stores[k0 + j].write(s, rec)
                 trips_run += 1
-                soc = rec["soc_next"].to_numpy(dtype=np.float64)
-                advance(m)
+                advance(size[s])
                 if on_trip:
-                    on_trip(s, k, m)
+                    on_trip(s, k0 + j, size[s])
     t_ran = time.perf_counter()
 
     from .analysis import block_outcomes, size as size_rows
@@ -182,6 +192,37 @@ def _run_locked(block: Block, spec, *, n, sampler, seed, out: Path, params, conf
         "trips_resumed": trips_resumed, "blocks": n, "trips": block.n_trips,
         "trip_samples_per_s": (trips_run * chunk / (t_ran - t_run)) if trips_run else None})
     return out
+
+
+class _BlockJob(NamedTuple):
+    """What a chunk task needs (sent to each worker once): the block, its tables and where each chunk resumes."""
+
+    block: Block
+    spec: Any
+    block_table: pd.DataFrame
+    tables: list
+    cycles: list
+    params: BusParams
+    config: SimConfig
+    seed: int
+    chunk: int
+    per_trip: list
+    size: dict
+    todo: dict
+
+
+def _run_chunk(job: _BlockJob, s: int) -> list[pd.DataFrame]:
+    """The remaining trips of the chunk at ``s``, SOC carried from trip to trip: one record a trip."""
+    k0, soc = job.todo[s]
+    idx = slice(s, s + job.size[s])
+    pack = _pack(job.block, job.spec, job.params, job.block_table.iloc[idx])
+    recs = []
+    for k in range(k0, job.block.n_trips):
+        rec = _run_trip(job.block, job.spec, k, job.tables[k].iloc[idx], soc, job.cycles[k], job.params, job.config,
+                        job.seed, job.chunk, pack, job.per_trip)
+        recs.append(rec)
+        soc = rec["soc_next"].to_numpy(dtype=np.float64)
+    return recs
 
 
 def _run_trip(block: Block, spec, k: int, rows: pd.DataFrame, soc: np.ndarray, cycle, params, config, seed: int,
