@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from .cycles.core import Cycle
+from ._axes import axes_or_new
 
 J_PER_KWH = 3.6e6
 
@@ -135,17 +136,9 @@ def write_outputs(mission: Cycle, trace, result: dict, out_dir: str | Path) -> P
     return out
 
 
-def _ax(ax):
-    if ax is None:
-        import matplotlib.pyplot as plt
-
-        _, ax = plt.subplots()
-    return ax
-
-
 def plot_power(aligned: dict, ax=None):
     """Measured and simulated electric power against time."""
-    ax = _ax(ax)
+    ax = axes_or_new(ax)
     t = aligned["t_end_s"] / 60.0
     ax.plot(t, aligned["measured_kw"], lw=0.5, color="k", label="measured")
     ax.plot(t, aligned["simulated_kw"], lw=0.5, color="tab:red", alpha=0.8, label="simulated")
@@ -157,7 +150,7 @@ def plot_power(aligned: dict, ax=None):
 
 def plot_cumulative_energy(aligned: dict, ax=None):
     """Cumulative net electric energy, measured and simulated."""
-    ax = _ax(ax)
+    ax = axes_or_new(ax)
     t = aligned["t_end_s"] / 60.0
     for key, color, label in (("measured_kw", "k", "measured"), ("simulated_kw", "tab:red", "simulated")):
         ax.plot(t, np.cumsum(aligned[key] * aligned["width_s"]) / 3600.0, color=color, label=label)
@@ -169,7 +162,7 @@ def plot_cumulative_energy(aligned: dict, ax=None):
 
 def plot_power_scatter(aligned: dict, ax=None):
     """Simulated against measured power at 1 s, with the identity line."""
-    ax = _ax(ax)
+    ax = axes_or_new(ax)
     m, s = aligned["measured_kw"], aligned["simulated_kw"]
     ax.scatter(m, s, s=2, alpha=0.3, color="tab:blue", linewidths=0)
     lo, hi = float(min(m.min(), s.min())), float(max(m.max(), s.max()))

@@ -81,8 +81,9 @@ def plot_rtf(result: dict, ax=None):
     """Log-log real-time factor against N per configuration, with the reference points; returns the Axes."""
     import matplotlib.pyplot as plt
 
-    if ax is None:
-        _, ax = plt.subplots()
+    from .._axes import axes_or_new
+
+    ax = axes_or_new(ax)
     rows = result["rows"]
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, cfg in enumerate(dict.fromkeys(r["config"] for r in rows)):
