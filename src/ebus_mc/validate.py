@@ -24,8 +24,8 @@ import numpy as np
 
 from .cycles.core import Cycle
 from ._axes import axes_or_new
+from .model.outputs import J_PER_KWH
 
-J_PER_KWH = 3.6e6
 
 #: The keys ``validate --json`` always gives.
 VALIDATION_KEYS = ("measured_kwh_per_km", "simulated_kwh_per_km", "rel_error", "power_rmse_kw", "power_corr")

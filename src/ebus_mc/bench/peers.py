@@ -6,6 +6,7 @@ everything it needs travels in its JSON payload.
 """
 
 from __future__ import annotations
+from ..model.outputs import J_PER_KWH
 
 import json
 import os
@@ -43,7 +44,7 @@ def fastsim_inputs(cycle, params, ours: dict | None) -> dict:
     rho = f(env.air_pressure_pa) / (f(env.air_gas_constant) * (f(env.ambient_temperature_c) + 273.15))
     duration = cycle.duration_s
     if ours and ours.get("aux_energy_kwh") is not None:
-        aux_w = ours["aux_energy_kwh"] * 3.6e6 / duration
+        aux_w = ours["aux_energy_kwh"] * J_PER_KWH / duration
         aux_src = "our nominal run's mean auxiliary power (same aux energy)"
     else:
         aux_w = f(aux.constant_power_w)

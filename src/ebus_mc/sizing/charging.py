@@ -22,6 +22,7 @@ pack running on one string takes half.
 """
 
 from __future__ import annotations
+from ..model.outputs import J_PER_KWH
 
 import dataclasses
 import functools
@@ -110,7 +111,7 @@ def layover(soc0, duration_s: float, charger_power_w, aux_power_w: float, pack: 
     out = _layover_kernel(*args, np.asarray(pack.ocv_coefficients, dtype=np.float64), float(aux_power_w),
                           float(soc_max), float(duration_s / steps), steps)
     soc_end, energy_j, i_max = (np.asarray(x, dtype=np.float64).reshape(shape) for x in out)
-    return LayoverResult(soc=soc_end, charged_kwh=energy_j / 3.6e6, max_current_a=i_max)
+    return LayoverResult(soc=soc_end, charged_kwh=energy_j / J_PER_KWH, max_current_a=i_max)
 
 
 @functools.partial(jax.jit, static_argnums=(11,))
