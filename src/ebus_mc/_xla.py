@@ -30,9 +30,11 @@ pass still runs (at the old speed).
 import os as _os
 import sys as _sys
 
-#: Default time step (s) of the semi-implicit integrator: energy per km within 0.03 % and peak power within
-#: 0.3 % of RK4 at 1 ms on the reference, best and worst cycles, at half the cost of 10 ms (docs/model.md).
-DEFAULT_DT = 0.02
+#: Default time step (s) of the semi-implicit integrator. With the torque taken at mid-step (``integrators``)
+#: it is within 0.3 % of RK4 at 1 ms in energy per km on every cycle of the step study (the paper's three
+#: and ADVISOR's Manhattan, Orange County and New York Bus; 0.1 % on all but New York Bus) and within 2 % in
+#: peak power, at half the cost of 20 ms (docs/model.md, "Step size").
+DEFAULT_DT = 0.04
 
 
 #: Bytes a loop trip may touch and still be compiled as one kernel (XLA's default: 1024). Effectively

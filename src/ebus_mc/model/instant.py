@@ -199,8 +199,12 @@ class Drive(NamedTuple):
     error: Any          # speed error (m/s)
 
 
-def driver(p: BusParams, pl: Plant, h: Held, speed, force_cmd, xi_speed, tau) -> Drive:
-    """Speed loop at time ``tau`` into the step: force demand, its filtered rate, and the motor/brake split."""
+def driver(p: BusParams, pl: Plant, h: Held, speed, force_cmd, xi_speed, tau, lead=0.0) -> Drive:
+    """Speed loop at time ``tau`` into the step: force demand, its filtered rate, and the motor/brake split.
+
+    The split (torque reference and friction-brake force) is made for the force command ``lead`` seconds
+    ahead, ``force_cmd + lead * dforce``: 0 for RK4, which evaluates each stage at its own time; dt/2 for
+    the semi-implicit step, which holds the torque over the step (the mid-step value, second-order)."""
     veh = p.vehicle
     v_cmd = h.speed_cmd + h.accel_cmd * tau
     moving_cmd = v_cmd > 0.0
@@ -227,7 +231,8 @@ def driver(p: BusParams, pl: Plant, h: Held, speed, force_cmd, xi_speed, tau) ->
     regen_power = jnp.where(h.on_wire, pl.line_regen_w, charge_power) + h.aux_w
     t_regen = jnp.minimum(motor.torque_limit(p.motor, omega_r, regenerating=True),
                           regen_power / jnp.maximum(omega_r, 1e-3))
-    torque_ref, brake_force = braking.split_force_demand(force_cmd, pl.gear, veh.gear_efficiency, t_lim, t_regen,
+    force_applied = force_cmd + lead * dforce
+    torque_ref, brake_force = braking.split_force_demand(force_applied, pl.gear, veh.gear_efficiency, t_lim, t_regen,
                                                          h.regen_blend)
     at_limit = (force_cmd > 0.0) & (force_cmd / (pl.gear * veh.gear_efficiency) >= t_lim) & (error > 0.0)
     dxi = jnp.where(h.hold | at_limit | coast, 0.0, pl.ki_v * error)

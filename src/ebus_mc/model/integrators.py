@@ -7,8 +7,11 @@
   Euler, solved in closed form (the decoupled loop is a pair of 2x2 linear systems, or one
   rotation system when the voltage saturates); the battery RC state by its exact exponential
   solution; the slow mechanical and controller states by explicit (symplectic) Euler using the
-  new motor torque. Stable at any step; the default 20 ms is as close to RK4 at 1 ms as 10 ms is
-  (docs/model.md, step study).
+  new motor torque. The driver's force command, which the step holds, is taken at mid-step
+  (f + dt/2 df/dt, the rate-limited lag's own slope): held at the step start it delayed the torque
+  by dt/2, the integrator's one first-order error (+0.58 % energy per km on ADVISOR's New York Bus
+  cycle at 20 ms, +0.12 % on Manhattan; with the mid-step force +0.24 % and +0.002 % at 40 ms).
+  Stable at any step; the default is 40 ms (docs/model.md, step study).
 
 Discrete decisions (braking mode, standstill hold) and the voltage limit (from the previous
 step's terminal voltage, breaking the algebraic loop as a unit delay would) are held over a step
@@ -160,9 +163,9 @@ def step_semi_implicit(p, pl: Plant, s: State, h: Held, dt, soc_of) -> StepResul
     """Backward Euler currents, exact RC, symplectic Euler mechanics (see the module's stepper contract)."""
     mot = p.motor
     L, rs, psi = mot.inductance_h, mot.stator_resistance_ohm, mot.magnet_flux_vs
-    d = driver(p, pl, h, s.speed, s.force_cmd, s.xi_speed, 0.0)
     # motor speed over the step, predicted from the last acceleration (2nd-order accurate midpoint)
     speed_pred = jnp.maximum(s.speed + 0.5 * dt * s.accel, 0.0)
+    d = driver(p, pl, h, s.speed, s.force_cmd, s.xi_speed, 0.0, lead=0.5 * dt)  # torque at mid-step
     omega_e = mot.pole_pairs * pl.gear * speed_pred
     id_ref, iq_ref = motor.current_references(mot, d.torque_ref, omega_e, h.u_max)
     # backward Euler of the decoupled current loop: per axis
