@@ -1,6 +1,7 @@
 """The command line: promised JSON keys, clean errors, a small sweep end to end."""
 
 import json
+import os
 
 import numpy as np
 import pandas as pd
@@ -117,3 +118,21 @@ def test_commands_that_simulate_nothing_do_not_import_jax_pandas_or_matplotlib()
             "print(sorted(m for m in ('jax', 'pandas', 'matplotlib', 'numpy') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def test_console_script_fast_exit_keeps_exit_code_and_output(tmp_path):
+    """``ebus_mc.cli.main`` (the console script) ends with os._exit after the command: the exit code and
+    everything printed must survive it (stdout piped, so it is block-buffered until the flush)."""
+    import subprocess
+    import sys
+
+    def run(*args, **env):
+        return subprocess.run([sys.executable, "-c", "from ebus_mc.cli import main; main()", *args],
+                              capture_output=True, text=True, timeout=120, env={**os.environ, **env})
+
+    bad = run("simulate", "--cycle", str(tmp_path / "no-such-cycle.csv"))
+    assert bad.returncode == 2 and bad.stderr.startswith("error:") and "no-such-cycle" in bad.stderr
+    ok = run("--help")
+    assert ok.returncode == 0 and "Usage" in ok.stdout and "sweep" in ok.stdout
+    slow = run("simulate", "--cycle", str(tmp_path / "no-such-cycle.csv"), EBUS_MC_FAST_EXIT="0")
+    assert slow.returncode == 2 and slow.stderr == bad.stderr
