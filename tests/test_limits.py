@@ -179,3 +179,19 @@ def test_field_weakening_base_speed_and_envelope_match_the_surface_magnet_closed
         i_d, iq = motor.current_references(p.motor, jnp.float32(5000.0), jnp.float32(w_e), jnp.float32(u_max))
         assert float(i_d) == pytest.approx(i_d_exp, rel=2e-3)
         assert float(iq) == pytest.approx(i_q_exp, rel=2e-3)
+
+
+def test_empty_pack_is_a_flagged_result_not_nan():
+    """A one-string pack started nearly empty runs out on the reference cycle: the BMS derates the power to
+    nothing, the bus stops short. That is a result (finite outputs, flagged ``incomplete`` and
+    ``voltage_limit``), never NaN: at standstill with no power left the derated torque limit is 0/0
+    without its guard."""
+    from ebus_mc import engine
+    from ebus_mc.cycles.io import load_cycle
+
+    p = load_params(overrides={"battery.cells_parallel": 1.0, "battery.initial_soc": 0.06})
+    s, _ = model.run(load_cycle("reference"), p)
+    assert all(math.isfinite(v) for v in s.values()), [k for k, v in s.items() if not math.isfinite(v)]
+    assert s["distance_km"] < 0.9 * s["cycle_distance_km"]  # it could not finish
+    status = engine.run_status(s, p)
+    assert "nan" not in status and "incomplete" in status, status

@@ -222,7 +222,8 @@ def driver(p: BusParams, pl: Plant, h: Held, speed, force_cmd, xi_speed, tau, le
     # eta P = T w + c T^2, c = 3/2 R_s / k_t^2
     p_avail = DERATE_EFFICIENCY * jnp.maximum(h.p_batt_max - h.aux_w, 0.0)
     c_cu = 1.5 * p.motor.stator_resistance_ohm / (pl.kt * pl.kt)
-    t_bms = 2.0 * p_avail / (omega_r + jnp.sqrt(omega_r * omega_r + 4.0 * c_cu * p_avail))
+    # (a stopped bus with no power left, p_avail = omega_r = 0, gets 0, not 0/0: an empty pack is infeasible, not NaN)
+    t_bms = 2.0 * p_avail / jnp.maximum(omega_r + jnp.sqrt(omega_r * omega_r + 4.0 * c_cu * p_avail), 1e-6)
     t_lim = jnp.minimum(motor.torque_limit(p.motor, omega_r), t_bms)
     # regeneration: the motor's limits (regenerating phase-current cap) and the BMS charge-current limit,
     # derated by the last step's terminal overvoltage (or the line's regenerative power on the wire); the
