@@ -1,6 +1,6 @@
 """Least-squares fit of the inverter loss model to the Fig 6 points (docs/model.md, "Inverter").
 
-    .venv/bin/python benchmarks/inverter_fit.py [--json FILE]
+    .venv/bin/python benchmarks/inverter_fit.py [--json FILE] [--write-map FILE]
 
 Model (``physics.inverter.loss_w``): P_loss = P0 + a I + b I^2 + c / omega, with I = |T| / k_t the
 torque-producing phase-current amplitude and omega the motor speed, both clipped to the map's
@@ -9,7 +9,9 @@ P_el = |T| omega + 3/2 R_s I^2 (the motor's electrical power, copper included). 
 efficiency (the table's quantity) by least squares on every point except (109 N m, 8 rad/s),
 which no loss that grows with current can meet together with (326 N m, 8 rad/s): the first needs
 >= 4.4 kW of loss at 30 A, the second <= 3.6 kW at 91 A (both within 0.02 of their efficiency).
-Prints the coefficients as nominal.toml lines and the residual at every point.
+Prints the coefficients as nominal.toml lines and the residual at every point. ``--write-map FILE``
+writes the table itself as a parameter file (``ebus-mc simulate --params FILE``): the paper's map in
+place of the loss model, every Fig 6 point exactly.
 """
 
 from __future__ import annotations
@@ -65,7 +67,14 @@ def fit():
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", help="write the fit and residuals to this file")
+    ap.add_argument("--write-map", help="write the Fig 6 table as a parameter file (--params) to this path")
     args = ap.parse_args(argv)
+    if args.write_map:
+        from ebus_mc.paper import fig6_inverter_map_toml
+
+        with open(args.write_map, "w") as fh:
+            fh.write(fig6_inverter_map_toml())
+        print(f"Fig 6 map written to {args.write_map} (use: ebus-mc simulate --params {args.write_map})")
     f = fit()
     print(f"loss_constant_w = {f['p0_w']:.1f}\nloss_linear_w_per_a = {f['a_w_per_a']:.4f}\n"
           f"loss_quadratic_ohm = {f['b_ohm']:.6f}\nloss_speed_w_rad_s = {f['c_w_rad_s']:.1f}")

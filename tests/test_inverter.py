@@ -75,3 +75,25 @@ def test_measured_map_from_toml_replaces_the_loss_model(tmp_path):
     assert s["loss_inverter_kwh"] == pytest.approx(0.1 * dc_in, rel=1e-3)
     with pytest.raises(ValueError, match="efficiency"):
         load_params(overrides={"inverter.torque_grid_nm": [0.0, 2100.0]})
+
+
+def test_fig6_table_as_a_parameter_file_reproduces_every_point(tmp_path):
+    """The table option with the paper's own map: every Fig 6 point exactly (the corner too), the map is
+    what a run uses, and its energy differs from the fitted loss model's by the corner region only a little."""
+    from ebus_mc.cycles.io import load_cycle
+    from ebus_mc.paper import fig6_inverter_map_toml
+
+    path = tmp_path / "fig6.toml"
+    path.write_text(fig6_inverter_map_toml())
+    p = load_params(path)
+    assert isinstance(inverter.prepare(p.inverter, p.motor), inverter.Table)
+    for i, t in enumerate(FIG6_TORQUE):
+        for j, w in enumerate(FIG6_SPEED):
+            if not np.isnan(FIG6[i, j]):
+                assert _model_eta(p, t, w) == pytest.approx(FIG6[i, j], abs=1e-6), (t, w)
+                assert _model_eta(p, -t, w) == pytest.approx(FIG6[i, j], abs=1e-6), (t, w)
+    assert _model_eta(p, 50.0, 2.0) == pytest.approx(FIG6[0, 0], abs=1e-6)  # held at the grid's edges
+    s_map, _ = model.run(load_cycle("reference"), p)
+    s_fit, _ = model.run(load_cycle("reference"), load_params())
+    assert s_map["loss_inverter_kwh"] > 0.5 and s_map["loss_inverter_kwh"] == pytest.approx(
+        s_fit["loss_inverter_kwh"], rel=0.15)

@@ -21,7 +21,7 @@ import functools
 import tomllib
 from importlib import resources
 
-__all__ = ["paper_entries", "paper_values", "real_time_factors"]
+__all__ = ["paper_entries", "paper_values", "real_time_factors", "fig6_inverter_map_toml"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -68,3 +68,31 @@ def _sections(node: dict, prefix: str = "") -> list[str]:
             else:
                 out.extend(_sections(value, f"{name}."))
     return out
+
+
+def fig6_inverter_map_toml() -> str:
+    """The paper's Fig 6 inverter efficiency as a parameter file (``--params FILE``) that replaces the loss
+    model by the table itself: ``inverter.torque_grid_nm``, ``speed_grid_rad_s`` and ``efficiency``, looked up
+    bilinearly at |T| and motor speed and held at the grid's edges, as the authors' model clips its lookup.
+
+    Cells outside the motor's torque-speed envelope (blank in the table) hold the row's last value at a lower
+    speed: the envelope (2080 N m, 207 kW) never reaches them, so they only keep the grid rectangular."""
+    import math
+
+    fig6 = paper_entries("fig6_inverter")
+    torque, speed = fig6["torque_nm"]["value"], fig6["speed_rad_s"]["value"]
+    rows = []
+    for row in fig6["efficiency"]["value"]:
+        filled, last = [], None
+        for e in row:
+            last = e if not (isinstance(e, float) and math.isnan(e)) else last
+            filled.append(last)
+        rows.append(filled)
+    src = "Fig 6 of Vepsalainen et al. 2018 as read from the authors' model (data/paper_reference.toml)"
+    fmt = lambda xs: "[" + ", ".join(f"{x:g}" for x in xs) + "]"
+    return (f"# The paper's inverter map in place of the fitted loss model (docs/model.md, \"Inverter\").\n"
+            f"# Written by ebus_mc.paper.fig6_inverter_map_toml(); blank cells hold the row's last value.\n"
+            f"[inverter]\n"
+            f"torque_grid_nm = {{ value = {fmt(torque)}, unit = \"N m\", source = \"{src}\" }}\n"
+            f"speed_grid_rad_s = {{ value = {fmt(speed)}, unit = \"rad/s\", source = \"{src}\" }}\n"
+            f"efficiency = {{ value = [{', '.join(fmt(r) for r in rows)}], unit = \"-\", source = \"{src}\" }}\n")
