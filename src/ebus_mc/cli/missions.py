@@ -10,7 +10,8 @@ import typer
 
 from ._common import ELEVATION_HELP, RESAMPLE_HELP, SMOOTH_HELP, fail, load_mission_arg
 
-app = typer.Typer(help="Measured missions: import a logged trip (ZTBus, ...) as a mission file.",
+app = typer.Typer(help="Measured missions: import a logged trip (ZTBus, ...) as a mission file; compare a sweep "
+                       "with a measured fleet.",
                   no_args_is_help=True)
 
 
@@ -41,3 +42,44 @@ def import_(
     if mission.meta.get("citation"):
         typer.echo(f"data: {mission.meta['citation']}")
     typer.echo(f"mission: {out}")
+
+
+@app.command("compare")
+def compare(
+    sweep_dir: Path = typer.Argument(..., help="sweep folder (samples.parquet, manifest.json)"),
+    measured: Path = typer.Option(..., "--measured", help="measured missions: a ZTBus metaData CSV "
+                                                          "(energyConsumption, drivenDistance, temperature_ambient_mean)"),
+    temperature_column: Optional[str] = typer.Option(
+        None, "--temperature-column", help="samples column holding each sample's ambient temperature (C) "
+                                           "[default: the spec's factor on environment.ambient_temperature_c]"),
+    out: Optional[Path] = typer.Option(None, "--out", help="write the comparison as JSON to this file"),
+    as_json: bool = typer.Option(False, "--json", help="print the comparison as one JSON object"),
+):
+    """A sweep's energy per km against a measured fleet: p5 / p50 / p95 and the median per ambient temperature
+    band, with their differences and checks (p50 within 10 %, p5 and p95 within 15 %, band medians within 10 %)."""
+    from ..fleet import FleetError, compare_sweep_folder, comparison_tables, write_comparison
+    from ._common import table_console, user_errors
+
+    with user_errors(FleetError):
+        result = compare_sweep_folder(sweep_dir, measured, temperature_column)
+    if out is not None:
+        write_comparison(result, out)
+    if as_json:
+        typer.echo(json.dumps(result))
+        return
+    from rich.table import Table
+
+    c = table_console()
+    for frame, title in zip(comparison_tables(result), ("energy per km (kWh/km)", "median per temperature band")):
+        t = Table(title=f"{title}: {sweep_dir.name} against {measured.name}")
+        for col in frame.columns:
+            t.add_column(str(col), justify="right")
+        for row in frame.itertuples(index=False):
+            t.add_row(*[v if isinstance(v, str) else ("-" if v is None or v != v else f"{v:.4g}") for v in row])
+        c.print(t)
+    s = result["simulated"]
+    c.print(f"{s['flagged']} of {s['samples']} samples flagged (counted, not in the statistics); "
+            f"all checks met: {'yes' if result['all_checks_met'] else 'no'}")
+    c.print(f"data: {result['citation']}")
+    if out is not None:
+        typer.echo(f"comparison: {out}")

@@ -18,14 +18,19 @@ def report(
         None, "--sensitivity", help="Sensitivity folder whose PNGs and CSV tables to include "
                                     "[default: DIR/sensitivity when present]."),
     strict: bool = typer.Option(False, "--strict", help="Fail instead of leaving out parts that cannot be made."),
+    measured: Optional[Path] = typer.Option(
+        None, "--measured", help="Measured missions (a ZTBus metaData CSV: energyConsumption, drivenDistance, "
+                                 "temperature_ambient_mean): adds the section 'Measured fleet vs simulated' and "
+                                 "fleet_comparison.json."),
 ) -> None:
     """Turn a sweep folder into PNG figures and an index.html (the paper's figures and the Monte Carlo results)."""
+    from ..fleet import FleetError
     from ..report import ReportError, build_report
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        with user_errors(ReportError):
-            index = build_report(sweep_dir, out, sensitivity, strict=strict)
+        with user_errors(ReportError, FleetError):
+            index = build_report(sweep_dir, out, sensitivity, strict=strict, measured=measured)
     for w in caught:
         if str(w.message).startswith("report:"):
             typer.echo(str(w.message), err=True)

@@ -8,6 +8,8 @@ Data flow::
     SweepData + nominal runs --paper_figures / sweep_figures--> PNGs + FigureEntry  (report.figures,
                                                                  drawn with report.plots)
     tables + figure entries --build_report--> out_dir/ *.png, *.csv, index.html    (report.page)
+    samples + a measured metaData file (measured=) --fleet.compare_fleet--> fleet_comparison.json,
+                                                 fleet_measured_vs_simulated.png    (report.fleet)
 
 Everything here is plain Python, pandas and matplotlib (Agg canvases, no
 pyplot state). The only model call is in ``nominal_runs``, so tests and
@@ -48,7 +50,8 @@ def _note(missing: list[str], strict: bool, msg: str) -> None:
     warnings.warn(f"report: {msg}", stacklevel=3)
 
 
-_GENERATED = ("fig*.png", "mc_*.png", "index.html", "nominal_runs.csv", "cycle_inputs.csv", "summary_table.csv")
+_GENERATED = ("fig*.png", "mc_*.png", "fleet_*.png", "fleet_comparison.json", "fleet_*.csv", "index.html",
+              "nominal_runs.csv", "cycle_inputs.csv", "summary_table.csv")
 
 
 def _clear_previous_report(out: Path) -> None:
@@ -67,7 +70,8 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
                  nominal: Mapping[str, tuple[dict, pd.DataFrame]] | None = None,
                  cycles: Mapping[str, Cycle] | None = None,
                  nominal_cycles: Sequence[str | Cycle] = NOMINAL_CYCLES,
-                 params=None, config=None, dpi: int = 110, strict: bool = False) -> Path:
+                 params=None, config=None, dpi: int = 110, strict: bool = False,
+                 measured: str | Path | None = None) -> Path:
     """Write the report of a sweep folder; return the path of its index.html.
 
     ``out_dir`` defaults to ``reports/<sweep folder name>``. ``sensitivity_dir``
@@ -80,6 +84,9 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
     Parts that cannot be made are listed at the top of the page and warned
     about; with ``strict=True`` they raise instead. A block sweep folder
     (``ebus-mc block``) gets the block report instead (``report.blocks``).
+    ``measured`` (a ZTBus metaData CSV of measured missions) adds the section "Measured fleet vs
+    simulated" (``report.fleet``; ``fleet_comparison.json``); a file that cannot be read raises
+    ``fleet.FleetError`` before anything is simulated or written.
     """
     from ..sizing.folder import is_block_folder
 
@@ -89,6 +96,13 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
         return build_block_report(sweep_dir, Path(out_dir) if out_dir is not None else default_out_dir(sweep_dir),
                                   dpi=dpi, strict=strict)
     sweep = load_sweep(sweep_dir)
+    fleet_data = None
+    if measured is not None:  # bad input fails here, before the nominal runs
+        from ..fleet import compare_fleet, read_fleet_metadata
+
+        measured_fleet = read_fleet_metadata(measured)
+        fleet_data = (measured_fleet, compare_fleet(sweep.samples, measured_fleet, sweep.manifest,
+                                                    sweep=str(sweep_dir)))
     out = Path(out_dir) if out_dir is not None else default_out_dir(sweep_dir)
     out.mkdir(parents=True, exist_ok=True)
     missing: list[str] = []
@@ -145,6 +159,12 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
     stab = summary_table(sweep.summary)
     stab.to_csv(out / "summary_table.csv")
 
+    fleet_html = ""
+    if fleet_data is not None:
+        from .fleet import fleet_section
+
+        fleet_html = fleet_section(sweep, *fleet_data, out, dpi)
+
     sens_dir = Path(sensitivity_dir) if sensitivity_dir is not None else Path(sweep_dir) / "sensitivity"
     sens_figs, sens_tables = [], []
     if sensitivity_dir is not None or sens_dir.is_dir():
@@ -163,7 +183,8 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
              f"<b>{html.escape(str(failed))}</b>. Written by ebus-mc {__version__} on "
              f"{_dt.datetime.now().astimezone().strftime('%Y-%m-%d %H:%M %Z')}.</p>",
              "<nav><a href='#summary'>summary</a><a href='#mc'>Monte Carlo</a><a href='#paper'>paper figures</a>"
-             "<a href='#cycles'>cycle inputs</a>" + ("<a href='#sensitivity'>sensitivity</a>" if sens_figs or
+             "<a href='#cycles'>cycle inputs</a>" + ("<a href='#fleet'>measured fleet</a>" if fleet_html else "")
+             + ("<a href='#sensitivity'>sensitivity</a>" if sens_figs or
                                                      sens_tables else "") + "<a href='#manifest'>manifest</a></nav>"]
     if missing:
         parts.append("<div class='missing'><b>Not in this report:</b><ul>" +
@@ -192,6 +213,8 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
         parts.append(_html_table(inputs))
     else:
         parts.append("<p class='missing'>No cycle inputs table: see the list at the top.</p>")
+    if fleet_html:
+        parts.append(fleet_html)
     if sens_figs or sens_tables:
         parts.append(f"<h2 id='sensitivity'>Sensitivity ({html.escape(sens_dir.name)})</h2>")
         parts.extend(_figure_html(f) for f in sens_figs)

@@ -1,0 +1,101 @@
+"""The report's section "Measured fleet vs simulated": ``fleet.compare_fleet`` as tables, checks and a figure."""
+
+from __future__ import annotations
+
+import html
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import fleet
+from ._format import _fmt
+from .data import SweepData
+from .figures import FigureEntry, _figure, _save
+from .page import _figure_html, _html_table
+
+FIGURE = "fleet_measured_vs_simulated.png"
+JSON = "fleet_comparison.json"
+
+
+def _pct(x) -> str:
+    return "-" if x is None else f"{100 * x:+.1f} %"
+
+
+def _misses(comparison: Mapping[str, Any]) -> list[str]:
+    """One line per check that does not hold: what, by how much, against which target."""
+    lines = []
+    for k, q in comparison["quantiles"].items():
+        if q["ok"] is False:
+            lines.append(f"{k}: simulated {_fmt(q['simulated'])} against measured {_fmt(q['measured'])} kWh/km, "
+                         f"{_pct(q['rel_diff'])} (target within {100 * q['tolerance']:g} %)")
+    for b in comparison["bands"]:
+        if b["ok"] is False:
+            what = ("no simulated sample in this band" if b["simulated_median"] is None else
+                    f"simulated median {_fmt(b['simulated_median'])} against measured "
+                    f"{_fmt(b['measured_median'])} kWh/km, {_pct(b['rel_diff'])}")
+            lines.append(f"band {b['band']}: {what} (target within {100 * b['tolerance']:g} %)")
+    return lines
+
+
+def fleet_section(sweep: SweepData, measured: Mapping[str, Any], comparison: Mapping[str, Any], out: Path,
+                  dpi: int) -> str:
+    """Write the figure and ``fleet_comparison.json`` into ``out``; return the section's HTML."""
+    fleet.write_comparison(comparison, out / JSON)
+    qtab, btab = fleet.comparison_tables(comparison)
+    qtab.to_csv(out / "fleet_percentiles.csv", index=False)
+    btab.to_csv(out / "fleet_bands.csv", index=False)
+    m, s = comparison["measured"], comparison["simulated"]
+    sim = sweep.ok["energy_per_km_kwh"].to_numpy(float) if len(sweep.ok) else np.array([])
+
+    fig, axes = _figure(2, height=3.4)
+    fleet.plot_energy_ecdf(measured["kwh_per_km"], sim, ax=axes[0],
+                           labels=(f"measured ({Path(m['path']).name})", "simulated (status ok)"))
+    axes[0].set_title("Energy per km: measured missions and simulated samples")
+    fleet.plot_band_medians(comparison["bands"], ax=axes[1])
+    axes[1].set_title("Median per mission-mean ambient temperature band")
+    fig.supxlabel(f"data: {comparison['citation']}", fontsize=6, color="0.4")
+    entry = FigureEntry(_save(fig, out, FIGURE, dpi), "Measured fleet vs simulated",
+                        "Top: empirical CDFs of energy per km of the measured missions and of the sweep's samples "
+                        "with status ok (dots: p5, p50, p95). Bottom: medians per temperature band, measured (with "
+                        "the +-10 % band of the check) and simulated; the counts are missions / ok samples.")
+
+    flagged = s["flagged"]
+    reasons = ", ".join(f"{html.escape(k)}: {v}" for k, v in s["flagged_by_status"].items())
+    checks = comparison["checks"]
+    check_rows = [("p50 within 10 %", checks["p50_within_10pct"], comparison["quantiles"]["p50"]["rel_diff"]),
+                  ("p5 within 15 %", checks["p5_within_15pct"], comparison["quantiles"]["p5"]["rel_diff"]),
+                  ("p95 within 15 %", checks["p95_within_15pct"], comparison["quantiles"]["p95"]["rel_diff"])]
+    judged = [b for b in comparison["bands"] if b["ok"] is not None]
+    worst = max(judged, key=lambda b: -1 if b["rel_diff"] is None else abs(b["rel_diff"]), default=None)
+    band_text = (f"worst band {worst['band']}: {_pct(worst['rel_diff'])}" if worst is not None else "no band")
+    items = "".join(f"<li>{html.escape(label)}: <b>{'met' if ok else 'NOT met'}</b> ({_pct(rel)})</li>"
+                    for label, ok, rel in check_rows)
+    items += (f"<li>every band median within 10 %: <b>{'met' if checks['band_medians_within_10pct'] else 'NOT met'}"
+              f"</b> ({sum(1 for b in judged if b['ok'])} of {len(judged)} bands; {html.escape(band_text)})</li>")
+    misses = _misses(comparison)
+    below = sum(1 for b in judged if b["rel_diff"] is not None and b["rel_diff"] < 0)
+    parts = [
+        "<h2 id='fleet'>Measured fleet vs simulated</h2>",
+        f"<p>Measured: <code>{html.escape(m['path'])}</code>, {m['missions']} missions, {m['used']} used "
+        f"(energyConsumption / drivenDistance; {m['excluded']} without an energy, a distance or a temperature left "
+        f"out). Simulated: this sweep's <code>energy_per_km_kwh</code>, {s['samples']} samples, of which "
+        f"<b>{flagged} flagged</b> (status not ok{': ' + reasons if reasons else ''}); flagged samples are counted "
+        "here and in the band table, not dropped, and are not part of the percentiles or medians. The sample's "
+        f"ambient temperature is its {html.escape(s['ambient_source'])}; bands are by the mission-mean ambient "
+        "temperature, an edge value in the band below it. Percentiles are linear-interpolation quantiles "
+        "(as summary.json); difference = simulated / measured - 1.</p>",
+        f"<p class='note'>Data: {html.escape(comparison['citation'])}.</p>",
+        _html_table(qtab, index=False),
+        _html_table(btab, index=False),
+        f"<p>Checks ({'all met' if comparison['all_checks_met'] else 'not all met'}):</p><ul>{items}</ul>",
+    ]
+    if misses:
+        parts.append("<p>Where it misses (simulated below measured in "
+                     f"{below} of {len(judged)} bands):</p><ul>" +
+                     "".join(f"<li>{html.escape(x)}</li>" for x in misses) + "</ul>")
+    parts.append(f"<p>Also as <a href='{JSON}'>{JSON}</a>, <a href='fleet_percentiles.csv'>fleet_percentiles.csv"
+                 "</a> and <a href='fleet_bands.csv'>fleet_bands.csv</a>.</p>")
+    parts.append(_figure_html(entry))
+    return "\n".join(parts)
