@@ -378,3 +378,32 @@ def test_built_in_nominal_cycles_load_and_the_reference_is_synthesized():
     # the synthesized reference reproduces the paper's route statistics it was built from (Table 2)
     assert table.loc["distance (km)", "reference"] == pytest.approx(10.4, abs=0.1)
     assert table.loc["number of stops", "reference"] == 18
+
+
+def test_real_sweep_against_a_measured_fleet(real_report, tmp_path):
+    """--measured on the real small sweep (paper-2018 spec: its ambient temperature factor bands the samples);
+    the page and the JSON carry the numbers of samples.parquet."""
+    from ebus_mc import fleet
+    from test_fleet import write_metadata
+
+    sweep = real_report.parent.parent / "small-lhs-32"
+    samples = pd.read_parquet(sweep / "samples.parquet")
+    meta = write_metadata(tmp_path / "meta.csv", np.linspace(0.5, 1.1, 30), np.linspace(-5.0, 30.0, 30))
+    index = report.build_report(sweep, tmp_path / "r", nominal=synthetic_nominal(),
+                                cycles={n: synthetic_cycle(n) for n in report.NOMINAL_CYCLES}, strict=True, dpi=50,
+                                measured=meta)
+    c = json.loads((index.parent / "fleet_comparison.json").read_text())
+    ok = (samples["status"] == "ok").to_numpy()
+    assert (c["simulated"]["samples"], c["simulated"]["ok"]) == (len(samples), int(ok.sum()))
+    assert c["simulated"]["ambient_source"] == "factor 'ambient_temperature' (column 'ambient_temperature')"
+    bands = fleet.band_index(samples["ambient_temperature"])
+    assert [b["simulated_samples"] for b in c["bands"]] == [int((ok & (bands == i)).sum()) for i in range(6)]
+    energy = samples["energy_per_km_kwh"].to_numpy()
+    assert c["quantiles"]["p50"]["simulated"] == pytest.approx(float(np.median(energy[ok])))
+    for i, b in enumerate(c["bands"]):
+        if b["simulated_samples"]:
+            assert b["simulated_median"] == pytest.approx(float(np.median(energy[ok & (bands == i)])))
+    text = index.read_text(encoding="utf-8")
+    assert "Measured fleet vs simulated" in text and report._fmt(c["quantiles"]["p50"]["simulated"]) in text
+    check_report(index, [f for f in EXPECTED_FIGURES if (index.parent / f).exists()]
+                 + ["fleet_measured_vs_simulated.png"])
