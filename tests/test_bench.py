@@ -182,3 +182,17 @@ def test_fastsim_pool_mode_on_a_short_cycle():
     pool = r["runs"][0]["pool"]
     assert pool["processes"] == 2 and pool["runs"] >= 8 and _positive(pool["runs_per_s"])
     assert "pool" not in r["runs"][1]  # only the 1 s-step run is repeated on the pool
+
+
+def test_child_told_its_compile_cache_does_not_inherit_jax_cache_settings(monkeypatch):
+    """The bench's "cold" sweeps get a fresh EBUS_MC_COMPILE_CACHE: JAX's own cache variables, which this
+    process set for itself before JAX started, must not follow them (they would point the child at this
+    process's warm cache)."""
+    from ebus_mc.bench.proc import child_env
+
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", "/somewhere/warm")
+    monkeypatch.setenv("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+    cold = child_env({"EBUS_MC_COMPILE_CACHE": "/fresh"})
+    assert cold["EBUS_MC_COMPILE_CACHE"] == "/fresh"
+    assert "JAX_COMPILATION_CACHE_DIR" not in cold and "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in cold
+    assert child_env()["JAX_COMPILATION_CACHE_DIR"] == "/somewhere/warm"  # other children keep this process's

@@ -195,6 +195,13 @@ class CompileClock:
 # executable) under ``<cache folder>/executables``. A file that cannot be loaded is compiled again with a
 # warning; with the cache off it only compiles once per process (and never twice at once: the threads
 # that run the shards of a chunk wait for the first one's compile instead of compiling the same program).
+#
+# One gap: an executable that JAX itself loaded from its cache cannot be serialized again (on the CPU the
+# copy fails when run), so one is written only after a fresh compile. After an edit or upgrade of ebus_mc
+# that leaves the model's program as it was, the new source fingerprint finds no executable, JAX's cache
+# serves the program, and every run of that shape pays the ~1.6 s of tracing and lowering again (measured
+# 2026-12-16; 0.03 s with the executable). Emptying the cache folder (or pointing EBUS_MC_COMPILE_CACHE at
+# a new one) makes the next run compile fresh once and write it.
 
 import hashlib  # noqa: E402
 import threading  # noqa: E402

@@ -24,9 +24,18 @@ def _loadavg():
         return None
 
 
+#: JAX's own cache settings, which ``compile_cache.configure_env`` puts into this process's environment
+#: before JAX starts: a child told ``EBUS_MC_COMPILE_CACHE`` must not inherit them (they would win, and a
+#: "cold" child would read this process's cache folder).
+_JAX_CACHE_VARS = ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS")
+
+
 def child_env(extra: dict | None = None) -> dict:
     """This environment, with this ebus_mc first on the path (and ``extra`` on top)."""
     env = {**os.environ, **(extra or {})}
+    if extra and "EBUS_MC_COMPILE_CACHE" in extra:
+        for name in _JAX_CACHE_VARS:
+            env.pop(name, None)
     src = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     env.setdefault("PYTHONUNBUFFERED", "1")
