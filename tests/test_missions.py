@@ -164,3 +164,54 @@ def test_cli_missions_import_and_errors(tmp_path):
     assert r.exit_code == 2 and "column 'electric_powerDemand'" in r.output and r.output.count("\n") == 1
     r = runner.invoke(app, ["simulate", "--vehicle", "no-such-bus"])
     assert r.exit_code == 2 and "no-such-bus" in r.output
+
+
+def test_pass_mean_altitude_averages_repeated_passes_not_the_grade():
+    """A 2 km out-and-back route driven 4 times (8 passes over every point) with independent GNSS altitude
+    errors: averaging each ground cell over its passes shrinks the error about sqrt(8)-fold while a hill's
+    shape, which every pass shares, survives; no position, or no altitude in a cell, gives NaN."""
+    from ebus_mc.cycles.missions import pass_mean_altitude
+
+    rng = np.random.default_rng(1)
+    s_one = np.linspace(0.0, 2000.0, 401)                         # 5 m steps along the road
+    s = np.concatenate([s_one, s_one[::-1]] * 4)                  # out and back, 4 times
+    true = 15.0 * np.sin(np.pi * s / 2000.0) ** 2 + 400.0
+    measured = true + rng.normal(0.0, 3.0, s.size)
+    lat = np.full(s.size, 0.82)                                   # ~47 deg N, the road runs east
+    lon = 0.15 + s / (6.371e6 * np.cos(0.82))
+    averaged = pass_mean_altitude(lat, lon, measured, cell_m=10.0)
+    raw_err, avg_err = np.std(measured - true), np.std(averaged - true)
+    assert avg_err < 0.5 * raw_err and avg_err < 1.5
+    assert np.allclose(np.interp(1000.0, s_one, averaged[:401]), 415.0, atol=1.5)  # the hill top stays
+    lat_missing = lat.copy()
+    lat_missing[0] = np.nan
+    assert np.isnan(pass_mean_altitude(lat_missing, lon, measured, 10.0)[0])
+    alt_missing = measured.copy()
+    alt_missing[:] = np.nan
+    assert np.isnan(pass_mean_altitude(lat, lon, alt_missing, 10.0)).all()
+
+
+def test_elevation_cell_option_needs_positions(tmp_path):
+    t, v = _trip()
+    path = _write(tmp_path / "m.csv", t, v)
+    with pytest.raises(CycleError, match=r"gnss_latitude.*elevation_cell_m = 25 m \(--elevation-cell-m\)"):
+        load_mission(path, "ztbus", MissionOptions(elevation_cell_m=25.0))
+    with pytest.raises(CycleError, match="elevation_cell_m"):
+        MissionOptions(elevation_cell_m=-1.0)
+    assert load_mission(path, "ztbus").distance_m > 0  # off by default: positions not needed
+
+
+@pytest.mark.skipif(not MISSION.is_file(), reason="../shared/data/ztbus not available")
+def test_real_mission_pass_averaging_lowers_the_gnss_climb():
+    """On the real mission (route 83, about 6 one-way trips) averaging the passes removes part of the climb
+    that GNSS scatter adds (measured: 663 m -> 528 m at the default 200 m window with 25 m cells)."""
+    def climb(cyc):
+        h = cyc.channels["elevation_m"]
+        d = np.diff(h)
+        return float(d[d > 0].sum())
+
+    plain = load_mission(MISSION, "ztbus")
+    averaged = load_mission(MISSION, "ztbus", MissionOptions(elevation_cell_m=25.0))
+    assert averaged.distance_m == pytest.approx(plain.distance_m)
+    assert climb(averaged) < 0.9 * climb(plain)
+    assert abs(averaged.channels["elevation_m"][-1] - averaged.channels["elevation_m"][0]) < 60.0

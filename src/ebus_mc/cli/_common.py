@@ -107,14 +107,15 @@ def load_params_arg(params_path: Optional[Path], sets: Optional[Iterable[str]] =
 
 
 def load_mission_arg(path: Path, fmt: Optional[str] = None, resample_s: Optional[float] = None,
-                     speed_smoothing_s: float = 0.0, elevation_window_m: float = 200.0):
+                     speed_smoothing_s: float = 0.0, elevation_window_m: float = 200.0,
+                     elevation_cell_m: float = 0.0):
     """The measured mission named by ``--mission FILE`` (ZTBus CSV or a ``missions import`` Parquet file)."""
     from ..cycles.core import CycleError
     from ..cycles.missions import MissionOptions, load_mission
 
     with user_errors(CycleError, FileNotFoundError):
         options = MissionOptions(resample_s=resample_s, speed_smoothing_s=speed_smoothing_s,
-                                 elevation_window_m=elevation_window_m)
+                                 elevation_window_m=elevation_window_m, elevation_cell_m=elevation_cell_m)
         return load_mission(path, fmt, options)
 
 
@@ -138,6 +139,8 @@ MISSION_HELP = "measured mission: a ZTBus mission CSV or a Parquet file from 'eb
 RESAMPLE_HELP = "mission: average onto a uniform grid of this step (s), e.g. 1 for a noisy 10 Hz trace"
 SMOOTH_HELP = "mission: centred moving average of the speed over this many seconds (0 = off)"
 ELEVATION_HELP = "mission: window (m) of the moving average smoothing GNSS elevation over distance"
+CELL_HELP = ("mission: average GNSS altitude over the route's repeated passes, in ground cells of this size (m; "
+             "needs gnss_latitude/gnss_longitude); 0 = off")
 
 
 def sim_config(dt: float, integrator: str, trace_dt: float = 1.0):

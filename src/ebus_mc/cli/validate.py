@@ -9,8 +9,8 @@ from typing import List, Optional
 import typer
 
 from .._xla import DEFAULT_DT
-from ._common import (ELEVATION_HELP, MISSION_HELP, RESAMPLE_HELP, SMOOTH_HELP, VEHICLE_HELP, fail, load_mission_arg,
-                      load_params_arg, sim_config, table_console, user_errors)
+from ._common import (CELL_HELP, ELEVATION_HELP, MISSION_HELP, RESAMPLE_HELP, SMOOTH_HELP, VEHICLE_HELP, fail,
+                      load_mission_arg, load_params_arg, sim_config, table_console, user_errors)
 
 
 def validate(
@@ -21,6 +21,7 @@ def validate(
     resample_s: Optional[float] = typer.Option(None, "--resample-s", help=RESAMPLE_HELP),
     speed_smoothing_s: float = typer.Option(0.0, "--speed-smoothing-s", help=SMOOTH_HELP),
     elevation_window_m: float = typer.Option(200.0, "--elevation-window-m", help=ELEVATION_HELP),
+    elevation_cell_m: float = typer.Option(0.0, "--elevation-cell-m", help=CELL_HELP),
     dt: float = typer.Option(DEFAULT_DT, "--dt", help="time step (s)"),
     integrator: str = typer.Option("semi-implicit", "--integrator", help="semi-implicit (default) or rk4"),
     out: Optional[Path] = typer.Option(None, "--out", help="folder for validation.json, plots and the trace"),
@@ -30,7 +31,7 @@ def validate(
     recuperated energy, power RMSE and correlation at 1 Hz (plots with --out)."""
     from ..validate import ValidationError, validate as run_validate
 
-    cyc = load_mission_arg(mission, None, resample_s, speed_smoothing_s, elevation_window_m)
+    cyc = load_mission_arg(mission, None, resample_s, speed_smoothing_s, elevation_window_m, elevation_cell_m)
     p = load_params_arg(params, set_, vehicle)
     cfg = sim_config(dt, integrator)
     with user_errors(ValidationError):
@@ -78,6 +79,7 @@ def calibrate(
     resample_s: Optional[float] = typer.Option(None, "--resample-s", help=RESAMPLE_HELP),
     speed_smoothing_s: float = typer.Option(0.0, "--speed-smoothing-s", help=SMOOTH_HELP),
     elevation_window_m: float = typer.Option(200.0, "--elevation-window-m", help=ELEVATION_HELP),
+    elevation_cell_m: float = typer.Option(0.0, "--elevation-cell-m", help=CELL_HELP),
     dt: float = typer.Option(DEFAULT_DT, "--dt", help="time step (s)"),
     integrator: str = typer.Option("semi-implicit", "--integrator", help="semi-implicit (default) or rk4"),
     as_json: bool = typer.Option(False, "--json", help="print calibration.json"),
@@ -89,7 +91,7 @@ def calibrate(
     from ..params import ParameterError, vehicle_values, parameter_table
     from ..validate import ValidationError
 
-    cyc = load_mission_arg(mission, None, resample_s, speed_smoothing_s, elevation_window_m)
+    cyc = load_mission_arg(mission, None, resample_s, speed_smoothing_s, elevation_window_m, elevation_cell_m)
     p = load_params_arg(params, set_, vehicle)
     cfg = sim_config(dt, integrator)
     names = DEFAULT_FREE if free is None else [f for f in free.split(",") if f.strip()]

@@ -75,6 +75,7 @@ class MissionOptions:
     resample_s: float | None = None      # uniform grid by interval means; None keeps the file's samples
     speed_smoothing_s: float = 0.0       # centred moving average of speed (s); 0 = off
     elevation_window_m: float = 200.0    # centred moving average of elevation over distance (m)
+    elevation_cell_m: float = 0.0        # average GNSS altitude over the route's passes, cells of this size (m); 0 = off
 
     def __post_init__(self):
         if self.resample_s is not None and not (self.resample_s > 0 and math.isfinite(self.resample_s)):
@@ -83,6 +84,8 @@ class MissionOptions:
             raise CycleError(f"mission option speed_smoothing_s = {self.speed_smoothing_s!r} must be >= 0 s")
         if not (self.elevation_window_m >= 0 and math.isfinite(self.elevation_window_m)):
             raise CycleError(f"mission option elevation_window_m = {self.elevation_window_m!r} must be >= 0 m")
+        if not (self.elevation_cell_m >= 0 and math.isfinite(self.elevation_cell_m)):
+            raise CycleError(f"mission option elevation_cell_m = {self.elevation_cell_m!r} must be >= 0 m")
 
 
 class _Rows:
@@ -143,6 +146,31 @@ def _bin_means(t: np.ndarray, x: np.ndarray, grid: np.ndarray, dt: float) -> np.
     width = np.diff(edges)
     inner = (c[1:] - c[:-1]) / np.maximum(width, 1e-12)
     return np.where(width > 1e-12, inner, np.interp(grid, t, x))
+
+
+def pass_mean_altitude(latitude_rad: np.ndarray, longitude_rad: np.ndarray, altitude_m: np.ndarray,
+                       cell_m: float) -> np.ndarray:
+    """Each sample's GNSS altitude replaced by the mean of every finite altitude measured in its square
+    ``cell_m`` x ``cell_m`` cell of the ground (local east/north metres from latitude and longitude): on a
+    route driven several times that averages the passes, whose altitude errors are partly independent,
+    without smoothing the road's grade along it. NaN where a sample has no position or its cell no altitude."""
+    lat, lon, h = (np.asarray(a, float) for a in (latitude_rad, longitude_rad, altitude_m))
+    out = np.full_like(h, np.nan)
+    pos = np.isfinite(lat) & np.isfinite(lon)
+    if not pos.any():
+        return out
+    earth_m = 6.371e6
+    north = earth_m * lat[pos]
+    east = earth_m * np.cos(np.mean(lat[pos])) * lon[pos]
+    keys = np.floor(north / cell_m).astype(np.int64) * 4_000_003 + np.floor(east / cell_m).astype(np.int64)
+    _, cell = np.unique(keys, return_inverse=True)
+    hp = h[pos]
+    ok = np.isfinite(hp)
+    sums = np.bincount(cell[ok], hp[ok], cell.max() + 1)
+    counts = np.bincount(cell[ok], None, cell.max() + 1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out[pos] = np.where(counts[cell] > 0, sums[cell] / counts[cell], np.nan)
+    return out
 
 
 def elevation_profile(distance_m: np.ndarray, altitude_m: np.ndarray, window_m: float,
@@ -281,6 +309,14 @@ def read_ztbus(path: str | Path, options: MissionOptions | None = None) -> Cycle
     if not np.isfinite(altitude).any():
         raise rows.err("gnss_altitude", None, "has no finite value (no elevation can be derived)")
     n_alt_gaps = int((~np.isfinite(altitude)).sum())
+    if options.elevation_cell_m > 0:
+        for col in ("gnss_latitude", "gnss_longitude"):
+            if col not in frame.columns:
+                raise rows.err(col, None, f"missing column (GNSS position in radians), needed by the option "
+                                          f"elevation_cell_m = {options.elevation_cell_m:g} m (--elevation-cell-m)")
+        altitude = pass_mean_altitude(_numeric(frame, rows, "gnss_latitude", allow_nan=True),
+                                      _numeric(frame, rows, "gnss_longitude", allow_nan=True), altitude,
+                                      options.elevation_cell_m)
     altitude = _fill_linear(t, altitude)
     temp_k = _numeric(frame, rows, "temperature_ambient", allow_nan=True)
     bad = np.flatnonzero(np.isfinite(temp_k) & ((temp_k < 200.0) | (temp_k > 340.0)))
@@ -426,7 +462,7 @@ def mission_summary(cycle: Cycle) -> dict[str, float]:
 
 
 __all__ = ["MissionOptions", "load_mission", "read_ztbus", "read_mission_parquet", "save_mission",
-           "mission_frame", "mission_summary", "detect_format", "elevation_profile", "FORMATS", "MISSION_COLUMNS",
+           "mission_frame", "mission_summary", "detect_format", "elevation_profile", "pass_mean_altitude", "FORMATS", "MISSION_COLUMNS",
            "ZTBUS_COLUMNS", "ZTBUS_CITATION", "route_statistics", "metadata_quantiles", "metadata_energy_per_km"]
 
 
