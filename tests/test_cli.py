@@ -136,3 +136,16 @@ def test_console_script_fast_exit_keeps_exit_code_and_output(tmp_path):
     assert ok.returncode == 0 and "Usage" in ok.stdout and "sweep" in ok.stdout
     slow = run("simulate", "--cycle", str(tmp_path / "no-such-cycle.csv"), EBUS_MC_FAST_EXIT="0")
     assert slow.returncode == 2 and slow.stderr == bad.stderr
+
+
+def test_mission_flags_default_to_mission_options():
+    """The measured-mission flags (declared once in cli._common) default to MissionOptions' own values: a
+    mission read by the CLI without flags is read as the library reads it."""
+    import dataclasses
+
+    from ebus_mc.cli._common import MISSION_OPTIONS
+    from ebus_mc.cycles.missions import MissionOptions
+
+    defaults = {f.name: f.default for f in dataclasses.fields(MissionOptions)}
+    assert set(MISSION_OPTIONS) == set(defaults)
+    assert {k: opt.default for k, opt in MISSION_OPTIONS.items()} == defaults

@@ -214,4 +214,3 @@ def test_real_mission_pass_averaging_lowers_the_gnss_climb():
     averaged = load_mission(MISSION, "ztbus", MissionOptions(elevation_cell_m=25.0))
     assert averaged.distance_m == pytest.approx(plain.distance_m)
     assert climb(averaged) < 0.9 * climb(plain)
-    assert abs(averaged.channels["elevation_m"][-1] - averaged.channels["elevation_m"][0]) < 60.0

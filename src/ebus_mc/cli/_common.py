@@ -106,17 +106,14 @@ def load_params_arg(params_path: Optional[Path], sets: Optional[Iterable[str]] =
         return load_params(params_path, overrides, vehicle=vehicle)
 
 
-def load_mission_arg(path: Path, fmt: Optional[str] = None, resample_s: Optional[float] = None,
-                     speed_smoothing_s: float = 0.0, elevation_window_m: float = 200.0,
-                     elevation_cell_m: float = 0.0):
-    """The measured mission named by ``--mission FILE`` (ZTBus CSV or a ``missions import`` Parquet file)."""
+def load_mission_arg(path: Path, fmt: Optional[str] = None, **options):
+    """The measured mission named by ``--mission FILE`` (ZTBus CSV or a ``missions import`` Parquet file);
+    ``options`` are ``cycles.missions.MissionOptions`` fields (the ``MISSION_OPTIONS`` flags)."""
     from ..cycles.core import CycleError
     from ..cycles.missions import MissionOptions, load_mission
 
     with user_errors(CycleError, FileNotFoundError):
-        options = MissionOptions(resample_s=resample_s, speed_smoothing_s=speed_smoothing_s,
-                                 elevation_window_m=elevation_window_m, elevation_cell_m=elevation_cell_m)
-        return load_mission(path, fmt, options)
+        return load_mission(path, fmt, MissionOptions(**options))
 
 
 def load_spec_arg(spec: str | Path):
@@ -141,6 +138,15 @@ SMOOTH_HELP = "mission: centred moving average of the speed over this many secon
 ELEVATION_HELP = "mission: window (m) of the moving average smoothing GNSS elevation over distance"
 CELL_HELP = ("mission: average GNSS altitude over the route's repeated passes, in ground cells of this size (m; "
              "needs gnss_latitude/gnss_longitude); 0 = off")
+# The measured-mission flags of every command that reads a mission (simulate, validate, calibrate, missions
+# import), declared once; their defaults are MissionOptions' (tests/test_cli.py checks that they agree).
+RESAMPLE_OPT = typer.Option(None, "--resample-s", help=RESAMPLE_HELP)
+SMOOTH_OPT = typer.Option(0.0, "--speed-smoothing-s", help=SMOOTH_HELP)
+ELEVATION_OPT = typer.Option(200.0, "--elevation-window-m", help=ELEVATION_HELP)
+CELL_OPT = typer.Option(0.0, "--elevation-cell-m", help=CELL_HELP)
+#: flag parameter -> MissionOptions field
+MISSION_OPTIONS = {"resample_s": RESAMPLE_OPT, "speed_smoothing_s": SMOOTH_OPT,
+                   "elevation_window_m": ELEVATION_OPT, "elevation_cell_m": CELL_OPT}
 
 
 def sim_config(dt: float, integrator: str, trace_dt: float = 1.0):

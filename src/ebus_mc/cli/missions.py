@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from ._common import CELL_HELP, ELEVATION_HELP, RESAMPLE_HELP, SMOOTH_HELP, fail, load_mission_arg
+from ._common import CELL_OPT, ELEVATION_OPT, RESAMPLE_OPT, SMOOTH_OPT, fail, load_mission_arg
 
 app = typer.Typer(help="Measured missions: import a logged trip (ZTBus, ...) as a mission file; compare a sweep "
                        "with a measured fleet.",
@@ -20,10 +20,10 @@ def import_(
     file: Path = typer.Argument(..., help="the measured mission file (e.g. one ZTBus mission CSV)"),
     fmt: str = typer.Option("ztbus", "--format", help="input format: ztbus (or ebus-mc, a mission Parquet file)"),
     out: Path = typer.Option(..., "--out", help="mission Parquet file to write"),
-    resample_s: Optional[float] = typer.Option(None, "--resample-s", help=RESAMPLE_HELP),
-    speed_smoothing_s: float = typer.Option(0.0, "--speed-smoothing-s", help=SMOOTH_HELP),
-    elevation_window_m: float = typer.Option(200.0, "--elevation-window-m", help=ELEVATION_HELP),
-    elevation_cell_m: float = typer.Option(0.0, "--elevation-cell-m", help=CELL_HELP),
+    resample_s: Optional[float] = RESAMPLE_OPT,
+    speed_smoothing_s: float = SMOOTH_OPT,
+    elevation_window_m: float = ELEVATION_OPT,
+    elevation_cell_m: float = CELL_OPT,
     as_json: bool = typer.Option(False, "--json", help="print the mission's measured figures as JSON"),
 ):
     """Read a measured mission, check it, derive the model inputs and write them as one Parquet file."""
@@ -31,7 +31,8 @@ def import_(
 
     if fmt not in FORMATS:
         fail(f"--format {fmt!r}: expected one of {', '.join(FORMATS)}")
-    mission = load_mission_arg(file, fmt, resample_s, speed_smoothing_s, elevation_window_m, elevation_cell_m)
+    mission = load_mission_arg(file, fmt, resample_s=resample_s, speed_smoothing_s=speed_smoothing_s,
+                           elevation_window_m=elevation_window_m, elevation_cell_m=elevation_cell_m)
     save_mission(mission, out)
     figures = mission_summary(mission)
     if as_json:

@@ -9,7 +9,7 @@ from typing import List, Optional
 import typer
 
 from .. import DEFAULT_DT
-from ._common import (CELL_HELP, ELEVATION_HELP, MISSION_HELP, RESAMPLE_HELP, SMOOTH_HELP, VEHICLE_HELP, fail,
+from ._common import (CELL_OPT, ELEVATION_OPT, MISSION_HELP, RESAMPLE_OPT, SMOOTH_OPT, VEHICLE_HELP, fail,
                       load_cycle_arg, load_mission_arg, load_params_arg, sim_config, table_console)
 
 #: Keys ``simulate --json`` promises (it prints every scalar output, these among them).
@@ -23,10 +23,10 @@ def simulate(
                                                                "(default reference)"),
     vehicle: Optional[str] = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
     mission: Optional[Path] = typer.Option(None, "--mission", help=MISSION_HELP + " (instead of --cycle)"),
-    resample_s: Optional[float] = typer.Option(None, "--resample-s", help=RESAMPLE_HELP),
-    speed_smoothing_s: float = typer.Option(0.0, "--speed-smoothing-s", help=SMOOTH_HELP),
-    elevation_window_m: float = typer.Option(200.0, "--elevation-window-m", help=ELEVATION_HELP),
-    elevation_cell_m: float = typer.Option(0.0, "--elevation-cell-m", help=CELL_HELP),
+    resample_s: Optional[float] = RESAMPLE_OPT,
+    speed_smoothing_s: float = SMOOTH_OPT,
+    elevation_window_m: float = ELEVATION_OPT,
+    elevation_cell_m: float = CELL_OPT,
     params: Optional[Path] = typer.Option(None, "--params", help="TOML parameter file (entries to change)"),
     set_: Optional[List[str]] = typer.Option(None, "--set", help="override a parameter: section.name=value"),
     dt: float = typer.Option(DEFAULT_DT, "--dt", help="time step (s)"),
@@ -41,7 +41,8 @@ def simulate(
     if mission is not None and cycle is not None:
         fail("give --cycle or --mission, not both")
     if mission is not None:
-        cyc = load_mission_arg(mission, None, resample_s, speed_smoothing_s, elevation_window_m, elevation_cell_m)
+        cyc = load_mission_arg(mission, None, resample_s=resample_s, speed_smoothing_s=speed_smoothing_s,
+                           elevation_window_m=elevation_window_m, elevation_cell_m=elevation_cell_m)
     else:
         cyc = load_cycle_arg(cycle or "reference")
     p = load_params_arg(params, set_, vehicle)

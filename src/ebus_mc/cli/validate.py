@@ -9,7 +9,7 @@ from typing import List, Optional
 import typer
 
 from .._xla import DEFAULT_DT
-from ._common import (CELL_HELP, ELEVATION_HELP, MISSION_HELP, RESAMPLE_HELP, SMOOTH_HELP, VEHICLE_HELP, fail,
+from ._common import (CELL_OPT, ELEVATION_OPT, MISSION_HELP, RESAMPLE_OPT, SMOOTH_OPT, VEHICLE_HELP, fail,
                       load_mission_arg, load_params_arg, sim_config, table_console, user_errors)
 
 
@@ -18,10 +18,10 @@ def validate(
     vehicle: Optional[str] = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
     params: Optional[Path] = typer.Option(None, "--params", help="TOML parameter file (entries to change)"),
     set_: Optional[List[str]] = typer.Option(None, "--set", help="override a parameter: section.name=value"),
-    resample_s: Optional[float] = typer.Option(None, "--resample-s", help=RESAMPLE_HELP),
-    speed_smoothing_s: float = typer.Option(0.0, "--speed-smoothing-s", help=SMOOTH_HELP),
-    elevation_window_m: float = typer.Option(200.0, "--elevation-window-m", help=ELEVATION_HELP),
-    elevation_cell_m: float = typer.Option(0.0, "--elevation-cell-m", help=CELL_HELP),
+    resample_s: Optional[float] = RESAMPLE_OPT,
+    speed_smoothing_s: float = SMOOTH_OPT,
+    elevation_window_m: float = ELEVATION_OPT,
+    elevation_cell_m: float = CELL_OPT,
     dt: float = typer.Option(DEFAULT_DT, "--dt", help="time step (s)"),
     integrator: str = typer.Option("semi-implicit", "--integrator", help="semi-implicit (default) or rk4"),
     out: Optional[Path] = typer.Option(None, "--out", help="folder for validation.json, plots and the trace"),
@@ -31,7 +31,8 @@ def validate(
     recuperated energy, power RMSE and correlation at 1 Hz (plots with --out)."""
     from ..validate import ValidationError, validate as run_validate
 
-    cyc = load_mission_arg(mission, None, resample_s, speed_smoothing_s, elevation_window_m, elevation_cell_m)
+    cyc = load_mission_arg(mission, None, resample_s=resample_s, speed_smoothing_s=speed_smoothing_s,
+                           elevation_window_m=elevation_window_m, elevation_cell_m=elevation_cell_m)
     p = load_params_arg(params, set_, vehicle)
     cfg = sim_config(dt, integrator)
     with user_errors(ValidationError):
@@ -76,10 +77,10 @@ def calibrate(
     max_evaluations: int = typer.Option(30, "--max-evaluations", help="optimiser budget (model evaluations)"),
     params: Optional[Path] = typer.Option(None, "--params", help="TOML parameter file (entries to change)"),
     set_: Optional[List[str]] = typer.Option(None, "--set", help="override a parameter: section.name=value"),
-    resample_s: Optional[float] = typer.Option(None, "--resample-s", help=RESAMPLE_HELP),
-    speed_smoothing_s: float = typer.Option(0.0, "--speed-smoothing-s", help=SMOOTH_HELP),
-    elevation_window_m: float = typer.Option(200.0, "--elevation-window-m", help=ELEVATION_HELP),
-    elevation_cell_m: float = typer.Option(0.0, "--elevation-cell-m", help=CELL_HELP),
+    resample_s: Optional[float] = RESAMPLE_OPT,
+    speed_smoothing_s: float = SMOOTH_OPT,
+    elevation_window_m: float = ELEVATION_OPT,
+    elevation_cell_m: float = CELL_OPT,
     dt: float = typer.Option(DEFAULT_DT, "--dt", help="time step (s)"),
     integrator: str = typer.Option("semi-implicit", "--integrator", help="semi-implicit (default) or rk4"),
     as_json: bool = typer.Option(False, "--json", help="print calibration.json"),
@@ -91,7 +92,8 @@ def calibrate(
     from ..params import ParameterError, vehicle_values, parameter_table
     from ..validate import ValidationError
 
-    cyc = load_mission_arg(mission, None, resample_s, speed_smoothing_s, elevation_window_m, elevation_cell_m)
+    cyc = load_mission_arg(mission, None, resample_s=resample_s, speed_smoothing_s=speed_smoothing_s,
+                           elevation_window_m=elevation_window_m, elevation_cell_m=elevation_cell_m)
     p = load_params_arg(params, set_, vehicle)
     cfg = sim_config(dt, integrator)
     names = DEFAULT_FREE if free is None else [f for f in free.split(",") if f.strip()]

@@ -162,8 +162,9 @@ def pass_mean_altitude(latitude_rad: np.ndarray, longitude_rad: np.ndarray, alti
     earth_m = 6.371e6
     north = earth_m * lat[pos]
     east = earth_m * np.cos(np.mean(lat[pos])) * lon[pos]
-    keys = np.floor(north / cell_m).astype(np.int64) * 4_000_003 + np.floor(east / cell_m).astype(np.int64)
-    _, cell = np.unique(keys, return_inverse=True)
+    cells = np.floor(np.stack([north, east], axis=1) / cell_m).astype(np.int64)
+    _, cell = np.unique(cells, axis=0, return_inverse=True)
+    cell = cell.reshape(-1)
     hp = h[pos]
     ok = np.isfinite(hp)
     sums = np.bincount(cell[ok], hp[ok], cell.max() + 1)

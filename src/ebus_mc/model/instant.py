@@ -232,7 +232,7 @@ def driver(p: BusParams, pl: Plant, h: Held, speed, force_cmd, xi_speed, tau, le
     regen_power = jnp.where(h.on_wire, pl.line_regen_w, charge_power) + h.aux_w
     t_regen = jnp.minimum(motor.torque_limit(p.motor, omega_r, regenerating=True),
                           regen_power / jnp.maximum(omega_r, 1e-3))
-    force_applied = force_cmd + lead * dforce
+    force_applied = force_cmd + lead * dforce if lead else force_cmd  # lead is static: RK4 pays nothing
     torque_ref, brake_force = braking.split_force_demand(force_applied, pl.gear, veh.gear_efficiency, t_lim, t_regen,
                                                          h.regen_blend)
     at_limit = (force_cmd > 0.0) & (force_cmd / (pl.gear * veh.gear_efficiency) >= t_lim) & (error > 0.0)
