@@ -72,6 +72,15 @@ class Calibration:
                 "optimizer": self.optimizer}
 
 
+def ar1_inflation(residuals: np.ndarray) -> tuple[float, float]:
+    """(rho, n / n_eff): the lag-1 autocorrelation of least-squares residuals (clipped to [0, 0.999]) and the
+    factor an AR(1) effective sample size n_eff = n (1 - rho) / (1 + rho) inflates the covariance by."""
+    r = np.asarray(residuals, dtype=float)
+    rho = float(np.corrcoef(r[:-1], r[1:])[0, 1]) if r.size > 3 and np.std(r) > 0 else 0.0
+    rho = min(max(rho, 0.0), 0.999)
+    return rho, (1.0 + rho) / (1.0 - rho)
+
+
 def check_free(free: Sequence[str]) -> tuple[str, ...]:
     out = []
     for name in free:
@@ -185,9 +194,7 @@ def calibrate(mission: Cycle, params: BusParams, free: Sequence[str] = DEFAULT_F
     s2 = rss / max(n - k, 1)
     jtj = jac.T @ jac
     cov_theta = s2 * np.linalg.pinv(jtj)
-    rho = float(np.corrcoef(r[:-1], r[1:])[0, 1]) if n > 3 and np.std(r) > 0 else 0.0
-    rho = min(max(rho, 0.0), 0.999)
-    inflation = (1.0 + rho) / (1.0 - rho)
+    rho, inflation = ar1_inflation(r)
     std_white = np.sqrt(np.maximum(np.diag(cov_theta), 0.0)) * np.abs(start)
     std = std_white * math.sqrt(inflation)
     d = np.sqrt(np.maximum(np.diag(cov_theta), 1e-300))

@@ -8,7 +8,8 @@ from typing import Optional
 
 import typer
 
-from ._common import CELL_OPT, ELEVATION_OPT, RESAMPLE_OPT, SMOOTH_OPT, fail, load_mission_arg
+from ._common import (CELL_OPT, ELEVATION_OPT, RESAMPLE_OPT, SMOOTH_OPT, VEHICLE_HELP, fail, load_mission_arg,
+                      user_errors)
 
 app = typer.Typer(help="Measured missions: import a logged trip (ZTBus, ...) as a mission file; compare a sweep "
                        "with a measured fleet.",
@@ -60,7 +61,7 @@ def compare(
     """A sweep's energy per km against a measured fleet: p5 / p50 / p95 and the median per ambient temperature
     band, with their differences and checks (p50 within 10 %, p5 and p95 within 15 %, band medians within 10 %)."""
     from ..fleet import FleetError, compare_sweep_folder, comparison_tables, write_comparison
-    from ._common import table_console, user_errors
+    from ._common import table_console
 
     with user_errors(FleetError):
         result = compare_sweep_folder(sweep_dir, measured, temperature_column)
@@ -85,3 +86,81 @@ def compare(
     c.print(f"data: {result['citation']}")
     if out is not None:
         typer.echo(f"comparison: {out}")
+
+
+@app.command("road-load")
+def road_load(
+    file: Path = typer.Argument(..., help="the measured mission (ZTBus CSV or mission Parquet) with a traction-force "
+                                          "channel"),
+    vehicle: Optional[str] = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
+    windows: Optional[str] = typer.Option(
+        None, "--windows", help="fit once per elevation smoothing window, comma-separated metres (e.g. "
+                                "200,400,800,1600); default: the --elevation-window-m alone"),
+    start_s: Optional[float] = typer.Option(None, "--start-s", help="fit the samples from this time on (s)"),
+    end_s: Optional[float] = typer.Option(None, "--end-s", help="fit the samples up to this time (s)"),
+    resample_s: Optional[float] = RESAMPLE_OPT,
+    speed_smoothing_s: float = SMOOTH_OPT,
+    elevation_window_m: float = ELEVATION_OPT,
+    elevation_cell_m: float = CELL_OPT,
+    as_json: bool = typer.Option(False, "--json", help="print the fits as one JSON object"),
+):
+    """The bus's own traction force against the longitudinal equation, F = m_a a + m_g g sin(theta) + F_0 + k v^2
+    (least squares on the moving samples with the friction brakes released): the accelerating mass, the mass the
+    road profile's grade lifts (their ratio, the grade gain, is 1 when the profile's grade is the one the bus felt),
+    the constant resistance and the speed-squared one, beside the vehicle file's values (ebus_mc.roadload)."""
+    from ..params import ParameterError
+    from ..roadload import RoadLoadError, fit_road_load, vehicle_road_load
+    from ._common import load_params_arg
+
+    if windows is None:
+        window_list = [elevation_window_m]
+    else:
+        try:
+            window_list = [float(w) for w in windows.split(",") if w.strip()]
+        except ValueError:
+            fail(f"--windows {windows!r}: expected comma-separated metres, e.g. 200,400,800")
+        if not window_list:
+            fail(f"--windows {windows!r}: expected comma-separated metres, e.g. 200,400,800")
+    with user_errors(ParameterError):
+        p = load_params_arg(None, None, vehicle)
+    fits, mission = [], None
+    for w in window_list:
+        mission = load_mission_arg(file, None, resample_s=resample_s, speed_smoothing_s=speed_smoothing_s,
+                                   elevation_window_m=w, elevation_cell_m=elevation_cell_m)
+        with user_errors(RoadLoadError):
+            fits.append(fit_road_load(mission, start_s=start_s, end_s=end_s))
+    ref = vehicle_road_load(p, mission)
+    ref["resistance_at_mean_speed_n"] = ref["constant_force_n"] + ref["aero_k_kg_per_m"] * fits[-1]["mean_speed_squared_m2ps2"]
+    result = {"mission": mission.name, "vehicle": str(vehicle or "paper-2018"), "vehicle_values": ref, "fits": fits,
+              "citation": (mission.meta or {}).get("citation")}
+    if as_json:
+        typer.echo(json.dumps(result))
+        return
+    from rich.table import Table
+
+    from ._common import table_console
+
+    c = table_console()
+    t = Table(title=f"road load of {mission.name} from its traction force (+- 1 sigma, autocorrelation-inflated)")
+    for col in ("elevation window m", "cells m", "climb m", "m_a t", "m_g t", "grade gain", "F_0 N", "F_0/(m_a g)",
+                "k kg/m", "F_0 + k v2 N", "R2", "samples"):
+        t.add_column(col, justify="right")
+    for f in fits:
+        o = f["mission_options"]
+        t.add_row(f"{o.get('elevation_window_m', float('nan')):g}", f"{o.get('elevation_cell_m', 0.0):g}",
+                  f"{f['climb_m']:.0f}", f"{f['mass_accel_kg'] / 1e3:.2f} +- {f['mass_accel_std_kg'] / 1e3:.2f}",
+                  f"{f['mass_grade_kg'] / 1e3:.2f} +- {f['mass_grade_std_kg'] / 1e3:.2f}",
+                  f"{f['grade_gain']:.2f} +- {f['grade_gain_std']:.2f}",
+                  f"{f['constant_force_n']:.0f} +- {f['constant_force_std_n']:.0f}",
+                  f"{f['rolling_resistance_equivalent']:.4f}",
+                  f"{f['aero_k_kg_per_m']:.2f} +- {f['aero_k_std_kg_per_m']:.2f}",
+                  f"{f['resistance_at_mean_speed_n']:.0f} +- {f['resistance_at_mean_speed_std_n']:.0f}",
+                  f"{f['r2']:.3f}", str(f["samples"]))
+    c.print(t)
+    c.print(f"{result['vehicle']} on this mission: equivalent mass {ref['equivalent_mass_kg'] / 1e3:.2f} t (mass "
+            f"{ref['mass_kg'] / 1e3:.2f} t with {ref['mean_passengers']:.1f} passengers on average), rolling force "
+            f"{ref['constant_force_n']:.0f} N (f_r {ref['rolling_resistance']:.4f}), k {ref['aero_k_kg_per_m']:.2f} "
+            f"kg/m at {ref['mean_ambient_temperature_c']:.1f} C: F_0 + k v2 {ref['resistance_at_mean_speed_n']:.0f} N at the "
+            f"fitted samples' mean v2 ({fits[-1]['mean_speed_squared_m2ps2']:.0f} m2/s2)")
+    if result["citation"]:
+        c.print(f"data: {result['citation']}")

@@ -63,6 +63,9 @@ CHANNELS = {
     "grid_available": "0/1, the bus draws from the overhead line",
     "door_open": "0/1, a door is open",
     "measured_power_w": "W, the vehicle's measured electric demand (reference channel)",
+    "measured_traction_force_n": "N at the wheels, the bus's own traction force, negative while braking "
+                                 "electrically (reference channel, optional)",
+    "measured_brake_pressure_pa": "Pa, the friction brakes' pressure (reference channel, optional)",
 }
 
 

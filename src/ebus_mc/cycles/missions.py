@@ -60,9 +60,18 @@ ZTBUS_COLUMNS = {
     "electric_powerDemand": "measured electric power demand (W)",
 }
 
+#: Columns a ZTBus mission file may have that are kept as reference channels when present (never model inputs):
+#: the road-load regression (``ebus_mc.roadload``) reads them.
+ZTBUS_OPTIONAL_COLUMNS = {
+    "traction_tractionForce": "measured_traction_force_n",
+    "traction_brakePressure": "measured_brake_pressure_pa",
+}
+
 #: Columns of the mission Parquet file (``missions import``): one row a sample.
 MISSION_COLUMNS = ("time_s", "speed_mps", "distance_m", "elevation_m", "passengers", "ambient_temperature_c",
                    "grid_available", "door_open", "measured_power_w", "stop")
+#: Columns a mission Parquet file has when its source had them (``ZTBUS_OPTIONAL_COLUMNS``).
+OPTIONAL_MISSION_COLUMNS = tuple(ZTBUS_OPTIONAL_COLUMNS.values())
 
 ZTBUS_CITATION = ("ZTBus: Widmer, Ritter, Onder, Scientific Data 10:687 (2023), doi:10.1038/s41597-023-02600-6, "
                   "CC-BY-4.0")
@@ -345,6 +354,11 @@ def read_ztbus(path: str | Path, options: MissionOptions | None = None) -> Cycle
         "door_open": flags["door_open"],
         "measured_power_w": _fill_linear(t, power),
     }
+    for col, key in ZTBUS_OPTIONAL_COLUMNS.items():
+        if col in frame.columns:
+            x = _numeric(frame, rows, col, allow_nan=True)
+            if np.isfinite(x).any():
+                channels[key] = _fill_linear(t, x)
     meta = {"format": "ztbus", "citation": ZTBUS_CITATION, "file": str(path), "time_unix_start": float(t[0]),
             "gnss_altitude_gaps": n_alt_gaps, "measured_power_gaps": n_power_gaps,
             "passenger_events": int(np.isfinite(pax).sum())}
@@ -378,6 +392,7 @@ def read_mission_parquet(path: str | Path, options: MissionOptions | None = None
     v = _check_speed(rows, "speed_mps", t, _numeric(frame, rows, "speed_mps", False))
     channels = {k: _numeric(frame, rows, k, False) for k in ("passengers", "ambient_temperature_c",
                                                                "grid_available", "door_open", "measured_power_w")}
+    channels.update({k: _numeric(frame, rows, k, False) for k in OPTIONAL_MISSION_COLUMNS if k in frame.columns})
     elevation = _numeric(frame, rows, "elevation_m", False)
     # the file's elevation is already smoothed by position: used as it is (resampling still applies)
     return _build_mission(header.get("name", path.stem), header.get("source", str(path)), rows, "speed_mps", t, v,
@@ -418,6 +433,7 @@ def mission_frame(cycle: Cycle):
     if cycle.channels is None:
         raise CycleError(f"cycle {cycle.name!r} has no measured channels (not a mission)")
     ch = cycle.channels
+    optional = {k: ch[k] for k in OPTIONAL_MISSION_COLUMNS if k in ch}
     return pd.DataFrame({
         "time_s": cycle.time_s, "speed_mps": cycle.speed_mps,
         "distance_m": cumulative_distance_m(cycle.time_s, cycle.speed_mps), "elevation_m": ch["elevation_m"],
@@ -425,6 +441,7 @@ def mission_frame(cycle: Cycle):
         "grid_available": ch["grid_available"], "door_open": ch["door_open"],
         "measured_power_w": ch["measured_power_w"],
         "stop": np.zeros(cycle.time_s.size, bool) if cycle.stop is None else cycle.stop,
+        **optional,
     })
 
 
