@@ -44,7 +44,7 @@ def test_bad_mission_table_is_named(tmp_path, body, expect):
 
 @pytest.mark.skipif(not (MISSION.is_file() and META.is_file()), reason="../shared/data/ztbus not available")
 def test_spec_numbers_are_the_datas():
-    from ebus_mc.cycles.missions import load_mission, metadata_quantiles, route_statistics
+    from ebus_mc.cycles.missions import MissionOptions, load_mission, metadata_quantiles, route_statistics
 
     raw = tomllib.loads(resolve_spec("ztbus-zurich").read_text())
     f, m = raw["factors"], raw["mission"]
@@ -53,11 +53,14 @@ def test_spec_numbers_are_the_datas():
     np.testing.assert_allclose(f["passengers"]["values"],
                                metadata_quantiles(META, "itcs_numberOfPassengers_mean", 20), atol=0.006)
     s = route_statistics(load_mission(MISSION))
+    # the road profile's figures come from the profile the bus's traction force confirms (docs/ztbus.md)
+    road = route_statistics(load_mission(MISSION, options=MissionOptions(elevation_window_m=800.0,
+                                                                         elevation_cell_m=25.0)))
     assert f["stops_per_km"]["median"] == pytest.approx(s["stops_per_km"], abs=0.006)
     assert f["dwell_time"]["median"] == pytest.approx(s["dwell_mean_s"], abs=0.06)
     assert m["dwell_cv"] == pytest.approx(s["dwell_cv"], abs=0.006)
     assert m["final_standstill_s"] == pytest.approx(s["layover_s_per_km"] * m["route_length_km"], abs=1.0)
     assert m["accel_mps2"] == pytest.approx(s["max_accel_mps2"], abs=0.006)
     assert m["decel_mps2"] == pytest.approx(s["max_decel_mps2"], abs=0.006)
-    assert m["max_grade"] == pytest.approx(s["p95_abs_grade"], abs=0.0006)
-    assert m["total_climb_m"] == pytest.approx(s["climb_m_per_km"] * m["route_length_km"], abs=0.5)
+    assert m["max_grade"] == pytest.approx(road["p95_abs_grade"], abs=0.0006)
+    assert m["total_climb_m"] == pytest.approx(road["climb_m_per_km"] * m["route_length_km"], abs=0.5)
