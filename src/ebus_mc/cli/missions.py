@@ -162,5 +162,13 @@ def road_load(
             f"{ref['constant_force_n']:.0f} N (f_r {ref['rolling_resistance']:.4f}), k {ref['aero_k_kg_per_m']:.2f} "
             f"kg/m at {ref['mean_ambient_temperature_c']:.1f} C: F_0 + k v2 {ref['resistance_at_mean_speed_n']:.0f} N at the "
             f"fitted samples' mean v2 ({fits[-1]['mean_speed_squared_m2ps2']:.0f} m2/s2)")
+    confirmed = [f for f in fits if abs(f["grade_gain"] - 1.0) <= 2.0 * f["grade_gain_std"]]
+    if len(fits) > 1:
+        if confirmed:
+            w = min(f["mission_options"].get("elevation_window_m", float("inf")) for f in confirmed)
+            c.print(f"the shortest window whose grade gain is within 2 sigma of 1 (the profile's grade is the one the "
+                    f"bus felt): {w:g} m")
+        else:
+            c.print("no window gives a grade gain within 2 sigma of 1: the profile's grade is not the one the bus felt")
     if result["citation"]:
         c.print(f"data: {result['citation']}")
