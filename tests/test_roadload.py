@@ -131,3 +131,21 @@ def test_ztbus_mission_mass_and_profile():
     assert r200["grade_gain"] + 3 * r200["grade_gain_std"] < 1.0
     assert abs(r1600["grade_gain"] - 1.0) < 3 * r1600["grade_gain_std"]
     assert r1600["climb_m"] < r200["climb_m"]
+
+
+def test_validate_reports_the_road_load_when_the_force_is_logged():
+    from ebus_mc.params import load_vehicle
+    from ebus_mc.validate import road_load_check
+
+    p = load_vehicle("ztbus-19m")
+    cyc, _ = _mission(n=3000)
+    check = road_load_check(cyc, p)
+    ref = vehicle_road_load(p, cyc)
+    fit = fit_road_load(cyc)
+    assert check["resistance_ratio"] == pytest.approx(
+        fit["resistance_at_mean_speed_n"] / (ref["constant_force_n"] + ref["aero_k_kg_per_m"]
+                                             * fit["mean_speed_squared_m2ps2"]))
+    assert check["vehicle_equivalent_mass_kg"] == pytest.approx(ref["equivalent_mass_kg"])
+    bare = Cycle(name="no-force", time_s=cyc.time_s, speed_mps=cyc.speed_mps, grade_distance_m=cyc.grade_distance_m,
+                 grade=cyc.grade)
+    assert road_load_check(bare, p) is None

@@ -105,9 +105,34 @@ def validate(mission: Cycle, params, config=None, out_dir: str | Path | None = N
     result.update(mission=mission.name, vehicle=vehicle_name, speed_rmse_kmh=scalars["speed_rmse_kmh"],
                   simulated_aux_kwh=scalars["aux_energy_kwh"], energy_balance_residual=scalars["energy_balance_residual"],
                   citation=mission.meta.get("citation", ""))
+    check = road_load_check(mission, params, start_s, end_s)
+    if check is not None:
+        result["road_load"] = check
     if out_dir is not None:
         write_outputs(mission, trace, result, out_dir)
     return result
+
+
+def road_load_check(mission: Cycle, params, start_s: float | None = None, end_s: float | None = None) -> dict | None:
+    """With a traction-force channel: the mission's road load from it (``roadload.fit_road_load``) beside the
+    vehicle's, the grade gain of the mission's profile, and the resistance ratio; None without the channel."""
+    from .roadload import FORCE_CHANNEL, RoadLoadError, fit_road_load, vehicle_road_load
+
+    if FORCE_CHANNEL not in (mission.channels or {}):
+        return None
+    try:
+        fit = fit_road_load(mission, start_s=start_s, end_s=end_s)
+    except RoadLoadError:
+        return None
+    ref = vehicle_road_load(params, mission)
+    vehicle_resistance = ref["constant_force_n"] + ref["aero_k_kg_per_m"] * fit["mean_speed_squared_m2ps2"]
+    return {"grade_gain": fit["grade_gain"], "grade_gain_std": fit["grade_gain_std"],
+            "mass_accel_kg": fit["mass_accel_kg"], "mass_accel_std_kg": fit["mass_accel_std_kg"],
+            "vehicle_equivalent_mass_kg": ref["equivalent_mass_kg"],
+            "resistance_at_mean_speed_n": fit["resistance_at_mean_speed_n"],
+            "resistance_at_mean_speed_std_n": fit["resistance_at_mean_speed_std_n"],
+            "vehicle_resistance_at_mean_speed_n": vehicle_resistance,
+            "resistance_ratio": fit["resistance_at_mean_speed_n"] / vehicle_resistance, "climb_m": fit["climb_m"]}
 
 
 def write_outputs(mission: Cycle, trace, result: dict, out_dir: str | Path) -> Path:

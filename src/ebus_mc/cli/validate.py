@@ -60,6 +60,14 @@ def _print(r: dict, title: str) -> None:
     c.print(t)
     c.print(f"relative error {100 * r['rel_error']:+.1f} %, power RMSE {r['power_rmse_kw']:.1f} kW, "
             f"correlation {r['power_corr']:.3f} (1 s)")
+    rl = r.get("road_load")
+    if rl:
+        c.print(f"from the bus's traction force: accelerating mass {rl['mass_accel_kg'] / 1e3:.2f} +- "
+                f"{rl['mass_accel_std_kg'] / 1e3:.2f} t (vehicle {rl['vehicle_equivalent_mass_kg'] / 1e3:.2f} t); road load "
+                f"{rl['resistance_at_mean_speed_n']:.0f} +- {rl['resistance_at_mean_speed_std_n']:.0f} N at the mean speed "
+                f"(vehicle {rl['vehicle_resistance_at_mean_speed_n']:.0f} N); grade gain of the road profile "
+                f"{rl['grade_gain']:.2f} +- {rl['grade_gain_std']:.2f} (1: the grade the bus felt; "
+                f"'ebus-mc missions road-load' compares elevation windows)")
     if r.get("citation"):
         c.print(f"data: {r['citation']}")
 
