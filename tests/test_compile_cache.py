@@ -110,3 +110,143 @@ def test_executables_are_stored_loaded_and_a_damaged_one_recompiled(tmp_path):
     (fixed, _), err = _run_exe(str(cache))
     assert fixed == ours and "cannot load the cached executable" in err
     (_, _), _ = _run_exe("0")  # with the cache off it compiles in memory and writes nothing
+
+
+GAP_SCRIPT = """
+import sys
+import ebus_mc
+import jax, jax.numpy as jnp
+from jax import monitoring
+from ebus_mc import compile_cache
+compile_cache._SOURCE_HASH = sys.argv[1]   # as after an edit of ebus_mc that leaves the model's program as it was
+program = lambda: jax.jit(lambda x, y: jnp.cumsum(jnp.sin(x) * y))
+x = jnp.linspace(0.0, 3.0, 64)
+seen = []
+monitoring.register_event_listener(lambda name, **kw: seen.append(name))
+monitoring.register_event_duration_secs_listener(lambda name, secs, **kw: seen.append(name))
+out = compile_cache.Executables(program(), ("test", 1))(x, 2.0)
+ours = (sum(n.startswith("/jax/core/compile/") for n in seen), seen.count("/jax/compilation_cache/cache_hits"))
+seen.clear()
+plain = program()(x, 2.0)
+plain_hits = seen.count("/jax/compilation_cache/cache_hits")
+print(repr(float(out[-1])), repr(float(plain[-1])), *ours, plain_hits)
+"""
+
+
+def _run_gap(cache: Path, fingerprint: str):
+    env = {**os.environ, "EBUS_MC_COMPILE_CACHE": str(cache), "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0"}
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    res = subprocess.run([sys.executable, "-c", GAP_SCRIPT, fingerprint], capture_output=True, text=True, env=env,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr
+    ours, plain, compile_events, our_hits, plain_hits = res.stdout.split()
+    return ours, plain, int(compile_events), int(our_hits), int(plain_hits)
+
+
+def test_an_executable_missing_while_jax_has_the_program_is_compiled_afresh_and_written(tmp_path):
+    """After a source change that leaves the program as it was, JAX's cache holds the program but there is no
+    executable for the new fingerprint: it is compiled once without JAX's cache (a copy JAX loaded does not
+    serialize completely), written, and the next process loads it without tracing and gets the same number."""
+    cache = tmp_path / "cache"
+    first = _run_gap(cache, "before-the-edit")
+    assert first[0] == first[1] and first[2] > 0
+    old = set((cache / "executables").glob("*.bin"))
+    assert len(old) == 1
+
+    gap = _run_gap(cache, "after-the-edit")
+    assert gap[4] == 1                     # JAX's cache does hold the program (the plain jit call loads it)
+    assert gap[3] == 0 and gap[2] > 0      # ours compiled it itself
+    assert gap[0] == gap[1] == first[0]
+    new = set((cache / "executables").glob("*.bin")) - old
+    assert len(new) == 1
+
+    loaded = _run_gap(cache, "after-the-edit")
+    assert loaded[2] == 0                  # no trace, lowering or compile: the file was loaded and ran
+    assert loaded[0] == first[0]           # bit for bit
+    assert set((cache / "executables").glob("*.bin")) == old | new
+
+
+THREADS_SCRIPT = """
+import sys, threading
+import ebus_mc
+import jax, jax.numpy as jnp
+from jax import monitoring
+from ebus_mc import compile_cache
+compile_cache._SOURCE_HASH = sys.argv[1]
+program = lambda k: jax.jit(lambda x: jnp.cumsum(jnp.sin(x) * k))
+x = jnp.linspace(0.0, 3.0, 64)
+hits = {}
+def count(name, **kw):
+    if name == "/jax/compilation_cache/cache_hits":
+        who = threading.current_thread().name
+        hits[who] = hits.get(who, 0) + 1
+monitoring.register_event_listener(count)
+out = {}
+def plain_compile(k):
+    out["plain", k] = program(k).lower(x).compile()
+def ours(k):
+    out["ours", k] = compile_cache.Executables(program(k), ("test", k))(x)
+with compile_cache._without_jax_cache():   # this thread compiles afresh; another one compiles meanwhile
+    other = threading.Thread(target=plain_compile, args=(2.0,), name="other")
+    other.start()
+    other.join()
+    plain_compile(3.0)
+main_hits = hits.get("MainThread", 0)
+shards = [threading.Thread(target=ours, args=(k,), name=f"shard{k}") for k in (2.0, 3.0)]
+for t in shards:
+    t.start()
+for t in shards:
+    t.join()
+same = all(bool((out["ours", k] == out["plain", k](x)).all()) for k in (2.0, 3.0))
+print(hits.get("other", 0), main_hits, hits.get("shard2.0", 0) + hits.get("shard3.0", 0), same)
+"""
+
+
+def test_compiles_in_other_threads_still_use_jax_cache_during_a_fresh_compile(tmp_path):
+    """Only the compiling thread bypasses JAX's persistent cache: a compile in another thread meanwhile still
+    loads from it (the engine compiles the trace executable in a background thread during the sweep's own
+    compile), and two executables compiled afresh at once in two threads are both written and both right."""
+    cache = tmp_path / "cache"
+    env = {**os.environ, "EBUS_MC_COMPILE_CACHE": str(cache), "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0"}
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+
+    def run(fingerprint):
+        res = subprocess.run([sys.executable, "-c", THREADS_SCRIPT, fingerprint], capture_output=True, text=True,
+                             env=env, timeout=300)
+        assert res.returncode == 0, res.stderr
+        other, main, shards, same = res.stdout.split()
+        return int(other), int(main), int(shards), same == "True"
+
+    assert run("one") == (0, 0, 0, True)           # a cold cache: everything compiles
+    written = set((cache / "executables").glob("*.bin"))
+    assert len(written) == 2
+    assert run("two") == (1, 0, 0, True)           # JAX's cache is warm now: only the other thread used it
+    assert len(set((cache / "executables").glob("*.bin")) - written) == 2
+
+
+def test_a_program_that_cannot_be_serialized_is_marked_and_then_left_to_jax_cache(monkeypatch, tmp_path):
+    """Where serializing fails (a backend without it), a marker stops the fresh compiles: the next process
+    compiles through JAX's own cache, as it would without the executables."""
+    import warnings
+
+    import jax
+    import jax.numpy as jnp
+    from jax.experimental import serialize_executable
+
+    def refuse(_compiled):
+        raise ValueError("Compilation does not support serialization")
+
+    monkeypatch.setattr(compile_cache, "active_dir", lambda: str(tmp_path))
+    monkeypatch.setattr(serialize_executable, "serialize", refuse)
+    bypassed = []
+    real = compile_cache._without_jax_cache
+    monkeypatch.setattr(compile_cache, "_without_jax_cache", lambda bypass=True: bypassed.append(bypass) or real(bypass))
+    x = jnp.linspace(0.0, 1.0, 8)
+    with pytest.warns(UserWarning, match="executable not cached .*does not support serialization"):
+        first = compile_cache.Executables(jax.jit(lambda x: jnp.cos(x) * 3.0), ("test", "marker"))(x)
+    assert [p.suffix for p in (tmp_path / "executables").iterdir()] == [".unserializable"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        again = compile_cache.Executables(jax.jit(lambda x: jnp.cos(x) * 3.0), ("test", "marker"))(x)
+    assert bypassed == [True, False]
+    assert bool((first == again).all())

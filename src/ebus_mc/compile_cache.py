@@ -196,13 +196,19 @@ class CompileClock:
 # warning; with the cache off it only compiles once per process (and never twice at once: the threads
 # that run the shards of a chunk wait for the first one's compile instead of compiling the same program).
 #
-# One gap: an executable that JAX itself loaded from its cache cannot be serialized again (on the CPU the
-# copy fails when run), so one is written only after a fresh compile. After an edit or upgrade of ebus_mc
-# that leaves the model's program as it was, the new source fingerprint finds no executable, JAX's cache
-# serves the program, and every run of that shape pays the ~1.6 s of tracing and lowering again (measured
-# 2026-12-16; 0.03 s with the executable). Emptying the cache folder (or pointing EBUS_MC_COMPILE_CACHE at
-# a new one) makes the next run compile fresh once and write it.
+# An executable that JAX itself loaded from its persistent cache cannot be serialized again (on the CPU the
+# copy lacks the compiled functions and fails when run: "Function ... not found"), so ``Executables``
+# compiles a program whose file is missing with JAX's cache bypassed for that one compile, in that thread
+# only (``_without_jax_cache``), and writes what XLA produced. After an edit or upgrade of ebus_mc that
+# leaves the model's program as it was, the new source fingerprint finds no executable: the first run of
+# each shape then compiles afresh once (the 4096-sample sweep of CYC_OCC on 2 cores: run_compile_s 3.4 s
+# instead of the 1.5-2.1 s of tracing, lowering and loading from JAX's cache) and every later run loads the
+# executable (0.02 s, where each run paid the 1.5-2.1 s again before; measured 2026-12-16). A program whose
+# executable cannot be serialized at all is marked (``<key>.unserializable``) and from then on compiled
+# through JAX's cache as before. With a JAX whose internals differ (no ``compilation_cache.is_cache_used``
+# to wrap), the compile goes through JAX's cache, and a program it served is not written, as before.
 
+import contextlib  # noqa: E402
 import hashlib  # noqa: E402
 import threading  # noqa: E402
 
@@ -274,29 +280,44 @@ class Executables:
             except Exception as e:  # a damaged or foreign file: compile again
                 warnings.warn(f"ebus_mc: cannot load the cached executable {path.name} ({type(e).__name__}: {e}); "
                               "compiling again", stacklevel=4)
-        _THREAD.jax_cache_hit = False
-        _listen_for_cache_hits()
-        exe = self.fn.lower(*args).compile()
-        if path is not None and _THREAD.jax_cache_hit:
-            # JAX loaded this one from its own cache: an executable loaded from disk does not serialize again
-            # completely on the CPU (it then fails when run), so only fresh compiles are written
+        lowered = self.fn.lower(*args)
+        unserializable = path.with_suffix(".unserializable") if path is not None else None
+        if unserializable is not None and unserializable.exists():
+            path = None  # serializing it failed before: JAX's own cache is all there is for it
+        _THREAD.jax_cache_hit = _THREAD.backend_compiled = False
+        _listen_for_compiles()
+        with _without_jax_cache(path is not None):
+            exe = lowered.compile()
+        if path is not None and (_THREAD.jax_cache_hit or not _THREAD.backend_compiled):
+            # JAX's cache served it after all (the bypass is not available in this JAX), or this process had
+            # compiled it already: it may be a copy loaded from disk, which does not serialize completely
             path = None
         if path is not None:
             try:
                 from jax.experimental.serialize_executable import serialize
 
                 blob = pickle.dumps(serialize(exe))
-                path.parent.mkdir(parents=True, exist_ok=True)
-                tmp = path.with_suffix(f".tmp{os.getpid()}")
-                tmp.write_bytes(blob)
-                os.replace(tmp, path)
-            except Exception as e:  # not serializable here, or the folder is full: run uncached
+            except Exception as e:  # not serializable on this backend: stop bypassing JAX's cache for it
                 warnings.warn(f"ebus_mc: executable not cached ({type(e).__name__}: {e})", stacklevel=4)
+                _write_atomic(unserializable, b"")
+            else:
+                _write_atomic(path, blob)
         return exe
 
 
+def _write_atomic(path: Path, blob: bytes) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".tmp{os.getpid()}.{threading.get_ident()}")
+        tmp.write_bytes(blob)
+        os.replace(tmp, path)
+    except OSError as e:  # the folder is full or read-only: run uncached
+        warnings.warn(f"ebus_mc: executable not cached ({type(e).__name__}: {e})", stacklevel=5)
+
+
 _THREAD = threading.local()
-_HIT_LISTENER = False
+_LISTENERS = False
+_BACKEND_COMPILE = "/jax/core/compile/backend_compile_duration"  # jax._src.dispatch.BACKEND_COMPILE_EVENT
 
 
 def _on_event(name: str, **_kw) -> None:
@@ -304,13 +325,64 @@ def _on_event(name: str, **_kw) -> None:
         _THREAD.jax_cache_hit = True
 
 
-def _listen_for_cache_hits() -> None:
-    global _HIT_LISTENER
-    if not _HIT_LISTENER:
+def _on_duration(name: str, secs: float, **_kw) -> None:
+    if name == _BACKEND_COMPILE:  # XLA compiled, or JAX's cache loaded (then cache_hits came too)
+        _THREAD.backend_compiled = True
+
+
+def _listen_for_compiles() -> None:
+    """JAX reports both events in the thread that compiles: the flags in ``_THREAD`` are that thread's."""
+    global _LISTENERS
+    if not _LISTENERS:
         from jax import monitoring
 
         monitoring.register_event_listener(_on_event)
-        _HIT_LISTENER = True
+        monitoring.register_event_duration_secs_listener(_on_duration)
+        _LISTENERS = True
+
+
+_BYPASS_LOCK = threading.Lock()
+_BYPASS_READY: bool | None = None
+
+
+def _install_bypass() -> bool:
+    """Wrap ``jax._src.compilation_cache.is_cache_used`` (private, asked by ``compile_or_get_cached`` before
+    every compile) so that it answers False in a thread inside ``_without_jax_cache``. JAX's own switch
+    ``jax_enable_compilation_cache`` cannot do this: JAX asks it once per process and keeps the answer, so a
+    thread-local False set later is not seen. Every other thread gets JAX's own answer. False: this JAX has
+    no such function (nothing is bypassed)."""
+    global _BYPASS_READY
+    with _BYPASS_LOCK:
+        if _BYPASS_READY is None:
+            try:
+                from jax._src import compilation_cache as jax_cache
+
+                jax_is_cache_used = jax_cache.is_cache_used
+            except (ImportError, AttributeError):
+                _BYPASS_READY = False
+            else:
+                def is_cache_used(backend):
+                    if getattr(_THREAD, "bypass_jax_cache", False):
+                        return False
+                    return jax_is_cache_used(backend)
+
+                jax_cache.is_cache_used = is_cache_used
+                _BYPASS_READY = True
+        return _BYPASS_READY
+
+
+@contextlib.contextmanager
+def _without_jax_cache(bypass: bool = True):
+    """Compiles in this thread, inside the block, neither read nor write JAX's persistent cache (others do)."""
+    if not bypass or not _install_bypass():
+        yield
+        return
+    before = getattr(_THREAD, "bypass_jax_cache", False)
+    _THREAD.bypass_jax_cache = True
+    try:
+        yield
+    finally:
+        _THREAD.bypass_jax_cache = before
 
 
 def _arg_devices(args):
