@@ -149,3 +149,18 @@ def test_validate_reports_the_road_load_when_the_force_is_logged():
     bare = Cycle(name="no-force", time_s=cyc.time_s, speed_mps=cyc.speed_mps, grade_distance_m=cyc.grade_distance_m,
                  grade=cyc.grade)
     assert road_load_check(bare, p) is None
+
+
+def test_profile_warning_only_when_the_gain_is_off_by_more_than_two_sigma():
+    from ebus_mc.validate import profile_warning
+
+    noisy, _ = _mission(seed=1, grade_noise=0.03)
+    clean, _ = _mission(seed=1)
+    from ebus_mc.params import load_vehicle
+    from ebus_mc.validate import road_load_check
+
+    p = load_vehicle("ztbus-19m")
+    warn = profile_warning(road_load_check(noisy, p))
+    assert warn is not None and "more grade than the road" in warn
+    assert profile_warning(road_load_check(clean, p)) is None
+    assert profile_warning(None) is None

@@ -243,9 +243,15 @@ def write_calibration(cal: Calibration, mission: Cycle, base_sources: dict[str, 
     if cal.train_end_s < mission.time_s[-1] - 2.0:
         held = compare(mission, trace, start_s=cal.train_end_s)
         write_outputs(mission, trace, {**held, "citation": citation}, out / "held_back")
+    from .validate import road_load_check
+
     result = {"vehicle": vehicle_name, "mission": mission.name, "calibration": cal.as_dict(), "train": train,
               "held_back": held, "whole_mission": compare(mission, trace), "citation": citation,
               "vehicle_file": str(out / "vehicle.toml"), "noise_spec": str(out / "noise_spec.toml")}
+    # with a traction-force channel: the road load on the training part, against the fitted bus
+    check = road_load_check(mission, cal.params, end_s=cal.train_end_s)
+    if check is not None:
+        result["road_load_train"] = check
     (out / "calibration.json").write_text(json.dumps(result, indent=2) + "\n")
     return result
 

@@ -135,6 +135,17 @@ def road_load_check(mission: Cycle, params, start_s: float | None = None, end_s:
             "resistance_ratio": fit["resistance_at_mean_speed_n"] / vehicle_resistance, "climb_m": fit["climb_m"]}
 
 
+def profile_warning(check: dict | None) -> str | None:
+    """A one-line warning when the road profile's grade gain (``road_load_check``) is more than 2 sigma from 1."""
+    if not check or not (abs(check["grade_gain"] - 1.0) > 2.0 * check["grade_gain_std"]):
+        return None
+    side = "more" if check["grade_gain"] < 1.0 else "less"
+    return (f"warning: the bus's traction force felt {check['grade_gain']:.2f} +- {check['grade_gain_std']:.2f} of the "
+            f"road profile's grade: the profile ({check['climb_m']:.0f} m of climb) has {side} grade than the road; "
+            f"'ebus-mc missions road-load FILE --windows 200,400,800,1600' finds the window (and --elevation-cell-m) "
+            f"whose grade the bus felt")
+
+
 def write_outputs(mission: Cycle, trace, result: dict, out_dir: str | Path) -> Path:
     import matplotlib
 

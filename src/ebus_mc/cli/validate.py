@@ -68,6 +68,11 @@ def _print(r: dict, title: str) -> None:
                 f"(vehicle {rl['vehicle_resistance_at_mean_speed_n']:.0f} N); grade gain of the road profile "
                 f"{rl['grade_gain']:.2f} +- {rl['grade_gain_std']:.2f} (1: the grade the bus felt; "
                 f"'ebus-mc missions road-load' compares elevation windows)")
+        from ..validate import profile_warning
+
+        warning = profile_warning(rl)
+        if warning:
+            c.print(warning)
     if r.get("citation"):
         c.print(f"data: {r['citation']}")
 
@@ -125,4 +130,9 @@ def calibrate(
     held = result["held_back"]
     if held:
         _print(held, "held-back part, predicted with the fitted bus")
+    from ..validate import profile_warning
+
+    warning = profile_warning(result.get("road_load_train"))
+    if warning:
+        c.print(warning)
     typer.echo(f"vehicle: {result['vehicle_file']}\nnoise spec: {result['noise_spec']}\nresults: {out}")
