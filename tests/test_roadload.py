@@ -50,10 +50,11 @@ def _mission(seed=0, grade_noise=0.0, force_noise_n=300.0, n=8000) -> tuple[Cycl
     force = TRUE["m_a"] * a + TRUE["m_a"] * G * np.sin(theta) + TRUE["f0"] + TRUE["k"] * v * v
     force = force + rng.normal(0.0, force_noise_n, n)
     seen = grade_true + (rng.normal(0.0, grade_noise, xg.size) if grade_noise else 0.0)
+    height = np.concatenate([[0.0], np.cumsum(0.5 * (seen[1:] + seen[:-1]) * np.diff(xg))])
     cyc = Cycle(name="synthetic-roadload", time_s=t, speed_mps=v, grade_distance_m=xg, grade=seen,
                 channels={FORCE_CHANNEL: force, "passengers": np.zeros(n), "ambient_temperature_c": np.full(n, 20.0),
                           "grid_available": np.ones(n), "door_open": np.zeros(n),
-                          "measured_power_w": np.zeros(n), "elevation_m": np.zeros(n)},
+                          "measured_power_w": np.zeros(n), "elevation_m": np.interp(x, xg, height)},
                 meta={"mission_options": {"elevation_window_m": 0.0, "elevation_cell_m": 0.0}})
     return cyc, grade_true
 
@@ -110,6 +111,7 @@ def test_cli_on_a_mission_file(tmp_path):
     assert res.exit_code == 0, res.output
     out = json.loads(res.output)
     assert abs(out["fits"][0]["mass_accel_kg"] / TRUE["m_a"] - 1) < 0.05
+    assert abs(out["fits"][0]["grade_gain"] - 1.0) < 3 * out["fits"][0]["grade_gain_std"]  # the hills survive the file
     assert out["vehicle_values"]["equivalent_mass_kg"] > out["vehicle_values"]["mass_kg"]
     res = CliRunner().invoke(app, ["missions", "road-load", str(path), "--windows", "a,b"])
     assert res.exit_code == 2 and "--windows" in res.output
@@ -164,3 +166,20 @@ def test_profile_warning_only_when_the_gain_is_off_by_more_than_two_sigma():
     assert warn is not None and "more grade than the road" in warn
     assert profile_warning(road_load_check(clean, p)) is None
     assert profile_warning(None) is None
+
+
+def test_a_flat_profile_has_no_grade_term(tmp_path):
+    from ebus_mc.validate import profile_warning, road_load_check
+    from ebus_mc.params import load_vehicle
+
+    cyc, _ = _mission(n=3000)
+    flat = Cycle(name="flat", time_s=cyc.time_s, speed_mps=cyc.speed_mps, grade_distance_m=np.array([0.0, 1.0]),
+                 grade=np.zeros(2), channels=cyc.channels, meta=cyc.meta)
+    r = fit_road_load(flat)
+    assert r["grade_gain"] is None and r["mass_grade_kg"] is None
+    assert np.isfinite(r["mass_accel_kg"]) and np.isfinite(r["resistance_at_mean_speed_n"])
+    json.dumps(r, allow_nan=False)
+    assert profile_warning(road_load_check(flat, load_vehicle("ztbus-19m"))) is None
+    path = save_mission(flat, tmp_path / "flat.parquet")
+    res = CliRunner().invoke(app, ["missions", "road-load", str(path), "--windows", "0,200"])
+    assert res.exit_code == 0, res.output

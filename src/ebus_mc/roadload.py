@@ -17,7 +17,8 @@ least squares (``numpy.linalg.lstsq``):
   ``grade_gain = m_g / m_a`` is 1 when the profile's grade is the grade the bus felt. A profile whose grade
   carries errors that the force does not show (GNSS altitude scatter left after smoothing) gives a gain
   below 1: a regressor with independent noise has its coefficient attenuated by var(true) / var(observed)
-  (errors in variables). A gain above 1 says the profile is smoother than the road;
+  (errors in variables). A gain above 1 says the profile is smoother than the road. On a flat profile
+  there is no grade term (``mass_grade_kg`` and ``grade_gain`` are None);
 * ``F_0`` (N), the speed-independent resistance: rolling (f_r m g cos theta) plus whatever drag acts between
   the force's measuring point and the road; ``F_0 / (m g)`` is the equivalent rolling resistance;
 * ``k`` (kg/m), the speed-squared resistance, 1/2 rho C_d A in still air. At city speeds F_0 and k are
@@ -111,7 +112,11 @@ def fit_road_load(mission: Cycle, options: RoadLoadOptions | None = None, start_
     if use.sum() < 20:
         raise RoadLoadError(f"mission {mission.name!r}: only {int(use.sum())} samples are moving with the friction "
                             f"brakes released (at least 20 are needed)")
-    x = np.column_stack([accel, GRAVITY_MPS2 * np.sin(theta), np.ones_like(v), v_s * v_s])[use]
+    lift = GRAVITY_MPS2 * np.sin(theta)
+    # a flat profile (no grade anywhere the bus moved) cannot say what grade the bus felt: no grade term then
+    has_grade = bool(np.std(lift[use]) > 1e-6)
+    columns = [accel, lift, np.ones_like(v), v_s * v_s] if has_grade else [accel, np.ones_like(v), v_s * v_s]
+    x = np.column_stack(columns)[use]
     y = f_s[use]
     coef, *_ = np.linalg.lstsq(x, y, rcond=None)
     r = y - x @ coef
@@ -120,19 +125,25 @@ def fit_road_load(mission: Cycle, options: RoadLoadOptions | None = None, start_
     rho, inflation = ar1_inflation(r)
     dof = max(r.size - x.shape[1], 1)
     cov = float(r @ r) / dof * np.linalg.pinv(x.T @ x) * inflation
+    if not has_grade:  # back to the four-coefficient layout, the grade row and column empty
+        coef = np.insert(coef, 1, np.nan)
+        cov = np.insert(np.insert(cov, 1, 0.0, axis=0), 1, 0.0, axis=1)
+        cov[1, 1] = np.nan
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     m_a, m_g, f0, k = (float(c) for c in coef)
     # grade gain m_g / m_a and its standard error (first-order, with the covariance of the two)
-    gain = m_g / m_a
-    var_gain = gain * gain * (cov[1, 1] / m_g**2 + cov[0, 0] / m_a**2 - 2.0 * cov[0, 1] / (m_a * m_g)) if m_g else 0.0
+    gain = m_g / m_a if has_grade else None
+    var_gain = (gain * gain * (cov[1, 1] / m_g**2 + cov[0, 0] / m_a**2 - 2.0 * cov[0, 1] / (m_a * m_g))
+                if has_grade and m_g else 0.0)
+    cov = np.nan_to_num(cov)
     # F_0 and k are hard to separate at city speeds; their sum at the fitted samples' mean v^2 is not
-    mean_v2 = float(np.mean(x[:, 3]))
+    mean_v2 = float(np.mean((v_s * v_s)[use]))
     g = np.array([0.0, 0.0, 1.0, mean_v2])
     return {
         "mission": mission.name, "samples": int(use.sum()), "start_s": float(t[use][0]), "end_s": float(t[use][-1]),
         "mass_accel_kg": m_a, "mass_accel_std_kg": float(std[0]),
-        "mass_grade_kg": m_g, "mass_grade_std_kg": float(std[1]),
-        "grade_gain": gain, "grade_gain_std": float(math.sqrt(max(var_gain, 0.0))),
+        "mass_grade_kg": m_g if has_grade else None, "mass_grade_std_kg": float(std[1]) if has_grade else None,
+        "grade_gain": gain, "grade_gain_std": float(math.sqrt(max(var_gain, 0.0))) if has_grade else None,
         "constant_force_n": f0, "constant_force_std_n": float(std[2]),
         "aero_k_kg_per_m": k, "aero_k_std_kg_per_m": float(std[3]),
         "rolling_resistance_equivalent": f0 / (m_a * GRAVITY_MPS2),

@@ -137,7 +137,7 @@ def road_load_check(mission: Cycle, params, start_s: float | None = None, end_s:
 
 def profile_warning(check: dict | None) -> str | None:
     """A one-line warning when the road profile's grade gain (``road_load_check``) is more than 2 sigma from 1."""
-    if not check or not (abs(check["grade_gain"] - 1.0) > 2.0 * check["grade_gain_std"]):
+    if not check or check["grade_gain"] is None or not (abs(check["grade_gain"] - 1.0) > 2.0 * check["grade_gain_std"]):
         return None
     side = "more" if check["grade_gain"] < 1.0 else "less"
     return (f"warning: the bus's traction force felt {check['grade_gain']:.2f} +- {check['grade_gain_std']:.2f} of the "

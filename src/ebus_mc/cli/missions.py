@@ -149,8 +149,8 @@ def road_load(
         o = f["mission_options"]
         t.add_row(f"{o.get('elevation_window_m', float('nan')):g}", f"{o.get('elevation_cell_m', 0.0):g}",
                   f"{f['climb_m']:.0f}", f"{f['mass_accel_kg'] / 1e3:.2f} +- {f['mass_accel_std_kg'] / 1e3:.2f}",
-                  f"{f['mass_grade_kg'] / 1e3:.2f} +- {f['mass_grade_std_kg'] / 1e3:.2f}",
-                  f"{f['grade_gain']:.2f} +- {f['grade_gain_std']:.2f}",
+                  "-" if f["grade_gain"] is None else f"{f['mass_grade_kg'] / 1e3:.2f} +- {f['mass_grade_std_kg'] / 1e3:.2f}",
+                  "-" if f["grade_gain"] is None else f"{f['grade_gain']:.2f} +- {f['grade_gain_std']:.2f}",
                   f"{f['constant_force_n']:.0f} +- {f['constant_force_std_n']:.0f}",
                   f"{f['rolling_resistance_equivalent']:.4f}",
                   f"{f['aero_k_kg_per_m']:.2f} +- {f['aero_k_std_kg_per_m']:.2f}",
@@ -162,8 +162,8 @@ def road_load(
             f"{ref['constant_force_n']:.0f} N (f_r {ref['rolling_resistance']:.4f}), k {ref['aero_k_kg_per_m']:.2f} "
             f"kg/m at {ref['mean_ambient_temperature_c']:.1f} C: F_0 + k v2 {ref['resistance_at_mean_speed_n']:.0f} N at the "
             f"fitted samples' mean v2 ({fits[-1]['mean_speed_squared_m2ps2']:.0f} m2/s2)")
-    confirmed = [f for f in fits if abs(f["grade_gain"] - 1.0) <= 2.0 * f["grade_gain_std"]]
-    if len(fits) > 1:
+    confirmed = [f for f in fits if f["grade_gain"] is not None and abs(f["grade_gain"] - 1.0) <= 2.0 * f["grade_gain_std"]]
+    if len(fits) > 1 and any(f["grade_gain"] is not None for f in fits):
         if confirmed:
             w = min(f["mission_options"].get("elevation_window_m", float("inf")) for f in confirmed)
             c.print(f"the shortest window whose grade gain is within 2 sigma of 1 (the profile's grade is the one the "

@@ -65,9 +65,10 @@ def _print(r: dict, title: str) -> None:
         c.print(f"from the bus's traction force: accelerating mass {rl['mass_accel_kg'] / 1e3:.2f} +- "
                 f"{rl['mass_accel_std_kg'] / 1e3:.2f} t (vehicle {rl['vehicle_equivalent_mass_kg'] / 1e3:.2f} t); road load "
                 f"{rl['resistance_at_mean_speed_n']:.0f} +- {rl['resistance_at_mean_speed_std_n']:.0f} N at the mean speed "
-                f"(vehicle {rl['vehicle_resistance_at_mean_speed_n']:.0f} N); grade gain of the road profile "
-                f"{rl['grade_gain']:.2f} +- {rl['grade_gain_std']:.2f} (1: the grade the bus felt; "
-                f"'ebus-mc missions road-load' compares elevation windows)")
+                f"(vehicle {rl['vehicle_resistance_at_mean_speed_n']:.0f} N)"
+                + ("; flat road profile" if rl["grade_gain"] is None else
+                   f"; grade gain of the road profile {rl['grade_gain']:.2f} +- {rl['grade_gain_std']:.2f} (1: the "
+                   f"grade the bus felt; 'ebus-mc missions road-load' compares elevation windows)"))
         from ..validate import profile_warning
 
         warning = profile_warning(rl)
