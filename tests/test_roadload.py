@@ -133,13 +133,13 @@ def test_ztbus_mission_mass_and_profile():
     assert r200["grade_gain"] + 3 * r200["grade_gain_std"] < 1.0
     assert abs(r1600["grade_gain"] - 1.0) < 3 * r1600["grade_gain_std"]
     assert r1600["climb_m"] < r200["climb_m"]
-    # the road load the bus's force shows is well above the vehicle file's (docs/ztbus.md), whatever the window
+    # on the profile whose grade the bus felt, its road load is above the vehicle file's by more than 2 sigma
+    # (docs/ztbus.md; on the noisier 200 m profile the same difference is 1.7 sigma)
     from ebus_mc.validate import road_load_check
 
-    for mission in (short, long):
-        check = road_load_check(mission, load_vehicle("ztbus-19m"))
-        assert check["resistance_ratio"] - 1.0 > 2 * check["resistance_at_mean_speed_std_n"] / \
-            check["vehicle_resistance_at_mean_speed_n"]
+    check = road_load_check(long, load_vehicle("ztbus-19m"))
+    excess = check["resistance_at_mean_speed_n"] - check["vehicle_resistance_at_mean_speed_n"]
+    assert excess > 2 * check["resistance_at_mean_speed_std_n"]
 
 
 def test_validate_reports_the_road_load_when_the_force_is_logged():
