@@ -190,3 +190,21 @@ def test_a_flat_profile_has_no_grade_term(tmp_path):
     path = save_mission(flat, tmp_path / "flat.parquet")
     res = CliRunner().invoke(app, ["missions", "road-load", str(path), "--windows", "0,200"])
     assert res.exit_code == 0, res.output
+
+
+def test_road_load_out_folder_and_plot(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from ebus_mc.roadload import plot_windows
+
+    cyc, _ = _mission(n=3000)
+    path = save_mission(cyc, tmp_path / "m.parquet")
+    res = CliRunner().invoke(app, ["missions", "road-load", str(path), "--out", str(tmp_path / "rl")])
+    assert res.exit_code == 0, res.output
+    saved = json.loads((tmp_path / "rl" / "road_load.json").read_text())
+    assert (tmp_path / "rl" / "road_load.png").stat().st_size > 0 and len(saved["fits"]) == 1
+    fits = [dict(fit_road_load(cyc), mission_options={"elevation_window_m": w, "elevation_cell_m": 0.0})
+            for w in (200.0, 800.0)]
+    ax_gain, ax_load = plot_windows(fits, {"resistance_at_mean_speed_n": 2500.0})
+    assert len(ax_gain.lines) >= 2 and ax_load.get_xscale() == "log"

@@ -177,5 +177,49 @@ def vehicle_road_load(params, mission: Cycle) -> dict[str, float]:
             "mean_ambient_temperature_c": temp_c}
 
 
-__all__ = ["fit_road_load", "vehicle_road_load", "climb_m", "RoadLoadOptions", "RoadLoadError", "FORCE_CHANNEL",
+def plot_windows(fits: list[dict], vehicle: dict | None = None, axes=None):
+    """Grade gain and road load at the mean speed (+- 1 sigma) against the elevation window of each fit;
+    the vehicle file's road load as a line. ``axes``: two Axes (default: a new figure); returns them."""
+    import matplotlib.pyplot as plt
+
+    if axes is None:
+        _, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    ax_gain, ax_load = axes
+    groups: dict[float, list[dict]] = {}
+    for f in fits:
+        groups.setdefault(float(f["mission_options"].get("elevation_cell_m", 0.0)), []).append(f)
+    for cell, group in sorted(groups.items()):
+        group = sorted(group, key=lambda f: f["mission_options"].get("elevation_window_m", 0.0))
+        w = [f["mission_options"].get("elevation_window_m", float("nan")) for f in group]
+        label = "pass cells %g m" % cell if cell > 0 else "no pass averaging"
+        g = [(wi, f) for wi, f in zip(w, group) if f["grade_gain"] is not None]
+        if g:
+            ax_gain.errorbar([x for x, _ in g], [f["grade_gain"] for _, f in g],
+                             yerr=[f["grade_gain_std"] for _, f in g], marker="o", capsize=3, label=label)
+        ax_load.errorbar(w, [f["resistance_at_mean_speed_n"] / 1e3 for f in group],
+                         yerr=[f["resistance_at_mean_speed_std_n"] / 1e3 for f in group], marker="o", capsize=3,
+                         label=label)
+    ax_gain.axhline(1.0, color="0.3", lw=1, ls=":")
+    ax_gain.set(xlabel="elevation smoothing window (m)", ylabel="grade gain m_g / m_a",
+                title="grade the bus felt / profile's grade")
+    if vehicle is not None:
+        ax_load.axhline(vehicle["resistance_at_mean_speed_n"] / 1e3, color="k", lw=1.2, ls="--",
+                        label="vehicle file")
+    ax_load.set(xlabel="elevation smoothing window (m)", ylabel="F_0 + k v^2 at the mean v^2 (kN)",
+                title="road load from the traction force")
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
+
+    windows = sorted({float(f["mission_options"].get("elevation_window_m", 0.0)) for f in fits} - {0.0})
+    for ax in axes:
+        if windows:
+            ax.set_xscale("log")
+            ax.set_xticks(windows)
+            ax.xaxis.set_major_formatter(ScalarFormatter())
+            ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    return axes
+
+
+__all__ = ["plot_windows", "fit_road_load", "vehicle_road_load", "climb_m", "RoadLoadOptions", "RoadLoadError", "FORCE_CHANNEL",
            "BRAKE_CHANNEL"]

@@ -102,6 +102,7 @@ def road_load(
     speed_smoothing_s: float = SMOOTH_OPT,
     elevation_window_m: float = ELEVATION_OPT,
     elevation_cell_m: float = CELL_OPT,
+    out: Optional[Path] = typer.Option(None, "--out", help="folder for road_load.json and road_load.png"),
     as_json: bool = typer.Option(False, "--json", help="print the fits as one JSON object"),
 ):
     """The bus's own traction force against the longitudinal equation, F = m_a a + m_g g sin(theta) + F_0 + k v^2
@@ -133,6 +134,8 @@ def road_load(
     ref["resistance_at_mean_speed_n"] = ref["constant_force_n"] + ref["aero_k_kg_per_m"] * fits[-1]["mean_speed_squared_m2ps2"]
     result = {"mission": mission.name, "vehicle": str(vehicle or "paper-2018"), "vehicle_values": ref, "fits": fits,
               "citation": (mission.meta or {}).get("citation")}
+    if out is not None:
+        _write_road_load(result, out)
     if as_json:
         typer.echo(json.dumps(result))
         return
@@ -172,3 +175,22 @@ def road_load(
             c.print("no window gives a grade gain within 2 sigma of 1: the profile's grade is not the one the bus felt")
     if result["citation"]:
         c.print(f"data: {result['citation']}")
+
+
+def _write_road_load(result: dict, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..roadload import plot_windows
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "road_load.json").write_text(json.dumps(result, indent=2) + "\n")
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    plot_windows(result["fits"], result["vehicle_values"], axes)
+    if result.get("citation"):
+        fig.text(0.01, 0.005, f"data: {result['citation']}", fontsize=6, color="0.4")
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
+    fig.savefig(out / "road_load.png", dpi=110)
+    plt.close(fig)
