@@ -162,6 +162,18 @@ WORKERS_HELP = ("run the chunks as tasks on a Dask LocalCluster of N worker proc
 SCHEDULER_HELP = "run the chunks as tasks on the Dask cluster at ADDRESS, e.g. tcp://head:8786 (docs/scaleout.md)"
 
 
+def emit_result(result: dict, as_json: bool, out: Optional[Path] = None, write=None) -> bool:
+    """A command's result: ``write(result, out)`` when ``--out`` is given, then one JSON object on stdout with
+    ``--json``. True when the JSON was printed (the command is done; else it prints its tables)."""
+    import json
+
+    if out is not None and write is not None:
+        write(result, out)
+    if as_json:
+        typer.echo(json.dumps(result))
+    return as_json
+
+
 def note(message: str) -> None:
     """A one-line note on stderr (a repaired file, the Dask dashboard), not an error."""
     typer.echo(str(message), err=True)

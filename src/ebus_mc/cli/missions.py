@@ -8,8 +8,8 @@ from typing import Optional
 
 import typer
 
-from ._common import (CELL_OPT, ELEVATION_OPT, RESAMPLE_OPT, SMOOTH_OPT, VEHICLE_HELP, fail, load_mission_arg,
-                      user_errors)
+from ._common import (CELL_OPT, ELEVATION_OPT, RESAMPLE_OPT, SMOOTH_OPT, VEHICLE_HELP, emit_result, fail,
+                      load_mission_arg, user_errors)
 
 app = typer.Typer(help="Measured missions: import a logged trip (ZTBus, ...) as a mission file; compare a sweep "
                        "with a measured fleet.",
@@ -65,10 +65,7 @@ def compare(
 
     with user_errors(FleetError):
         result = compare_sweep_folder(sweep_dir, measured, temperature_column)
-    if out is not None:
-        write_comparison(result, out)
-    if as_json:
-        typer.echo(json.dumps(result))
+    if emit_result(result, as_json, out, write_comparison):
         return
     from rich.table import Table
 
@@ -134,10 +131,7 @@ def road_load(
     ref["resistance_at_mean_speed_n"] = ref["constant_force_n"] + ref["aero_k_kg_per_m"] * fits[-1]["mean_speed_squared_m2ps2"]
     result = {"mission": mission.name, "vehicle": str(vehicle or "paper-2018"), "vehicle_values": ref, "fits": fits,
               "citation": (mission.meta or {}).get("citation")}
-    if out is not None:
-        _write_road_load(result, out)
-    if as_json:
-        typer.echo(json.dumps(result))
+    if emit_result(result, as_json, out, _write_road_load):
         return
     from rich.table import Table
 
