@@ -41,6 +41,8 @@ from typing import Any
 import numpy as np
 
 from .cycles.core import Cycle, cumulative_distance_m, grade_at
+from .cycles.missions import _moving_average
+from .cycles.stats import elevation_stats
 
 FORCE_CHANNEL = "measured_traction_force_n"
 BRAKE_CHANNEL = "measured_brake_pressure_pa"
@@ -67,20 +69,6 @@ class RoadLoadOptions:
                 raise RoadLoadError(f"road-load option {name} = {value!r} must be a finite number >= 0")
 
 
-def _smooth(x: np.ndarray, n: int) -> np.ndarray:
-    """Centred moving average over n samples (n odd; shorter windows at the ends)."""
-    if n <= 1:
-        return x
-    k = np.ones(n)
-    return np.convolve(x, k, "same") / np.convolve(np.ones_like(x), k, "same")
-
-
-def climb_m(mission: Cycle) -> float:
-    """Total climb (m) of the mission's road profile: the sum of its rises."""
-    x, elevation = mission.elevation_m()
-    return float(np.sum(np.maximum(np.diff(elevation), 0.0)))
-
-
 def fit_road_load(mission: Cycle, options: RoadLoadOptions | None = None, start_s: float | None = None,
                   end_s: float | None = None) -> dict[str, Any]:
     """The least-squares road load of a mission with a traction-force channel (module docstring), on the
@@ -98,8 +86,7 @@ def fit_road_load(mission: Cycle, options: RoadLoadOptions | None = None, start_
         raise RoadLoadError(f"mission {mission.name!r}: {FORCE_CHANNEL} is not finite at sample {i} (t = {t[i]:g} s)")
     step = float(np.median(np.diff(t)))
     n = max(1, int(round(options.smoothing_s / step)))
-    n += 1 - n % 2
-    v_s, f_s = _smooth(v, n), _smooth(force, n)
+    v_s, f_s = _moving_average(v, n), _moving_average(force, n)
     accel = np.gradient(v_s, t)
     theta = np.arctan(grade_at(mission, cumulative_distance_m(t, v)))
     use = (v_s > options.min_speed_mps) & (np.abs(accel) < options.max_accel_mps2)
@@ -112,53 +99,56 @@ def fit_road_load(mission: Cycle, options: RoadLoadOptions | None = None, start_
     if use.sum() < 20:
         raise RoadLoadError(f"mission {mission.name!r}: only {int(use.sum())} samples are moving with the friction "
                             f"brakes released (at least 20 are needed)")
-    lift = GRAVITY_MPS2 * np.sin(theta)
+    regressors = {"m_a": accel, "m_g": GRAVITY_MPS2 * np.sin(theta), "f0": np.ones_like(v), "k": v_s * v_s}
     # a flat profile (no grade anywhere the bus moved) cannot say what grade the bus felt: no grade term then
-    has_grade = bool(np.std(lift[use]) > 1e-6)
-    columns = [accel, lift, np.ones_like(v), v_s * v_s] if has_grade else [accel, np.ones_like(v), v_s * v_s]
-    x = np.column_stack(columns)[use]
+    has_grade = bool(np.std(regressors["m_g"][use]) > 1e-6)
+    if not has_grade:
+        del regressors["m_g"]
+    names = list(regressors)
+    x = np.column_stack(list(regressors.values()))[use]
     y = f_s[use]
     coef, *_ = np.linalg.lstsq(x, y, rcond=None)
     r = y - x @ coef
     from .calibrate import ar1_inflation
 
     rho, inflation = ar1_inflation(r)
-    dof = max(r.size - x.shape[1], 1)
-    cov = float(r @ r) / dof * np.linalg.pinv(x.T @ x) * inflation
-    if not has_grade:  # back to the four-coefficient layout, the grade row and column empty
-        coef = np.insert(coef, 1, np.nan)
-        cov = np.insert(np.insert(cov, 1, 0.0, axis=0), 1, 0.0, axis=1)
-        cov[1, 1] = np.nan
-    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    m_a, m_g, f0, k = (float(c) for c in coef)
-    # grade gain m_g / m_a and its standard error (first-order, with the covariance of the two)
-    gain = m_g / m_a if has_grade else None
-    var_gain = (gain * gain * (cov[1, 1] / m_g**2 + cov[0, 0] / m_a**2 - 2.0 * cov[0, 1] / (m_a * m_g))
-                if has_grade and m_g else 0.0)
-    cov = np.nan_to_num(cov)
+    cov = float(r @ r) / max(r.size - len(names), 1) * np.linalg.pinv(x.T @ x) * inflation
+    est = dict(zip(names, (float(c) for c in coef)))
+    std = dict(zip(names, (float(s) for s in np.sqrt(np.maximum(np.diag(cov), 0.0)))))
+    at = {name: i for i, name in enumerate(names)}
+    m_a, f0, k = est["m_a"], est["f0"], est["k"]
+    gain = gain_std = None
+    if has_grade:  # grade gain m_g / m_a and its standard error (first-order, with their covariance)
+        m_g = est["m_g"]
+        gain = m_g / m_a
+        var = gain * gain * (cov[at["m_g"], at["m_g"]] / m_g**2 + cov[at["m_a"], at["m_a"]] / m_a**2
+                             - 2.0 * cov[at["m_a"], at["m_g"]] / (m_a * m_g)) if m_g else 0.0
+        gain_std = float(math.sqrt(max(var, 0.0)))
     # F_0 and k are hard to separate at city speeds; their sum at the fitted samples' mean v^2 is not
-    mean_v2 = float(np.mean((v_s * v_s)[use]))
-    g = np.array([0.0, 0.0, 1.0, mean_v2])
+    mean_v2 = float(np.mean(regressors["k"][use]))
+    g = np.zeros(len(names))
+    g[at["f0"]], g[at["k"]] = 1.0, mean_v2
     return {
         "mission": mission.name, "samples": int(use.sum()), "start_s": float(t[use][0]), "end_s": float(t[use][-1]),
-        "mass_accel_kg": m_a, "mass_accel_std_kg": float(std[0]),
-        "mass_grade_kg": m_g if has_grade else None, "mass_grade_std_kg": float(std[1]) if has_grade else None,
-        "grade_gain": gain, "grade_gain_std": float(math.sqrt(max(var_gain, 0.0))) if has_grade else None,
-        "constant_force_n": f0, "constant_force_std_n": float(std[2]),
-        "aero_k_kg_per_m": k, "aero_k_std_kg_per_m": float(std[3]),
+        "mass_accel_kg": m_a, "mass_accel_std_kg": std["m_a"],
+        "mass_grade_kg": est.get("m_g"), "mass_grade_std_kg": std.get("m_g"),
+        "grade_gain": gain, "grade_gain_std": gain_std,
+        "constant_force_n": f0, "constant_force_std_n": std["f0"],
+        "aero_k_kg_per_m": k, "aero_k_std_kg_per_m": std["k"],
         "rolling_resistance_equivalent": f0 / (m_a * GRAVITY_MPS2),
         "mean_speed_squared_m2ps2": mean_v2, "resistance_at_mean_speed_n": f0 + k * mean_v2,
         "resistance_at_mean_speed_std_n": float(math.sqrt(max(float(g @ cov @ g), 0.0))),
         "r2": float(1.0 - np.var(r) / np.var(y)), "residual_rms_n": float(np.sqrt(np.mean(r * r))),
-        "residual_lag1_autocorrelation": rho, "climb_m": climb_m(mission),
+        "residual_lag1_autocorrelation": rho, "climb_m": elevation_stats(mission)["total_climb_m"],
         "mission_options": dict((mission.meta or {}).get("mission_options", {})),
         "options": dataclasses.asdict(options),
     }
 
 
-def vehicle_road_load(params, mission: Cycle) -> dict[str, float]:
+def vehicle_road_load(params, mission: Cycle, mean_speed_squared_m2ps2: float | None = None) -> dict[str, float]:
     """The same four coefficients as a vehicle file gives them for this mission: the equivalent mass with the
-    mission's mean passengers, the rolling force f_r m g, and 1/2 rho C_d A at the mission's mean temperature."""
+    mission's mean passengers, the rolling force f_r m g, and 1/2 rho C_d A at the mission's mean temperature;
+    with ``mean_speed_squared_m2ps2`` (a fit's) also their sum at that mean v^2, ``resistance_at_mean_speed_n``."""
     from .model.instant import aero_coefficient, equivalent_drive
     from .physics.road import equivalent_mass
 
@@ -171,10 +161,13 @@ def vehicle_road_load(params, mission: Cycle) -> dict[str, float]:
     temp_c = float(np.nanmean(temp)) if temp is not None and np.isfinite(temp).any() \
         else float(p.environment.ambient_temperature_c)
     f0 = float(p.vehicle.rolling_resistance) * mass * float(p.vehicle.gravity_mps2)
-    return {"mass_kg": mass, "equivalent_mass_kg": float(equivalent_mass(p.vehicle)) + payload,
-            "constant_force_n": f0, "rolling_resistance": float(p.vehicle.rolling_resistance),
-            "aero_k_kg_per_m": float(aero_coefficient(p, temp_c)), "mean_passengers": pax,
-            "mean_ambient_temperature_c": temp_c}
+    k = float(aero_coefficient(p, temp_c))
+    out = {"mass_kg": mass, "equivalent_mass_kg": float(equivalent_mass(p.vehicle)) + payload,
+           "constant_force_n": f0, "rolling_resistance": float(p.vehicle.rolling_resistance),
+           "aero_k_kg_per_m": k, "mean_passengers": pax, "mean_ambient_temperature_c": temp_c}
+    if mean_speed_squared_m2ps2 is not None:
+        out["resistance_at_mean_speed_n"] = f0 + k * float(mean_speed_squared_m2ps2)
+    return out
 
 
 def plot_windows(fits: list[dict], vehicle: dict | None = None, axes=None):
@@ -221,5 +214,5 @@ def plot_windows(fits: list[dict], vehicle: dict | None = None, axes=None):
     return axes
 
 
-__all__ = ["plot_windows", "fit_road_load", "vehicle_road_load", "climb_m", "RoadLoadOptions", "RoadLoadError", "FORCE_CHANNEL",
+__all__ = ["plot_windows", "fit_road_load", "vehicle_road_load", "RoadLoadOptions", "RoadLoadError", "FORCE_CHANNEL",
            "BRAKE_CHANNEL"]

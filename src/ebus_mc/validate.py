@@ -124,8 +124,8 @@ def road_load_check(mission: Cycle, params, start_s: float | None = None, end_s:
         fit = fit_road_load(mission, start_s=start_s, end_s=end_s)
     except RoadLoadError:
         return None
-    ref = vehicle_road_load(params, mission)
-    vehicle_resistance = ref["constant_force_n"] + ref["aero_k_kg_per_m"] * fit["mean_speed_squared_m2ps2"]
+    ref = vehicle_road_load(params, mission, fit["mean_speed_squared_m2ps2"])
+    vehicle_resistance = ref["resistance_at_mean_speed_n"]
     return {"grade_gain": fit["grade_gain"], "grade_gain_std": fit["grade_gain_std"],
             "mass_accel_kg": fit["mass_accel_kg"], "mass_accel_std_kg": fit["mass_accel_std_kg"],
             "vehicle_equivalent_mass_kg": ref["equivalent_mass_kg"],

@@ -6,7 +6,6 @@ everything it needs travels in its JSON payload.
 """
 
 from __future__ import annotations
-from ..model.outputs import J_PER_KWH
 
 import json
 import os
@@ -16,6 +15,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..model.outputs import J_PER_KWH
 from . import fastsim_peer
 from .proc import run_child
 

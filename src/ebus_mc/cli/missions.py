@@ -127,8 +127,7 @@ def road_load(
                                    elevation_window_m=w, elevation_cell_m=elevation_cell_m)
         with user_errors(RoadLoadError):
             fits.append(fit_road_load(mission, start_s=start_s, end_s=end_s))
-    ref = vehicle_road_load(p, mission)
-    ref["resistance_at_mean_speed_n"] = ref["constant_force_n"] + ref["aero_k_kg_per_m"] * fits[-1]["mean_speed_squared_m2ps2"]
+    ref = vehicle_road_load(p, mission, fits[-1]["mean_speed_squared_m2ps2"])
     result = {"mission": mission.name, "vehicle": str(vehicle or "paper-2018"), "vehicle_values": ref, "fits": fits,
               "citation": (mission.meta or {}).get("citation")}
     if emit_result(result, as_json, out, _write_road_load):

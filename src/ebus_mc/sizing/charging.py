@@ -22,7 +22,6 @@ pack running on one string takes half.
 """
 
 from __future__ import annotations
-from ..model.outputs import J_PER_KWH
 
 import dataclasses
 import functools
@@ -30,6 +29,8 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from ..model.outputs import J_PER_KWH
 
 DEFAULT_DT_S = 5.0  # s: sub-step of the layover integration (CV time constant R Q / (dE/dSOC) is minutes)
 
