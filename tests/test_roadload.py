@@ -63,11 +63,16 @@ def test_recovers_the_longitudinal_equation_of_a_known_bus():
     cyc, _ = _mission()
     r = fit_road_load(cyc, start_s=None)
     assert abs(r["mass_accel_kg"] - TRUE["m_a"]) < 3 * r["mass_accel_std_kg"]
+    # and informative enough to check a vehicle file: published 18-19 m trolleybus masses spread +-5 %
+    # (ztbus-19m.toml), the grade gains to be told apart differ by 0.1 and more (docs/ztbus.md)
     assert abs(r["mass_accel_kg"] / TRUE["m_a"] - 1) < 0.05
     assert abs(r["grade_gain"] - 1.0) < 3 * r["grade_gain_std"] and r["grade_gain_std"] < 0.1
     truth = TRUE["f0"] + TRUE["k"] * r["mean_speed_squared_m2ps2"]
     assert abs(r["resistance_at_mean_speed_n"] - truth) < 3 * r["resistance_at_mean_speed_std_n"]
-    assert r["r2"] > 0.9
+    # the only unexplained variance is the added white noise after the 3-sample average (300^2 / 3 N^2);
+    # twice that bounds it
+    force = cyc.channels[FORCE_CHANNEL]
+    assert r["r2"] > 1.0 - 2.0 * (300.0**2 / 3.0) / np.var(force)
 
 
 def test_a_noisy_grade_shows_as_a_gain_below_one():
@@ -82,12 +87,12 @@ def test_a_noisy_grade_shows_as_a_gain_below_one():
     true_at = np.interp(x, cyc.grade_distance_m, grade_true)[moving]
     error_at = np.interp(x, noisy.grade_distance_m, noisy.grade)[moving] - true_at
     expected = np.var(true_at) / (np.var(true_at) + np.var(error_at))
-    assert expected < 0.7
+    assert expected < 0.7  # the set-up attenuates clearly (equal variances at the grid nodes: 0.6 at the samples)
     assert r["grade_gain"] + 3 * r["grade_gain_std"] < 1.0
-    assert abs(r["grade_gain"] - expected) < 3 * r["grade_gain_std"] + 0.03
+    assert abs(r["grade_gain"] - expected) < 3 * r["grade_gain_std"]
     assert clean["grade_gain"] > r["grade_gain"]
     # the accelerating mass does not depend on the profile
-    assert abs(r["mass_accel_kg"] / clean["mass_accel_kg"] - 1) < 0.03
+    assert abs(r["mass_accel_kg"] - clean["mass_accel_kg"]) < 3 * r["mass_accel_std_kg"]
 
 
 def test_window_and_errors():
@@ -110,7 +115,7 @@ def test_cli_on_a_mission_file(tmp_path):
     res = CliRunner().invoke(app, ["missions", "road-load", str(path), "--vehicle", "ztbus-19m", "--json"])
     assert res.exit_code == 0, res.output
     out = json.loads(res.output)
-    assert abs(out["fits"][0]["mass_accel_kg"] / TRUE["m_a"] - 1) < 0.05
+    assert abs(out["fits"][0]["mass_accel_kg"] / TRUE["m_a"] - 1) < 0.05  # the 5 % of the first test
     assert abs(out["fits"][0]["grade_gain"] - 1.0) < 3 * out["fits"][0]["grade_gain_std"]  # the hills survive the file
     assert out["vehicle_values"]["equivalent_mass_kg"] > out["vehicle_values"]["mass_kg"]
     res = CliRunner().invoke(app, ["missions", "road-load", str(path), "--windows", "a,b"])

@@ -62,5 +62,6 @@ def test_spec_numbers_are_the_datas():
     assert m["final_standstill_s"] == pytest.approx(s["layover_s_per_km"] * m["route_length_km"], abs=1.0)
     assert m["accel_mps2"] == pytest.approx(s["max_accel_mps2"], abs=0.006)
     assert m["decel_mps2"] == pytest.approx(s["max_decel_mps2"], abs=0.006)
+    # (the spec writes these figures rounded: three decimals, whole metres)
     assert m["max_grade"] == pytest.approx(road["p95_abs_grade"], abs=0.0006)
     assert m["total_climb_m"] == pytest.approx(road["climb_m_per_km"] * m["route_length_km"], abs=0.5)
