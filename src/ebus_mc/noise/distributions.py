@@ -20,6 +20,8 @@ The parameters are those of the spec file, so a spec reads as it samples:
 - ``empirical``: the quantile function of a data column (``numpy.quantile``
   with ``method``, default ``"linear"``: piecewise-linear between order
   statistics, support = [min, max] of the data).
+- ``joint``: a column of a draws table (``file``, ``column``, ``group``); the factors of one group are
+  sampled a whole row at a time (``Spec.ppf``), so their correlations are kept.
 
 Each distribution parses its own spec table (``from_table(t)``, ``t`` a
 ``Table``: the factor's TOML entry with its error constructor, so every error
@@ -422,10 +424,82 @@ class Empirical:
                 "n_data": int(self.data.size), "sha256": self.sha256}
 
 
-Distribution = Normal | TruncNormal | Uniform | LogNormal | Discrete | Empirical
+@dataclasses.dataclass(frozen=True, eq=False)
+class JointDraw:
+    """One column of a draws table (CSV or Parquet), sampled a whole row at a time with the other factors
+    of its ``group``: a spec's factors of one group take their values from the same row, so correlations
+    between the columns (a posterior's) are kept. ``Spec.ppf`` picks the row from the unit coordinate of the
+    group's first factor, row = floor(u n); alone (``ppf``) a factor gives its column's quantile function
+    (``numpy.quantile``, ``inverted_cdf``), the same marginal distribution."""
+
+    file: str          # as written in the spec (relative to the spec file)
+    column: str
+    group: str
+    values: np.ndarray  # the column in the table's row order, finite
+    sha256: str = ""
+
+    NAME: ClassVar[str] = "joint"
+    FIELDS: ClassVar[dict[str, bool]] = {"file": True, "column": True, "group": False}
+
+    @classmethod
+    def from_table(cls, t: Table) -> "JointDraw":
+        file, column, group = t.get("file"), t.get("column"), t.get("group", t.get("file"))
+        if not isinstance(file, str) or not file:
+            raise t.error("file", file, "expected a CSV or Parquet path relative to the spec file")
+        if not isinstance(column, str) or not column:
+            raise t.error("column", column, "expected a column name")
+        if not isinstance(group, str) or not group:
+            raise t.error("group", group, "expected a group name (factors of one group share each draw's row)")
+        path = Path(file) if Path(file).is_absolute() else t.spec_dir / file
+        if not path.is_file():
+            raise t.error("file", file, f"file not found ({path})")
+        try:
+            frame = (pd.read_parquet(path) if path.suffix.lower() in (".parquet", ".pq") else pd.read_csv(path))
+        except Exception as ex:  # noqa: BLE001 - any parse failure is reported with the file named
+            raise t.error("file", file, f"cannot be read as a draws table: {ex}") from None
+        if column not in frame.columns:
+            raise t.error("column", column, f"not in {path.name} (columns: {', '.join(map(str, frame.columns))})")
+        col = pd.to_numeric(frame[column], errors="coerce").to_numpy(dtype=np.float64)
+        bad = ~np.isfinite(col)
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            raise t.error("column", column, f"{path.name} row {row + 1} holds {frame[column].iloc[row]!r}, not a "
+                          "finite number")
+        if col.size < 2:
+            raise t.error("column", column, f"needs >= 2 rows in {path.name} (got {col.size})")
+        return cls(file=file, column=column, group=group, values=col,
+                   sha256=hashlib.sha256(path.read_bytes()).hexdigest())
+
+    def support_fields(self) -> tuple[str, str]:
+        return "column", "column"
+
+    def rows(self, u) -> np.ndarray:
+        """The table rows of unit coordinates u: floor(u n), the last row for u = 1."""
+        n = self.values.size
+        return np.minimum((_as_u(u) * n).astype(np.int64), n - 1)
+
+    def take(self, rows) -> np.ndarray:
+        return self.values[np.asarray(rows, dtype=np.int64)]
+
+    def ppf(self, u):
+        return np.quantile(self.values, _as_u(u), method="inverted_cdf")
+
+    def support(self) -> tuple[float, float]:
+        return float(self.values.min()), float(self.values.max())
+
+    def moments(self) -> tuple[float, float]:
+        return float(self.values.mean()), float(self.values.std())
+
+    def to_dict(self) -> dict:
+        return {"distribution": "joint", "file": self.file, "column": self.column, "group": self.group,
+                "n_rows": int(self.values.size), "sha256": self.sha256}
+
+
+Distribution = Normal | TruncNormal | Uniform | LogNormal | Discrete | Empirical | JointDraw
 
 #: Distribution name -> class (the ``distribution`` field of a spec).
-DISTRIBUTIONS: dict[str, type] = {c.NAME: c for c in (Normal, TruncNormal, Uniform, LogNormal, Discrete, Empirical)}
+DISTRIBUTIONS: dict[str, type] = {c.NAME: c for c in (Normal, TruncNormal, Uniform, LogNormal, Discrete, Empirical,
+                                                          JointDraw)}
 
 #: The fields each distribution accepts in a spec (besides the common ones): name -> {field: required}.
 DISTRIBUTION_FIELDS: dict[str, dict[str, bool]] = {name: dict(c.FIELDS) for name, c in DISTRIBUTIONS.items()}
@@ -433,5 +507,6 @@ DISTRIBUTION_FIELDS: dict[str, dict[str, bool]] = {name: dict(c.FIELDS) for name
 EMPIRICAL_METHODS = ("linear", "inverted_cdf", "interpolated_inverted_cdf", "hazen", "weibull",
                      "median_unbiased", "normal_unbiased", "nearest", "lower", "higher", "midpoint")
 
-__all__ = ["Normal", "TruncNormal", "Uniform", "LogNormal", "Discrete", "Empirical", "Distribution", "Table",
+__all__ = ["Normal", "TruncNormal", "Uniform", "LogNormal", "Discrete", "Empirical", "JointDraw", "Distribution",
+           "Table",
            "DISTRIBUTIONS", "DISTRIBUTION_FIELDS", "EMPIRICAL_METHODS"]

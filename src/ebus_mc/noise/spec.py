@@ -13,7 +13,7 @@ A spec file (format in ``noise_specs/README.md``)::
     mode = "relative"               # relative: parameter = nominal x value
                                     # absolute: parameter = value
                                     # additive: parameter = nominal + value
-    distribution = "truncnormal"    # normal | truncnormal | uniform | lognormal | discrete | empirical
+    distribution = "truncnormal"    # normal | truncnormal | uniform | lognormal | discrete | empirical | joint
     mean = 1.0
     sigma = 0.10
     clip_sigmas = 3.0
@@ -166,7 +166,15 @@ class Spec:
                              f"got {u.shape}")
         if u.size and (np.nanmin(u) < 0.0 or np.nanmax(u) > 1.0 or np.isnan(u).any()):
             raise ValueError("u must lie in [0, 1] (use noise.samplers.sample_unit)")
-        cols = {f.name: f.ppf(u[:, j]) for j, f in enumerate(self.factors)}
+        cols = {}
+        rows: dict[str, np.ndarray] = {}  # joint group -> its rows, picked by the group's first factor
+        for j, f in enumerate(self.factors):
+            if isinstance(f.dist, D.JointDraw):
+                if f.dist.group not in rows:
+                    rows[f.dist.group] = f.dist.rows(u[:, j])
+                cols[f.name] = f.dist.take(rows[f.dist.group])
+            else:
+                cols[f.name] = f.ppf(u[:, j])
         return pd.DataFrame(cols, columns=self.factor_names)
 
     def nominal_row(self, params=None) -> dict[str, float]:
@@ -305,6 +313,15 @@ def _load(path: Path, chain: tuple[Path, ...]) -> Spec:
         factor = _parse_factor(origin, path.parent, name, entry, nominal)
         factors[name] = factor  # a factor of the same name replaces the parent's
 
+    groups: dict[str, Factor] = {}
+    for f in factors.values():
+        if isinstance(f.dist, D.JointDraw):
+            first = groups.setdefault(f.dist.group, f)
+            if (f.dist.sha256, f.dist.values.size) != (first.dist.sha256, first.dist.values.size):
+                raise SpecError(f"{origin}: factor '{f.name}': field 'group' = {f.dist.group!r}: its file "
+                                f"{f.dist.file!r} ({f.dist.values.size} rows) is not the draws table of factor "
+                                f"'{first.name}' ({first.dist.file!r}, {first.dist.values.size} rows); one group "
+                                "draws rows of one table")
     seen: dict[str, str] = {}
     for f in factors.values():
         if f.target in seen:

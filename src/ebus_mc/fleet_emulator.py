@@ -1,0 +1,261 @@
+"""An emulator of the bus model's traction energy per km, for a fleet calibration's likelihood.
+
+A mission's simulated DC-link energy per km is split into two parts:
+
+- **auxiliaries**, computed exactly: the model's own auxiliary law (``physics.auxiliary.aux_power`` with
+  ``hvac_offset`` at the mission-mean ambient temperature, the flat ``constant_power_w`` trace, as in every
+  run without an aux trace) times the mission's measured hours per km. It is linear in the auxiliary base load
+  and the heating and cooling demand per kelvin, so it needs no emulation;
+- **traction** (DC-link energy minus auxiliaries, per km), which needs the whole dynamic model: it is run by
+  the real engine (``engine.evaluate``) on a design and emulated between the design points.
+
+The design: ``n_design`` points of a scrambled Sobol' sequence over the box ``BOX`` of the four inputs the
+traction depends on here (rolling resistance, the drivetrain loss scale ``s`` that sets the gear efficiency
+``1 - s (1 - eta_file)``, passengers on board, ambient temperature through the air density), each point run
+on the same ``n_routes`` route missions synthesized from the spec's stochastic mission factors (common random
+numbers: the design points differ only in the four inputs, so the emulated surface is smooth). The response
+is the mean traction per km over those missions. The surrogate is a polynomial of total degree ``degree``
+(default 3) in the inputs scaled to [-1, 1] (``s`` on a log scale), fitted by least squares.
+
+Its error is measured, not assumed: ``n_test`` further points (another Sobol' seed) run through the engine and
+are compared with the surrogate (``Emulator.test``: max and RMS relative error). Runs whose status is not
+``ok`` are counted and left out of the fit; more than 5 % of them is an error.
+
+The mission-to-mission spread of the model's routes (stops, dwell, traffic drawn by the spec) is not in the
+emulated mean; the design's spread between its route missions is reported (``route_cv``), and in the
+calibration it is part of the residual spread.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import time
+from typing import Any
+
+import numpy as np
+
+#: The emulator's inputs: name -> (lower, upper, log scale, unit). The box covers the priors' bulk and every
+#: mission of a fleet log (passengers 0-45 on a 19 m bus, -10 to 40 C).
+BOX: dict[str, tuple[float, float, bool, str]] = {
+    "rolling_resistance": (0.003, 0.020, False, "-"),
+    "drivetrain_loss_scale": (0.25, 4.0, True, "-"),
+    "passengers": (0.0, 45.0, False, "-"),
+    "ambient_c": (-10.0, 40.0, False, "degC"),
+}
+
+#: Parameter targets of the emulator's inputs in the engine (drivetrain_loss_scale acts through the gear
+#: efficiency; see ``gear_efficiency``).
+TARGETS = {"rolling_resistance": "vehicle.rolling_resistance", "drivetrain_loss_scale": "vehicle.gear_efficiency",
+           "passengers": "vehicle.passengers", "ambient_c": "environment.ambient_temperature_c"}
+
+#: Largest share of flagged design runs that still gives an emulator.
+MAX_FLAGGED_SHARE = 0.05
+
+
+class EmulatorError(ValueError):
+    """An emulator cannot be built (a spec without missions, too many flagged runs, a bad design size)."""
+
+
+def gear_efficiency(scale, file_efficiency: float):
+    """The gear efficiency of a drivetrain loss scale: 1 - scale (1 - file value) (both power directions)."""
+    return 1.0 - scale * (1.0 - file_efficiency)
+
+
+def _scaled(x: np.ndarray) -> np.ndarray:
+    """(n, 4) inputs in BOX order -> [-1, 1] coordinates (log for the log-scaled ones)."""
+    import jax.numpy as jnp
+
+    cols = []
+    for j, (lo, hi, log, _) in enumerate(BOX.values()):
+        v = x[..., j]
+        if log:
+            v, lo, hi = jnp.log(v), np.log(lo), np.log(hi)
+        cols.append(2.0 * (v - lo) / (hi - lo) - 1.0)
+    return jnp.stack(cols, axis=-1)
+
+
+def exponents(degree: int, d: int = len(BOX)) -> np.ndarray:
+    """Monomial exponents of total degree <= degree in d variables, (m, d)."""
+    return np.array([e for e in itertools.product(range(degree + 1), repeat=d) if sum(e) <= degree], dtype=int)
+
+
+def theta_scaled(rolling_resistance, drivetrain_loss_scale):
+    """The two parameter inputs in the emulator's [-1, 1] coordinates (JAX)."""
+    import jax.numpy as jnp
+
+    (lo0, hi0, _, _), (lo1, hi1, _, _) = BOX["rolling_resistance"], BOX["drivetrain_loss_scale"]
+    return (2.0 * (rolling_resistance - lo0) / (hi0 - lo0) - 1.0,
+            2.0 * (jnp.log(drivetrain_loss_scale) - np.log(lo1)) / (np.log(hi1) - np.log(lo1)) - 1.0)
+
+
+def _features(z, powers):
+    import jax.numpy as jnp
+
+    return jnp.prod(z[..., None, :] ** powers, axis=-1)
+
+
+@dataclasses.dataclass(frozen=True)
+class Emulator:
+    """Traction DC-link energy per km (kWh/km) as a polynomial of the BOX inputs; ``predict`` is JAX."""
+
+    powers: np.ndarray
+    coef: np.ndarray
+    gear_efficiency_file: float
+    design: Any              # DataFrame: the inputs, the response, per design point (train and test)
+    test: dict[str, float]   # held-out error against the engine
+    info: dict[str, Any]     # sizes, route missions, run time, flagged runs
+
+    def predict(self, x):
+        """(n, 4) inputs (BOX order) -> traction kWh/km (differentiable)."""
+        import jax.numpy as jnp
+
+        return _features(_scaled(jnp.asarray(x)), self.powers) @ jnp.asarray(self.coef)
+
+    def at_covariates(self, passengers, ambient_c) -> tuple[np.ndarray, np.ndarray]:
+        """The polynomial with the covariates (passengers, ambient) of n missions put in: (powers (a, 2) of the
+        two parameter inputs, b (a, n)) with traction_i = sum_a f_r'^p_a0 s'^p_a1 b[a, i] (primes: scaled).
+        A likelihood then costs a x n operations instead of the whole polynomial per mission."""
+        x = np.stack([np.full(np.shape(passengers), BOX["rolling_resistance"][0]),
+                      np.full(np.shape(passengers), 1.0), np.asarray(passengers, float),
+                      np.asarray(ambient_c, float)], axis=-1)
+        zc = np.asarray(_scaled(x), float)[:, 2:]
+        theta_powers, which = np.unique(self.powers[:, :2], axis=0, return_inverse=True)
+        b = np.zeros((len(theta_powers), zc.shape[0]))
+        for m, (e, c) in enumerate(zip(self.powers, self.coef)):
+            b[which[m]] += c * np.prod(zc ** e[2:], axis=1)
+        return theta_powers, b
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"inputs": {k: {"lower": v[0], "upper": v[1], "log_scale": v[2], "unit": v[3]} for k, v in BOX.items()},
+                "degree": int(self.powers.sum(axis=1).max()), "terms": int(len(self.coef)),
+                "gear_efficiency_file": self.gear_efficiency_file, "test": self.test, **self.info}
+
+
+def fit_polynomial(x: np.ndarray, y: np.ndarray, degree: int) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares polynomial of total degree ``degree`` in the scaled inputs: (powers, coef)."""
+    powers = exponents(degree)
+    if len(y) < len(powers):
+        raise EmulatorError(f"emulator: {len(y)} design points cannot fit {len(powers)} terms of a degree-{degree} "
+                            "polynomial; use more design points or a lower degree")
+    a = np.asarray(_features(_scaled(np.asarray(x, float)), powers), float)
+    coef, *_ = np.linalg.lstsq(a, np.asarray(y, float), rcond=None)
+    return powers, coef
+
+
+def design_points(n: int, seed: int) -> np.ndarray:
+    """n Sobol' points in BOX (n, 4), log-uniform for the log-scaled inputs."""
+    from .noise.samplers import sample_unit
+
+    u = sample_unit(len(BOX), n, "sobol", seed=seed)
+    cols = []
+    for j, (lo, hi, log, _) in enumerate(BOX.values()):
+        cols.append(np.exp(np.log(lo) + u[:, j] * (np.log(hi) - np.log(lo))) if log else lo + u[:, j] * (hi - lo))
+    return np.stack(cols, axis=1)
+
+
+def design_spec(spec):
+    """The spec's route (its ``[mission]`` table and mission factors) with the four BOX inputs as factors."""
+    from .noise import distributions as D
+    from .noise.spec import Factor, Spec
+
+    if not spec.has_mission:
+        raise EmulatorError(f"spec '{spec.name}': has no stochastic missions ([mission] table or mission factors); "
+                            "a fleet calibration runs the model on the spec's route missions")
+    own = tuple(Factor(name=f"emulator_{k}", kind="tolerance", target=TARGETS[k], mode="absolute",
+                       dist=D.Uniform(0.0, 1.0), unit="", why="emulator design input")
+                for k in BOX)
+    return Spec(name=f"{spec.name} (emulator design)", description=spec.description,
+                factors=own + tuple(spec.mission_factors), path=spec.path, files=spec.files,
+                mission_base=spec.mission_base)
+
+
+def run_design(points: np.ndarray, spec, params, *, n_routes: int, seed: int, config=None):
+    """Run every design point on the same ``n_routes`` route missions: (per-run DataFrame, seconds)."""
+    import pandas as pd
+
+    from . import engine
+    from .noise.samplers import sample_unit
+
+    dspec = design_spec(spec)
+    eta = float(np.asarray(params.vehicle.gear_efficiency))
+    mf = spec.mission_factors
+    routes = (spec.ppf(np.full((n_routes, spec.d), 0.5)) if not mf else None)
+    if mf:
+        u = sample_unit(len(mf), n_routes, "sobol", seed=seed + 7919) if n_routes > 1 else np.full((1, len(mf)), 0.5)
+        routes = pd.DataFrame({f.name: f.ppf(u[:, j]) for j, f in enumerate(mf)})
+    n = len(points)
+    rows = {}
+    for j, k in enumerate(BOX):
+        v = np.repeat(points[:, j], n_routes)
+        rows[f"emulator_{k}"] = gear_efficiency(v, eta) if k == "drivetrain_loss_scale" else v
+    for f in mf:
+        rows[f.name] = np.tile(routes[f.name].to_numpy(float), n)
+    table = pd.DataFrame(rows)
+    table.insert(0, "sample", np.tile(np.arange(n_routes), n))  # route k has the same cycle seed at every point
+    t0 = time.perf_counter()
+    out = engine.evaluate(dspec, table, cycle=None, params=params, config=config, seed=seed)
+    seconds = time.perf_counter() - t0
+    out["point"] = np.repeat(np.arange(n), n_routes)
+    out["traction_kwh_per_km"] = out["energy_per_km_kwh"] - out["aux_energy_kwh"] / out["distance_km"]
+    return out, seconds
+
+
+def _mean_response(runs, points: np.ndarray):
+    """Per design point: mean traction per km over its ok route runs; (x, y, n_ok, route_cv)."""
+    ok = runs["status"].to_numpy() == "ok"
+    y, keep, cv = [], [], []
+    for i in range(len(points)):
+        sel = (runs["point"].to_numpy() == i)
+        if not sel.any() or not ok[sel].all():
+            continue
+        v = runs.loc[sel, "traction_kwh_per_km"].to_numpy(float)
+        keep.append(i)
+        y.append(v.mean())
+        cv.append(v.std(ddof=1) / v.mean() if v.size > 1 else np.nan)
+    return points[keep], np.array(y), np.array(cv)
+
+
+def build_emulator(spec, params, *, n_design: int = 64, n_test: int = 16, n_routes: int = 6, degree: int = 3,
+                   seed: int = 0, config=None) -> Emulator:
+    """Run the design and the held-out points through the engine and fit the surrogate (module docstring)."""
+    import pandas as pd
+
+    if n_design < 2 or n_test < 1 or n_routes < 1:
+        raise EmulatorError(f"emulator: n_design = {n_design}, n_test = {n_test}, n_routes = {n_routes}: need "
+                            ">= 2 design points, >= 1 test point and >= 1 route mission")
+    train_x, test_x = design_points(n_design, seed), design_points(n_test, seed + 1)
+    runs, seconds = run_design(np.concatenate([train_x, test_x]), spec, params, n_routes=n_routes, seed=seed,
+                               config=config)
+    flagged = int((runs["status"] != "ok").sum())
+    if flagged > MAX_FLAGGED_SHARE * len(runs):
+        counts = runs.loc[runs["status"] != "ok", "status"].value_counts().to_dict()
+        raise EmulatorError(f"emulator: {flagged} of {len(runs)} design runs flagged ({counts}); the model does not "
+                            "run on this box and route")
+    is_test = runs["point"].to_numpy() >= n_design
+    x_tr, y_tr, cv_tr = _mean_response(runs[~is_test], train_x)
+    test_runs = runs[is_test].copy()
+    test_runs["point"] -= n_design
+    x_te, y_te, cv_te = _mean_response(test_runs, test_x)
+    powers, coef = fit_polynomial(x_tr, y_tr, degree)
+    eta = float(np.asarray(params.vehicle.gear_efficiency))
+    emu = Emulator(powers=powers, coef=coef, gear_efficiency_file=eta, design=None, test={}, info={})
+    pred_tr, pred_te = np.asarray(emu.predict(x_tr)), np.asarray(emu.predict(x_te))
+    rel_tr, rel_te = pred_tr / y_tr - 1.0, pred_te / y_te - 1.0
+    design = pd.DataFrame(np.concatenate([x_tr, x_te]), columns=list(BOX))
+    design["traction_kwh_per_km"] = np.concatenate([y_tr, y_te])
+    design["emulated_kwh_per_km"] = np.concatenate([pred_tr, pred_te])
+    design["route_cv"] = np.concatenate([cv_tr, cv_te])
+    design["set"] = ["train"] * len(y_tr) + ["test"] * len(y_te)
+    test = {"points": int(len(y_te)), "max_abs_rel_error": float(np.max(np.abs(rel_te))),
+            "rms_rel_error": float(np.sqrt(np.mean(rel_te ** 2))),
+            "train_rms_rel_error": float(np.sqrt(np.mean(rel_tr ** 2)))}
+    info = {"design_points": int(len(y_tr)), "route_missions": int(n_routes), "seed": int(seed),
+            "engine_runs": int(len(runs)), "flagged_runs": flagged, "engine_seconds": float(seconds),
+            "route_cv_median": float(np.nanmedian(design["route_cv"])) if n_routes > 1 else None,
+            "spec": spec.name}
+    return dataclasses.replace(emu, design=design, test=test, info=info)
+
+
+__all__ = ["BOX", "TARGETS", "Emulator", "EmulatorError", "build_emulator", "design_points", "design_spec",
+           "exponents", "fit_polynomial", "gear_efficiency", "run_design", "theta_scaled"]

@@ -1,0 +1,324 @@
+"""A posterior for a bus from its fleet's mission log: NUTS (numpyro) on the model's energy per km.
+
+The statistical model, for mission i of the log (``fleet_records``), with theta the free parameters::
+
+    log(y_i) ~ Normal(log(mu_i(theta)), sigma)
+    mu_i = traction(f_r, s, passengers_i, T_i) + aux(P_aux, Q_heat, Q_cool, T_i) * hours_per_km_i
+
+y_i the measured energy per km, T_i the mission-mean ambient temperature, ``traction`` the emulated model
+(``fleet_emulator``: the engine run on a design over the spec's route missions, with a measured error),
+``aux`` the model's own auxiliary law (``physics.auxiliary``) at T_i in kW, times the mission's measured hours
+per km, and sigma the mission-to-mission residual spread (log scale: a multiplicative spread). What the
+covariates do not explain (another route, traffic, a driver, a depot run, the share off the wire) is in sigma.
+
+Free parameters (``FREE``; ``--free`` names a subset, the others stay at the vehicle file's values):
+
+| name | vehicle field | prior (and why: ``Prior.why``) |
+|---|---|---|
+| ``rolling_resistance`` | ``vehicle.rolling_resistance`` | lognormal around the file's value |
+| ``drivetrain_loss_scale`` | ``vehicle.gear_efficiency`` = 1 - s (1 - file value) | lognormal around 1 |
+| ``aux_base_w`` | ``auxiliary.constant_power_w`` (and ``base_power_w``) | lognormal around the file's value |
+| ``heating_w_per_k`` | ``auxiliary.heating_w_per_k`` | lognormal around the file's value |
+| ``cooling_w_per_k`` | ``auxiliary.cooling_w_per_k`` | lognormal around the file's value |
+| ``residual_sigma`` (always) | - | half-normal |
+
+Each prior is cut to the emulator's box where the parameter is an emulator input. The heating demand per
+kelvin is thermal; its electric power is ``heating_electric_share`` x it / ``heating_cop``, so with electric
+heating only that ratio is identified from energies: the COP stays at the file's value and the demand per
+kelvin carries the fit (the same for cooling). A bus heated by fuel (share 0) has no electric heating to fit.
+
+Sampling: numpyro's NUTS, ``chains`` chains (vectorized), ``warmup`` + ``samples`` each. Diagnostics
+(``numpyro.diagnostics``): split R-hat, effective sample size, divergent transitions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from .fleet import BAND_EDGES_C, TEMPERATURE_BANDS, band_index
+from .fleet_emulator import BOX, Emulator, gear_efficiency
+
+
+class PosteriorError(ValueError):
+    """A fleet calibration cannot be set up (an unknown free parameter, too few missions)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Prior:
+    """A lognormal prior (median, sigma_log), cut to [lower, upper] (None: uncut); ``half_normal`` for sigma."""
+
+    median: float
+    sigma_log: float
+    lower: float | None
+    upper: float | None
+    unit: str
+    why: str
+    half_normal_scale: float | None = None
+
+
+#: Free-parameter name -> vehicle field it sets (``drivetrain_loss_scale`` through the gear efficiency).
+FREE = {"rolling_resistance": "vehicle.rolling_resistance", "drivetrain_loss_scale": "vehicle.gear_efficiency",
+        "aux_base_w": "auxiliary.constant_power_w", "heating_w_per_k": "auxiliary.heating_w_per_k",
+        "cooling_w_per_k": "auxiliary.cooling_w_per_k"}
+
+DEFAULT_FREE = tuple(FREE)
+
+#: The residual spread's name (always sampled).
+SIGMA = "residual_sigma"
+
+
+def priors(params) -> dict[str, Prior]:
+    """The prior of every free parameter, from the vehicle file's values (each with its reason)."""
+    v, aux = params.vehicle, params.auxiliary
+    fr = float(np.asarray(v.rolling_resistance))
+    eta = float(np.asarray(v.gear_efficiency))
+    pa = float(np.asarray(aux.constant_power_w))
+    qh = float(np.asarray(aux.heating_w_per_k))
+    qc = float(np.asarray(aux.cooling_w_per_k))
+    box = {k: (lo, hi) for k, (lo, hi, _, _) in BOX.items()}
+    return {
+        "rolling_resistance": Prior(fr, 0.35, *box["rolling_resistance"], "-",
+                                    f"lognormal, median = the vehicle file's {fr:g}; sigma_log 0.35 (90 % within "
+                                    "x/1.78): C3 city-bus tyres measure 0.005-0.007 on the drum (ISO 28580) and "
+                                    "real streets, winter and wear add to it, so the file's value is uncertain "
+                                    "by tens of per cent; cut to the emulator's box"),
+        "drivetrain_loss_scale": Prior(1.0, 0.5, *box["drivetrain_loss_scale"], "-",
+                                       f"lognormal, median 1 (the file's gear efficiency {eta:g}); sigma_log 0.5: "
+                                       "the loss of an unpublished portal axle is known to a factor of about 2 "
+                                       "(gear efficiencies 0.92-0.98); cut to the emulator's box"),
+        "aux_base_w": Prior(pa, 0.5, 100.0, None, "W",
+                            f"lognormal, median = the file's {pa:g} W (scaled from a 12 m bus, not measured); "
+                            "sigma_log 0.5: base loads of city buses span 2-10 kW"),
+        "heating_w_per_k": Prior(qh, 0.5, 1.0, None, "W/K",
+                                 f"lognormal, median = the file's {qh:g} W/K (an assumption scaled from a 12 m "
+                                 "bus); sigma_log 0.5: a factor of ~2 either way (insulation, door openings, "
+                                 "set point)"),
+        "cooling_w_per_k": Prior(qc, 0.5, 1.0, None, "W/K",
+                                 f"lognormal, median = the file's {qc:g} W/K (an assumption); sigma_log 0.5: a "
+                                 "factor of ~2 either way"),
+        SIGMA: Prior(0.0, 0.0, 0.0, None, "-", "half-normal, scale 0.25 on the log of energy per km: day-to-day "
+                     "spreads of a bus's energy per km are 5-25 % (weakly informative)", half_normal_scale=0.25),
+    }
+
+
+def check_free(names: Sequence[str] | None, params) -> tuple[str, ...]:
+    """The free parameters (short names or vehicle field paths), checked; default ``DEFAULT_FREE``."""
+    by_path = {v: k for k, v in FREE.items()}
+    out = []
+    for raw in (names or DEFAULT_FREE):
+        name = by_path.get(raw.strip(), raw.strip())
+        if name == SIGMA:
+            continue
+        if name not in FREE:
+            raise PosteriorError(f"--free: unknown parameter {raw!r}; a fleet calibration fits "
+                                 f"{', '.join(FREE)} (or their fields {', '.join(FREE.values())})")
+        if name in out:
+            raise PosteriorError(f"--free: {raw!r} is named twice")
+        out.append(name)
+    if "heating_w_per_k" in out and float(np.asarray(params.auxiliary.heating_electric_share)) == 0.0:
+        raise PosteriorError("--free heating_w_per_k: the vehicle heats by fuel (auxiliary.heating_electric_share "
+                             "= 0), so its energy per km carries no heating to fit")
+    if not out:
+        raise PosteriorError("--free: no parameter named")
+    return tuple(out)
+
+
+# ---------------------------------------------------------------------------
+# The model
+# ---------------------------------------------------------------------------
+
+def _covariates(frame, emulator: Emulator) -> dict[str, Any]:
+    """The missions' covariates, with the emulator's polynomial evaluated at them (``Emulator.at_covariates``)."""
+    pax, temp = frame["passengers"].to_numpy(float), frame["ambient_c"].to_numpy(float)
+    theta_powers, b = emulator.at_covariates(pax, temp)
+    return {"ambient_c": temp.astype(np.float32), "hours_per_km": frame["hours_per_km"].to_numpy(np.float32),
+            "theta_powers": theta_powers, "b": b.astype(np.float32)}
+
+
+def mean_energy(theta: dict, cov: dict, params):
+    """mu_i (kWh/km) for parameter values ``theta`` (name -> scalar or (k,) draws; missing: the file's) at the
+    missions' covariates (``_covariates``); draws broadcast to (k, n)."""
+    import jax.numpy as jnp
+
+    from .fleet_emulator import theta_scaled
+    from .physics.auxiliary import aux_power, hvac_offset
+
+    aux = params.auxiliary
+    file = {"rolling_resistance": params.vehicle.rolling_resistance, "drivetrain_loss_scale": 1.0,
+            "aux_base_w": aux.constant_power_w, "heating_w_per_k": aux.heating_w_per_k,
+            "cooling_w_per_k": aux.cooling_w_per_k}
+    th = {k: jnp.asarray(theta.get(k, file[k]), jnp.float32)[..., None] for k in file}
+    z0, z1 = theta_scaled(th["rolling_resistance"], th["drivetrain_loss_scale"])  # (k, 1) or (1,)
+    tp = cov["theta_powers"]
+    phi = jnp.stack([z0 ** int(e0) * z1 ** int(e1) for e0, e1 in tp], axis=-2)  # (..., a, 1)
+    traction = jnp.sum(phi * jnp.asarray(cov["b"]), axis=-2)
+    temp = jnp.asarray(cov["ambient_c"])
+    aux_fit = dataclasses.replace(aux, constant_power_w=th["aux_base_w"], base_power_w=th["aux_base_w"],
+                                  heating_w_per_k=th["heating_w_per_k"], cooling_w_per_k=th["cooling_w_per_k"])
+    aux_kw = aux_power(aux_fit, aux_fit.constant_power_w, hvac_offset(aux_fit, temp)) / 1000.0
+    return traction + aux_kw * jnp.asarray(cov["hours_per_km"])
+
+
+def numpyro_model(cov, log_y, *, free: tuple[str, ...], prior: dict[str, Prior], params):
+    """The numpyro model (module docstring); ``log_y`` None samples the prior predictive."""
+    import jax.numpy as jnp
+    import numpyro
+    import numpyro.distributions as dist
+
+    theta = {}
+    for name in free:
+        p = prior[name]
+        # numpyro's two-sided truncation with an infinite end samples inf: give only the finite ends
+        ends = {k: math.log(v) for k, v in (("low", p.lower), ("high", p.upper)) if v is not None}
+        z = numpyro.sample(f"log_{name}", dist.TruncatedNormal(math.log(p.median), p.sigma_log, **ends))
+        theta[name] = numpyro.deterministic(name, jnp.exp(z))
+    sigma = numpyro.sample(SIGMA, dist.HalfNormal(prior[SIGMA].half_normal_scale))
+    mu = mean_energy(theta, cov, params)
+    numpyro.sample("log_y", dist.Normal(jnp.log(jnp.maximum(mu, 1e-3)), sigma), obs=log_y)
+
+
+@dataclasses.dataclass(frozen=True)
+class Posterior:
+    free: tuple[str, ...]
+    draws: Any                 # DataFrame: chain, draw, each free parameter, residual_sigma
+    diagnostics: dict[str, Any]
+    priors: dict[str, Prior]
+    seconds: dict[str, float]
+
+
+def fit(records, emulator: Emulator, params, *, free: Sequence[str] | None = None, chains: int = 4,
+        warmup: int = 1000, samples: int = 1000, seed: int = 0, target_accept: float = 0.9) -> Posterior:
+    """NUTS on the missions of ``records`` (a RecordsLog or its frame)."""
+    import jax
+    import pandas as pd
+    from numpyro.diagnostics import effective_sample_size, split_gelman_rubin
+    from numpyro.infer import MCMC, NUTS
+
+    frame = getattr(records, "frame", records)
+    if len(frame) < 10:
+        raise PosteriorError(f"records: {len(frame)} missions; a fleet calibration needs at least 10")
+    free = check_free(free, params)
+    prior = priors(params)
+    cov = _covariates(frame, emulator)
+    log_y = np.log(frame["kwh_per_km"].to_numpy(np.float32))
+    kernel = NUTS(numpyro_model, target_accept_prob=target_accept)
+    mcmc = MCMC(kernel, num_warmup=warmup, num_samples=samples, num_chains=chains, chain_method="vectorized",
+                progress_bar=False)
+    t0 = time.perf_counter()
+    mcmc.run(jax.random.PRNGKey(seed), cov, log_y, free=free, prior=prior, params=params,
+             extra_fields=("diverging", "num_steps"))
+    grouped = mcmc.get_samples(group_by_chain=True)
+    jax.block_until_ready(grouped)
+    seconds = time.perf_counter() - t0
+    names = list(free) + [SIGMA]
+    extra = mcmc.get_extra_fields(group_by_chain=True)
+    diag = {"sampler": "numpyro NUTS", "numpyro_version": _version("numpyro"), "chains": chains,
+            "warmup": warmup, "samples_per_chain": samples, "target_accept": target_accept,
+            "divergences": int(np.asarray(extra["diverging"]).sum()),
+            "mean_leapfrog_steps": float(np.asarray(extra["num_steps"]).mean()), "parameters": {}}
+    cols: dict[str, np.ndarray] = {}
+    for name in names:
+        x = np.asarray(grouped[name], float)
+        diag["parameters"][name] = {
+            "r_hat": float(split_gelman_rubin(x)) if chains > 1 else None,
+            "ess": float(effective_sample_size(x)) if chains > 1 else None,
+            "median": float(np.median(x)), "p5": float(np.quantile(x, 0.05)), "p95": float(np.quantile(x, 0.95)),
+            "mean": float(x.mean()), "sd": float(x.std(ddof=1))}
+        cols[name] = x.reshape(-1)
+    judged = [p for p in diag["parameters"].values() if p["r_hat"] is not None]
+    diag["max_r_hat"] = max((p["r_hat"] for p in judged), default=None)
+    diag["min_ess"] = min((p["ess"] for p in judged), default=None)
+    diag["checks"] = {"r_hat_le_1.01": None if diag["max_r_hat"] is None else bool(diag["max_r_hat"] <= 1.01),
+                      "ess_ge_400": None if diag["min_ess"] is None else bool(diag["min_ess"] >= 400),
+                      "no_divergences": diag["divergences"] == 0}
+    draws = pd.DataFrame({"chain": np.repeat(np.arange(chains), samples), "draw": np.tile(np.arange(samples), chains),
+                          **cols})
+    diag["at_box_edge"] = _edge_share(draws, free)
+    return Posterior(free=free, draws=draws, diagnostics=diag, priors=prior, seconds={"nuts_s": seconds})
+
+
+def _edge_share(draws, free) -> dict[str, float]:
+    """Per emulated parameter: the share of draws within 1 % of the emulator box's ends (it should be ~0)."""
+    out = {}
+    for name in free:
+        if name in BOX:
+            lo, hi, log, _ = BOX[name]
+            x = draws[name].to_numpy()
+            span = (math.log(hi) - math.log(lo)) if log else (hi - lo)
+            pos = (np.log(x) - math.log(lo)) / span if log else (x - lo) / span
+            out[name] = float(np.mean((pos < 0.01) | (pos > 0.99)))
+    return out
+
+
+def _version(pkg: str) -> str:
+    from importlib.metadata import version
+
+    return version(pkg)
+
+
+# ---------------------------------------------------------------------------
+# Prediction
+# ---------------------------------------------------------------------------
+
+def predictive(post: Posterior, frame, emulator: Emulator, params, *, max_draws: int = 1000,
+               seed: int = 1) -> dict[str, np.ndarray]:
+    """Posterior predictive energy per km of each mission of ``frame``: draws (k, n) with the residual, and per
+    mission its median, p5, p95 and PIT (share of predictive draws below the measured value)."""
+    rng = np.random.default_rng(seed)
+    d = post.draws
+    idx = np.linspace(0, len(d) - 1, min(max_draws, len(d))).astype(int)
+    theta = {k: d[k].to_numpy()[idx] for k in post.free}
+    sigma = d[SIGMA].to_numpy()[idx]
+    cov = _covariates(frame, emulator)
+    mu = np.asarray(mean_energy(theta, cov, params))
+    y = mu * np.exp(sigma[:, None] * rng.standard_normal(mu.shape))
+    obs = frame["kwh_per_km"].to_numpy(float)
+    return {"draws": y, "mean_draws": mu, "median": np.median(y, axis=0), "p5": np.quantile(y, 0.05, axis=0),
+            "p95": np.quantile(y, 0.95, axis=0), "pit": np.mean(y < obs[None, :], axis=0), "observed": obs}
+
+
+#: Targets of a prediction check: fleet median within 3 %, every band median within 5 %, 90 % interval covering
+#: 85-95 % of the missions.
+PREDICTION_TARGETS = {"median": 0.03, "band_median": 0.05, "coverage_90": (0.85, 0.95)}
+
+
+def prediction_check(pred: dict[str, np.ndarray], frame, label: str) -> dict[str, Any]:
+    """Predicted against measured: fleet median, medians by temperature band, 90 % coverage, the PIT histogram."""
+    obs = pred["observed"]
+    y = pred["draws"]
+    med_obs, med_pred = float(np.median(obs)), float(np.median(y))
+    cover = float(np.mean((obs >= pred["p5"]) & (obs <= pred["p95"])))
+    bands = []
+    b_obs = band_index(frame["ambient_c"].to_numpy(float))
+    for i, name in enumerate(TEMPERATURE_BANDS):
+        sel = b_obs == i
+        if not sel.any():
+            bands.append({"band": name, "missions": 0, "measured_median": None, "predicted_median": None,
+                          "rel_diff": None, "ok": None})
+            continue
+        mo, mp = float(np.median(obs[sel])), float(np.median(y[:, sel]))
+        rel = mp / mo - 1.0
+        bands.append({"band": name, "missions": int(sel.sum()), "measured_median": mo, "predicted_median": mp,
+                      "rel_diff": rel, "coverage_90": float(np.mean((obs[sel] >= pred["p5"][sel])
+                                                                     & (obs[sel] <= pred["p95"][sel]))),
+                      "ok": bool(abs(rel) <= PREDICTION_TARGETS["band_median"])})
+    lo, hi = PREDICTION_TARGETS["coverage_90"]
+    judged = [b["ok"] for b in bands if b["ok"] is not None]
+    hist, _ = np.histogram(pred["pit"], bins=10, range=(0.0, 1.0))
+    return {"set": label, "missions": int(obs.size), "measured_median": med_obs, "predicted_median": med_pred,
+            "median_rel_diff": med_pred / med_obs - 1.0, "coverage_90": cover, "bands": bands,
+            "pit_histogram": hist.tolist(), "band_edges_c": list(BAND_EDGES_C),
+            "checks": {"median_within_3pct": bool(abs(med_pred / med_obs - 1.0) <= PREDICTION_TARGETS["median"]),
+                       "band_medians_within_5pct": bool(judged) and all(judged),
+                       "coverage_90_in_85_95": bool(lo <= cover <= hi)}}
+
+
+__all__ = ["DEFAULT_FREE", "FREE", "PREDICTION_TARGETS", "SIGMA", "Posterior", "PosteriorError", "Prior",
+           "check_free", "fit", "mean_energy", "numpyro_model", "prediction_check", "predictive", "priors"]
