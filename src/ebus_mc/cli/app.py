@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from . import bench, cycles, missions, report, sensitivity, simulate, sizing, sweep, validate
+from . import bench, cycles, fleet, missions, report, sensitivity, simulate, sizing, sweep, validate
 
 app = typer.Typer(help="ebus-mc: electric city bus energy demand under uncertainty.", no_args_is_help=True,
                   pretty_exceptions_enable=False, add_completion=False)
@@ -17,6 +17,7 @@ app.add_typer(cycles.app, name="cycles")
 app.add_typer(missions.app, name="missions")
 app.command("validate")(validate.validate)
 app.command("calibrate")(validate.calibrate)
+app.command("calibrate-fleet")(fleet.calibrate_fleet)
 app.command("sensitivity")(sensitivity.sensitivity)
 app.command("report")(report.report)
 app.command("block")(sizing.block)

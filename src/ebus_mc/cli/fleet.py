@@ -1,0 +1,110 @@
+"""``ebus-mc calibrate-fleet``: a posterior for a bus from its fleet's mission log (parses, calls
+``ebus_mc.fleet_calibration.calibrate_fleet``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from .._xla import DEFAULT_DT
+from ._common import VEHICLE_HELP, fail, load_params_arg, load_spec_arg, note, sim_config, user_errors
+
+
+def calibrate_fleet(
+    vehicle: str = typer.Option(..., "--vehicle", help=VEHICLE_HELP),
+    records: Path = typer.Option(..., "--records", help="mission log CSV, one row a mission (ZTBus metaData "
+                                                        "names built in; others with --columns)"),
+    spec: str = typer.Option(..., "--spec", help="noise spec whose route missions the model runs on (e.g. "
+                                                 "ztbus-zurich)"),
+    out: Path = typer.Option(..., "--out", help="calibration folder to write"),
+    free: Optional[str] = typer.Option(None, "--free", help="free parameters, comma-separated [default: "
+                                       "rolling_resistance,drivetrain_loss_scale,aux_base_w,heating_w_per_k,"
+                                       "cooling_w_per_k]; the residual spread is always fitted"),
+    route_column: Optional[str] = typer.Option(None, "--route-column", help="the log's route column [default: "
+                                                                            "busRoute]"),
+    holdout_after: Optional[str] = typer.Option(None, "--holdout-after", help="fit on the missions starting "
+                                                "before this date (UTC, e.g. 2021-01-01), predict the rest"),
+    columns: Optional[List[str]] = typer.Option(None, "--columns", help="FIELD=COLUMN,... for a log with other "
+                                                "column names (fields: docs/calibration.md)"),
+    units: Optional[List[str]] = typer.Option(None, "--units", help="FIELD=UNIT,... e.g. distance=km,"
+                                              "energy=kWh,temperature_mean=degC"),
+    params: Optional[Path] = typer.Option(None, "--params", help="TOML parameter file (entries to change)"),
+    set_: Optional[List[str]] = typer.Option(None, "--set", help="override a parameter: section.name=value"),
+    chains: int = typer.Option(4, "--chains", help="NUTS chains"),
+    warmup: int = typer.Option(1000, "--warmup", help="NUTS warm-up iterations per chain"),
+    samples: int = typer.Option(1000, "--samples", help="NUTS draws per chain"),
+    design_points: int = typer.Option(256, "--design-points", help="emulator design points (engine runs x routes)"),
+    test_points: int = typer.Option(32, "--test-points", help="held-out emulator points (its measured error)"),
+    route_missions: int = typer.Option(6, "--route-missions", help="route missions each design point runs on"),
+    degree: int = typer.Option(4, "--degree", help="emulator polynomial degree"),
+    seed: int = typer.Option(0, "--seed", help="seed of the design, the route missions and the sampler"),
+    dt: float = typer.Option(DEFAULT_DT, "--dt", help="time step (s) of the engine runs"),
+    as_json: bool = typer.Option(False, "--json", help="print diagnostics.json's content as one JSON object"),
+):
+    """Fit the bus to a fleet's mission log (numpyro NUTS on an emulator of the model, its error measured):
+    vehicle.toml, posterior.parquet, noise_spec.toml (joint draws), diagnostics.json and plots in --out."""
+    import json
+
+    from ..fleet_calibration import Settings, calibrate_fleet as run
+    from ..fleet_emulator import EmulatorError
+    from ..fleet_posterior import PosteriorError
+    from ..fleet_records import RecordsError, parse_mapping, read_records
+    from ..noise.spec import SpecError
+    from ..params import ParameterError, parameter_table
+
+    for name, value, low in (("--chains", chains, 1), ("--warmup", warmup, 1), ("--samples", samples, 1),
+                             ("--route-missions", route_missions, 1), ("--degree", degree, 1)):
+        if value < low:
+            fail(f"{name} {value}: must be >= {low}")
+    with user_errors(RecordsError):
+        col_map = parse_mapping(columns, "--columns")
+        if route_column:
+            col_map["route"] = route_column
+        log = read_records(records, col_map, parse_mapping(units, "--units"))
+    if log.excluded:
+        shown = "; ".join(f"row {r}: {why}" for r, why in log.excluded[:5])
+        note(f"{records}: {len(log.excluded)} of {log.rows} rows left out ({shown}"
+             f"{'; ...' if len(log.excluded) > 5 else ''}; all in diagnostics.json)")
+    p = load_params_arg(params, set_, vehicle)
+    s = load_spec_arg(spec)
+    with user_errors(ParameterError):
+        sources = {row["name"]: row["source"] for row in parameter_table(vehicle)}
+    settings = Settings(free=tuple(x for x in free.split(",") if x.strip()) if free else None, chains=chains,
+                        warmup=warmup, samples=samples, n_design=design_points, n_test=test_points,
+                        n_routes=route_missions, degree=degree, seed=seed, holdout_after=holdout_after)
+    name = Path(vehicle).stem
+    with user_errors(PosteriorError, EmulatorError, SpecError, ParameterError, ValueError):
+        diag = run(log, s, p, out, settings, vehicle_name=name, base_sources=sources, config=sim_config(dt, "semi-implicit"),
+                   log=None if as_json else note)
+    if as_json:
+        typer.echo(json.dumps(diag, default=str))
+        return
+    _print(diag)
+    typer.echo(f"results: {out}")
+
+
+def _print(d: dict) -> None:
+    from rich.table import Table
+
+    from ._common import table_console
+
+    c = table_console()
+    s = d["sampling"]
+    t = Table(title=f"ebus-mc calibrate-fleet: {d['vehicle']} on {d['fitted_missions']} missions "
+                    f"({d['records']['excluded']} of {d['records']['rows']} rows left out)")
+    for col in ("parameter", "median", "90 % interval", "R-hat", "ESS"):
+        t.add_column(col, justify="right")
+    for name, p in s["parameters"].items():
+        t.add_row(name, f"{p['median']:.5g}", f"{p['p5']:.5g} - {p['p95']:.5g}",
+                  "-" if p["r_hat"] is None else f"{p['r_hat']:.3f}", "-" if p["ess"] is None else f"{p['ess']:.0f}")
+    c.print(t)
+    c.print(f"divergences: {s['divergences']}; emulator held-out error: max "
+            f"{100 * d['emulator']['test']['max_abs_rel_error']:.2f} %, rms {100 * d['emulator']['test']['rms_rel_error']:.2f} %")
+    for key, chk in d["prediction"].items():
+        c.print(f"{chk['set']}: median {chk['predicted_median']:.3f} vs measured {chk['measured_median']:.3f} kWh/km "
+                f"({100 * chk['median_rel_diff']:+.1f} %), 90 % interval covers {100 * chk['coverage_90']:.1f} %; "
+                + ", ".join(f"{b['band']} {100 * b['rel_diff']:+.1f} %" for b in chk["bands"] if b["rel_diff"] is not None))
+    sec = d["seconds"]
+    c.print("time (s): " + ", ".join(f"{k} {v:.1f}" for k, v in sec.items()))
