@@ -307,17 +307,18 @@ def plot_pit(pit, ax=None, label: str = ""):
 
 
 def _figures(out: Path, post, draws, diag, train_frame, pred_train, held_frame, pred_held) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # Agg canvases, no pyplot state (as the report)
 
     from .params import FIELDS
+
+    def subplots(rows, cols, figsize, **kw):
+        fig = Figure(figsize=figsize)
+        return fig, fig.subplots(rows, cols, **kw)
 
     names = list(post.free) + [SIGMA]
     units = {n: (FIELDS[FREE[n]].unit if n != "drivetrain_loss_scale" and n in FREE else "-") for n in names}
     cols = 3
-    fig, axes = plt.subplots(math.ceil(len(names) / cols), cols, figsize=(11, 3 * math.ceil(len(names) / cols)))
+    fig, axes = subplots(math.ceil(len(names) / cols), cols, figsize=(11, 3 * math.ceil(len(names) / cols)))
     for ax, n in zip(np.ravel(axes), names):
         plot_marginal(prior_draws(post.priors[n], 20000), draws[n].to_numpy(), n, units[n], ax=ax)
     for ax in np.ravel(axes)[len(names):]:
@@ -325,11 +326,10 @@ def _figures(out: Path, post, draws, diag, train_frame, pred_train, held_frame, 
     fig.suptitle("prior (grey) and posterior (red) of each free parameter")
     fig.tight_layout()
     fig.savefig(out / "marginals.png", dpi=110)
-    plt.close(fig)
 
     k = len(names)
     thin = draws.iloc[np.linspace(0, len(draws) - 1, min(1500, len(draws))).astype(int)]
-    fig, axes = plt.subplots(k, k, figsize=(2.2 * k, 2.2 * k), squeeze=False)
+    fig, axes = subplots(k, k, figsize=(2.2 * k, 2.2 * k), squeeze=False)
     for i, a in enumerate(names):
         for j, b in enumerate(names):
             ax = axes[i, j]
@@ -349,25 +349,22 @@ def _figures(out: Path, post, draws, diag, train_frame, pred_train, held_frame, 
     fig.suptitle("posterior pairs (lower), correlations (upper)")
     fig.tight_layout()
     fig.savefig(out / "pairs.png", dpi=100)
-    plt.close(fig)
 
     checks = diag["prediction"]
     panels = [("fitted", "fitted missions")] + ([("holdout", checks["holdout"]["set"])] if "holdout" in checks else [])
-    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4.2), squeeze=False)
+    fig, axes = subplots(1, len(panels), figsize=(6 * len(panels), 4.2), squeeze=False)
     for ax, (key, label) in zip(axes[0], panels):
         plot_bands(checks[key], ax=ax, label=label)
     fig.tight_layout()
     fig.savefig(out / "predictive_bands.png", dpi=110)
-    plt.close(fig)
 
-    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4), squeeze=False)
+    fig, axes = subplots(1, len(panels), figsize=(6 * len(panels), 4), squeeze=False)
     for ax, (key, label) in zip(axes[0], panels):
         pit = pred_train["pit"] if key == "fitted" else pred_held["pit"]
         plot_pit(pit, ax=ax, label=label)
         ax.set_title(f"{label}: 90 % interval covers {100 * checks[key]['coverage_90']:.0f} %", fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "pit.png", dpi=110)
-    plt.close(fig)
 
 
 __all__ = ["FOLDER_FILES", "Settings", "calibrate_fleet", "draws_table", "is_calibration_folder", "plot_bands",

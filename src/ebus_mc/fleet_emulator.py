@@ -182,7 +182,7 @@ def run_design(points: np.ndarray, spec, params, *, n_routes: int, seed: int, co
     mf = spec.mission_factors
     routes = (spec.ppf(np.full((n_routes, spec.d), 0.5)) if not mf else None)
     if mf:
-        u = sample_unit(len(mf), n_routes, "sobol", seed=seed + 7919) if n_routes > 1 else np.full((1, len(mf)), 0.5)
+        u = sample_unit(len(mf), n_routes, "lhs", seed=seed + 7919) if n_routes > 1 else np.full((1, len(mf)), 0.5)
         routes = pd.DataFrame({f.name: f.ppf(u[:, j]) for j, f in enumerate(mf)})
     n = len(points)
     rows = {}

@@ -137,14 +137,15 @@ def check_free(names: Sequence[str] | None, params) -> tuple[str, ...]:
 def _covariates(frame, emulator: Emulator) -> dict[str, Any]:
     """The missions' covariates, with the emulator's polynomial evaluated at them (``Emulator.at_covariates``)."""
     pax, temp = frame["passengers"].to_numpy(float), frame["ambient_c"].to_numpy(float)
-    theta_powers, b = emulator.at_covariates(pax, temp)
+    _, b = emulator.at_covariates(pax, temp)
     return {"ambient_c": temp.astype(np.float32), "hours_per_km": frame["hours_per_km"].to_numpy(np.float32),
-            "theta_powers": theta_powers, "b": b.astype(np.float32)}
+            "b": b.astype(np.float32)}
 
 
-def mean_energy(theta: dict, cov: dict, params):
+def mean_energy(theta: dict, cov: dict, params, theta_powers):
     """mu_i (kWh/km) for parameter values ``theta`` (name -> scalar or (k,) draws; missing: the file's) at the
-    missions' covariates (``_covariates``); draws broadcast to (k, n)."""
+    missions' covariates (``_covariates``; ``theta_powers`` from ``Emulator.at_covariates``); draws broadcast
+    to (k, n)."""
     import jax.numpy as jnp
 
     from .fleet_emulator import theta_scaled
@@ -156,8 +157,7 @@ def mean_energy(theta: dict, cov: dict, params):
             "cooling_w_per_k": aux.cooling_w_per_k}
     th = {k: jnp.asarray(theta.get(k, file[k]), jnp.float32)[..., None] for k in file}
     z0, z1 = theta_scaled(th["rolling_resistance"], th["drivetrain_loss_scale"])  # (k, 1) or (1,)
-    tp = cov["theta_powers"]
-    phi = jnp.stack([z0 ** int(e0) * z1 ** int(e1) for e0, e1 in tp], axis=-2)  # (..., a, 1)
+    phi = jnp.stack([z0 ** int(e0) * z1 ** int(e1) for e0, e1 in theta_powers], axis=-2)  # (..., a, 1)
     traction = jnp.sum(phi * jnp.asarray(cov["b"]), axis=-2)
     temp = jnp.asarray(cov["ambient_c"])
     aux_fit = dataclasses.replace(aux, constant_power_w=th["aux_base_w"], base_power_w=th["aux_base_w"],
@@ -166,7 +166,7 @@ def mean_energy(theta: dict, cov: dict, params):
     return traction + aux_kw * jnp.asarray(cov["hours_per_km"])
 
 
-def numpyro_model(cov, log_y, *, free: tuple[str, ...], prior: dict[str, Prior], params):
+def numpyro_model(cov, log_y, *, free: tuple[str, ...], prior: dict[str, Prior], params, theta_powers):
     """The numpyro model (module docstring); ``log_y`` None samples the prior predictive."""
     import jax.numpy as jnp
     import numpyro
@@ -180,7 +180,7 @@ def numpyro_model(cov, log_y, *, free: tuple[str, ...], prior: dict[str, Prior],
         z = numpyro.sample(f"log_{name}", dist.TruncatedNormal(math.log(p.median), p.sigma_log, **ends))
         theta[name] = numpyro.deterministic(name, jnp.exp(z))
     sigma = numpyro.sample(SIGMA, dist.HalfNormal(prior[SIGMA].half_normal_scale))
-    mu = mean_energy(theta, cov, params)
+    mu = mean_energy(theta, cov, params, theta_powers)
     numpyro.sample("log_y", dist.Normal(jnp.log(jnp.maximum(mu, 1e-3)), sigma), obs=log_y)
 
 
@@ -193,13 +193,27 @@ class Posterior:
     seconds: dict[str, float]
 
 
+def sampler(emulator: Emulator, params, *, free: Sequence[str], chains: int, warmup: int, samples: int,
+            target_accept: float = 0.9):
+    """numpyro's NUTS on ``numpyro_model`` (the prior, the free set and the emulator's structure bound), for
+    ``run(key, covariates, log_y)``; the data are traced arguments, so one sampler compiles once for every data
+    set of the same size."""
+    import functools
+
+    from numpyro.infer import MCMC, NUTS
+
+    tp = emulator.at_covariates([0.0], [0.0])[0]
+    model = functools.partial(numpyro_model, free=tuple(free), prior=priors(params), params=params, theta_powers=tp)
+    return MCMC(NUTS(model, target_accept_prob=target_accept), num_warmup=warmup, num_samples=samples,
+                num_chains=chains, chain_method="vectorized", progress_bar=False, jit_model_args=True)
+
+
 def fit(records, emulator: Emulator, params, *, free: Sequence[str] | None = None, chains: int = 4,
         warmup: int = 1000, samples: int = 1000, seed: int = 0, target_accept: float = 0.9) -> Posterior:
     """NUTS on the missions of ``records`` (a RecordsLog or its frame)."""
     import jax
     import pandas as pd
     from numpyro.diagnostics import effective_sample_size, split_gelman_rubin
-    from numpyro.infer import MCMC, NUTS
 
     frame = getattr(records, "frame", records)
     if len(frame) < 10:
@@ -208,12 +222,10 @@ def fit(records, emulator: Emulator, params, *, free: Sequence[str] | None = Non
     prior = priors(params)
     cov = _covariates(frame, emulator)
     log_y = np.log(frame["kwh_per_km"].to_numpy(np.float32))
-    kernel = NUTS(numpyro_model, target_accept_prob=target_accept)
-    mcmc = MCMC(kernel, num_warmup=warmup, num_samples=samples, num_chains=chains, chain_method="vectorized",
-                progress_bar=False)
+    mcmc = sampler(emulator, params, free=free, chains=chains, warmup=warmup, samples=samples,
+                   target_accept=target_accept)
     t0 = time.perf_counter()
-    mcmc.run(jax.random.PRNGKey(seed), cov, log_y, free=free, prior=prior, params=params,
-             extra_fields=("diverging", "num_steps"))
+    mcmc.run(jax.random.PRNGKey(seed), cov, log_y, extra_fields=("diverging", "num_steps"))
     grouped = mcmc.get_samples(group_by_chain=True)
     jax.block_until_ready(grouped)
     seconds = time.perf_counter() - t0
@@ -277,7 +289,7 @@ def predictive(post: Posterior, frame, emulator: Emulator, params, *, max_draws:
     theta = {k: d[k].to_numpy()[idx] for k in post.free}
     sigma = d[SIGMA].to_numpy()[idx]
     cov = _covariates(frame, emulator)
-    mu = np.asarray(mean_energy(theta, cov, params))
+    mu = np.asarray(mean_energy(theta, cov, params, emulator.at_covariates([0.0], [0.0])[0]))
     y = mu * np.exp(sigma[:, None] * rng.standard_normal(mu.shape))
     obs = frame["kwh_per_km"].to_numpy(float)
     return {"draws": y, "mean_draws": mu, "median": np.median(y, axis=0), "p5": np.quantile(y, 0.05, axis=0),
@@ -321,4 +333,4 @@ def prediction_check(pred: dict[str, np.ndarray], frame, label: str) -> dict[str
 
 
 __all__ = ["DEFAULT_FREE", "FREE", "PREDICTION_TARGETS", "SIGMA", "Posterior", "PosteriorError", "Prior",
-           "check_free", "fit", "mean_energy", "numpyro_model", "prediction_check", "predictive", "priors"]
+           "check_free", "fit", "mean_energy", "numpyro_model", "prediction_check", "predictive", "priors", "sampler"]

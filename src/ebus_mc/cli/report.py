@@ -23,7 +23,18 @@ def report(
                                  "temperature_ambient_mean): adds the section 'Measured fleet vs simulated' and "
                                  "fleet_comparison.json."),
 ) -> None:
-    """Turn a sweep folder into PNG figures and an index.html (the paper's figures and the Monte Carlo results)."""
+    """Turn a sweep folder into PNG figures and an index.html (the paper's figures and the Monte Carlo results);
+    a calibration folder of ``ebus-mc calibrate-fleet`` into its page (posterior, checks, figures)."""
+    from ..fleet_calibration import is_calibration_folder
+
+    if is_calibration_folder(sweep_dir):
+        from ..report.calibration import build_calibration_report
+
+        with user_errors(OSError, KeyError, ValueError):
+            index = build_calibration_report(sweep_dir, out)
+        typer.echo(f"report written: {index}")
+        typer.echo(f"open it: file://{index.resolve()}")
+        return
     from ..fleet import FleetError
     from ..report import ReportError, build_report
 

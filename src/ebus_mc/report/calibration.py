@@ -1,0 +1,115 @@
+"""The HTML page of a fleet calibration folder (``ebus-mc calibrate-fleet --out DIR``; ``ebus-mc report DIR``).
+
+Reads ``diagnostics.json`` and the folder's figures, writes ``index.html`` (and copies of the figures) into
+the report folder: the free parameters (prior, posterior median, 90 % interval, R-hat, ESS), the sampler's
+checks, the emulator's measured error, the prediction checks by temperature band (fitted missions and the
+held-out ones), the records left out, where the time went, and the four figures.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+FIGURES = (("marginals.png", "Prior and posterior of each free parameter",
+            "Grey: the prior (from the vehicle file's value, the reason in the table). Red: the posterior draws."),
+           ("pairs.png", "Posterior pairs", "Below the diagonal the draws of two parameters, above their "
+                                             "correlation: parameters that trade off against each other lie on a "
+                                             "ridge."),
+           ("predictive_bands.png", "Predicted and measured energy per km by temperature band",
+            "Median of the posterior predictive (red) against the measured median (black, grey band +- 5 %)."),
+           ("pit.png", "Coverage (PIT)", "Share of each mission's predictive draws below its measured energy per "
+                                         "km. Flat: the spread is right; U-shaped: too narrow; a hump: too wide; "
+                                         "tilted: biased (high PIT values = the prediction is low)."))
+
+
+def _f(x: Any, digits: int = 4) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, bool):
+        return "yes" if x else "NO"
+    if isinstance(x, float):
+        return f"{x:.{digits}g}"
+    return html.escape(str(x))
+
+
+def _table(header, rows) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rows)
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def calibration_page(d: dict[str, Any]) -> str:
+    s = d["sampling"]
+    parts = [f"<h1>Fleet calibration: {html.escape(d['vehicle'])} on {d['fitted_missions']} missions</h1>",
+             f"<p>Records: {html.escape(d['records']['path'])}: {d['records']['rows']} rows, {d['records']['used']} "
+             f"used, {d['records']['excluded']} left out {html.escape(json.dumps(d['records']['excluded_by_reason']))}. "
+             f"Route missions from spec <b>{html.escape(d['spec'])}</b>.</p>"]
+    rows = []
+    for name, p in s["parameters"].items():
+        pr = d["priors"].get(name, {})
+        rows.append([html.escape(name), _f(p["median"]), f"{_f(p['p5'])} - {_f(p['p95'])}", _f(p["r_hat"]),
+                     _f(p["ess"]), html.escape(pr.get("why", ""))])
+    parts.append("<h2>Posterior</h2>" + _table(["parameter", "median", "90 % interval", "R-hat", "ESS", "prior"], rows))
+    c = s["checks"]
+    parts.append(f"<p>NUTS ({html.escape(s['sampler'])} {html.escape(s['numpyro_version'])}): {s['chains']} chains x "
+                 f"({s['warmup']} warm-up + {s['samples_per_chain']} draws); divergences {s['divergences']}; "
+                 f"max R-hat {_f(s['max_r_hat'])} (target <= 1.01: {_f(c['r_hat_le_1.01'])}); min ESS "
+                 f"{_f(s['min_ess'])} (target >= 400: {_f(c['ess_ge_400'])}). Draws at the emulator box's edge: "
+                 f"{html.escape(json.dumps(s['at_box_edge']))}.</p>")
+    e = d["emulator"]
+    parts.append(f"<h2>Emulator</h2><p>Degree-{e['degree']} polynomial ({e['terms']} terms) of the traction "
+                 f"energy per km, fitted to {e['design_points']} design points x {e['route_missions']} route missions "
+                 f"run by the engine ({e['engine_runs']} runs, {e['flagged_runs']} flagged). Error on "
+                 f"{e['test']['points']} held-out points: max {100 * e['test']['max_abs_rel_error']:.2f} %, rms "
+                 f"{100 * e['test']['rms_rel_error']:.2f} %.</p>")
+    for key, chk in d["prediction"].items():
+        ok = chk["checks"]
+        rows = [[html.escape(b["band"]), str(b["missions"]), _f(b["measured_median"]), _f(b["predicted_median"]),
+                 "-" if b["rel_diff"] is None else f"{100 * b['rel_diff']:+.1f}",
+                 "-" if b.get("coverage_90") is None else f"{100 * b['coverage_90']:.0f}", _f(b["ok"])]
+                for b in chk["bands"]]
+        parts.append(f"<h2>Prediction: {html.escape(chk['set'])} ({chk['missions']} missions)</h2>"
+                     f"<p>Median {chk['predicted_median']:.3f} predicted vs {chk['measured_median']:.3f} kWh/km measured "
+                     f"({100 * chk['median_rel_diff']:+.1f} %; within 3 %: {_f(ok['median_within_3pct'])}); the 90 % "
+                     f"interval covers {100 * chk['coverage_90']:.1f} % (85-95 %: {_f(ok['coverage_90_in_85_95'])}); "
+                     f"every band within 5 %: {_f(ok['band_medians_within_5pct'])}.</p>"
+                     + _table(["band", "missions", "measured median", "predicted median", "difference (%)",
+                               "90 % coverage (%)", "within 5 %"], rows))
+    if d.get("per_route"):
+        parts.append("<h2>By route (fitted missions)</h2>" + _table(
+            ["route", "missions", "measured median", "predicted median", "90 % coverage (%)"],
+            [[html.escape(r["route"]), str(r["missions"]), _f(r["measured_median"]), _f(r["predicted_median"]),
+              f"{100 * r['coverage_90']:.0f}"] for r in d["per_route"]]))
+    sec = d.get("seconds", {})
+    m = d.get("machine", {})
+    parts.append("<h2>Run time</h2><p>" + ", ".join(f"{html.escape(k)} {v:.1f} s" for k, v in sec.items())
+                 + f"; {m.get('cpu_count')} CPUs, load average {html.escape(str(m.get('load_average_start')))} at "
+                   f"the start.</p>")
+    for file, title, caption in FIGURES:
+        parts.append(f"<figure><img src=\"{file}\" alt=\"{html.escape(title)}\"><figcaption><b>{html.escape(title)}."
+                     f"</b> {html.escape(caption)}</figcaption></figure>")
+    style = ("body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse}"
+             "td,th{border:1px solid #ccc;padding:2px 6px;font-size:13px}img{max-width:100%}")
+    return (f"<!doctype html><html><head><meta charset=\"utf-8\"><title>fleet calibration</title>"
+            f"<style>{style}</style></head><body>{''.join(parts)}</body></html>\n")
+
+
+def build_calibration_report(folder: str | Path, out: str | Path | None = None) -> Path:
+    """index.html (and the figures) of a calibration folder; returns the index path."""
+    folder = Path(folder)
+    out = Path(out) if out is not None else Path("reports") / folder.resolve().name
+    d = json.loads((folder / "diagnostics.json").read_text())
+    out.mkdir(parents=True, exist_ok=True)
+    for file, _, _ in FIGURES:
+        if (folder / file).is_file() and (folder / file).resolve() != (out / file).resolve():
+            shutil.copyfile(folder / file, out / file)
+    index = out / "index.html"
+    index.write_text(calibration_page(d))
+    return index
+
+
+__all__ = ["build_calibration_report", "calibration_page"]

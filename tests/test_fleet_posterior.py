@@ -1,0 +1,201 @@
+"""Fleet calibration: the mission-log reader, the emulator's algebra, recovery of known parameters by NUTS,
+and the command end to end on a small synthetic log."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from ebus_mc import fleet_emulator as FE
+from ebus_mc import fleet_posterior as FP
+from ebus_mc.fleet_records import RecordsError, read_records
+from ebus_mc.params import load_params
+
+META = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ztbus" / "metaData_bus183.csv"
+
+HEADER = ("name,busNumber,startTime_iso,startTime_unix,endTime_iso,endTime_unix,drivenDistance,busRoute,"
+          "energyConsumption,itcs_numberOfPassengers_mean,itcs_numberOfPassengers_min,itcs_numberOfPassengers_max,"
+          "status_gridIsAvailable_mean,temperature_ambient_mean,temperature_ambient_min,temperature_ambient_max")
+
+
+def _row(i, start, hours, km, kwh_per_km, temp_c, pax, route="83", grid=0.6):
+    s = pd.Timestamp(start, tz="UTC")
+    e = s + pd.Timedelta(hours=hours)
+    return (f"B_{i},1,{s:%Y-%m-%dT%H:%M:%SZ},{int(s.timestamp())},{e:%Y-%m-%dT%H:%M:%SZ},{int(e.timestamp())},"
+            f"{km * 1000:.1f},{route},{kwh_per_km * km * 3.6e6:.6e},{pax},0,40,{grid},{temp_c + 273.15:.3f},"
+            f"{temp_c + 273.15 - 2:.2f},{temp_c + 273.15 + 2:.2f}")
+
+
+def test_reader_reports_bad_rows_with_row_and_reason(tmp_path):
+    rows = [_row(0, "2020-01-05 06:00", 5.0, 80.0, 1.7, 3.0, 12.0),
+            _row(1, "2020-01-06 06:00", 5.0, 0.0, 1.7, 3.0, 12.0),            # zero distance
+            _row(2, "2020-01-07 06:00", 5.0, 80.0, 9.0, 3.0, 12.0),           # 9 kWh/km
+            _row(3, "2020-01-08 06:00", 5.0, 80.0, 1.6, 3.0, 12.0).replace(",12.0,", ",,"),  # no passengers
+            _row(4, "2020-01-09 06:00", 5.0, 80.0, 1.6, 3.0, 12.0).replace(",83,", ",,"),  # no route: kept
+            _row(5, "2020-01-10 06:00", 5.0, 80.0, 1.6, 80.0, 12.0),          # 80 C
+            _row(6, "2020-01-11 06:00", -1.0, 80.0, 1.6, 3.0, 12.0)]          # ends before it starts
+    f = tmp_path / "log.csv"
+    f.write_text(HEADER + "\n" + "\n".join(rows) + "\n")
+    log = read_records(f)
+    assert log.rows == 7 and log.n == 2 and list(log.frame["row"]) == [1, 5]
+    reasons = dict(log.excluded)
+    assert reasons[2].startswith("distance <= 0: column 'drivenDistance' = 0 m")
+    assert reasons[3].startswith("energy per km out of range: 9.000 kWh/km")
+    assert reasons[4] == "missing value: column 'itcs_numberOfPassengers_mean' is empty"
+    assert reasons[6].startswith("temperature out of range: column 'temperature_ambient_mean' = 80.00 C")
+    assert reasons[7].startswith("end not after start")
+    assert log.frame["route"].tolist() == ["83", "-"]
+    r = log.frame.iloc[0]
+    assert r["kwh_per_km"] == pytest.approx(1.7, rel=1e-6) and r["hours_per_km"] == pytest.approx(5 / 80)
+    assert r["ambient_c"] == pytest.approx(3.0, abs=1e-3) and r["ambient_min_c"] == pytest.approx(1.0, abs=1e-2)
+    # another operator's log: other names and units, the same missions
+    other = pd.read_csv(f).rename(columns={"drivenDistance": "km", "energyConsumption": "kwh"})
+    other["km"] = pd.to_numeric(other["km"], errors="coerce") / 1000.0
+    other["kwh"] = pd.to_numeric(other["kwh"], errors="coerce") / 3.6e6
+    other.to_csv(tmp_path / "other.csv", index=False)
+    log2 = read_records(tmp_path / "other.csv", {"distance": "km", "energy": "kwh"}, {"distance": "km", "energy": "kWh"})
+    assert list(log2.frame["row"]) == [1, 5]
+    np.testing.assert_allclose(log2.frame["kwh_per_km"], log.frame["kwh_per_km"], rtol=1e-9)
+    with pytest.raises(RecordsError, match=r"log.csv: no column 'dist' \(distance\)"):
+        read_records(f, {"distance": "dist"})
+    with pytest.raises(RecordsError, match=r"units: field 'distance' in 'miles'"):
+        read_records(f, units={"distance": "miles"})
+
+
+def _toy_emulator(degree=2):
+    """An emulator of a smooth, known traction law (no engine): rolling and drivetrain losses growing with
+    the payload; exact for degree 2 by construction."""
+    x = FE.design_points(64, seed=3)
+    f_r, s, pax, temp = x.T
+    y = (0.30 + 55.0 * f_r) * (1.0 + 68.0 * pax / 19500.0) * (1.0 + 0.04 * np.log(s)) * (1.0 - 0.001 * temp)
+    powers, coef = FE.fit_polynomial(x, y, degree)
+    return FE.Emulator(powers, coef, 0.96, None, {}, {})
+
+
+def test_emulator_with_covariates_put_in_is_the_polynomial():
+    emu = _toy_emulator(3)
+    rng = np.random.default_rng(0)
+    pax, temp = rng.uniform(0, 40, 50), rng.uniform(-5, 35, 50)
+    tp, b = emu.at_covariates(pax, temp)
+    cov = {"b": b, "ambient_c": temp, "hours_per_km": np.zeros(50)}
+    p = load_params(vehicle="ztbus-19m")
+    got = np.asarray(FP.mean_energy({"rolling_resistance": 0.012, "drivetrain_loss_scale": 1.7}, cov, p, tp))
+    want = np.asarray(emu.predict(np.stack([np.full(50, 0.012), np.full(50, 1.7), pax, temp], axis=1)))
+    np.testing.assert_allclose(got, want, rtol=2e-5)
+
+
+@pytest.mark.slow
+def test_posterior_recovers_parameters_drawn_from_the_prior():
+    """Simulation-based check: each seed draws true parameters from the prior, simulates 100 missions with the
+    residual spread, and fits; the true values must lie inside their 90 % credible intervals in >= 85 % of
+    the 48 (parameter, seed) cases (a correct posterior gives 90 % on average). One sampler, compiled once."""
+    import jax
+
+    p = load_params(vehicle="ztbus-19m")
+    emu = _toy_emulator()
+    free = FP.DEFAULT_FREE
+    prior = FP.priors(p)
+    from ebus_mc.fleet_calibration import prior_draws
+
+    n, seeds = 100, 8
+    mcmc = FP.sampler(emu, p, free=free, chains=2, warmup=150, samples=150)
+    inside, total = 0, 0
+    for seed in range(seeds):
+        rng = np.random.default_rng(100 + seed)
+        truth = {k: float(prior_draws(prior[k], 1, seed=1000 + seed)[0]) for k in list(free) + [FP.SIGMA]}
+        truth[FP.SIGMA] = max(truth[FP.SIGMA], 0.03)  # a near-exact log would only cost sampling time
+        frame = pd.DataFrame({"passengers": rng.uniform(2, 35, n), "ambient_c": rng.uniform(-3, 33, n),
+                              "hours_per_km": rng.uniform(0.055, 0.08, n)})
+        cov = FP._covariates(frame, emu)
+        tp = emu.at_covariates([0.0], [0.0])[0]
+        mu = np.asarray(FP.mean_energy(truth, cov, p, tp))
+        log_y = (np.log(mu) + truth[FP.SIGMA] * rng.standard_normal(n)).astype(np.float32)
+        mcmc.run(jax.random.PRNGKey(seed), cov, log_y)
+        draws = mcmc.get_samples()
+        for k in list(free) + [FP.SIGMA]:
+            lo, hi = np.quantile(np.asarray(draws[k]), [0.05, 0.95])
+            inside += int(lo <= truth[k] <= hi)
+            total += 1
+    assert inside / total >= 0.85, f"{inside} of {total} true values inside their 90 % intervals"
+
+
+@pytest.mark.slow
+def test_calibrate_fleet_end_to_end_on_a_synthetic_log(tmp_path):
+    """The command on a small log (a short route, a tiny design, short chains): every output is written and
+    consistent; the joint noise spec loads and samples rows of the posterior; the report shows the folder."""
+    from typer.testing import CliRunner
+
+    from ebus_mc.cli import app
+    from ebus_mc.noise import load_spec
+    from ebus_mc.noise.samplers import sample_unit
+
+    rng = np.random.default_rng(1)
+    rows = []
+    for i in range(40):
+        temp = rng.uniform(0, 30)
+        kwh = 1.3 + 0.03 * max(15 - temp, 0) + rng.normal(0, 0.06)
+        rows.append(_row(i, pd.Timestamp("2019-06-01") + pd.Timedelta(days=20 * i), 5.0, 75.0, kwh, temp,
+                         rng.uniform(5, 30)))
+    rows.append(_row(99, "2021-01-01", 5.0, 0.0, 1.5, 5.0, 10.0))  # zero distance: left out, counted
+    (tmp_path / "log.csv").write_text(HEADER + "\n" + "\n".join(rows) + "\n")
+    spec = Path(__file__).resolve().parents[1] / "noise_specs" / "ztbus-zurich.toml"
+    short = tmp_path / "short.toml"
+    short.write_text(f'[meta]\nname = "short"\nextends = "{spec}"\n\n[mission]\nroute_length_km = 1.0\n'
+                     "final_standstill_s = 30.0\ntotal_climb_m = 6.0\n")
+    out = tmp_path / "cal"
+    res = CliRunner().invoke(app, ["calibrate-fleet", "--vehicle", "ztbus-19m", "--records", str(tmp_path / "log.csv"),
+                                   "--spec", str(short), "--out", str(out), "--holdout-after", "2020-09-01",
+                                   "--free", "rolling_resistance,aux_base_w,heating_w_per_k",
+                                   "--design-points", "16", "--test-points", "4", "--route-missions", "2",
+                                   "--degree", "2", "--chains", "2", "--warmup", "100", "--samples", "100",
+                                   "--json"])
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.output.strip().splitlines()[-1])
+    assert d["records"]["excluded"] == 1 and d["records"]["excluded_rows"][0]["row"] == 41
+    assert d["fitted_missions"] + d["holdout_missions"] == 40 and d["holdout_missions"] > 0
+    assert set(d["sampling"]["parameters"]) == {"rolling_resistance", "aux_base_w", "heating_w_per_k",
+                                                FP.SIGMA}
+    assert d["emulator"]["engine_runs"] == 20 * 2 and d["emulator"]["flagged_runs"] == 0
+    assert set(d["prediction"]) == {"fitted", "holdout"} and d["seconds"]["total"] > 0
+    draws = pd.read_parquet(out / "posterior.parquet")
+    assert len(draws) == 200 and {"vehicle.rolling_resistance", "auxiliary.constant_power_w"} <= set(draws)
+    fitted = load_params(out / "vehicle.toml")
+    assert float(fitted.vehicle.rolling_resistance) == pytest.approx(draws["rolling_resistance"].median(), rel=1e-5)
+    assert float(fitted.auxiliary.base_power_w) == float(fitted.auxiliary.constant_power_w)
+    assert float(fitted.vehicle.gear_efficiency) == pytest.approx(0.96)  # not free: the file's value
+    assert "calibrate-fleet" in (out / "vehicle.toml").read_text()
+    s = load_spec(out / "noise_spec.toml")
+    assert {"ambient_temperature", "posterior_rolling_resistance", "posterior_heating_w_per_k"} <= set(s.factor_names)
+    table = s.ppf(sample_unit(s.d, 64, "mc", seed=0))
+    pairs = set(zip(draws["vehicle.rolling_resistance"].round(12), draws["auxiliary.heating_w_per_k"].round(9)))
+    assert all(pr in pairs for pr in zip(table["posterior_rolling_resistance"].round(12),
+                                         table["posterior_heating_w_per_k"].round(9)))
+    pred = pd.read_parquet(out / "predictive.parquet")
+    assert len(pred) == 40 and set(pred["set"]) == {"fitted", "holdout"}
+    assert ((pred["predicted_p5"] <= pred["predicted_median"]) & (pred["predicted_median"] <= pred["predicted_p95"])).all()
+    for png in ("marginals.png", "pairs.png", "predictive_bands.png", "pit.png"):
+        assert (out / png).stat().st_size > 5000
+    res = CliRunner().invoke(app, ["report", str(out), "--out", str(tmp_path / "rep")])
+    assert res.exit_code == 0, res.output
+    page = (tmp_path / "rep" / "index.html").read_text()
+    assert "Fleet calibration: ztbus-19m" in page and "R-hat" in page and (tmp_path / "rep" / "pit.png").is_file()
+
+
+def test_bad_free_parameter_is_one_clear_error():
+    p = load_params(vehicle="ztbus-19m")
+    with pytest.raises(FP.PosteriorError, match=r"--free: unknown parameter 'mass'"):
+        FP.check_free(["mass"], p)
+    assert FP.check_free(["vehicle.rolling_resistance", "heating_w_per_k"], p) == ("rolling_resistance",
+                                                                                    "heating_w_per_k")
+
+
+@pytest.mark.skipif(not META.is_file(), reason="../shared/data/ztbus not available")
+def test_ztbus_log_reads_whole():
+    log = read_records(META)
+    assert log.rows == 864 and log.n == 864 and not log.excluded
+    early, late = log.split("2021-01-01")
+    assert (early.n, late.n) == (321, 543)
+    assert math.isclose(float(np.median(log.frame["kwh_per_km"])), 1.592, abs_tol=5e-4)  # README of the data
