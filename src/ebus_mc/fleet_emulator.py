@@ -12,8 +12,9 @@ A mission's simulated DC-link energy per km is split into two parts:
 The design: ``n_design`` points of a scrambled Sobol' sequence over the box ``BOX`` of the four inputs the
 traction depends on here (rolling resistance, the drivetrain loss scale ``s`` that sets the gear efficiency
 ``1 - s (1 - eta_file)``, passengers on board, ambient temperature through the air density), each point run
-on the same ``n_routes`` route missions synthesized from the spec's stochastic mission factors (common random
-numbers: the design points differ only in the four inputs, so the emulated surface is smooth). The response
+on the same ``n_routes`` route missions synthesized from the spec's stochastic mission factors (a Latin
+hypercube over them; common random numbers: the design points differ only in the four inputs, so the
+emulated surface is smooth). The response
 is the mean traction per km over those missions. The surrogate is a polynomial of total degree ``degree``
 (default 3) in the inputs scaled to [-1, 1] (``s`` on a log scale), fitted by least squares.
 
