@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/dask_scaling.py [--n 65536] [--workers 2] [--cycle reference] [--cycle-s S]
                                                 [--chunk-size K] [--cache DIR|off] [--out FILE.json]
 
-Runs ``ebus_mc.sweep.sweep`` twice on the same machine, one after the other,
+Runs ``ebus_mc.runs.sweep.sweep`` twice on the same machine, one after the other,
 into fresh folders (no traces, the default chunk size):
 
 1. local threads (the default: one shard thread per core);
@@ -54,7 +54,7 @@ def cpu_s() -> float:
 
 
 def run_one(label: str, spec, cycle, n: int, out: Path, **kw) -> dict:
-    from ebus_mc.sweep import sweep
+    from ebus_mc.runs.sweep import sweep
 
     c0, t0 = cpu_s(), time.perf_counter()
     sweep(spec, cycle, n=n, sampler="sobol", seed=0, out_dir=out, traces=False, progress=False,
@@ -103,7 +103,7 @@ def main(argv=None) -> int:
     if args.cache:  # before ebus_mc is imported (it configures JAX then); spawned workers inherit it
         os.environ["EBUS_MC_COMPILE_CACHE"] = args.cache if args.cache == "off" else str(Path(args.cache).resolve())
     import ebus_mc  # noqa: F401  (process set-up before JAX)
-    from ebus_mc import engine
+    from ebus_mc.runs import engine
     from ebus_mc.cycles.io import load_cycle
     from ebus_mc.noise.spec import load_spec
 

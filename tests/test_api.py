@@ -55,7 +55,7 @@ def test_bad_names_raise_the_library_errors(tmp_path):
 
 
 def test_sweep_module_stays_importable_and_callable():
-    from ebus_mc.sweep import sweep as library_sweep
+    from ebus_mc.runs.sweep import sweep as library_sweep
 
     assert callable(ebus_mc.sweep) and callable(library_sweep)
     assert ebus_mc.sweep.sweep is library_sweep

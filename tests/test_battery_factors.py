@@ -4,7 +4,8 @@ does not cover its cycle is flagged; every loss term is >= 0."""
 import numpy as np
 import pytest
 
-from ebus_mc import engine, model
+from ebus_mc import model
+from ebus_mc.runs import engine
 from ebus_mc.params import load_params
 from physics_reference import make_cycle, pf
 

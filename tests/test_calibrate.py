@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from ebus_mc import model
-from ebus_mc.calibrate import CalibrationError, calibrate, check_free, write_calibration
+from ebus_mc.measured.calibrate import CalibrationError, calibrate, check_free, write_calibration
 from ebus_mc.cycles.core import Cycle
 from ebus_mc.noise.spec import load_spec
 from ebus_mc.params import get_path, load_vehicle, parameter_table, replace_path

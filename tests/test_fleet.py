@@ -1,4 +1,4 @@
-"""A sweep against a measured fleet (ebus_mc.fleet): percentiles, temperature bands, checks, flagged samples,
+"""A sweep against a measured fleet (ebus_mc.measured.fleet): percentiles, temperature bands, checks, flagged samples,
 bad input, and the report's section "Measured fleet vs simulated"."""
 
 from __future__ import annotations
@@ -14,7 +14,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
-from ebus_mc import fleet, report  # noqa: E402
+from ebus_mc import report  # noqa: E402
+from ebus_mc.measured import fleet  # noqa: E402
 from test_report import check_report, synthetic_cycle, synthetic_nominal, write_synthetic_sweep  # noqa: E402
 
 ZTBUS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ztbus"

@@ -186,7 +186,7 @@ def test_empty_pack_is_a_flagged_result_not_nan():
     nothing, the bus stops short. That is a result (finite outputs, flagged ``incomplete`` and
     ``voltage_limit``), never NaN: at standstill with no power left the derated torque limit is 0/0
     without its guard."""
-    from ebus_mc import engine
+    from ebus_mc.runs import engine
     from ebus_mc.cycles.io import load_cycle
 
     p = load_params(overrides={"battery.cells_parallel": 1.0, "battery.initial_soc": 0.06})

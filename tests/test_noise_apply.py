@@ -238,7 +238,7 @@ def test_batch_take_and_sample_follow_the_axes(spec, table):
 def test_mission_only_spec_batches_the_cycles_not_the_parameters(tmp_path):
     """A spec of mission factors only: no parameter leaf gets a sample axis (nothing is faked); the engine
     vmaps over the per-sample cycles alone, and each sample drives the route it was given."""
-    from ebus_mc import engine
+    from ebus_mc.runs import engine
     from ebus_mc.cycles.core import Cycle
 
     (tmp_path / "m.toml").write_text("""

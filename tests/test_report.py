@@ -337,7 +337,7 @@ def short_cycles(duration_s=150.0) -> dict[str, Cycle]:
 @pytest.fixture(scope="module")
 def real_report(tmp_path_factory):
     """A real sweep (n=32, LHS, paper-2018 spec, 150 s cycle), its corr sensitivity, real nominal runs."""
-    sweep_mod = pytest.importorskip("ebus_mc.sweep", reason="the sweep is not there yet")
+    sweep_mod = pytest.importorskip("ebus_mc.runs.sweep", reason="the sweep is not there yet")
     from ebus_mc import sensitivity as sens
     from ebus_mc.noise.spec import load_spec
 
@@ -383,7 +383,7 @@ def test_built_in_nominal_cycles_load_and_the_reference_is_synthesized():
 def test_real_sweep_against_a_measured_fleet(real_report, tmp_path):
     """--measured on the real small sweep (paper-2018 spec: its ambient temperature factor bands the samples);
     the page and the JSON carry the numbers of samples.parquet."""
-    from ebus_mc import fleet
+    from ebus_mc.measured import fleet
     from test_fleet import write_metadata
 
     sweep = real_report.parent.parent / "small-lhs-32"

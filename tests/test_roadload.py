@@ -1,4 +1,4 @@
-"""The road-load regression on a mission's own traction force (ebus_mc.roadload, ``missions road-load``)."""
+"""The road-load regression on a mission's own traction force (ebus_mc.measured.roadload, ``missions road-load``)."""
 
 import json
 from pathlib import Path
@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 from ebus_mc.cli import app
 from ebus_mc.cycles.core import Cycle
 from ebus_mc.cycles.missions import MissionOptions, load_mission, save_mission
-from ebus_mc.roadload import FORCE_CHANNEL, RoadLoadError, fit_road_load, vehicle_road_load
+from ebus_mc.measured.roadload import FORCE_CHANNEL, RoadLoadError, fit_road_load, vehicle_road_load
 
 ZTBUS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ztbus"
 MISSION = ZTBUS / "B183_2021-07-26_03-53-27_2021-07-26_07-18-47.csv"
@@ -140,7 +140,7 @@ def test_ztbus_mission_mass_and_profile():
     assert r1600["climb_m"] < r200["climb_m"]
     # on the profile whose grade the bus felt, its road load is above the vehicle file's by more than 2 sigma
     # (docs/ztbus.md; on the noisier 200 m profile the same difference is 1.7 sigma)
-    from ebus_mc.validate import road_load_check
+    from ebus_mc.measured.validate import road_load_check
 
     check = road_load_check(long, load_vehicle("ztbus-19m"))
     excess = check["resistance_at_mean_speed_n"] - check["vehicle_resistance_at_mean_speed_n"]
@@ -149,7 +149,7 @@ def test_ztbus_mission_mass_and_profile():
 
 def test_validate_reports_the_road_load_when_the_force_is_logged():
     from ebus_mc.params import load_vehicle
-    from ebus_mc.validate import road_load_check
+    from ebus_mc.measured.validate import road_load_check
 
     p = load_vehicle("ztbus-19m")
     cyc, _ = _mission(n=3000)
@@ -166,12 +166,12 @@ def test_validate_reports_the_road_load_when_the_force_is_logged():
 
 
 def test_profile_warning_only_when_the_gain_is_off_by_more_than_two_sigma():
-    from ebus_mc.validate import profile_warning
+    from ebus_mc.measured.validate import profile_warning
 
     noisy, _ = _mission(seed=1, grade_noise=0.03)
     clean, _ = _mission(seed=1)
     from ebus_mc.params import load_vehicle
-    from ebus_mc.validate import road_load_check
+    from ebus_mc.measured.validate import road_load_check
 
     p = load_vehicle("ztbus-19m")
     warn = profile_warning(road_load_check(noisy, p))
@@ -181,7 +181,7 @@ def test_profile_warning_only_when_the_gain_is_off_by_more_than_two_sigma():
 
 
 def test_a_flat_profile_has_no_grade_term(tmp_path):
-    from ebus_mc.validate import profile_warning, road_load_check
+    from ebus_mc.measured.validate import profile_warning, road_load_check
     from ebus_mc.params import load_vehicle
 
     cyc, _ = _mission(n=3000)
@@ -201,7 +201,7 @@ def test_road_load_out_folder_and_plot(tmp_path):
     import matplotlib
 
     matplotlib.use("Agg")
-    from ebus_mc.roadload import plot_windows
+    from ebus_mc.measured.roadload import plot_windows
 
     cyc, _ = _mission(n=3000)
     path = save_mission(cyc, tmp_path / "m.parquet")

@@ -18,8 +18,8 @@ import pytest
 from ebus_mc.cycles.core import Cycle
 from ebus_mc.cycles.io import load_cycle
 from ebus_mc.noise.spec import load_spec
-from ebus_mc.store import LOCK_NAME
-from ebus_mc.sweep import SweepError, sweep
+from ebus_mc.runs.store import LOCK_NAME
+from ebus_mc.runs.sweep import SweepError, sweep
 
 N, CHUNK = 128, 32  # four chunks
 
@@ -223,15 +223,15 @@ def test_killed_worker_loses_nothing(spec, cycle, local_run, cluster, tmp_path):
 def test_sensitivity_rows_on_the_cluster_match_local(spec, cycle, cluster):
     """The sensitivity evaluator cut into chunk tasks (the sweeps' 32-sample shape, compiled already) gives the
     local DataFrame, bit for bit."""
-    from ebus_mc.distributed import DaskRunner
+    from ebus_mc.runs.distributed import DaskRunner
     from ebus_mc.sensitivity import bus_evaluator
-    from ebus_mc.sweep import draw_table
+    from ebus_mc.runs.sweep import draw_table
 
     table = draw_table(spec, 64, "lhs", 2).drop(columns="sample")
     local = bus_evaluator(spec, cycle)(table)
     with distributed.Client(cluster) as client:
         runner = DaskRunner(client)
-        from ebus_mc import engine
+        from ebus_mc.runs import engine
 
         remote = engine.evaluate_on(runner, spec, table, cycle=cycle, chunk_size=32)
         assert len(runner.timings) == 2
@@ -241,7 +241,7 @@ def test_sensitivity_rows_on_the_cluster_match_local(spec, cycle, cluster):
 
 
 def test_bad_executor_options_are_refused(spec, cycle, tmp_path):
-    from ebus_mc.distributed import DistributedError, open_runner
+    from ebus_mc.runs.distributed import DistributedError, open_runner
 
     with pytest.raises(DistributedError, match="not both"):
         with open_runner(workers=2, scheduler="tcp://127.0.0.1:1"):

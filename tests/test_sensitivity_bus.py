@@ -64,7 +64,7 @@ def test_bus_rankings_agree_across_methods(short_cycle, grad_result):
     temperature in kelvin rank high by it), see docs/sensitivity.md.
     """
     noise = pytest.importorskip("ebus_mc.noise.spec")
-    pytest.importorskip("ebus_mc.engine")
+    pytest.importorskip("ebus_mc.runs.engine")
     from ebus_mc.sensitivity import compare_rankings, run_methods
 
     spec = noise.load_spec("paper-2018")
@@ -101,7 +101,7 @@ def test_cli_oat_on_a_cycle_file(tmp_path, short_cycle):
 
     from ebus_mc.cli import app
 
-    pytest.importorskip("ebus_mc.engine")
+    pytest.importorskip("ebus_mc.runs.engine")
     pytest.importorskip("ebus_mc.cycles.io")
     path = tmp_path / "short.csv"
     pd.DataFrame({"time_s": short_cycle.time_s, "speed_mps": short_cycle.speed_mps}).to_csv(path, index=False)

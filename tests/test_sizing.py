@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ebus_mc.blocks import Block, BlockError, factor_scopes, load_block
+from ebus_mc.sizing.blocks import Block, BlockError, factor_scopes, load_block
 from ebus_mc.cycles.core import Cycle
 from ebus_mc.cycles.io import load_cycle, save_cycle
 from ebus_mc.noise.spec import load_spec
@@ -393,7 +393,7 @@ def test_cli_block_size_and_report(fixed_run, folder, tmp_path):
 def test_a_plain_sweep_sizes_as_one_trip(folder, fixed_spec):
     from ebus_mc import model
     from ebus_mc.sizing import size_folder
-    from ebus_mc.sweep import sweep
+    from ebus_mc.runs.sweep import sweep
 
     cycle = load_cycle(folder / "short.csv")
     out = sweep(fixed_spec, cycle, n=32, sampler="mc", seed=0, out_dir=folder / "plain", progress=False,

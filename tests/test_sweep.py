@@ -10,12 +10,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ebus_mc import engine, model
+from ebus_mc import model
+from ebus_mc.runs import engine
 from ebus_mc.cycles.core import Cycle
 from ebus_mc.cycles.io import load_cycle
 from ebus_mc.noise.spec import load_spec
 from ebus_mc.params import load_params
-from ebus_mc.sweep import draw_table, sweep
+from ebus_mc.runs.sweep import draw_table, sweep
 
 
 @pytest.fixture(scope="module")
@@ -45,11 +46,11 @@ def test_chunk_size_does_not_change_results(spec, short_cycle):
 DEVICE_SCRIPT = textwrap.dedent('''
     import sys, json
     import numpy as np
-    from ebus_mc import engine
+    from ebus_mc.runs import engine
     from ebus_mc.cycles.core import Cycle
     from ebus_mc.cycles.io import load_cycle
     from ebus_mc.noise.spec import load_spec
-    from ebus_mc.sweep import draw_table
+    from ebus_mc.runs.sweep import draw_table
     import jax
     ref = load_cycle("reference"); keep = ref.time_s <= 120.0
     cyc = Cycle("ref120", ref.time_s[keep], ref.speed_mps[keep], ref.grade_distance_m, ref.grade,
@@ -188,7 +189,7 @@ def test_kill_and_resume_gives_identical_files(spec, short_cycle, tmp_path):
 
 
 def test_resume_refuses_a_different_sweep(spec, short_cycle, tmp_path):
-    from ebus_mc.sweep import SweepError
+    from ebus_mc.runs.sweep import SweepError
 
     sweep(spec, short_cycle, n=8, seed=1, out_dir=tmp_path / "s", chunk_size=8, progress=False, traces=False)
     with pytest.raises(SweepError, match="different sweep"):
@@ -207,7 +208,7 @@ def test_nan_sample_is_flagged_and_others_unaffected(spec, short_cycle):
     for k in ("energy_per_km_kwh", "peak_power_kw", "min_soc"):
         np.testing.assert_allclose(out.loc[others, k], clean.loc[others, k], rtol=1e-6)
     # the summary leaves it out
-    from ebus_mc.results import summarize
+    from ebus_mc.runs.results import summarize
 
     s = summarize(out)
     assert s["failed"] >= 1 and s["ok"] == int((out.status == "ok").sum())

@@ -9,7 +9,7 @@ import pytest
 from ebus_mc import model
 from ebus_mc.cycles.core import Cycle, flat_grade
 from ebus_mc.params import load_vehicle, replace_path
-from ebus_mc.validate import compare, validate
+from ebus_mc.measured.validate import compare, validate
 
 ZTBUS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ztbus"
 MISSION = ZTBUS / "B183_2021-07-26_03-53-27_2021-07-26_07-18-47.csv"

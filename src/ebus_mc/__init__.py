@@ -21,8 +21,8 @@ def __getattr__(name):
         from . import api
 
         return getattr(api, name)
-    if name == "sweep":  # the module ebus_mc.sweep, callable as ebus_mc.sweep(...) (see its end)
+    if name == "sweep":  # the module ebus_mc.runs.sweep, callable as ebus_mc.sweep(...) (see its end)
         import importlib
 
-        return importlib.import_module(".sweep", __name__)
+        return importlib.import_module(".runs.sweep", __name__)
     raise AttributeError(f"module 'ebus_mc' has no attribute {name!r}")

@@ -92,7 +92,8 @@ def simulate(cycle="reference", vehicle=None, overrides: Mapping[str, Any] | Non
     Returns a SimulationResult. Bad input raises the library's own errors (``CycleError``,
     ``ParameterError``, ``ValueError``), each naming the file, field and value.
     """
-    from . import engine, model
+    from . import model
+    from .runs import engine
 
     cyc = _cycle(cycle)
     p = _params(vehicle, params_file, overrides)
@@ -147,7 +148,7 @@ def load_sweep(folder: str | os.PathLike) -> SweepResult:
     """Read a sweep folder written by ``ebus-mc sweep`` or ``ebus_mc.sweep``."""
     import pandas as pd
 
-    from .results import load_summary
+    from .runs.results import load_summary
 
     folder = Path(folder)
     samples_file = folder / "samples.parquet"
@@ -169,7 +170,7 @@ def sweep(spec="paper-2018", cycle="reference", vehicle=None, overrides: Mapping
     ``spec`` is a noise-spec name in ``noise_specs/`` or a TOML path (or a Spec); ``cycle`` and ``vehicle`` as
     in ``simulate``. ``workers``/``scheduler`` run the chunks on Dask (docs/scaleout.md).
     """
-    from . import sweep as sweep_module
+    from .runs import sweep as sweep_module
     from .noise.spec import Spec, load_spec
 
     s = spec if isinstance(spec, Spec) else load_spec(spec)

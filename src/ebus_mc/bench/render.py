@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from .._xla import loop_kernels_active
-from ..results import _json_default
+from ..runs.results import _json_default
 from .plan import REFERENCE_POINTS
 
 def _loop_kernels(machine: dict) -> bool:

@@ -18,7 +18,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Callable
 
-from ..results import _json_default
+from ..runs.results import _json_default
 from .analysis import estimate_sweep, evaluate_targets, scaling_with_length, scaling_with_n
 from .plan import (DEFAULT_OUT, FULL, QUICK, REFERENCE_POINTS, SCHEMA, _jobs_for, _scaling_jobs, config_label,
                    cycle_of_duration, parse_configs, parse_n_values, peer_cycle, reference_cycle)

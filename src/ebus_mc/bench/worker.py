@@ -21,7 +21,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..compile_cache import covered_seconds
-from ..results import _json_default
+from ..runs.results import _json_default
 from .plan import config_label, cycle_of_duration, reference_cycle
 from .proc import MARK, MIB, _loadavg
 
@@ -68,7 +68,8 @@ class _Worker:
                 self.compile_events.append((end - float(secs), end))
 
         monitoring.register_event_duration_secs_listener(listen)
-        from .. import engine, model
+        from .. import model
+        from ..runs import engine
         from ..params import load_params
 
         self.engine, self.model = engine, model

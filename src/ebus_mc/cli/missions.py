@@ -60,7 +60,7 @@ def compare(
 ):
     """A sweep's energy per km against a measured fleet: p5 / p50 / p95 and the median per ambient temperature
     band, with their differences and checks (p50 within 10 %, p5 and p95 within 15 %, band medians within 10 %)."""
-    from ..fleet import FleetError, compare_sweep_folder, comparison_tables, write_comparison
+    from ..measured.fleet import FleetError, compare_sweep_folder, comparison_tables, write_comparison
     from ._common import table_console
 
     with user_errors(FleetError):
@@ -107,7 +107,7 @@ def road_load(
     road profile's grade lifts (their ratio, the grade gain, is 1 when the profile's grade is the one the bus felt),
     the constant resistance and the speed-squared one, beside the vehicle file's values (ebus_mc.roadload)."""
     from ..params import ParameterError
-    from ..roadload import RoadLoadError, fit_road_load, vehicle_road_load
+    from ..measured.roadload import RoadLoadError, fit_road_load, vehicle_road_load
     from ._common import load_params_arg
 
     if windows is None:
@@ -176,7 +176,7 @@ def _write_road_load(result: dict, out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..roadload import plot_windows
+    from ..measured.roadload import plot_windows
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "road_load.json").write_text(json.dumps(result, indent=2) + "\n")

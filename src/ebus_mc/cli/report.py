@@ -24,7 +24,7 @@ def report(
                                  "fleet_comparison.json."),
 ) -> None:
     """Turn a sweep folder into PNG figures and an index.html (the paper's figures and the Monte Carlo results)."""
-    from ..fleet import FleetError
+    from ..measured.fleet import FleetError
     from ..report import ReportError, build_report
 
     with warnings.catch_warnings(record=True) as caught:

@@ -77,7 +77,7 @@ def sensitivity(
         bus_params = load_params_arg(params, None, vehicle)
     if needs_spec:
         problem = load_spec_arg(spec)
-    from ..distributed import DistributedError, open_runner
+    from ..runs.distributed import DistributedError, open_runner
 
     log = lambda msg: console.print(f"[dim]{msg}[/dim]")  # noqa: E731
     with user_errors(sens.SensitivityError, ValueError, FileNotFoundError, DistributedError), \

@@ -36,7 +36,8 @@ def simulate(
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ):
     """Simulate one bus on one cycle with the full dynamic model."""
-    from .. import engine, model
+    from .. import model
+    from ..runs import engine
 
     if mission is not None and cycle is not None:
         fail("give --cycle or --mission, not both")

@@ -44,7 +44,7 @@ def block(
 ):
     """Run N Monte Carlo blocks (a day's trips with layovers and charging); resumable: rerun to continue."""
     check_sampling(sampler, n, "block")
-    from ..blocks import BlockError, load_block
+    from ..sizing.blocks import BlockError, load_block
 
     with user_errors(BlockError):
         blk = load_block(file)
@@ -53,10 +53,10 @@ def block(
     cfg = sim_config(dt, integrator)
     from ..noise.spec import SpecError
     from ..sizing import run_blocks
-    from ..sweep import SweepError
+    from ..runs.sweep import SweepError
 
     out = out or Path("runs") / f"block-{blk.name}-n{n}-s{seed}"
-    from ..distributed import DistributedError
+    from ..runs.distributed import DistributedError
 
     with user_errors(SweepError, SpecError, BlockError, DistributedError):
         folder = run_blocks(blk, sp, n=n, sampler=sampler, seed=seed, out_dir=out, params=p, config=cfg,

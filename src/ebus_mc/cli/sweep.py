@@ -37,9 +37,9 @@ def sweep(
     sp = load_spec_arg(spec)
     cyc, p = load_inputs(cycle, params, set_, vehicle)
     cfg = sim_config(dt, integrator)
-    from ..distributed import DistributedError
+    from ..runs.distributed import DistributedError
     from ..noise.spec import SpecError
-    from ..sweep import SweepError, sweep as run_sweep
+    from ..runs.sweep import SweepError, sweep as run_sweep
 
     out = out or Path("runs") / f"sweep-{sp.name}-{cyc.name}-n{n}-s{seed}"
     with user_errors(SweepError, SpecError, DistributedError):
@@ -57,7 +57,7 @@ def summary(folder: Path = typer.Argument(..., help="a sweep output folder")):
     """Print a sweep's summary as a table."""
     from rich.table import Table
 
-    from ..results import load_summary
+    from ..runs.results import load_summary
 
     with user_errors(FileNotFoundError):
         s = load_summary(folder)
@@ -88,7 +88,7 @@ def run(
     """The main job on built-in defaults: the default sweep on the reference cycle, then its report."""
     cyc, p = load_inputs("reference", None, None)
     spec = load_spec_arg("paper-2018")
-    from ..sweep import SweepError, SweepMismatch, sweep as run_sweep
+    from ..runs.sweep import SweepError, SweepMismatch, sweep as run_sweep
 
     with user_errors(SweepError):
         try:

@@ -29,7 +29,7 @@ def validate(
 ):
     """Simulate a measured mission and compare with its measured electric power: energy per km, positive and
     recuperated energy, power RMSE and correlation at 1 Hz (plots with --out)."""
-    from ..validate import ValidationError, validate as run_validate
+    from ..measured.validate import ValidationError, validate as run_validate
 
     cyc = load_mission_arg(mission, None, resample_s=resample_s, speed_smoothing_s=speed_smoothing_s,
                            elevation_window_m=elevation_window_m, elevation_cell_m=elevation_cell_m)
@@ -69,7 +69,7 @@ def _print(r: dict, title: str) -> None:
                 + ("; flat road profile" if rl["grade_gain"] is None else
                    f"; grade gain of the road profile {rl['grade_gain']:.2f} +- {rl['grade_gain_std']:.2f} (1: the "
                    f"grade the bus felt; 'ebus-mc missions road-load' compares elevation windows)"))
-        from ..validate import profile_warning
+        from ..measured.validate import profile_warning
 
         warning = profile_warning(rl)
         if warning:
@@ -102,9 +102,9 @@ def calibrate(
     """Fit parameters to a measured mission's power (least squares, JAX derivatives through the whole
     mission), with their uncertainty; write the calibrated vehicle file and a noise spec from the fit, and
     predict the held-back part."""
-    from ..calibrate import DEFAULT_FREE, CalibrationError, calibrate as run_calibrate, write_calibration
+    from ..measured.calibrate import DEFAULT_FREE, CalibrationError, calibrate as run_calibrate, write_calibration
     from ..params import ParameterError, vehicle_values, parameter_table
-    from ..validate import ValidationError
+    from ..measured.validate import ValidationError
 
     cyc = load_mission_arg(mission, None, resample_s=resample_s, speed_smoothing_s=speed_smoothing_s,
                            elevation_window_m=elevation_window_m, elevation_cell_m=elevation_cell_m)
@@ -131,7 +131,7 @@ def calibrate(
     held = result["held_back"]
     if held:
         _print(held, "held-back part, predicted with the fitted bus")
-    from ..validate import profile_warning
+    from ..measured.validate import profile_warning
 
     warning = profile_warning(result.get("road_load_train"))
     if warning:

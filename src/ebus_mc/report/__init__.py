@@ -98,7 +98,7 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
     sweep = load_sweep(sweep_dir)
     fleet_data = None
     if measured is not None:  # bad input fails here, before the nominal runs
-        from ..fleet import compare_fleet, read_fleet_metadata
+        from ..measured.fleet import compare_fleet, read_fleet_metadata
 
         measured_fleet = read_fleet_metadata(measured)
         fleet_data = (measured_fleet, compare_fleet(sweep.samples, measured_fleet, sweep.manifest,

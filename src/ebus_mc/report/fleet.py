@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import fleet
+from ..measured import fleet
 from ._format import _fmt
 from .data import SweepData
 from .figures import FigureEntry, _figure, _save

@@ -76,7 +76,7 @@ def _cycle_note(cycles: Mapping[str, Cycle], manifest: Mapping[str, Any]) -> str
         same = ""
         if mc.get("name") in cycles and sha != "-":
             try:
-                from ..results import cycle_hash
+                from ..runs.results import cycle_hash
 
                 same = (" - the same cycle as the one above" if cycle_hash(cycles[mc["name"]]) == sha else
                         " - <b>not</b> the cycle of that name above (different sha256): the paper figures and "

@@ -283,7 +283,7 @@ def bus_evaluator(spec, cycle, params=None, config=None, seed: int = 0, *,
     unaffected. ``runner`` (``ebus_mc.distributed.open_runner``) runs each
     table's rows as chunk tasks on a Dask cluster (same results).
     """
-    from .. import engine  # imported here: the model is heavy and only this evaluator needs it
+    from ..runs import engine  # imported here: the model is heavy and only this evaluator needs it
 
     def evaluate(table: pd.DataFrame) -> pd.DataFrame:
         table = table.reset_index(drop=True)

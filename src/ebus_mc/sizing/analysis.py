@@ -41,7 +41,7 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from ..blocks import Block
+from .blocks import Block
 from .charging import Pack, layover
 
 RELIABILITIES = (0.95, 0.99, 0.999)

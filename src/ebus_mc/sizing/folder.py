@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ..blocks import Block
+from .blocks import Block
 from .analysis import RELIABILITIES, block_outcomes, size
 from .charging import pack_from_params
 from .run import TRIP_OUTPUTS

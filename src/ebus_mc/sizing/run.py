@@ -41,14 +41,14 @@ from typing import Any, NamedTuple
 import numpy as np
 import pandas as pd
 
-from .. import engine
-from ..distributed import open_runner
-from ..blocks import BLOCK_SET_PATHS, Block, factor_scopes
+from ..runs import engine
+from ..runs.distributed import open_runner
+from .blocks import BLOCK_SET_PATHS, Block, factor_scopes
 from ..model import SimConfig
 from ..params import BusParams, load_params, to_flat_dict
-from ..results import cycle_hash, write_json, write_parquet
-from ..store import ChunkStore
-from ..sweep import (MISSION_BOUND_S, SweepError, SweepMismatch, _clear_folder, _hash, _progress, _read_settings,
+from ..runs.results import cycle_hash, write_json, write_parquet
+from ..runs.store import ChunkStore
+from ..runs.sweep import (MISSION_BOUND_S, SweepError, SweepMismatch, _clear_folder, _hash, _progress, _read_settings,
                      _stderr, draw_table, model_fingerprint, run_in_folder, versions)
 from .charging import Pack, layover, pack_from_params
 

@@ -40,9 +40,9 @@ from typing import Any
 
 import numpy as np
 
-from .cycles.core import Cycle, cumulative_distance_m, grade_at
-from .cycles.missions import _moving_average
-from .cycles.stats import elevation_stats
+from ..cycles.core import Cycle, cumulative_distance_m, grade_at
+from ..cycles.missions import _moving_average
+from ..cycles.stats import elevation_stats
 
 FORCE_CHANNEL = "measured_traction_force_n"
 BRAKE_CHANNEL = "measured_brake_pressure_pa"
@@ -149,8 +149,8 @@ def vehicle_road_load(params, mission: Cycle, mean_speed_squared_m2ps2: float | 
     """The same four coefficients as a vehicle file gives them for this mission: the equivalent mass with the
     mission's mean passengers, the rolling force f_r m g, and 1/2 rho C_d A at the mission's mean temperature;
     with ``mean_speed_squared_m2ps2`` (a fit's) also their sum at that mean v^2, ``resistance_at_mean_speed_n``."""
-    from .model.instant import aero_coefficient, equivalent_drive
-    from .physics.road import equivalent_mass
+    from ..model.instant import aero_coefficient, equivalent_drive
+    from ..physics.road import equivalent_mass
 
     p = equivalent_drive(params)
     ch = mission.channels or {}

@@ -32,8 +32,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .cycles.core import Cycle
-from .params import FIELDS, BusParams, ParameterError, get_path, replace_path, to_flat_dict
+from ..cycles.core import Cycle
+from ..params import FIELDS, BusParams, ParameterError, get_path, replace_path, to_flat_dict
 
 #: Parameters fitted when none are named: the rolling resistance (tyres on the mission's streets), the
 #: auxiliary load without heating or cooling and the regenerative power the DC link returns on the wire (line
@@ -131,7 +131,7 @@ def calibrate(mission: Cycle, params: BusParams, free: Sequence[str] = DEFAULT_F
     import jax.numpy as jnp
     from scipy.optimize import least_squares
 
-    from . import model
+    from .. import model
     from .validate import aligned_power
 
     free = check_free(free)
@@ -217,7 +217,7 @@ def _num(x: float) -> str:
 def write_calibration(cal: Calibration, mission: Cycle, base_sources: dict[str, str], out_dir: str | Path,
                       vehicle_name: str, config=None) -> dict[str, Any]:
     """Write vehicle.toml, noise_spec.toml, calibration.json and the held-back validation; returns the JSON."""
-    from .params import write_vehicle
+    from ..params import write_vehicle
     from .validate import compare, simulate_mission, write_outputs
 
     out = Path(out_dir)
@@ -275,7 +275,7 @@ def _write_spec(cal: Calibration, path: Path, vehicle_name: str, what: str) -> N
         lines += [f"lower = {lower!r}", f"upper = {upper!r}", f'unit = "{info.unit}"',
                   f'why = "fitted to {what}: {_num(x)} +- {_num(s)} {info.unit} (1 sigma); {info.doc}"']
     path.write_text("\n".join(lines) + "\n")
-    from .noise.spec import load_spec
+    from ..noise.spec import load_spec
 
     try:
         load_spec(path)

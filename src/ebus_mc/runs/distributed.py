@@ -74,7 +74,7 @@ def _on_worker(fn: Callable, job: Any, item: Any):
             os.environ["EBUS_MC_THREADS"] = str(max(1, int(get_worker().state.nthreads)))
         except (ImportError, ValueError, AttributeError):
             pass
-    from .compile_cache import CompileClock
+    from ..compile_cache import CompileClock
 
     clock = CompileClock()
     t0 = time.perf_counter()

@@ -32,10 +32,11 @@ from typing import NamedTuple
 import numpy as np
 import pandas as pd
 
-from . import compile_cache, engine
-from .cycles.core import Cycle
-from .model import SimConfig
-from .params import BusParams, load_params, to_flat_dict
+from .. import compile_cache
+from . import engine
+from ..cycles.core import Cycle
+from ..model import SimConfig
+from ..params import BusParams, load_params, to_flat_dict
 from .distributed import open_runner
 from .results import cycle_hash, summarize, write_json, write_parquet
 from .store import LOCK_NAME, ChunkStore, FolderLocked, folder_lock
@@ -65,7 +66,7 @@ def versions() -> dict:
 
 
 def draw_table(spec, n: int, sampler: str, seed: int) -> pd.DataFrame:
-    from .noise.samplers import sample_unit
+    from ..noise.samplers import sample_unit
 
     u = sample_unit(spec.d, n, sampler, seed)
     table = spec.ppf(u)
@@ -76,7 +77,7 @@ def draw_table(spec, n: int, sampler: str, seed: int) -> pd.DataFrame:
 def model_fingerprint() -> str:
     """sha256 of the model's source and nominal data: finished chunks of another model version are
     never mixed into a resumed sweep."""
-    root = Path(__file__).resolve().parent
+    root = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
     for path in sorted([*(root / "model").glob("*.py"), root / "data" / "nominal.toml", *(root / "physics").glob("*.py")]):
         h.update(path.name.encode())
@@ -348,7 +349,7 @@ class _CallableModule(types.ModuleType):
     command line, returns a SweepResult), while ``ebus_mc.sweep.sweep`` stays the library function it calls."""
 
     def __call__(self, *args, **kwargs):
-        from .api import sweep as api_sweep
+        from ..api import sweep as api_sweep
 
         return api_sweep(*args, **kwargs)
 

@@ -271,8 +271,8 @@ def load_block(name_or_path: str | Path, *, check_cycles: bool = True) -> Block:
 
 
 def _check_cycle(r: _Reader, field: str, name: str, ref: str) -> None:
-    from .cycles.core import CycleError
-    from .cycles.io import load_cycle
+    from ..cycles.core import CycleError
+    from ..cycles.io import load_cycle
 
     try:
         load_cycle(ref)

@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from ._axes import axes_or_new
-from .cycles.missions import ZTBUS_CITATION
+from .._axes import axes_or_new
+from ..cycles.missions import ZTBUS_CITATION
 
 #: Upper edges (C) of the temperature bands; the last band is everything above the last edge.
 BAND_EDGES_C = (5.0, 10.0, 15.0, 20.0, 25.0)
@@ -60,7 +60,7 @@ def read_fleet_metadata(path: str | Path) -> dict[str, Any]:
     """
     import pandas as pd
 
-    from .cycles.missions import metadata_energy_per_km
+    from ..cycles.missions import metadata_energy_per_km
 
     path = Path(path)
     if not path.is_file():

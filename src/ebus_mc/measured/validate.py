@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from .cycles.core import Cycle
-from ._axes import axes_or_new
-from .model.outputs import J_PER_KWH
+from ..cycles.core import Cycle
+from .._axes import axes_or_new
+from ..model.outputs import J_PER_KWH
 
 
 #: The keys ``validate --json`` always gives.
@@ -90,7 +90,7 @@ def simulate_mission(mission: Cycle, params, config=None):
     """(scalar outputs, 1 s trace) of one bus on a mission."""
     import dataclasses
 
-    from . import model
+    from .. import model
 
     config = config or model.SimConfig(trace=True)
     config = dataclasses.replace(config, trace=True, trace_dt=1.0)
