@@ -1,4 +1,4 @@
-"""Measured missions (cycles/missions.py): the ZTBus reader, its checks, the smoothing options, the file."""
+"""Measured missions (cycles/missions/): the ZTBus reader, its checks, the smoothing options, the file."""
 
 from pathlib import Path
 

@@ -220,3 +220,59 @@ def cycle_stats(cycle: Cycle) -> dict[str, float]:
 __all__ = ["cycle_stats", "driving_stats", "elevation_stats", "stop_episodes", "standstill_episodes", "TABLE2_KEYS",
            "DRIVING_KEYS", "DRIVING_DT_S", "ACCEL_THRESHOLD_MPS2",
            "STANDSTILL_MPS", "MIN_TRAVEL_M"]
+
+
+# ---------------------------------------------------------------------------------------------------------
+# measured missions (noise_specs/ztbus-zurich.toml says which numbers come from route_statistics)
+# ---------------------------------------------------------------------------------------------------------
+
+def mission_summary(cycle: Cycle) -> dict[str, float]:
+    """Measured figures of a mission: distance, duration and the measured electric energy (trapezoidal)."""
+    ch = cycle.channels or {}
+    t = cycle.time_s
+    dist_km = cycle.distance_m / 1000.0
+    out = {"distance_km": dist_km, "duration_s": cycle.duration_s}
+    if "measured_power_w" in ch:
+        p = ch["measured_power_w"]
+        pos, neg = np.maximum(p, 0.0), np.minimum(p, 0.0)
+        j = lambda x: float(np.trapezoid(x, t)) / 3.6e6
+        out.update(measured_energy_kwh=j(p), measured_positive_kwh=j(pos), measured_recuperated_kwh=-j(neg),
+                   measured_kwh_per_km=j(p) / max(dist_km, 1e-9))
+    for key in ("passengers", "ambient_temperature_c", "grid_available"):
+        if key in ch:
+            out[f"mean_{key}"] = float(np.mean(ch[key]))
+    return out
+
+
+
+
+def route_statistics(cycle: Cycle, layover_s: float = 120.0) -> dict[str, float]:
+    """Route and stop statistics of a measured mission: stops (a standstill, with or without a door opening,
+    shorter than ``layover_s``) per km and their mean duration and spread, terminus layovers (longer
+    standstills with the doors open) per km, speeds, the 1 s acceleration extremes and the climb per km."""
+    t, v = cycle.time_s, cycle.speed_mps
+    still = v < 0.3
+    door = (cycle.channels or {}).get("door_open", np.zeros_like(v))
+    runs, i = [], 0
+    while i < v.size:
+        if still[i]:
+            j = i
+            while j < v.size and still[j]:
+                j += 1
+            runs.append((float(t[min(j, v.size - 1)] - t[i]), bool(door[i:j].max() > 0.5)))
+            i = j
+        else:
+            i += 1
+    km = cycle.distance_m / 1000.0
+    stops = np.array([d for d, _ in runs if d <= layover_s])
+    layovers = np.array([d for d, o in runs if d > layover_s and o])
+    a = np.diff(v) / np.diff(t)
+    elev = (cycle.channels or {}).get("elevation_m")
+    climb = float(np.sum(np.maximum(np.diff(elev), 0.0))) if elev is not None else 0.0
+    moving = v > 0.3
+    return {"distance_km": km, "stops_per_km": stops.size / km, "dwell_mean_s": float(stops.mean()),
+            "dwell_cv": float(stops.std() / stops.mean()), "layover_s_per_km": float(layovers.sum()) / km,
+            "layovers": int(layovers.size), "max_speed_kmh": float(3.6 * v.max()),
+            "p95_moving_speed_kmh": float(3.6 * np.percentile(v[moving], 95)),
+            "max_accel_mps2": float(a.max()), "max_decel_mps2": float(-a.min()), "climb_m_per_km": climb / km,
+            "p95_abs_grade": float(np.percentile(np.abs(cycle.grade), 95))}

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from ..cycles.core import Cycle, cumulative_distance_m, grade_at
-from ..cycles.missions import _moving_average
+from ..cycles.missions import moving_average
 from ..cycles.stats import elevation_stats
 
 FORCE_CHANNEL = "measured_traction_force_n"
@@ -86,7 +86,7 @@ def fit_road_load(mission: Cycle, options: RoadLoadOptions | None = None, start_
         raise RoadLoadError(f"mission {mission.name!r}: {FORCE_CHANNEL} is not finite at sample {i} (t = {t[i]:g} s)")
     step = float(np.median(np.diff(t)))
     n = max(1, int(round(options.smoothing_s / step)))
-    v_s, f_s = _moving_average(v, n), _moving_average(force, n)
+    v_s, f_s = moving_average(v, n), moving_average(force, n)
     accel = np.gradient(v_s, t)
     theta = np.arctan(grade_at(mission, cumulative_distance_m(t, v)))
     use = (v_s > options.min_speed_mps) & (np.abs(accel) < options.max_accel_mps2)
