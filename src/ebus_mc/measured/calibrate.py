@@ -34,6 +34,7 @@ import numpy as np
 
 from ..cycles.core import Cycle
 from ..params import FIELDS, BusParams, ParameterError, get_path, replace_path, to_flat_dict
+from .residuals import ar1_inflation, white_covariance
 
 #: Parameters fitted when none are named: the rolling resistance (tyres on the mission's streets), the
 #: auxiliary load without heating or cooling and the regenerative power the DC link returns on the wire (line
@@ -70,15 +71,6 @@ class Calibration:
                 "train_end_s": self.train_end_s, "power_rmse_train_kw": self.rmse_train_kw,
                 "residual_lag1_autocorrelation": self.residual_lag1, "n_train": self.n_train,
                 "optimizer": self.optimizer}
-
-
-def ar1_inflation(residuals: np.ndarray) -> tuple[float, float]:
-    """(rho, n / n_eff): the lag-1 autocorrelation of least-squares residuals (clipped to [0, 0.999]) and the
-    factor an AR(1) effective sample size n_eff = n (1 - rho) / (1 + rho) inflates the covariance by."""
-    r = np.asarray(residuals, dtype=float)
-    rho = float(np.corrcoef(r[:-1], r[1:])[0, 1]) if r.size > 3 and np.std(r) > 0 else 0.0
-    rho = min(max(rho, 0.0), 0.999)
-    return rho, (1.0 + rho) / (1.0 - rho)
 
 
 def check_free(free: Sequence[str]) -> tuple[str, ...]:
@@ -189,11 +181,9 @@ def calibrate(mission: Cycle, params: BusParams, free: Sequence[str] = DEFAULT_F
     fit = least_squares(lambda th: evaluate(th)[0], theta0, jac=lambda th: evaluate(th)[1], bounds=(lo, hi),
                         method="trf", x_scale="jac", max_nfev=max_evaluations, xtol=1e-6, ftol=1e-8)
     r, jac = evaluate(fit.x)
-    n, k = r.size, len(free)
+    n = r.size
     rss = float(r @ r)
-    s2 = rss / max(n - k, 1)
-    jtj = jac.T @ jac
-    cov_theta = s2 * np.linalg.pinv(jtj)
+    cov_theta = white_covariance(jac, r)
     rho, inflation = ar1_inflation(r)
     std_white = np.sqrt(np.maximum(np.diag(cov_theta), 0.0)) * np.abs(start)
     std = std_white * math.sqrt(inflation)

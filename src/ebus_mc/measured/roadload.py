@@ -27,7 +27,7 @@ least squares (``numpy.linalg.lstsq``):
 
 Speed and force are smoothed by the same centred moving average first (``RoadLoadOptions.smoothing_s``; a
 linear filter on both sides keeps the relation for the linear terms). Standard errors are the OLS ones
-inflated for the residuals' lag-1 autocorrelation, as ``calibrate`` does (``calibrate.ar1_inflation``).
+inflated for the residuals' lag-1 autocorrelation, as ``calibrate`` does (``residuals.ar1_inflation``).
 Nothing here is a model input or changes a parameter: it is a diagnostic of a vehicle file and of a
 mission's elevation processing (``missions road-load`` runs it for several elevation windows).
 """
@@ -43,6 +43,7 @@ import numpy as np
 from ..cycles.core import Cycle, cumulative_distance_m, grade_at
 from ..cycles.missions import moving_average
 from ..cycles.stats import elevation_stats
+from .residuals import ar1_inflation, white_covariance
 
 FORCE_CHANNEL = "measured_traction_force_n"
 BRAKE_CHANNEL = "measured_brake_pressure_pa"
@@ -109,10 +110,8 @@ def fit_road_load(mission: Cycle, options: RoadLoadOptions | None = None, start_
     y = f_s[use]
     coef, *_ = np.linalg.lstsq(x, y, rcond=None)
     r = y - x @ coef
-    from .calibrate import ar1_inflation
-
     rho, inflation = ar1_inflation(r)
-    cov = float(r @ r) / max(r.size - len(names), 1) * np.linalg.pinv(x.T @ x) * inflation
+    cov = white_covariance(x, r) * inflation
     est = dict(zip(names, (float(c) for c in coef)))
     std = dict(zip(names, (float(s) for s in np.sqrt(np.maximum(np.diag(cov), 0.0)))))
     at = {name: i for i, name in enumerate(names)}
