@@ -1,6 +1,7 @@
 """The public API at the package root, and the README's notebook example run as written."""
 
 import re
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -54,8 +55,19 @@ def test_bad_names_raise_the_library_errors(tmp_path):
         ebus_mc.load_sweep(tmp_path)
 
 
-def test_sweep_module_stays_importable_and_callable():
+def test_the_root_is_the_face():
+    """``ebus_mc.sweep`` is the API's function (no module of that name at the root), the library sweep lives in
+    ``runs.sweep``, and ``dir(ebus_mc)`` lists exactly the public names."""
+    import types
+
+    from ebus_mc import api
     from ebus_mc.runs.sweep import sweep as library_sweep
 
-    assert callable(ebus_mc.sweep) and callable(library_sweep)
-    assert ebus_mc.sweep.sweep is library_sweep
+    assert isinstance(ebus_mc.sweep, types.FunctionType) and ebus_mc.sweep is api.sweep
+    assert callable(library_sweep) and library_sweep is not ebus_mc.sweep
+    assert dir(ebus_mc) == sorted(ebus_mc.__all__)
+    assert {"simulate", "sweep", "load_sweep", "SimulationResult", "SweepResult"} <= set(dir(ebus_mc))
+    for name in ebus_mc.__all__:
+        assert getattr(ebus_mc, name) is not None
+    pyproject = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())
+    assert ebus_mc.__version__ == pyproject["project"]["version"]

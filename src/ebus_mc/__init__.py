@@ -1,28 +1,30 @@
 """ebus-mc: energy demand uncertainty of electric city buses, a full dynamic model in JAX.
 
-Importing the package sets the XLA flags (``_xla.py``: host devices, loop kernels) before anything
-imports JAX; ``DEFAULT_DT`` and the loop-kernel helpers are re-exported from there.
+The public face: ``simulate``, ``sweep``, ``load_sweep`` and their result types (``ebus_mc.api``),
+``DEFAULT_DT``, ``loop_kernels_active`` and ``__version__``. Everything else lives in the packages by
+concern (docs/INTERFACES.md). Importing the package sets the XLA flags (``_xla.py``: host devices, loop
+kernels) before anything imports JAX.
 """
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 # XLA flags are set when _xla is imported, which must happen before anything imports JAX
-from ._xla import (DEFAULT_DT, LOOP_KERNEL_BYTES, loop_kernels_active, loop_kernels_requested,  # noqa: F401
-                   warn_if_slow_loops)
+from ._xla import DEFAULT_DT, loop_kernels_active
 
-#: The public API (``ebus_mc.api``), loaded on first use so that ``import ebus_mc`` stays light (the CLI's
-#: start-up does not pay for JAX until a command simulates).
-__all__ = ["simulate", "sweep", "load_sweep", "SimulationResult", "SweepResult", "DEFAULT_DT", "__version__"]
-_API = {"simulate", "load_sweep", "SimulationResult", "SweepResult"}
+__all__ = ["simulate", "sweep", "load_sweep", "SimulationResult", "SweepResult", "DEFAULT_DT",
+           "loop_kernels_active", "__version__"]
+#: The names ``ebus_mc.api`` defines, loaded on first use so that ``import ebus_mc`` stays light (the CLI's
+#: start-up does not pay for JAX and pandas until a command simulates).
+_API = ("simulate", "sweep", "load_sweep", "SimulationResult", "SweepResult")
 
 
 def __getattr__(name):
     if name in _API:
-        from . import api
+        from . import api  # lazy: start-up time (see _API)
 
         return getattr(api, name)
-    if name == "sweep":  # the module ebus_mc.runs.sweep, callable as ebus_mc.sweep(...) (see its end)
-        import importlib
-
-        return importlib.import_module(".runs.sweep", __name__)
     raise AttributeError(f"module 'ebus_mc' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(__all__)

@@ -8,7 +8,7 @@ from typing import List, Optional
 
 import typer
 
-from .. import DEFAULT_DT
+from .._xla import DEFAULT_DT
 from ._common import (CELL_OPT, ELEVATION_OPT, MISSION_HELP, RESAMPLE_OPT, SMOOTH_OPT, VEHICLE_HELP, fail,
                       load_cycle_arg, load_mission_arg, load_params_arg, sim_config, table_console)
 

@@ -8,7 +8,7 @@ from typing import List, Optional
 
 import typer
 
-from .. import DEFAULT_DT
+from .._xla import DEFAULT_DT
 from ._common import (SCHEDULER_HELP, VEHICLE_HELP, WORKERS_HELP, check_sampling, load_inputs, load_spec_arg,
                       note, sim_config, table_console, user_errors)
 

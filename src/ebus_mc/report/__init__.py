@@ -29,7 +29,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .. import __version__
+from .._version import __version__
 from ..cycles.core import Cycle
 from ._format import _fmt, _numbers
 from .data import (NOMINAL_CYCLES, PAPER_AUX_POWER_KW, PAPER_CYCLE_INPUTS, PAPER_ENERGY_BY_CYCLE, TRACE_NAMES,

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .. import __version__
+from .._version import __version__
 from ._format import _fmt, _numbers
 from .data import ReportError
 from .figures import FigureEntry, _figure, _save

@@ -40,7 +40,8 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from .. import compile_cache, model, warn_if_slow_loops
+from .. import compile_cache, model
+from .._xla import warn_if_slow_loops
 from ..cycles.core import Cycle, pad_cycles
 from ..model import ModelInputs, SimConfig
 from ..noise.apply import Batch

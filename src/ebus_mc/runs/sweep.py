@@ -24,7 +24,6 @@ import platform
 import shutil
 import sys
 import time
-import types
 from importlib import metadata
 from pathlib import Path
 from typing import NamedTuple
@@ -342,16 +341,3 @@ class _progress:
 
 
 __all__ = ["sweep", "run_chunk", "SweepJob", "draw_table", "trace_rows", "SweepError", "SweepMismatch", "versions"]
-
-
-class _CallableModule(types.ModuleType):
-    """``ebus_mc.sweep(...)`` is the public API's sweep (``ebus_mc.api.sweep``: names and paths as on the
-    command line, returns a SweepResult), while ``ebus_mc.sweep.sweep`` stays the library function it calls."""
-
-    def __call__(self, *args, **kwargs):
-        from ..api import sweep as api_sweep
-
-        return api_sweep(*args, **kwargs)
-
-
-sys.modules[__name__].__class__ = _CallableModule
