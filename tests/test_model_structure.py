@@ -35,22 +35,26 @@ def test_balance_residual_uses_the_declared_signs():
             assert float(outputs.balance_residual(bumped, np.float32(0.0))) == pytest.approx(-1.0 / gross, rel=1e-6)
 
 
-def test_prepare_inputs_and_run_accept_a_cycle_name_or_path(tmp_path):
+def test_the_model_takes_objects_and_the_face_takes_names_and_paths(tmp_path):
+    """``model`` reads no file: a name or path is a TypeError there; ``ebus_mc.simulate`` (the face) takes the
+    built-in name or the file and gives what the model gives for the Cycle read from it."""
+    import ebus_mc
+
     cfg = model.SimConfig()
-    by_name = model.prepare_inputs("reference", cfg)
-    by_cycle = model.prepare_inputs(load_cycle("reference"), cfg)
-    for a, b in zip(by_name, by_cycle):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    for given in ("reference", tmp_path / "short.csv", 42):
+        with pytest.raises(TypeError, match="cycle"):
+            model.prepare_inputs(given, cfg)
+    by_name = ebus_mc.simulate("reference", trace=False).scalars
+    by_cycle, _ = model.run(load_cycle("reference"))
+    assert by_name == by_cycle
     t = np.arange(0.0, 30.1, 0.5)
     v = np.interp(t, [0, 10, 20, 30], [0, 8, 8, 0])
     path = tmp_path / "short.csv"
     path.write_text("time_s,speed_mps\n" + "\n".join(f"{a},{b}" for a, b in zip(t, v)) + "\n")
-    from_path, _ = model.run(str(path))
+    from_path = ebus_mc.simulate(str(path), trace=False).scalars
     gx, g = flat_grade()
     from_cycle, _ = model.run(Cycle("short", t, v, gx, g))
     assert from_path["energy_per_km_kwh"] == pytest.approx(from_cycle["energy_per_km_kwh"], rel=1e-6)
-    with pytest.raises(TypeError, match="cycle"):
-        model.prepare_inputs(42, cfg)
 
 
 def test_model_package_does_not_import_the_package_root():

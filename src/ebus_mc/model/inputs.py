@@ -8,27 +8,30 @@ import os
 import jax.numpy as jnp
 import numpy as np
 
-from ..cycles.core import Cycle
 from ..params import float_dtype
 from .state import ModelInputs, SimConfig
 
+#: What the model reads of a cycle: a ``cycles.core.Cycle`` (the model takes the object; the faces, the CLI
+#: and ``ebus_mc.simulate``, turn names and files into one).
+CYCLE_FIELDS = ("name", "time_s", "speed_mps", "grade_distance_m", "grade", "aux_power_w", "channels",
+                "duration_s", "distance_m")
 
-def as_cycle(cycle: Cycle | str | os.PathLike) -> Cycle:
-    """A Cycle as given, or the built-in cycle / file a name or path names (``cycles.io.load_cycle``)."""
-    if isinstance(cycle, Cycle):
-        return cycle
+
+def as_cycle(cycle):
+    """The cycle, checked to be a Cycle (``TypeError`` for a name, a path or anything else)."""
     if isinstance(cycle, (str, os.PathLike)):
-        from ..cycles.io import load_cycle
+        raise TypeError(f"cycle: the model takes a Cycle, not the name or path {str(cycle)!r}; read it with "
+                        f"ebus_mc.cycles.load_cycle, or simulate it with ebus_mc.simulate, which takes names")
+    if not all(hasattr(cycle, f) for f in CYCLE_FIELDS):
+        raise TypeError(f"cycle: expected a Cycle, got {type(cycle).__name__}")
+    return cycle
 
-        return load_cycle(cycle)
-    raise TypeError(f"cycle: expected a Cycle, a built-in cycle name or a file path, got {type(cycle).__name__}")
 
-
-def prepare_inputs(cycle: Cycle | str | os.PathLike, config: SimConfig, n_steps: int | None = None,
+def prepare_inputs(cycle, config: SimConfig, n_steps: int | None = None,
                    active_s: float | None = None) -> ModelInputs:
     """Resample a cycle onto the step grid (explicit linear interpolation) and block it.
 
-    ``cycle`` is a Cycle, a built-in cycle name or a file path. ``n_steps`` pads (standstill,
+    ``cycle`` is a ``cycles.core.Cycle``. ``n_steps`` pads (standstill,
     inactive) to a common length so cycles of a batch share one grid. ``active_s``: the duration of
     the cycle's real part when it was padded already (``cycles.core.pad_cycles``); the steps after it
     are standstill and inactive too.
@@ -71,7 +74,7 @@ def prepare_inputs(cycle: Cycle | str | os.PathLike, config: SimConfig, n_steps:
                        **varying)
 
 
-def _channel_inputs(cycle: Cycle, t_steps: np.ndarray) -> dict:
+def _channel_inputs(cycle, t_steps: np.ndarray) -> dict:
     """The per-step inputs a mission's channels give: passengers and grid held from sample to sample
     (they change at events), ambient temperature interpolated; None for a channel the cycle lacks."""
     ch = {k: v for k, v in (cycle.channels or {}).items() if np.all(np.isfinite(np.asarray(v, float)))}
@@ -86,7 +89,7 @@ def _channel_inputs(cycle: Cycle, t_steps: np.ndarray) -> dict:
             "grid": held(ch["grid_available"]) if "grid_available" in ch else None}
 
 
-def grade_table(cycle: Cycle, max_points: int = 20000, fixed_dx: float | None = None, n_points: int | None = None):
+def grade_table(cycle, max_points: int = 20000, fixed_dx: float | None = None, n_points: int | None = None):
     """Grade and elevation on a uniform distance grid covering the route plus 20 % margin.
 
     ``fixed_dx``/``n_points`` force a grid, so the cycles of a batch share one shape.

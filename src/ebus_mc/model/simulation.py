@@ -11,14 +11,12 @@ for, are one row per block.
 from __future__ import annotations
 
 import dataclasses
-import os
 from functools import partial
 
 import jax
 import jax.numpy as jnp
 
 from .._xla import warn_if_slow_loops
-from ..cycles.core import Cycle
 from ..params import BusParams, float_dtype, load_params
 from ..physics import battery
 from .energy import ENERGY_NAMES, ENERGY_TERMS, STEP_TERMS, Energies
@@ -113,9 +111,8 @@ def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig) -> Outpu
     return Outputs(scalars=scalars(p, pl, tot, ext, s0, s_end, soc0, inputs.cycle_distance_m), traces=traces)
 
 
-def run(cycle: Cycle | str | os.PathLike, params: BusParams | None = None, config: SimConfig | None = None,
-        trace: bool = False):
-    """Simulate one cycle (a Cycle, a built-in cycle name or a file path) with one parameter set
+def run(cycle, params: BusParams | None = None, config: SimConfig | None = None, trace: bool = False):
+    """Simulate one cycle (a ``cycles.core.Cycle``) with one parameter set
     (default: nominal); returns (dict of Python floats, traces DataFrame or None)."""
     params = load_params() if params is None else params
     config = config or SimConfig()
