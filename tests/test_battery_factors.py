@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from ebus_mc import model
+from ebus_mc.cycles.io import load_cycle
 from ebus_mc.runs import engine
 from ebus_mc.params import load_params
 from physics_reference import make_cycle, pf
@@ -99,7 +100,7 @@ def test_run_cut_short_by_derating_is_flagged_incomplete():
 
 @pytest.mark.parametrize("cycle", ["reference", "best", "worst"])
 def test_every_loss_term_is_nonnegative(cycle):
-    s, _ = model.run(cycle)
+    s, _ = model.run(load_cycle(cycle))
     for k in LOSSES:
         assert s[k] >= 0.0, (cycle, k, s[k])
     assert s["distance_km"] == pytest.approx(s["cycle_distance_km"], rel=0.005)
