@@ -9,9 +9,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ebus_mc import fleet_emulator as FE
-from ebus_mc import fleet_posterior as FP
-from ebus_mc.fleet_records import RecordsError, read_records
+from ebus_mc.measured import fleet_emulator as FE
+from ebus_mc.measured import fleet_posterior as FP
+from ebus_mc.measured.fleet_records import RecordsError, read_records
 from ebus_mc.params import load_params
 
 META = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ztbus" / "metaData_bus183.csv"
@@ -98,7 +98,7 @@ def test_posterior_recovers_parameters_drawn_from_the_prior():
     emu = _toy_emulator()
     free = FP.DEFAULT_FREE
     prior = FP.priors(p)
-    from ebus_mc.fleet_calibration import prior_draws
+    from ebus_mc.measured.fleet_calibration import prior_draws
 
     n, seeds = 100, 8
     mcmc = FP.sampler(emu, p, free=free, chains=2, warmup=150, samples=150)

@@ -1,5 +1,5 @@
 """``ebus-mc calibrate-fleet``: a posterior for a bus from its fleet's mission log (parses, calls
-``ebus_mc.fleet_calibration.calibrate_fleet``)."""
+``ebus_mc.measured.fleet_calibration.calibrate_fleet``)."""
 
 from __future__ import annotations
 
@@ -47,10 +47,10 @@ def calibrate_fleet(
     vehicle.toml, posterior.parquet, noise_spec.toml (joint draws), diagnostics.json and plots in --out."""
     import json
 
-    from ..fleet_calibration import Settings, calibrate_fleet as run
-    from ..fleet_emulator import EmulatorError
-    from ..fleet_posterior import PosteriorError
-    from ..fleet_records import RecordsError, parse_mapping, read_records
+    from ..measured.fleet_calibration import Settings, calibrate_fleet as run
+    from ..measured.fleet_emulator import EmulatorError
+    from ..measured.fleet_posterior import PosteriorError
+    from ..measured.fleet_records import RecordsError, parse_mapping, read_records
     from ..noise.spec import SpecError
     from ..params import ParameterError, parameter_table
 

@@ -25,7 +25,7 @@ def report(
 ) -> None:
     """Turn a sweep folder into PNG figures and an index.html (the paper's figures and the Monte Carlo results);
     a calibration folder of ``ebus-mc calibrate-fleet`` into its page (posterior, checks, figures)."""
-    from ..fleet_calibration import is_calibration_folder
+    from ..measured.fleet_calibration import is_calibration_folder
 
     if is_calibration_folder(sweep_dir):
         from ..report.calibration import build_calibration_report
@@ -35,7 +35,7 @@ def report(
         typer.echo(f"report written: {index}")
         typer.echo(f"open it: file://{index.resolve()}")
         return
-    from ..fleet import FleetError
+    from ..measured.fleet import FleetError
     from ..report import ReportError, build_report
 
     with warnings.catch_warnings(record=True) as caught:

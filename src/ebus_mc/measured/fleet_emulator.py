@@ -146,7 +146,7 @@ def fit_polynomial(x: np.ndarray, y: np.ndarray, degree: int) -> tuple[np.ndarra
 
 def design_points(n: int, seed: int) -> np.ndarray:
     """n Sobol' points in BOX (n, 4), log-uniform for the log-scaled inputs."""
-    from .noise.samplers import sample_unit
+    from ..noise.samplers import sample_unit
 
     u = sample_unit(len(BOX), n, "sobol", seed=seed)
     cols = []
@@ -157,8 +157,8 @@ def design_points(n: int, seed: int) -> np.ndarray:
 
 def design_spec(spec):
     """The spec's route (its ``[mission]`` table and mission factors) with the four BOX inputs as factors."""
-    from .noise import distributions as D
-    from .noise.spec import Factor, Spec
+    from ..noise import distributions as D
+    from ..noise.spec import Factor, Spec
 
     if not spec.has_mission:
         raise EmulatorError(f"spec '{spec.name}': has no stochastic missions ([mission] table or mission factors); "
@@ -175,8 +175,8 @@ def run_design(points: np.ndarray, spec, params, *, n_routes: int, seed: int, co
     """Run every design point on the same ``n_routes`` route missions: (per-run DataFrame, seconds)."""
     import pandas as pd
 
-    from . import engine
-    from .noise.samplers import sample_unit
+    from ..runs import engine
+    from ..noise.samplers import sample_unit
 
     dspec = design_spec(spec)
     eta = float(np.asarray(params.vehicle.gear_efficiency))

@@ -154,7 +154,7 @@ def write_folder(out: Path, post, emu, params, diag, train, held, pred_train, pr
                  vehicle_name: str, base_sources: Mapping[str, str]) -> None:
     import pandas as pd
 
-    from .params import FIELDS, to_flat_dict, write_vehicle
+    from ..params import FIELDS, to_flat_dict, write_vehicle
 
     draws = draws_table(post, params)
     draws.to_parquet(out / "posterior.parquet", index=False)
@@ -201,7 +201,7 @@ def _pred_frame(frame, pred, label):
 
 
 def _spec_reference(spec) -> str:
-    from .noise.spec import SpecError, resolve_spec
+    from ..noise.spec import SpecError, resolve_spec
 
     try:
         if Path(resolve_spec(spec.name)).resolve() == Path(spec.path).resolve():
@@ -212,8 +212,8 @@ def _spec_reference(spec) -> str:
 
 
 def _write_spec(path: Path, post, spec, vehicle_name: str, what: str) -> None:
-    from .noise.spec import load_spec
-    from .params import FIELDS
+    from ..noise.spec import load_spec
+    from ..params import FIELDS
 
     lines = [f"# {vehicle_name} after ebus-mc calibrate-fleet on {what}: the route, temperatures and passengers of",
              f"# spec '{spec.name}' (extends) with the free parameters drawn jointly from the posterior: each sample",
@@ -256,7 +256,7 @@ def prior_draws(prior: Prior, n: int, seed: int = 0) -> np.ndarray:
 
 
 def plot_marginal(prior_x, post_x, name: str, unit: str, ax=None):
-    from ._axes import axes_or_new
+    from .._axes import axes_or_new
 
     ax = axes_or_new(ax)
     lo, hi = np.quantile(np.concatenate([prior_x, post_x]), [0.005, 0.995])
@@ -271,7 +271,7 @@ def plot_marginal(prior_x, post_x, name: str, unit: str, ax=None):
 
 def plot_bands(check: Mapping[str, Any], ax=None, label: str = ""):
     """Measured and predicted median energy per km by temperature band (a check of ``prediction_check``)."""
-    from ._axes import axes_or_new
+    from .._axes import axes_or_new
 
     ax = axes_or_new(ax)
     bands = check["bands"]
@@ -293,7 +293,7 @@ def plot_bands(check: Mapping[str, Any], ax=None, label: str = ""):
 
 def plot_pit(pit, ax=None, label: str = ""):
     """Histogram of the probability integral transform (uniform when the predictive spread is right)."""
-    from ._axes import axes_or_new
+    from .._axes import axes_or_new
 
     ax = axes_or_new(ax)
     pit = np.asarray(pit, float)
@@ -309,7 +309,7 @@ def plot_pit(pit, ax=None, label: str = ""):
 def _figures(out: Path, post, draws, diag, train_frame, pred_train, held_frame, pred_held) -> None:
     from matplotlib.figure import Figure  # Agg canvases, no pyplot state (as the report)
 
-    from .params import FIELDS
+    from ..params import FIELDS
 
     def subplots(rows, cols, figsize, **kw):
         fig = Figure(figsize=figsize)

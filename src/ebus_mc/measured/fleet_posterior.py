@@ -149,7 +149,7 @@ def mean_energy(theta: dict, cov: dict, params, theta_powers):
     import jax.numpy as jnp
 
     from .fleet_emulator import theta_scaled
-    from .physics.auxiliary import aux_power, hvac_offset
+    from ..physics.auxiliary import aux_power, hvac_offset
 
     aux = params.auxiliary
     file = {"rolling_resistance": params.vehicle.rolling_resistance, "drivetrain_loss_scale": 1.0,
