@@ -61,6 +61,8 @@ def test_reader_reports_bad_rows_with_row_and_reason(tmp_path):
     np.testing.assert_allclose(log2.frame["kwh_per_km"], log.frame["kwh_per_km"], rtol=1e-9)
     with pytest.raises(RecordsError, match=r"log.csv: no column 'dist' \(distance\)"):
         read_records(f, {"distance": "dist"})
+    with pytest.raises(RecordsError, match=r"no column 'line' \(route\)"):
+        read_records(f, {"route": "line"})  # an optional column that is named must exist
     with pytest.raises(RecordsError, match=r"units: field 'distance' in 'miles'"):
         read_records(f, units={"distance": "miles"})
 

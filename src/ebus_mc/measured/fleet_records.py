@@ -21,7 +21,8 @@ Fields (``FIELDS``; the unit a field is stored in after reading is the first of 
 | ``grid_share`` | ``status_gridIsAvailable_mean`` | - (0-1) | no |
 | ``route`` | ``busRoute`` | text | no |
 
-A missing required column, an unreadable file or an unknown field/unit is an error (``RecordsError``, naming
+A missing required column (or any column named in ``columns``), an unreadable file or an unknown field/unit
+is an error (``RecordsError``, naming
 the file and the column). A row that cannot be used is left out and reported with its row number (1-based,
 the header is line 1, so row r is line r + 1) and the reason (``RecordsLog.excluded``): a missing or
 non-numeric value, a start or end time that does not parse, an end not after the start, a distance <= 0, a
@@ -147,7 +148,8 @@ def read_records(path: str | Path, columns: Mapping[str, str] | None = None,
         raw = pd.read_csv(path, dtype=str, keep_default_na=False)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
         raise RecordsError(f"{path}: not a readable CSV file ({' '.join(str(e).split())})") from None
-    missing = [f"{cols[f]!r} ({f})" for f, (_, _, req) in FIELDS.items() if req and cols[f] not in raw.columns]
+    missing = [f"{cols[f]!r} ({f})" for f, (_, _, req) in FIELDS.items()
+               if (req or f in (columns or {})) and cols[f] not in raw.columns]  # a column named must exist
     if missing:
         raise RecordsError(f"{path}: no column {', '.join(missing)} (columns: {', '.join(raw.columns)}); map "
                            "another log's names with --columns FIELD=COLUMN")
