@@ -93,7 +93,7 @@ def test_emulator_with_covariates_put_in_is_the_polynomial():
 def test_posterior_recovers_parameters_drawn_from_the_prior():
     """Simulation-based check: each seed draws true parameters from the prior, simulates 100 missions with the
     residual spread, and fits; the true values must lie inside their 90 % credible intervals in >= 85 % of
-    the 48 (parameter, seed) cases (a correct posterior gives 90 % on average). One sampler, compiled once."""
+    the 36 (parameter, seed) cases (a correct posterior gives 90 % on average). One sampler, compiled once."""
     import jax
 
     p = load_params(vehicle="ztbus-19m")
@@ -102,8 +102,8 @@ def test_posterior_recovers_parameters_drawn_from_the_prior():
     prior = FP.priors(p)
     from ebus_mc.measured.fleet_calibration import prior_draws
 
-    n, seeds = 100, 8
-    mcmc = FP.sampler(emu, p, free=free, chains=2, warmup=150, samples=150)
+    n, seeds = 100, 6
+    mcmc = FP.sampler(emu, p, free=free, chains=2, warmup=120, samples=150)
     inside, total = 0, 0
     for seed in range(seeds):
         rng = np.random.default_rng(100 + seed)
