@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import shutil
 
 import numpy as np
 import pandas as pd
@@ -339,6 +340,31 @@ def test_block_sweep_resumes_without_recomputing(fixed_run, fixed_spec, folder):
                on_trip=lambda s, k, m: again.append(k))
     assert calls == [0, 1] and again == [2]
     pd.testing.assert_frame_equal(pd.read_parquet(d / "samples.parquet"), full)
+
+
+def test_damaged_block_settings_are_rewritten_only_when_the_chunks_index_agrees(fixed_run, fixed_spec, folder):
+    """The run-folder protocol sweeps follow (runs.store.begin_run): a damaged settings.json is rewritten when
+    the trips' chunk indexes name this run's settings (nothing recomputed), and refused, changing nothing,
+    when they were written for other settings."""
+    from ebus_mc.runs.store import FolderDamaged
+    from ebus_mc.sizing import run_blocks
+
+    block, done = fixed_run
+    d = folder / "damaged-settings"
+    shutil.copytree(done, d)
+    settings = d / "chunks" / "settings.json"
+    settings.write_text(settings.read_text()[:50])  # cut mid-file
+    notes, ran = [], []
+    run_blocks(block, fixed_spec, n=32, sampler="mc", seed=0, out_dir=d, progress=False, log=notes.append,
+               on_trip=lambda s, k, m: ran.append(k))
+    assert ran == [] and len(notes) == 2 and "damaged" in notes[0] and "rewritten" in notes[1]
+    pd.testing.assert_frame_equal(pd.read_parquet(d / "samples.parquet"), pd.read_parquet(done / "samples.parquet"))
+    settings.write_text("{not json")
+    before = {p: p.read_bytes() for p in d.rglob("*") if p.is_file()}
+    with pytest.raises(FolderDamaged, match="damaged and the chunks .* other settings") as info:
+        run_blocks(block, fixed_spec, n=32, sampler="mc", seed=5, out_dir=d, progress=False, log=notes.append)
+    assert "\n" not in str(info.value) and "block sweep afresh" in str(info.value)
+    assert {p: p.read_bytes() for p in d.rglob("*") if p.is_file()} == before
 
 
 def test_charger_that_covers_each_trip_never_runs_down(folder):

@@ -138,7 +138,7 @@ class _Worker:
         if kind == "one-sample":
             chunk, lanes = 1, 1
         else:
-            chunk = engine._round_chunk(engine.default_chunk_size(n))  # what run_batch will use
+            chunk = engine.plan_chunk(n)  # what run_batch will use
             lanes = -(-n // chunk) * chunk
         scale = float(job["scale"])
         full_steps = int(self.reference.duration_s * scale / cfg.dt)

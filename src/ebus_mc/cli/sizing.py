@@ -53,12 +53,12 @@ def block(
     cfg = sim_config(dt, integrator)
     from ..noise.spec import SpecError
     from ..sizing import run_blocks
-    from ..runs.sweep import SweepError
+    from ..runs.store import FolderError
 
     out = out or Path("runs") / f"block-{blk.name}-n{n}-s{seed}"
     from ..runs.distributed import DistributedError
 
-    with user_errors(SweepError, SpecError, BlockError, DistributedError):
+    with user_errors(FolderError, SpecError, BlockError, DistributedError):
         folder = run_blocks(blk, sp, n=n, sampler=sampler, seed=seed, out_dir=out, params=p, config=cfg,
                             chunk_size=chunk_size, progress=not (no_progress or as_json), overwrite=overwrite,
                             workers=workers, scheduler=scheduler, log=note)

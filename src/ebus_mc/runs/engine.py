@@ -120,6 +120,12 @@ def _round_chunk(chunk: int) -> int:
     return max(quantum, -(-int(chunk) // quantum) * quantum)
 
 
+def plan_chunk(n: int, chunk_size: int | None = None, per_sample_bytes: int = 4096) -> int:
+    """The chunk size a resumable run of ``n`` samples writes its chunks with: ``chunk_size`` (None:
+    ``default_chunk_size``) rounded up to whole shards."""
+    return _round_chunk(chunk_size or default_chunk_size(n, per_sample_bytes=per_sample_bytes))
+
+
 @lru_cache(maxsize=32)
 def _batched_fn(config: SimConfig, in_axes: BusParams, inputs_batched: bool):
     """The jitted, vmapped model for one parameter-batching layout (compiled once per device it runs on).

@@ -5,6 +5,8 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import platform
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -102,3 +104,25 @@ def load_summary(folder: Path) -> dict:
     if not path.is_file():
         raise FileNotFoundError(f"{folder}: no summary.json (is this a sweep folder?)")
     return json.loads(path.read_text())
+
+
+def versions() -> dict:
+    """The versions of Python and the packages a run's numbers depend on (manifest.json ``versions``)."""
+    out = {"python": platform.python_version()}
+    for pkg in ("ebus-mc", "jax", "jaxlib", "numpy", "pandas", "scipy", "pyarrow", "SALib"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def model_fingerprint() -> str:
+    """sha256 of the model's source and nominal data: finished chunks of another model version are
+    never mixed into a resumed run."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for path in sorted([*(root / "model").glob("*.py"), root / "data" / "nominal.toml", *(root / "physics").glob("*.py")]):
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()

@@ -1,4 +1,5 @@
-"""Resumable result folders: one run at a time (a lock), and chunk files that are checked before reuse.
+"""The run-folder protocol: one run at a time (a lock), its settings, resuming from checked chunk files,
+repair of damaged files, progress; used alike by every resumable run kind (sweeps, block sweeps).
 
 A long run writes its results chunk by chunk into ``FOLDER/chunks/``, so a
 run that stops (killed, a machine lost) loses nothing already computed and a
@@ -19,8 +20,16 @@ safe:
   two writes), is reported in one line and left to be recomputed: never used
   silently, never a traceback.
 
-Nothing here knows what a chunk holds (sweeps, block sweeps and any other
-chunked run use it the same way).
+- ``begin_run(out, ...)``: the settings record ``FOLDER/chunks/settings.json``
+  (the run's settings and their hash). A run on a folder of other settings is
+  refused (``FolderMismatch``); a damaged record is rewritten from this run's
+  settings when the chunks' index names the same settings hash, and refused
+  otherwise; ``overwrite`` clears the folder first. A resumed run keeps the
+  chunk size on disk.
+
+Nothing here knows what a chunk holds: a run kind gives its settings, its chunk
+function and how it assembles the chunks (``runs.sweep``, ``sizing.run``).
+Every refusal is a ``FolderError`` (one line, saying what to do).
 """
 
 from __future__ import annotations
@@ -29,24 +38,43 @@ import errno
 import hashlib
 import json
 import os
+import shutil
 import socket
+import sys
 import time
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable, Iterable, Iterator, NamedTuple
 
 import pandas as pd
 
+from .results import write_json
+
 LOCK_NAME = "run.lock"
 INDEX_NAME = "index.json"
+CHUNKS_NAME = "chunks"
+SETTINGS_NAME = "settings.json"
 
 
-class FolderLocked(RuntimeError):
+class FolderError(RuntimeError):
+    """The run cannot use this folder (the message, one line, says why and what to do)."""
+
+
+class FolderLocked(FolderError):
     """Another run holds the folder's lock."""
 
 
-class FolderDamaged(RuntimeError):
+class FolderMismatch(FolderError):
+    """The folder holds a different run (other settings)."""
+
+
+class FolderDamaged(FolderError):
     """A folder file cannot be trusted and the run cannot repair it (the message says why)."""
+
+
+def stderr_log(msg: str) -> None:
+    """The default ``log`` of a run: one line on stderr."""
+    print(msg, file=sys.stderr, flush=True)
 
 
 def sha256_file(path: Path) -> str:
@@ -182,10 +210,7 @@ class ChunkStore:
 
     def recorded_settings_hash(self) -> str | None:
         """The settings hash of the index on disk (None when there is none or it is unreadable)."""
-        try:
-            return json.loads(self.index_path.read_text()).get("settings_hash")
-        except (OSError, ValueError, AttributeError):
-            return None
+        return recorded_settings_hash(self.dir)
 
     def verified(self, start: int, rows: int | None = None) -> bool:
         """True when the chunk file exists and matches its recorded checksum (and row count); a file that
@@ -227,9 +252,143 @@ class ChunkStore:
         atomic_write_bytes(self.index_path, (json.dumps(index, indent=1) + "\n").encode())
 
 
+def recorded_settings_hash(directory: Path) -> str | None:
+    """The settings hash of the chunk index in ``directory`` (None when there is none or it is unreadable)."""
+    try:
+        return json.loads((Path(directory) / INDEX_NAME).read_text()).get("settings_hash")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
 def _short(e: Exception) -> str:
     return str(e).splitlines()[0][:120] if str(e) else type(e).__name__
 
 
-__all__ = ["folder_lock", "FolderLocked", "FolderDamaged", "ChunkStore", "sha256_file", "atomic_write_bytes",
-           "LOCK_NAME"]
+# ---------------------------------------------------------------------------------------------------------
+# settings, resume and repair
+# ---------------------------------------------------------------------------------------------------------
+
+def settings_hash(settings: dict) -> str:
+    """sha256 of a settings record (JSON, keys sorted): equal settings, equal hash, on any machine."""
+    return hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def read_settings(settings_file: Path, log: Callable[[str], None]) -> dict | None:
+    """The settings record of a previous run of this folder; None when there is none, ``{"damaged": True}``
+    when it is damaged (reported in one line; ``begin_run`` decides whether the chunks can still be trusted)."""
+    if not settings_file.exists():
+        return None
+    try:
+        old = json.loads(settings_file.read_text())
+        if not isinstance(old, dict) or not isinstance(old.get("settings"), dict):
+            raise ValueError("no settings record in it")
+        if settings_hash(old["settings"]) != old.get("hash"):
+            raise ValueError("its content does not match its own hash")
+    except (OSError, ValueError) as e:
+        log(f"{settings_file}: damaged ({str(e).splitlines()[0][:100] if str(e) else type(e).__name__})")
+        return {"damaged": True}
+    return old
+
+
+def clear_folder(out: Path) -> None:
+    """Remove a folder's results (for ``overwrite``), keeping the lock this run holds."""
+    for child in out.iterdir():
+        if child.name == LOCK_NAME:
+            continue
+        if child.is_dir() and not child.is_symlink():
+            shutil.rmtree(child)
+        else:
+            child.unlink()
+
+
+class RunStart(NamedTuple):
+    """Where a run stands after ``begin_run``: its chunk size, settings record and their hash (the key every
+    ``ChunkStore`` of the run is opened with)."""
+
+    chunks_dir: Path
+    chunk: int
+    settings: dict
+    key: str
+
+
+def begin_run(out: Path, *, what: str, differs: str, chunk_size: int | None, plan_chunk: Callable[[int | None], int],
+              settings_for: Callable[[int], dict], index_dirs: Callable[[Path], Iterable[Path]] = lambda d: [d],
+              overwrite: bool = False, log: Callable[[str], None] = stderr_log) -> RunStart:
+    """Open ``out`` (held with ``folder_lock``) for a run: clear it for ``overwrite``, read the settings record of
+    a previous run, fix the chunk size (``chunk_size``, else the one on disk, else ``plan_chunk(None)``; always
+    through ``plan_chunk``), and check or write the record ``settings_for(chunk)``.
+
+    ``what`` names the run kind and ``differs`` what can differ in the refusal texts; ``index_dirs(chunks_dir)``
+    are the folders of the run's chunk indexes (checked before a damaged record is rewritten). Raises
+    ``FolderMismatch`` for a folder of other settings, ``FolderDamaged`` for a damaged record whose chunks were
+    written for other settings.
+    """
+    if overwrite:
+        clear_folder(out)
+    chunks_dir = out / CHUNKS_NAME
+    chunks_dir.mkdir(parents=True, exist_ok=True)
+    settings_file = chunks_dir / SETTINGS_NAME
+    old = read_settings(settings_file, log)
+    damaged = old is not None and old.get("damaged", False)
+    if chunk_size is None and old is not None and not damaged:
+        chunk_size = old["settings"]["chunk_size"]  # resume with the chunks already on disk
+    chunk = plan_chunk(chunk_size)
+    settings = settings_for(chunk)
+    key = settings_hash(settings)
+    if damaged:
+        if any(recorded_settings_hash(d) not in (None, key) for d in index_dirs(chunks_dir)):
+            raise FolderDamaged(f"{settings_file} is damaged and the chunks in {chunks_dir} were written for other "
+                                f"settings (their index says so): use --overwrite to start this {what} afresh, "
+                                f"or another --out")
+        log(f"{settings_file}: rewritten from this run's settings (the chunks' index matches them)")
+        write_json(settings_file, {"hash": key, "settings": settings})
+    elif old is not None:
+        if old.get("hash") != key:
+            raise FolderMismatch(f"{out}: this folder holds a different {what} (other {differs}); use another "
+                                 f"--out, or --overwrite to replace it")
+    else:
+        write_json(settings_file, {"hash": key, "settings": settings})
+    return RunStart(chunks_dir, chunk, settings, key)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# progress
+# ---------------------------------------------------------------------------------------------------------
+
+class progress_bar:
+    """A rich progress bar (samples/s, time left), or nothing: ``with progress_bar(on, total, done) as advance:
+    advance(k)``."""
+
+    def __init__(self, enabled: bool, total: int, completed: int, label: str = "sweep"):
+        self.enabled, self.total, self.completed, self.label = enabled, total, completed, label
+
+    def __enter__(self):
+        if not self.enabled:
+            return lambda k: None
+        from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,  # lazy: start-up time
+                                   TimeElapsedColumn, TimeRemainingColumn)
+
+        self._p = Progress(TextColumn(self.label), BarColumn(), MofNCompleteColumn(),
+                           TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TextColumn("left"),
+                           TimeRemainingColumn(), transient=False)
+        self._p.__enter__()
+        self._task = self._p.add_task(self.label, total=self.total, completed=self.completed, rate="")
+        self._t0 = time.perf_counter()
+        self._n = 0
+
+        def advance(k):
+            self._n += k
+            rate = self._n / max(time.perf_counter() - self._t0, 1e-9)
+            self._p.update(self._task, advance=k, rate=f"{rate:,.0f} samples/s")
+
+        return advance
+
+    def __exit__(self, *exc):
+        if self.enabled:
+            self._p.__exit__(*exc)
+        return False
+
+
+__all__ = ["folder_lock", "begin_run", "RunStart", "ChunkStore", "progress_bar", "settings_hash", "read_settings",
+           "clear_folder", "recorded_settings_hash", "stderr_log", "FolderError", "FolderLocked", "FolderMismatch",
+           "FolderDamaged", "sha256_file", "atomic_write_bytes", "LOCK_NAME", "CHUNKS_NAME", "SETTINGS_NAME"]

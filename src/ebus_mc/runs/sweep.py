@@ -18,13 +18,8 @@ runs: with ``workers``/``scheduler`` the chunks are Dask tasks
 
 from __future__ import annotations
 
-import hashlib
-import json
 import platform
-import shutil
-import sys
 import time
-from importlib import metadata
 from pathlib import Path
 from typing import NamedTuple
 
@@ -37,8 +32,9 @@ from ..cycles.core import Cycle
 from ..model import SimConfig
 from ..params import BusParams, load_params, to_flat_dict
 from .distributed import open_runner
-from .results import cycle_hash, summarize, write_json, write_parquet
-from .store import LOCK_NAME, ChunkStore, FolderLocked, folder_lock
+from .results import cycle_hash, model_fingerprint, summarize, versions, write_json, write_parquet
+from .store import (ChunkStore, FolderError, FolderMismatch, begin_run, folder_lock, progress_bar,
+                    stderr_log)
 
 TRACE_QUANTILES = {"p05": 0.05, "p50": 0.50, "p95": 0.95}
 #: Longest synthesized mission the default chunk size is planned for (s): the cycles are drawn chunk by chunk.
@@ -46,22 +42,9 @@ MISSION_BOUND_S = 1.5 * 3600
 TRACE_LABELS = ("best", "worst", *TRACE_QUANTILES)  # the samples a sweep traces (trace_rows)
 
 
-class SweepError(RuntimeError):
-    """The sweep cannot run on this folder (the message, one line, says why)."""
-
-
-class SweepMismatch(SweepError):
-    """The folder holds a different sweep (other spec, seed, n, parameters, cycle or chunk size)."""
-
-
-def versions() -> dict:
-    out = {"python": platform.python_version()}
-    for pkg in ("ebus-mc", "jax", "jaxlib", "numpy", "pandas", "scipy", "pyarrow", "SALib"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            pass
-    return out
+#: The folder errors of every run kind (``store``), under the names sweeps have always raised them by.
+SweepError = FolderError
+SweepMismatch = FolderMismatch
 
 
 def draw_table(spec, n: int, sampler: str, seed: int) -> pd.DataFrame:
@@ -73,17 +56,6 @@ def draw_table(spec, n: int, sampler: str, seed: int) -> pd.DataFrame:
     return table
 
 
-def model_fingerprint() -> str:
-    """sha256 of the model's source and nominal data: finished chunks of another model version are
-    never mixed into a resumed sweep."""
-    root = Path(__file__).resolve().parents[1]
-    h = hashlib.sha256()
-    for path in sorted([*(root / "model").glob("*.py"), root / "data" / "nominal.toml", *(root / "physics").glob("*.py")]):
-        h.update(path.name.encode())
-        h.update(path.read_bytes())
-    return h.hexdigest()
-
-
 def _settings(spec, cycle: Cycle, n, sampler, seed, params: BusParams, config: SimConfig, chunk: int) -> dict:
     return {
         "model_sha256": model_fingerprint(),
@@ -93,10 +65,6 @@ def _settings(spec, cycle: Cycle, n, sampler, seed, params: BusParams, config: S
                   "sha256": cycle_hash(cycle), "duration_s": cycle.duration_s},
         "config": {"dt": config.dt, "integrator": config.integrator, "trace_dt": config.trace_dt},
     }
-
-
-def _hash(obj) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
 
 
 class SweepJob(NamedTuple):
@@ -132,38 +100,6 @@ def run_chunk(job: SweepJob, start: int) -> pd.DataFrame:
                            chunk_size=job.chunk)
 
 
-def _stderr(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
-
-
-def _clear_folder(out: Path) -> None:
-    """Remove a folder's results (for ``overwrite``), keeping the lock this run holds."""
-    for child in out.iterdir():
-        if child.name == LOCK_NAME:
-            continue
-        if child.is_dir() and not child.is_symlink():
-            shutil.rmtree(child)
-        else:
-            child.unlink()
-
-
-def _read_settings(settings_file: Path, log) -> dict | None:
-    """The settings record of a previous run of this folder; None when there is none or it is damaged
-    (reported in one line; the caller decides whether the chunks can still be trusted)."""
-    if not settings_file.exists():
-        return None
-    try:
-        old = json.loads(settings_file.read_text())
-        if not isinstance(old, dict) or not isinstance(old.get("settings"), dict):
-            raise ValueError("no settings record in it")
-        if _hash(old["settings"]) != old.get("hash"):
-            raise ValueError("its content does not match its own hash")
-    except (OSError, ValueError) as e:
-        log(f"{settings_file}: damaged ({str(e).splitlines()[0][:100] if str(e) else type(e).__name__})")
-        return {"damaged": True}
-    return old
-
-
 def sweep(spec, cycle: Cycle, *, n: int = 4096, sampler: str = "sobol", seed: int = 0, out_dir: str | Path,
           params: BusParams | None = None, config: SimConfig | None = None, chunk_size: int | None = None,
           progress: bool = True, traces: bool = True, overwrite: bool = False, on_chunk=None,
@@ -178,56 +114,25 @@ def sweep(spec, cycle: Cycle, *, n: int = 4096, sampler: str = "sobol", seed: in
     """
     params = load_params() if params is None else params
     config = config or SimConfig()
-    log = log or _stderr
+    log = log or stderr_log
     out = Path(out_dir)
-    return run_in_folder(out, log, _sweep_locked, spec, cycle, n=n, sampler=sampler, seed=seed, params=params,
-                         config=config, chunk_size=chunk_size, progress=progress, traces=traces,
-                         overwrite=overwrite, on_chunk=on_chunk, workers=workers, scheduler=scheduler)
-
-
-def run_in_folder(out: Path, log, fn, *args, **kwargs):
-    """``fn(*args, out=out, log=log, **kwargs)`` while this run holds ``out``'s lock (``store.folder_lock``);
-    a folder locked by another live run is a one-line ``SweepError``. Sweeps and block sweeps run this way."""
-    try:
-        with folder_lock(out, log=log):
-            return fn(*args, out=out, log=log, **kwargs)
-    except FolderLocked as e:
-        raise SweepError(str(e)) from None
+    with folder_lock(out, log=log):
+        return _sweep_locked(spec, cycle, n=n, sampler=sampler, seed=seed, out=out, params=params, config=config,
+                             chunk_size=chunk_size, progress=progress, traces=traces, overwrite=overwrite,
+                             on_chunk=on_chunk, workers=workers, scheduler=scheduler, log=log)
 
 
 def _sweep_locked(spec, cycle, *, n, sampler, seed, out: Path, params, config, chunk_size, progress, traces,
                   overwrite, on_chunk, workers, scheduler, log) -> Path:
     t_start = time.perf_counter()
-    if overwrite:
-        _clear_folder(out)
-    chunks_dir = out / "chunks"
-    chunks_dir.mkdir(parents=True, exist_ok=True)
-
     table = draw_table(spec, n, sampler, seed)
     per_sample = engine.per_sample_bytes(config, MISSION_BOUND_S if spec.has_mission else None)
-    settings_file = chunks_dir / "settings.json"
-    old = _read_settings(settings_file, log)
-    damaged = old is not None and old.get("damaged", False)
-    if chunk_size is None and old is not None and not damaged:
-        chunk_size = old["settings"]["chunk_size"]  # resume with the chunks already on disk
-    chunk = chunk_size or engine.default_chunk_size(n, per_sample_bytes=per_sample)
-    chunk = engine._round_chunk(chunk)
-    settings = _settings(spec, cycle, n, sampler, seed, params, config, chunk)
-    key = _hash(settings)
-    store = ChunkStore(chunks_dir, key, log=log)
-    if damaged:
-        if store.recorded_settings_hash() not in (None, key):
-            raise SweepError(f"{settings_file} is damaged and the chunks in {chunks_dir} were written for other "
-                             f"settings (their index says so): use --overwrite to start this sweep afresh, "
-                             f"or another --out")
-        log(f"{settings_file}: rewritten from this run's settings (the chunks' index matches them)")
-        write_json(settings_file, {"hash": key, "settings": settings})
-    elif old is not None:
-        if old.get("hash") != key:
-            raise SweepMismatch(f"{out}: this folder holds a different sweep (other spec, seed, n, parameters, "
-                             f"cycle or chunk size); use another --out, or --overwrite to replace it")
-    else:
-        write_json(settings_file, {"hash": key, "settings": settings})
+    start = begin_run(out, what="sweep", differs="spec, seed, n, parameters, cycle or chunk size",
+                      chunk_size=chunk_size, overwrite=overwrite, log=log,
+                      plan_chunk=lambda c: engine.plan_chunk(n, c, per_sample),
+                      settings_for=lambda c: _settings(spec, cycle, n, sampler, seed, params, config, c))
+    chunk, settings = start.chunk, start.settings
+    store = ChunkStore(start.chunks_dir, start.key, log=log)
 
     starts = list(range(0, n, chunk))
     size = {s: min(chunk, n - s) for s in starts}
@@ -242,7 +147,7 @@ def _sweep_locked(spec, cycle, *, n, sampler, seed, out: Path, params, config, c
         engine.start_trace_compile(spec, table, cycle=cycle, params=params, config=config,
                                    n_traced=len(TRACE_LABELS))
     with open_runner(workers, scheduler, log=log) as runner:
-        with _progress(progress, n, sum(size[s] for s in done)) as advance:
+        with progress_bar(progress, n, sum(size[s] for s in done)) as advance:
             for s, df in runner.map(run_chunk, todo, job):
                 if len(df) != size[s] or df["sample"].to_numpy()[0] != s:
                     raise SweepError(f"chunk {s}: a worker returned {len(df)} rows starting at sample "
@@ -305,39 +210,6 @@ def write_traces(spec, samples, table, out: Path, *, cycle, params, config, seed
     result = engine.trace_samples(spec, table, positions, cycle=cycle, params=params, config=config, seed=seed)
     for label, df in result.items():
         write_parquet(tdir / f"{label}.parquet", df)
-
-
-class _progress:
-    """A rich progress bar (samples/s, time left), or nothing."""
-
-    def __init__(self, enabled: bool, total: int, completed: int):
-        self.enabled, self.total, self.completed = enabled, total, completed
-
-    def __enter__(self):
-        if not self.enabled:
-            return lambda k: None
-        from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
-                                   TimeRemainingColumn)
-
-        self._p = Progress(TextColumn("sweep"), BarColumn(), MofNCompleteColumn(),
-                           TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TextColumn("left"),
-                           TimeRemainingColumn(), transient=False)
-        self._p.__enter__()
-        self._task = self._p.add_task("sweep", total=self.total, completed=self.completed, rate="")
-        self._t0 = time.perf_counter()
-        self._n = 0
-
-        def advance(k):
-            self._n += k
-            rate = self._n / max(time.perf_counter() - self._t0, 1e-9)
-            self._p.update(self._task, advance=k, rate=f"{rate:,.0f} samples/s")
-
-        return advance
-
-    def __exit__(self, *exc):
-        if self.enabled:
-            self._p.__exit__(*exc)
-        return False
 
 
 __all__ = ["sweep", "run_chunk", "SweepJob", "draw_table", "trace_rows", "SweepError", "SweepMismatch", "versions"]

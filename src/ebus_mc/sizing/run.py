@@ -46,10 +46,9 @@ from ..runs.distributed import open_runner
 from .blocks import BLOCK_SET_PATHS, Block, factor_scopes
 from ..model import SimConfig
 from ..params import BusParams, load_params, to_flat_dict
-from ..runs.results import cycle_hash, write_json, write_parquet
-from ..runs.store import ChunkStore
-from ..runs.sweep import (MISSION_BOUND_S, SweepError, SweepMismatch, _clear_folder, _hash, _progress, _read_settings,
-                     _stderr, draw_table, model_fingerprint, run_in_folder, versions)
+from ..runs.results import cycle_hash, model_fingerprint, versions, write_json, write_parquet
+from ..runs.store import ChunkStore, FolderDamaged, begin_run, folder_lock, progress_bar, stderr_log
+from ..runs.sweep import MISSION_BOUND_S, draw_table
 from .charging import Pack, layover, pack_from_params
 
 #: Trip outputs kept per trip (samples.parquet ``trip{k}_<name>``), from the engine's scalar outputs.
@@ -96,20 +95,22 @@ def run_blocks(block: Block, spec, *, n: int = 4096, sampler: str = "sobol", see
     """Run ``n`` Monte Carlo blocks into ``out_dir`` (resuming finished trips); returns the folder.
 
     ``workers``/``scheduler`` run each chunk's remaining trips as one task on a Dask cluster
-    (``ebus_mc.distributed``, as sweeps do); the client writes every chunk file, so the folder is the same,
+    (``runs.distributed``, as sweeps do); the client writes every chunk file, so the folder is the same,
     byte for byte, as a local run's.
 
     ``on_trip(start, k, rows)`` is called after trip ``k`` (0-based) of the chunk at ``start`` is written.
     The folder is locked while the run holds it, and every chunk file is checksummed before reuse
-    (``ebus_mc.store``, as for sweeps). Raises ``SweepError`` (one line) for a folder holding another run.
+    (``runs.store``, the protocol sweeps follow). Raises a ``store.FolderError`` (one line) for a folder locked
+    by another run, holding another run, or damaged beyond repair.
     """
     params = load_params() if params is None else params
     config = config or SimConfig()
-    log = log or _stderr
+    log = log or stderr_log
     out = Path(out_dir)
-    return run_in_folder(out, log, _run_locked, block, spec, n=n, sampler=sampler, seed=seed, params=params,
-                         config=config, chunk_size=chunk_size, progress=progress, overwrite=overwrite,
-                         on_trip=on_trip, workers=workers, scheduler=scheduler)
+    with folder_lock(out, log=log):
+        return _run_locked(block, spec, n=n, sampler=sampler, seed=seed, out=out, params=params, config=config,
+                           chunk_size=chunk_size, progress=progress, overwrite=overwrite, on_trip=on_trip, log=log,
+                           workers=workers, scheduler=scheduler)
 
 
 def _run_locked(block: Block, spec, *, n, sampler, seed, out: Path, params, config, chunk_size, progress, overwrite,
@@ -117,31 +118,19 @@ def _run_locked(block: Block, spec, *, n, sampler, seed, out: Path, params, conf
     from ..cycles.io import load_cycle
 
     t_start = time.perf_counter()
-    if overwrite:
-        _clear_folder(out)
-    chunks_dir = out / "chunks"
-    chunks_dir.mkdir(parents=True, exist_ok=True)
-
     loaded = {c: load_cycle(c) for c in dict.fromkeys(block.cycles)}
     cycles = [loaded[c] for c in block.cycles]
     per_block, per_trip = factor_scopes(spec, block)
     block_table, tables = trip_tables(spec, block, n, sampler, seed)
 
-    settings_file = chunks_dir / "settings.json"
-    old = _read_settings(settings_file, log)
-    damaged = old is not None and old.get("damaged", False)
-    if chunk_size is None and old is not None and not damaged:
-        chunk_size = old["settings"]["chunk_size"]  # resume with the chunks already on disk
     per_sample = engine.per_sample_bytes(config, MISSION_BOUND_S if spec.has_mission else None)
-    chunk = engine._round_chunk(chunk_size or engine.default_chunk_size(n, per_sample_bytes=per_sample))
-    settings = _settings(block, spec, n, sampler, seed, params, config, chunk, cycles)
-    key = _hash(settings)
-    if old is not None and not damaged and old.get("hash") != key:
-        raise SweepMismatch(f"{out}: this folder holds a different block sweep (other block, spec, seed, n, "
-                            "parameters, cycles or chunk size); use another --out, or --overwrite to replace it")
-    if old is None or damaged:
-        write_json(settings_file, {"hash": key, "settings": settings})  # chunks of other settings are not reused
-    stores = [ChunkStore(chunks_dir / f"trip{k + 1:02d}", key, log=log) for k in range(block.n_trips)]
+    trip_dirs = lambda chunks_dir: [chunks_dir / f"trip{k + 1:02d}" for k in range(block.n_trips)]
+    start = begin_run(out, what="block sweep", differs="block, spec, seed, n, parameters, cycles or chunk size",
+                      chunk_size=chunk_size, overwrite=overwrite, log=log, index_dirs=trip_dirs,
+                      plan_chunk=lambda c: engine.plan_chunk(n, c, per_sample),
+                      settings_for=lambda c: _settings(block, spec, n, sampler, seed, params, config, c, cycles))
+    chunk, settings = start.chunk, start.settings
+    stores = [ChunkStore(d, start.key, log=log) for d in trip_dirs(start.chunks_dir)]
 
     starts = list(range(0, n, chunk))
     size = {s: min(chunk, n - s) for s in starts}
@@ -160,7 +149,7 @@ def _run_locked(block: Block, spec, *, n, sampler, seed, out: Path, params, conf
         if k0 < block.n_trips:
             todo[s] = (k0, soc)
     job = _BlockJob(block, spec, block_table, tables, cycles, params, config, seed, chunk, per_trip, size, todo)
-    with _progress(progress, n * block.n_trips, resumed_samples) as advance, \
+    with progress_bar(progress, n * block.n_trips, resumed_samples) as advance, \
             open_runner(workers, scheduler, log=log) as runner:
         for s, recs in runner.map(_run_chunk, list(todo), job):
             k0 = todo[s][0]
@@ -265,7 +254,7 @@ def assemble(block: Block, spec, params: BusParams, block_table: pd.DataFrame, s
         for k in range(block.n_trips):
             rec = stores[k].read(s)
             if not np.array_equal(rec["sample"].to_numpy(), rows["sample"].to_numpy()):
-                raise SweepError(f"{stores[k].path(s)}: holds other samples than chunk {s}; rerun with --overwrite")
+                raise FolderDamaged(f"{stores[k].path(s)}: holds other samples than chunk {s}; rerun with --overwrite")
             for c in ("status", "soc_start", *TRIP_OUTPUTS):
                 cols[f"trip{k + 1}_{c}"] = rec[c].to_numpy()
             for f in per_trip:
