@@ -1,4 +1,4 @@
-"""Bus parameters: frozen PyTrees in SI units, loaded from TOML.
+"""Bus parameters: frozen PyTrees in SI units, the one metadata table ``FIELDS``, and the checks against it.
 
 The nominal set (``data/nominal.toml``) is the reference paper's Table 3 plus
 documented assumptions; every entry carries value, unit and source. A
@@ -8,18 +8,15 @@ the ones a noise spec varies).
 
 Names are ``section.field`` paths, e.g. ``motor.stator_resistance_ohm``.
 
-This module stays longer than the others on purpose: it is one concept read top to bottom, the
-parameter tree (the dataclasses), its one metadata table ``FIELDS`` (unit, kind, range and doc of every
-field, one row each) and the loaders that validate against that table. Splitting the table from the
-dataclasses would put a field's declaration and its documentation in two files.
+This module is one concept read top to bottom: the parameter tree (the dataclasses), its one metadata
+table ``FIELDS`` (unit, kind, range and doc of every field, one row each) and the checks of a value against
+that table; a field's declaration and its documentation stay in one file. Reading vehicle files (TOML) is
+``params.vehicles``; ``ebus_mc.params`` gives the names of both.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import tomllib
-from importlib import resources
-from pathlib import Path
 from typing import Any, Mapping
 
 import jax
@@ -393,115 +390,6 @@ def field_paths() -> list[str]:
     return [f"{s}.{f.name}" for s, cls in SECTIONS.items() for f in dataclasses.fields(cls)]
 
 
-def _nominal_toml() -> dict:
-    return _read_vehicle_toml("paper-2018")[0]
-
-
-# ---------------------------------------------------------------------------------------------
-# Vehicle files: a whole bus in one TOML file
-# ---------------------------------------------------------------------------------------------
-
-#: The bus of the reference paper, the default everywhere (its file keeps its historical name).
-DEFAULT_VEHICLE = "paper-2018"
-_PAPER_FILE = "data/nominal.toml"
-_VEHICLES_DIR = "data/vehicles"
-
-
-def builtin_vehicles() -> dict[str, str]:
-    """Built-in vehicle name -> resource path inside the package."""
-    out = {DEFAULT_VEHICLE: _PAPER_FILE}
-    folder = resources.files("ebus_mc").joinpath(_VEHICLES_DIR)
-    if folder.is_dir():
-        for item in sorted(folder.iterdir(), key=lambda p: p.name):
-            if item.name.endswith(".toml"):
-                out[item.name[:-5]] = f"{_VEHICLES_DIR}/{item.name}"
-    return out
-
-
-def _read_vehicle_toml(name_or_path: str | Path) -> tuple[dict, str]:
-    """(parsed TOML, origin) of a built-in vehicle name or a vehicle file path."""
-    builtins = builtin_vehicles()
-    key = str(name_or_path)
-    if key in builtins:
-        origin = f"vehicle '{key}' ({builtins[key]})"
-        text = resources.files("ebus_mc").joinpath(builtins[key]).read_text()
-    else:
-        path = Path(name_or_path).expanduser()
-        if not path.is_file():
-            raise ParameterError(f"vehicle {key!r}: no such built-in vehicle ({', '.join(builtins)}) or file")
-        origin, text = str(path), path.read_text()
-    try:
-        return tomllib.loads(text), origin
-    except tomllib.TOMLDecodeError as e:
-        raise ParameterError(f"{origin}: not valid TOML: {e}") from None
-
-
-def vehicle_values(name_or_path: str | Path = DEFAULT_VEHICLE) -> tuple[dict[str, Any], str]:
-    """(``section.field`` -> value, origin) of a whole vehicle file, every field checked for presence, unit
-    and source (values are range-checked when built into ``BusParams``)."""
-    raw, origin = _read_vehicle_toml(name_or_path)
-    return _flatten(raw, origin, strict=True), origin
-
-
-def vehicle_meta(name_or_path: str | Path = DEFAULT_VEHICLE) -> dict:
-    """The ``[meta]`` table of a vehicle file (name, description, ...), empty if it has none."""
-    return dict(_read_vehicle_toml(name_or_path)[0].get("meta", {}))
-
-
-def load_vehicle(name_or_path: str | Path = DEFAULT_VEHICLE) -> BusParams:
-    """A whole bus from a built-in name (``paper-2018``, ``ztbus-19m``) or a vehicle TOML file."""
-    values, origin = vehicle_values(name_or_path)
-    return _build(values, origin)
-
-
-def parameter_table(vehicle: str | Path = DEFAULT_VEHICLE) -> list[dict]:
-    """Rows of (name, value, unit, source, kind, doc) of a vehicle file, for docs and reports."""
-    raw, _ = _read_vehicle_toml(vehicle)
-    rows = []
-    for section, entries in raw.items():
-        if section == "meta":
-            continue
-        for name, entry in entries.items():
-            path = f"{section}.{name}"
-            info = FIELDS.get(path)
-            rows.append({"name": path, "value": entry["value"], "unit": entry["unit"], "source": entry["source"],
-                         "kind": info.kind if info else "", "doc": info.doc if info else ""})
-    return rows
-
-
-def _toml_value(value: Any) -> str:
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim == 0:
-        return repr(float(arr))
-    if arr.ndim == 1:
-        return "[" + ", ".join(repr(float(x)) for x in arr) + "]"
-    return "[\n" + ",\n".join("  " + _toml_value(row) for row in arr) + ",\n]"
-
-
-def _toml_string(text: str) -> str:
-    return '"' + str(text).replace("\\", "\\\\").replace('"', '\\"').replace("\n", " ") + '"'
-
-
-def write_vehicle(path: str | Path, values: Mapping[str, Any], sources: Mapping[str, str],
-                  meta: Mapping[str, Any] | None = None, header: str = "") -> Path:
-    """Write a whole vehicle file (every field: value, unit from ``FIELDS``, source) and check it loads."""
-    path = Path(path)
-    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
-    if meta:
-        lines += ["", "[meta]"] + [f"{k} = {_toml_string(v) if isinstance(v, str) else _toml_value(v)}"
-                                   for k, v in meta.items()]
-    for section, cls in SECTIONS.items():
-        lines += ["", f"[{section}]"]
-        for f in dataclasses.fields(cls):
-            name = f"{section}.{f.name}"
-            lines.append(f"{f.name} = {{ value = {_toml_value(values[name])}, unit = {_toml_string(FIELDS[name].unit)}"
-                         f", source = {_toml_string(sources[name])} }}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(lines) + "\n")
-    load_vehicle(path)
-    return path
-
-
 def _check_value(path: str, value: Any, origin: str) -> np.ndarray:
     info = FIELDS[path]
     where = f"{origin}: field '{path}'"
@@ -523,56 +411,6 @@ def _check_value(path: str, value: Any, origin: str) -> np.ndarray:
         if info.kind == "count" and x != round(x):
             raise ParameterError(f"{where} = {value!r} must be a whole number ({info.doc})")
     return arr
-
-
-def _entry_value(entry: Any, path: str, origin: str, strict: bool) -> Any:
-    """The value of one TOML entry; ``strict`` (a whole vehicle file) needs ``{value, unit, source}``."""
-    if not isinstance(entry, Mapping):
-        if strict:
-            raise ParameterError(f"{origin}: field '{path}' = {entry!r} must be a table "
-                                 f"{{ value = ..., unit = \"{FIELDS[path].unit}\", source = \"...\" }}")
-        return entry
-    extra = set(entry) - {"value", "unit", "source"}
-    if extra:
-        raise ParameterError(f"{origin}: field '{path}' has unknown key(s) {sorted(extra)}; expected value, unit, "
-                             f"source")
-    if "value" not in entry:
-        raise ParameterError(f"{origin}: field '{path}' has no 'value'")
-    unit = entry.get("unit")
-    if unit is not None and unit != FIELDS[path].unit:
-        raise ParameterError(f"{origin}: field '{path}' has unit {unit!r}; this field is in {FIELDS[path].unit!r}")
-    if strict:
-        for key in ("unit", "source"):
-            if not str(entry.get(key, "")).strip():
-                raise ParameterError(f"{origin}: field '{path}' has no '{key}' (every value in a vehicle file "
-                                     f"states its unit and where it comes from)")
-    return entry["value"]
-
-
-def _flatten(raw: Mapping, origin: str, strict: bool = False) -> dict[str, Any]:
-    known = set(field_paths())
-    out = {}
-    for section, entries in raw.items():
-        if section == "meta":
-            continue
-        if section not in SECTIONS:
-            raise ParameterError(f"{origin}: unknown section [{section}]; expected one of {sorted(SECTIONS)}")
-        if not isinstance(entries, Mapping):
-            raise ParameterError(f"{origin}: [{section}] must be a table")
-        for name, entry in entries.items():
-            path = f"{section}.{name}"
-            if path not in known:
-                close = [k for k in known if k.startswith(section + ".") and (name in k or k.split(".")[1] in name)]
-                hint = f" (did you mean '{close[0]}'?)" if close else ""
-                raise ParameterError(f"{origin}: unknown field '{path}'{hint}")
-            out[path] = _entry_value(entry, path, origin, strict)
-    if strict:
-        missing = [k for k in field_paths() if k not in out]
-        if missing:
-            more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
-            raise ParameterError(f"{origin}: field '{missing[0]}' is missing{more}; a vehicle file gives every "
-                                 f"field ({FIELDS[missing[0]].unit}: {FIELDS[missing[0]].doc})")
-    return out
 
 
 def _build(values: Mapping[str, Any], origin: str) -> BusParams:
@@ -613,45 +451,6 @@ def _check_consistency(p: BusParams, origin: str) -> None:
             raise ParameterError(f"{origin}: '{high}' = {hi.tolist()} must be greater than '{low}' = {lo.tolist()}")
 
 
-def parse_value(text: str) -> Any:
-    """Parse the right side of ``--set name=value`` (a TOML value; bare numbers)."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        raise ParameterError(f"--set: cannot parse value {text!r} (expected a number or a TOML array)") from None
-
-
-def load_params(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None,
-                vehicle: str | Path | None = None) -> BusParams:
-    """A vehicle (default ``paper-2018``), updated by a TOML file and then by ``overrides``.
-
-    ``vehicle`` is a built-in name or a whole vehicle file (every field, each with value, unit and source).
-    ``path`` may hold only the entries to change (``value`` alone or the whole table); ``overrides`` maps
-    ``section.field`` to a value (as ``--set`` does).
-    """
-    values, origin = vehicle_values(DEFAULT_VEHICLE if vehicle is None else vehicle)
-    if path is not None:
-        path = Path(path)
-        origin = f"{origin} + {path}"
-        try:
-            raw = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise ParameterError(f"{path}: parameter file not found") from None
-        except tomllib.TOMLDecodeError as e:
-            raise ParameterError(f"{path}: not valid TOML: {e}") from None
-        values.update(_flatten(raw, str(path)))
-    if overrides:
-        known = set(field_paths())
-        for name, value in overrides.items():
-            if name not in known:
-                close = [k for k in known if k.endswith("." + name.split(".")[-1])]
-                hint = f" (did you mean {close[0]}?)" if close else ""
-                raise ParameterError(f"--set: unknown parameter '{name}'{hint}")
-            values[name] = parse_value(value) if isinstance(value, str) else value
-        origin = f"{origin} + --set"
-    return _build(values, origin)
-
-
 def get_path(params: BusParams, path: str):
     section, name = path.split(".", 1)
     return getattr(getattr(params, section), name)
@@ -674,10 +473,6 @@ def to_flat_dict(params: BusParams) -> dict[str, Any]:
         out[path] = arr.tolist() if arr.ndim else float(arr)
     return out
 
-
-__all__ = ["BusParams", "ParameterError", "load_params", "load_vehicle", "vehicle_values", "vehicle_meta",
-           "write_vehicle", "builtin_vehicles", "DEFAULT_VEHICLE", "FIELDS", "FieldInfo", "KINDS", "COUNT_FIELDS",
-           "TEMPERATURE_FIELDS", "get_path", "replace_path", "field_paths", "parameter_table", "to_flat_dict"]
 
 
 def _check_table() -> None:
