@@ -75,7 +75,7 @@ def test_load_by_name_path_and_env(tmp_path, monkeypatch):
     spec = load_spec("mine")
     assert spec.name == "mine" and spec.factor_names == ["motor_resistance"]
     assert "mine" in spec_mod.available_specs()
-    with pytest.raises(SpecError, match="no-such-spec.*not found.*available:.*paper-2018"):
+    with pytest.raises(SpecError, match="no-such-spec.*not a built-in noise spec.*built-ins: .*paper-2018"):
         load_spec("no-such-spec")
 
 

@@ -44,10 +44,11 @@ from typing import Any
 
 import numpy as np
 
+from .. import registry
 from .core import Cycle, CycleError, cumulative_distance_m, flat_grade, grade_by_distance_from_time
 
 #: Environment variable with extra folders of built-in cycles (os.pathsep-separated), searched first.
-CYCLES_DIR_ENV = "EBUS_MC_CYCLES_DIR"
+CYCLES_DIR_ENV = registry.KINDS["cycle"].env
 
 MAX_ACCEL_MPS2 = 5.0     # no bus accelerates or brakes harder (a higher value is a spike or a unit error)
 MAX_ABS_GRADE = 0.30     # +-30 %
@@ -76,46 +77,19 @@ def package_cycles_dir() -> Path:
 
 
 def builtin_dirs() -> list[Path]:
-    """Folders searched for built-in cycle names, in order: $EBUS_MC_CYCLES_DIR, repo, package copy."""
-    dirs: list[Path] = []
-    env = os.environ.get(CYCLES_DIR_ENV, "")
-    dirs += [Path(p).expanduser() for p in env.split(os.pathsep) if p.strip()]
-    dirs += [repo_cycles_dir(), package_cycles_dir()]
-    out = []
-    for d in dirs:
-        if d.is_dir() and d.resolve() not in [o.resolve() for o in out]:
-            out.append(d)
-    return out
-
-
-def _is_sidecar(p: Path) -> bool:
-    return p.stem.endswith(SIDECAR_TAG)
+    """Folders searched for built-in cycle names, in order: $EBUS_MC_CYCLES_DIR, repo, package copy
+    (``registry``)."""
+    return registry.search_folders("cycle")
 
 
 def list_cycles() -> dict[str, Path]:
     """Built-in cycle name -> file (the first folder of ``builtin_dirs`` that has the name wins)."""
-    found: dict[str, Path] = {}
-    for d in builtin_dirs():
-        for p in sorted(d.iterdir()):
-            if p.suffix.lower() in SUFFIXES and p.is_file() and not _is_sidecar(p) and p.stem not in found:
-                found[p.stem] = p
-    return dict(sorted(found.items()))
+    return registry.available("cycle")
 
 
 def resolve(name_or_path: str | os.PathLike) -> Path:
-    """The file behind a built-in name or a path (CycleError if neither)."""
-    p = Path(name_or_path).expanduser()
-    if p.is_file():
-        return p
-    s = str(name_or_path)
-    if os.sep in s or (os.altsep and os.altsep in s) or p.suffix.lower() in SUFFIXES:
-        raise CycleError(f"cycle file {s}: not found")
-    cycles = list_cycles()
-    if s in cycles:
-        return cycles[s]
-    avail = ", ".join(cycles) or "none"
-    raise CycleError(f"cycle '{s}': not a file and not a built-in cycle (built-ins: {avail}; "
-                     f"searched {', '.join(str(d) for d in builtin_dirs()) or 'no folder'})")
+    """The file behind a built-in name or a path (CycleError if neither; ``registry.resolve``)."""
+    return registry.resolve("cycle", name_or_path, CycleError)
 
 
 def sidecar_path(path: Path) -> Path | None:

@@ -46,6 +46,7 @@ import numpy as np
 import pandas as pd
 
 from .. import params as _params
+from .. import registry
 from . import distributions as D
 from .limits import (COUNT_FIELDS, PLAUSIBLE_RANGES, factor_violation, mission_defaults, nominal_table,
                      param_limits, to_parameter)
@@ -205,41 +206,23 @@ class Spec:
 # ---------------------------------------------------------------------------
 
 def specs_dirs() -> list[Path]:
-    """Where spec names are looked up: $EBUS_MC_SPECS_DIR, the repo's noise_specs/, the package copy."""
-    dirs = []
-    env = os.environ.get("EBUS_MC_SPECS_DIR")
-    if env:
-        dirs += [Path(p) for p in env.split(os.pathsep) if p]
-    here = Path(__file__).resolve()
-    dirs.append(here.parents[3] / "noise_specs")       # src/ebus_mc/noise/spec.py -> repo/noise_specs
-    dirs.append(here.parents[1] / "data" / "noise_specs")  # package copy (installed wheels)
-    return dirs
+    """Where spec names are looked up: $EBUS_MC_SPECS_DIR, the repo's noise_specs/, the package copy
+    (``registry``)."""
+    return registry.search_folders("spec")
 
 
 def available_specs() -> list[str]:
-    names = set()
-    for d in specs_dirs():
-        if d.is_dir():
-            names.update(p.stem for p in d.glob("*.toml"))
-    return sorted(names)
+    return list(registry.available("spec"))
 
 
 def resolve_spec(name_or_path: str | Path, relative_to: Path | None = None) -> Path:
-    p = Path(name_or_path)
-    candidates = []
+    """The spec file behind a name or path (``registry.resolve``); ``relative_to`` (the folder of a spec that
+    ``extends`` this one) is tried first, as a path and as ``NAME.toml``."""
     if relative_to is not None:
-        candidates += [relative_to / p, relative_to / f"{p}.toml"]
-    looks_like_path = isinstance(name_or_path, Path) or p.suffix == ".toml" or os.sep in str(name_or_path)
-    if looks_like_path:
-        candidates.append(p)
-    else:
-        candidates += [d / f"{p}.toml" for d in specs_dirs()]
-        candidates.append(p)
-    for c in candidates:
-        if c.is_file():
-            return c
-    raise SpecError(f"{name_or_path}: noise spec not found (looked in "
-                    f"{', '.join(str(d) for d in specs_dirs())}; available: {', '.join(available_specs()) or 'none'})")
+        for c in (relative_to / name_or_path, relative_to / f"{name_or_path}.toml"):
+            if c.is_file():
+                return c
+    return registry.resolve("spec", name_or_path, SpecError)
 
 
 def load_spec(name_or_path: str | Path = "paper-2018") -> Spec:

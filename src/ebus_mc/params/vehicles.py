@@ -1,18 +1,18 @@
 """Vehicle files: a whole bus in one TOML file (every field with value, unit and source), read into a
 ``BusParams`` and checked against ``params.core.FIELDS``; entries to change (``--params``) and ``--set``
-overrides on top (``load_params``); ``write_vehicle`` writes one.
+overrides on top (``load_params``); ``write_vehicle`` writes one. Names resolve through ``registry``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import tomllib
-from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
+from .. import registry
 from .core import FIELDS, SECTIONS, BusParams, ParameterError, _build, field_paths
 
 
@@ -28,33 +28,18 @@ def _nominal_toml() -> dict:
 DEFAULT_VEHICLE = "paper-2018"
 
 
-_PAPER_FILE = "data/nominal.toml"
-_VEHICLES_DIR = "data/vehicles"
-
-
 def builtin_vehicles() -> dict[str, str]:
-    """Built-in vehicle name -> resource path inside the package."""
-    out = {DEFAULT_VEHICLE: _PAPER_FILE}
-    folder = resources.files("ebus_mc").joinpath(_VEHICLES_DIR)
-    if folder.is_dir():
-        for item in sorted(folder.iterdir(), key=lambda p: p.name):
-            if item.name.endswith(".toml"):
-                out[item.name[:-5]] = f"{_VEHICLES_DIR}/{item.name}"
-    return out
+    """Built-in vehicle name -> its file (inside the package: the path relative to it)."""
+    return {name: registry.package_relative(path) or str(path) for name, path in registry.available("vehicle").items()}
 
 
 def _read_vehicle_toml(name_or_path: str | Path) -> tuple[dict, str]:
-    """(parsed TOML, origin) of a built-in vehicle name or a vehicle file path."""
-    builtins = builtin_vehicles()
+    """(parsed TOML, origin) of a built-in vehicle name or a vehicle file path (``registry.resolve``)."""
+    path = registry.resolve("vehicle", name_or_path, ParameterError)
     key = str(name_or_path)
-    if key in builtins:
-        origin = f"vehicle '{key}' ({builtins[key]})"
-        text = resources.files("ebus_mc").joinpath(builtins[key]).read_text()
-    else:
-        path = Path(name_or_path).expanduser()
-        if not path.is_file():
-            raise ParameterError(f"vehicle {key!r}: no such built-in vehicle ({', '.join(builtins)}) or file")
-        origin, text = str(path), path.read_text()
+    as_file = Path(name_or_path).expanduser().is_file()
+    origin = str(path) if as_file else f"vehicle '{key}' ({registry.package_relative(path) or path})"
+    text = path.read_text()
     try:
         return tomllib.loads(text), origin
     except tomllib.TOMLDecodeError as e:

@@ -33,9 +33,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from importlib import resources
 from pathlib import Path
 from typing import Any
+
+from .. import registry
 
 __all__ = ["Block", "BlockError", "available_blocks", "load_block", "factor_scopes", "PER_TRIP_TARGETS"]
 
@@ -90,25 +91,13 @@ class Block:
         return cls(**kw)
 
 
-def blocks_dir() -> Path:
-    return Path(str(resources.files("ebus_mc").joinpath("data/blocks")))
-
-
 def available_blocks() -> list[str]:
-    return sorted(p.stem for p in blocks_dir().glob("*.toml"))
+    return list(registry.available("block"))
 
 
 def resolve_block(name_or_path: str | Path) -> Path:
-    p = Path(name_or_path)
-    if p.suffix == "" and not p.exists():
-        builtin = blocks_dir() / f"{name_or_path}.toml"
-        if builtin.is_file():
-            return builtin
-        raise BlockError(f"{name_or_path}: no such block file or built-in block "
-                         f"(built-in: {', '.join(available_blocks())})")
-    if not p.is_file():
-        raise BlockError(f"{p}: no such block file")
-    return p
+    """The block file behind a built-in name or a path (``registry.resolve``)."""
+    return registry.resolve("block", name_or_path, BlockError)
 
 
 _SECTIONS = {
