@@ -29,9 +29,8 @@ Every problem raises ``CycleError`` with the file, the column, the row (data
 row, 1-based, header and comments not counted; for CSV also the file line) and
 the offending value.
 
-This module is one concept read top to bottom (the file formats, their validation with one
-message per bad value, and the writers); it stays above 500 lines for that reason. Measured
-missions have their own reader, ``cycles.missions``.
+The writers are ``cycles.writer`` (``save_cycle`` is importable from here too). Measured missions have
+their own readers, ``cycles.missions``.
 """
 
 from __future__ import annotations
@@ -46,6 +45,7 @@ import numpy as np
 
 from .. import registry
 from .core import Cycle, CycleError, cumulative_distance_m, flat_grade, grade_by_distance_from_time
+from .writer import SIDECAR_TAG, save_cycle
 
 #: Environment variable with extra folders of built-in cycles (os.pathsep-separated), searched first.
 CYCLES_DIR_ENV = registry.KINDS["cycle"].env
@@ -58,8 +58,6 @@ GRADE_COVER_TOL_M = 10.0  # a grade file may end this much (or 1 %) short of the
 SPEED_COLUMNS = ("speed_kmh", "speed_mps")
 GRADE_COLUMNS = ("grade", "grade_pct", "elevation_m")
 AUX_COLUMNS = ("aux_power_kw", "aux_power_w")
-SUFFIXES = (".csv", ".parquet", ".pq")
-SIDECAR_TAG = ".grade"
 
 
 # ---------------------------------------------------------------------------
@@ -426,116 +424,6 @@ def load_cycle(name_or_path: str | os.PathLike, grade_path: str | os.PathLike | 
     return Cycle(name=name, time_s=time_s, speed_mps=speed_mps, grade_distance_m=np.asarray(grade_x, float),
                  grade=np.asarray(grade, float), aux_power_w=aux_w, stop=stop, source=source,
                  synthesized=synthesized, meta={**meta, "file": str(path)})
-
-
-# ---------------------------------------------------------------------------
-# Writing
-# ---------------------------------------------------------------------------
-
-def _fmt(values: np.ndarray, decimals: int) -> list[str]:
-    out = []
-    for s in np.char.mod(f"%.{decimals}f", np.asarray(values, dtype=float)).tolist():
-        if s.startswith("-") and float(s) == 0.0:  # no "-0.0000"
-            s = s[1:]
-        out.append(s)
-    return out
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (np.floating,)):
-        return float(x)
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, Path):
-        return str(x)
-    return x
-
-
-def _header(cycle: Cycle) -> dict[str, Any]:
-    meta = {k: v for k, v in cycle.meta.items() if k not in ("file", "grade_source")}
-    return {"name": cycle.name, "source": cycle.source, "synthesized": bool(cycle.synthesized),
-            "meta": _jsonable(meta)}
-
-
-def _write_csv(path: Path, columns: dict[str, list[str]], header: dict[str, Any], note: str) -> None:
-    lines = [f"# ebus-mc {note} (format: cycles/README.md)"]
-    for k in ("name", "source", "synthesized"):
-        if k in header:
-            v = header[k]
-            lines.append(f"# {k}: {str(v).lower() if isinstance(v, bool) else v}")
-    if header.get("meta"):
-        lines.append("# meta: " + json.dumps(header["meta"], sort_keys=True, separators=(",", ":")))
-    names = list(columns)
-    lines.append(",".join(names))
-    rows = zip(*(columns[n] for n in names))
-    lines.extend(",".join(r) for r in rows)
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8", newline="\n")
-
-
-def _write_parquet(path: Path, columns: dict[str, np.ndarray], header: dict[str, Any]) -> None:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    table = pa.table(columns)
-    md = {b"ebus_mc": json.dumps(_jsonable(header), sort_keys=True).encode()}
-    pq.write_table(table.replace_schema_metadata(md), path)
-
-
-def save_cycle(cycle: Cycle, path: str | os.PathLike, grade: str = "sidecar") -> list[Path]:
-    """Write a cycle to CSV or Parquet (by the suffix); returns the files written.
-
-    ``grade="sidecar"`` (default) writes the exact grade table to
-    ``<stem>.grade.<suffix>`` next to the file (distance_m, grade), so that a
-    load returns the same grade by position. ``grade="inline"`` writes one
-    file with ``distance_m`` and ``grade`` per time row (grade looked up at the
-    commanded position: a coarser table where the bus is fast, but a single
-    file); any old sidecar of that name is then removed so it cannot override.
-    CSV is written with fixed decimals (time 3, speed m/s 4, aux kW 4,
-    distance 3, grade 6), byte-for-byte reproducible; Parquet keeps float64.
-    """
-    p = Path(path)
-    suf = p.suffix.lower()
-    if suf not in SUFFIXES:
-        raise CycleError(f"save_cycle: {p}: unknown file type '{p.suffix}' (expected .csv or .parquet)")
-    if grade not in ("sidecar", "inline"):
-        raise CycleError(f"save_cycle: grade must be 'sidecar' or 'inline', got {grade!r}")
-    p.parent.mkdir(parents=True, exist_ok=True)
-    header = _header(cycle)
-    cols: dict[str, np.ndarray] = {"time_s": np.asarray(cycle.time_s, float),
-                                   "speed_mps": np.asarray(cycle.speed_mps, float)}
-    if grade == "inline":
-        pos = cumulative_distance_m(cycle.time_s, cycle.speed_mps)
-        cols["distance_m"] = pos
-        cols["grade"] = np.interp(pos, cycle.grade_distance_m, cycle.grade)
-    if cycle.aux_power_w is not None:
-        cols["aux_power_kw"] = np.asarray(cycle.aux_power_w, float) / 1000.0
-    if cycle.stop is not None:
-        cols["stop"] = np.asarray(cycle.stop, dtype=bool)
-    written = [p]
-    side = p.with_name(p.stem + SIDECAR_TAG + p.suffix)
-    if suf == ".csv":
-        dec = {"time_s": 3, "speed_mps": 4, "distance_m": 3, "grade": 6, "aux_power_kw": 4}
-        text = {k: (["1" if b else "0" for b in v] if k == "stop" else _fmt(v, dec[k])) for k, v in cols.items()}
-        _write_csv(p, text, header, "cycle")
-        if grade == "sidecar":
-            _write_csv(side, {"distance_m": _fmt(cycle.grade_distance_m, 3), "grade": _fmt(cycle.grade, 6)},
-                       {"name": cycle.name + SIDECAR_TAG}, "grade by position, sidecar of the cycle file with this stem")
-    else:
-        _write_parquet(p, cols, header)
-        if grade == "sidecar":
-            _write_parquet(side, {"distance_m": np.asarray(cycle.grade_distance_m, float),
-                                  "grade": np.asarray(cycle.grade, float)}, {"name": cycle.name + SIDECAR_TAG})
-    if grade == "sidecar":
-        written.append(side)
-    elif side.exists():
-        side.unlink()
-    return written
 
 
 __all__ = ["load_cycle", "load_grade_file", "save_cycle", "list_cycles", "builtin_dirs", "resolve",

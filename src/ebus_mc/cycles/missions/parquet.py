@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core import Cycle, CycleError, cumulative_distance_m
-from ..io import _jsonable
+from ..writer import jsonable
 from .conditioning import MissionOptions, Rows, build_mission, check_speed, numeric
 from .ztbus import ZTBUS_OPTIONAL_COLUMNS
 
@@ -86,7 +86,7 @@ def save_mission(cycle: Cycle, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     table = pa.Table.from_pandas(mission_frame(cycle), preserve_index=False)
-    header = {"name": cycle.name, "source": cycle.source, "meta": _jsonable(cycle.meta)}
+    header = {"name": cycle.name, "source": cycle.source, "meta": jsonable(cycle.meta)}
     table = table.replace_schema_metadata({**(table.schema.metadata or {}), b"ebus_mc": json.dumps(header).encode()})
     pq.write_table(table, path)
     return path
