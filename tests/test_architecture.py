@@ -133,3 +133,33 @@ def test_the_checks_catch_a_circle_and_an_upward_import():
              ("ebus_mc.model.b", "ebus_mc.runs.c", "z")]
     assert circles(edges) == [["ebus_mc.model.a", "ebus_mc.model.b"]]
     assert [e for e in edges if layer(e[1]) > layer(e[0])] == [edges[2]]
+
+
+#: A module whose function-level imports all share one reason says so once, in a comment line at module level
+#: starting with this text (e.g. ``# Lazy imports: start-up time, pandas loads only when a file is read``).
+LAZY_DECLARATION = "# Lazy imports:"
+
+
+def lazy_imports_without_reason() -> list[str]:
+    """Imports inside a function with no comment on their line, on the line above, or a module declaration."""
+    out = []
+    for path in sorted((SRC / PACKAGE).rglob("*.py")):
+        lines = path.read_text().splitlines()
+        declared = any(line.startswith(LAZY_DECLARATION) and len(line) > len(LAZY_DECLARATION) + 3
+                       for line in lines)
+        for fn in ast.walk(ast.parse("\n".join(lines))):
+            if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            for node in ast.walk(fn):
+                if isinstance(node, (ast.Import, ast.ImportFrom)) and not declared:
+                    own = lines[node.lineno - 1:node.end_lineno]
+                    above = lines[node.lineno - 2].strip() if node.lineno > 1 else ""
+                    if not any("#" in line for line in own) and not above.startswith("#"):
+                        out.append(f"{path.relative_to(SRC)}:{node.lineno}: {own[0].strip()}")
+    return out
+
+
+def test_every_lazy_import_says_why():
+    missing = lazy_imports_without_reason()
+    assert not missing, ("imports inside functions without their reason (a comment on the line or above it, "
+                         f"or a '{LAZY_DECLARATION} <reason>' line in the module):\n" + "\n".join(missing))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: matplotlib loads only when something is drawn
+
 
 def axes_or_new(ax=None, figsize: tuple[float, float] | None = None):
     """``ax`` itself, or the Axes of a new ``pyplot.subplots(figsize=figsize)`` figure when ``ax`` is None."""

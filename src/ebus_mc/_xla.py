@@ -27,8 +27,11 @@ An unknown backend-option key is ignored by XLA, so a jaxlib without the
 pass still runs (at the old speed).
 """
 
+# Lazy imports: JAX must not load before the XLA flags are set (this module runs before anything imports it)
+
 import os as _os
 import sys as _sys
+import warnings
 
 #: Default time step (s) of the semi-implicit integrator. With the torque taken at mid-step (``integrators``)
 #: it is within 0.3 % of RK4 at 1 ms in energy per km on every cycle of the step study (the paper's three
@@ -75,7 +78,6 @@ def warn_if_slow_loops() -> None:
     if _WARNED or loop_kernels_active() or not loop_kernels_requested():
         return
     _WARNED = True
-    import warnings
 
     import jax
 

@@ -19,6 +19,8 @@ Every function here calls the same library code the CLI calls (``model.run``, ``
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: `import ebus_mc` stays light; JAX, pandas, matplotlib load on first use
+
 import dataclasses
 import json
 import os

@@ -29,10 +29,14 @@ first, ``enable()`` (called by the engine) sets the same through
 
 from __future__ import annotations
 
+# Lazy imports: _xla imports this module before the XLA flags apply: JAX loads only inside functions
+
 import os
 import sys
 import warnings
 from pathlib import Path
+import time
+import pickle
 
 ENV = "EBUS_MC_COMPILE_CACHE"
 _OFF = ("0", "false", "no", "off")
@@ -149,8 +153,6 @@ _LISTENING = False
 
 def _listen(name: str, secs: float, **_kw) -> None:
     if name.startswith("/jax/core/compile/") or name.startswith("/jax/compilation_cache/cache_retrieval"):
-        import time
-
         end = time.perf_counter()
         _EVENTS.append((end - float(secs), end))
 
@@ -171,7 +173,6 @@ class CompileClock:
 
     def __init__(self):
         global _LISTENING
-        import time
 
         from jax import monitoring
 
@@ -267,8 +268,6 @@ class Executables:
         return h.hexdigest()
 
     def _load_or_compile(self, sig, args):
-        import pickle
-
         folder = active_dir()
         path = Path(folder) / "executables" / f"{self._key(sig)}.bin" if folder else None
         if path is not None and path.is_file():

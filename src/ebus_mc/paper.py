@@ -20,6 +20,7 @@ import copy
 import functools
 import tomllib
 from importlib import resources
+import math
 
 __all__ = ["paper_entries", "paper_values", "real_time_factors", "fig6_inverter_map_toml"]
 
@@ -77,8 +78,6 @@ def fig6_inverter_map_toml() -> str:
 
     Cells outside the motor's torque-speed envelope (blank in the table) hold the row's last value at a lower
     speed: the envelope (2080 N m, 207 kW) never reaches them, so they only keep the grid rectangular."""
-    import math
-
     fig6 = paper_entries("fig6_inverter")
     torque, speed = fig6["torque_nm"]["value"], fig6["speed_rad_s"]["value"]
     rows = []

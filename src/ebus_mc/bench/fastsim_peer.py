@@ -17,6 +17,8 @@ Two measurements, on the same vehicle and cycle:
 
 from __future__ import annotations
 
+# Lazy imports: fastsim is an optional dependency, imported in the child that runs it
+
 import bisect
 import json
 import multiprocessing

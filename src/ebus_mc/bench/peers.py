@@ -7,6 +7,8 @@ everything it needs travels in its JSON payload.
 
 from __future__ import annotations
 
+# Lazy imports: the benchmark's parent process never loads JAX; fastsim is an optional dependency
+
 import json
 import os
 import sys
@@ -18,6 +20,7 @@ import numpy as np
 from ..model.outputs import J_PER_KWH
 from . import fastsim_peer
 from .proc import run_child
+from ..cycles.core import grade_at, position_m
 
 FASTSIM_PYTHON_ENV = "EBUS_MC_FASTSIM_PYTHON"
 
@@ -35,8 +38,6 @@ def fastsim_python() -> tuple[str | None, str]:
 
 def fastsim_inputs(cycle, params, ours: dict | None) -> dict:
     """The reference bus in FASTSim's terms (and how each value was matched)."""
-    from ..cycles.core import grade_at, position_m
-
     v, b, env, aux = params.vehicle, params.battery, params.environment, params.auxiliary
     f = lambda x: float(np.asarray(x))
     tyre = f(v.tyre_radius_m)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+# Lazy imports: the benchmark's parent process never loads JAX or the model (its children are timed)
+
 import dataclasses
 import math
 from pathlib import Path
@@ -10,6 +12,7 @@ import numpy as np
 
 from .._xla import DEFAULT_DT
 from ..paper import real_time_factors  # standard library only
+from ..cycles.io import load_cycle
 
 SCHEMA = "ebus-mc-bench/2"  # 2: peer comparison, start-up and compile-cache rows
 
@@ -213,8 +216,6 @@ def _repeat_cycle(cycle, k: int):
 
 def reference_cycle():
     """The built-in reference cycle every point starts from."""
-    from ..cycles.io import load_cycle
-
     return load_cycle("reference")
 
 
@@ -230,8 +231,6 @@ PEER_CYCLE_S = 1909.0
 def peer_cycle():
     """(Cycle, how it was found): CYC_OCC from ../shared/cycles, else the reference cycle repeated and cropped
     to the same 1909 s (marked SYNTHESIZED like the reference)."""
-    from ..cycles.io import load_cycle
-
     root = Path(__file__).resolve().parents[3]
     for folder in (root.parent / "shared" / "cycles", root / "shared" / "cycles"):
         path = folder / PEER_CYCLE_FILE

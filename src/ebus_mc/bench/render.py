@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: matplotlib and rich load only when results are drawn or printed
+
 import json
 import math
 import shutil
@@ -11,6 +13,7 @@ from pathlib import Path
 from .._xla import loop_kernels_active
 from ..runs.results import _json_default
 from .plan import REFERENCE_POINTS
+from .._axes import axes_or_new
 
 def _loop_kernels(machine: dict) -> bool:
     """Whether the workers compiled the time-step loops as one kernel each (ebus_mc/_xla.py)."""
@@ -81,7 +84,6 @@ def plot_rtf(result: dict, ax=None):
     """Log-log real-time factor against N per configuration, with the reference points; returns the Axes."""
     import matplotlib.pyplot as plt
 
-    from .._axes import axes_or_new
 
     ax = axes_or_new(ax)
     rows = result["rows"]

@@ -5,6 +5,8 @@ See the package docstring (``ebus_mc.bench``) for what is measured and how.
 
 from __future__ import annotations
 
+# Lazy imports: the benchmark's parent process never loads JAX or the model (its children are timed)
+
 import dataclasses
 import datetime as _dt
 import json
@@ -24,6 +26,8 @@ from .plan import (DEFAULT_OUT, FULL, QUICK, REFERENCE_POINTS, SCHEMA, _jobs_for
                    cycle_of_duration, parse_configs, parse_n_values, peer_cycle, reference_cycle)
 from .proc import MARK, MIB, _loadavg, run_child
 from .render import _device_text, _nan_to_none, print_tables, write_outputs
+from ..cycles.io import save_cycle
+from .peers import fastsim_python, run_fastsim
 
 def machine_info() -> dict:
     """CPU model, cores, memory, load and versions (no JAX import: the workers report their devices)."""
@@ -116,8 +120,6 @@ def run_sweep_e2e(n: int, scale: float, timeout_s: float, workdir: Path, *, cycl
         argv += ["--cycle", str(cycle_path)]
         seconds = cycle_s
     elif abs(scale - 1.0) > 1e-9:
-        from ..cycles.io import save_cycle
-
         cyc = cycle_of_duration(reference_cycle(), reference_cycle().duration_s * scale)
         path = workdir / "bench_cycle.csv"
         save_cycle(cyc, path)
@@ -198,15 +200,12 @@ def run_peer_comparison(n: int, workdir: Path, progress: Callable[[str], None], 
     """``ebus-mc sweep -n N`` end to end (a cold and then a warm compile cache) against FASTSim on the same
     cycle, on one core and on a pool of every core, all in this run."""
     from ..params import load_params
-    from .peers import fastsim_python, run_fastsim
 
     if fastsim_python()[0] is None:
         return {"status": "not installed", "message": "FASTSim is not installed (`pip install 'ebus-mc[peers]'`)"}
     cyc, origin = peer_cycle()
     path = Path(origin) if Path(origin).is_file() else workdir / "peer_cycle.csv"
     if not path.is_file():
-        from ..cycles.io import save_cycle
-
         save_cycle(cyc, path)
     try:
         cores = len(os.sched_getaffinity(0))
@@ -364,7 +363,6 @@ def run_benchmark(*, quick: bool = False, out_dir: str | Path | None = DEFAULT_O
     # peers
     if peers:
         from ..params import load_params
-        from .peers import run_fastsim
 
         one = next((r for r in result["rows"] if r.get("default") and r["kind"] == "one-sample"
                     and r.get("status") == "ok"), None)

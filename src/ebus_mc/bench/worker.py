@@ -9,6 +9,8 @@ configuration really compiles.
 
 from __future__ import annotations
 
+# Lazy imports: the child sets its device and thread settings from the job before JAX loads
+
 import json
 import math
 import os

@@ -1,6 +1,8 @@
 """The ``ebus-mc`` command line (``app``; the console script runs ``main``): one module per command
 group, shared helpers in ``_common``."""
 
+# Lazy imports: start-up time: `ebus-mc --help` imports every command module (see _common)
+
 from .app import app
 from .simulate import SIMULATE_KEYS
 

@@ -24,6 +24,8 @@ Adding a command
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: `ebus-mc --help` imports every command module (see _common)
+
 import contextlib
 import tomllib
 from pathlib import Path

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: `ebus-mc --help` imports every command module (see _common)
+
 import json
 from pathlib import Path
 from typing import List, Optional

@@ -2,6 +2,8 @@
 
 ``from ebus_mc.cycles import load_cycle, cycle_stats, synthesize, MissionFactors``
 """
+# Lazy imports: start-up time: `import ebus_mc.cycles` does not read pandas until a file is read
+
 from .core import (Cycle, CycleError, cumulative_distance_m, elevation_at, elevation_at_time, grade_at,
                    pad_cycles, position_m, resample)
 

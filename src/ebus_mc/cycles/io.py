@@ -35,6 +35,8 @@ their own readers, ``cycles.missions``.
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: pandas and pyarrow load only when a file is read or written
+
 import json
 import math
 import os

@@ -7,6 +7,8 @@ Plot functions take data and an optional matplotlib ``Axes`` and return the
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: matplotlib loads only when something is drawn
+
 from pathlib import Path
 
 import numpy as np

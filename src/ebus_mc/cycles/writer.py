@@ -3,6 +3,8 @@ CSV (byte for byte reproducible), float64 in Parquet, the grade by position in a
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: pyarrow loads only when a Parquet file is written
+
 import json
 import os
 from pathlib import Path

@@ -24,6 +24,8 @@ figures) and the held-back part's validation plots.
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: scipy.optimize and the model (JAX) load only when a fit runs
+
 import dataclasses
 import json
 import math
@@ -33,8 +35,10 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..cycles.core import Cycle
-from ..params import FIELDS, BusParams, ParameterError, get_path, replace_path, to_flat_dict
+from ..params import FIELDS, BusParams, ParameterError, get_path, replace_path, to_flat_dict, write_vehicle
 from .residuals import ar1_inflation, white_covariance
+from .validate import aligned_power, compare, simulate_mission, write_outputs, road_load_check
+from ..noise.spec import load_spec
 
 #: Parameters fitted when none are named: the rolling resistance (tyres on the mission's streets), the
 #: auxiliary load without heating or cooling and the regenerative power the DC link returns on the wire (line
@@ -124,7 +128,6 @@ def calibrate(mission: Cycle, params: BusParams, free: Sequence[str] = DEFAULT_F
     from scipy.optimize import least_squares
 
     from .. import model
-    from .validate import aligned_power
 
     free = check_free(free)
     if not (0.0 < train_fraction <= 1.0):
@@ -207,9 +210,6 @@ def _num(x: float) -> str:
 def write_calibration(cal: Calibration, mission: Cycle, base_sources: dict[str, str], out_dir: str | Path,
                       vehicle_name: str, config=None) -> dict[str, Any]:
     """Write vehicle.toml, noise_spec.toml, calibration.json and the held-back validation; returns the JSON."""
-    from ..params import write_vehicle
-    from .validate import compare, simulate_mission, write_outputs
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     what = f"mission {mission.name}"
@@ -233,7 +233,6 @@ def write_calibration(cal: Calibration, mission: Cycle, base_sources: dict[str, 
     if cal.train_end_s < mission.time_s[-1] - 2.0:
         held = compare(mission, trace, start_s=cal.train_end_s)
         write_outputs(mission, trace, {**held, "citation": citation}, out / "held_back")
-    from .validate import road_load_check
 
     result = {"vehicle": vehicle_name, "mission": mission.name, "calibration": cal.as_dict(), "train": train,
               "held_back": held, "whole_mission": compare(mission, trace), "citation": citation,
@@ -265,7 +264,6 @@ def _write_spec(cal: Calibration, path: Path, vehicle_name: str, what: str) -> N
         lines += [f"lower = {lower!r}", f"upper = {upper!r}", f'unit = "{info.unit}"',
                   f'why = "fitted to {what}: {_num(x)} +- {_num(s)} {info.unit} (1 sigma); {info.doc}"']
     path.write_text("\n".join(lines) + "\n")
-    from ..noise.spec import load_spec
 
     try:
         load_spec(path)

@@ -18,6 +18,8 @@ counted, per status and per band, and never enter a percentile or a median.
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: pandas loads only when a metaData file is read or the tables are made
+
 import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -26,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from .._axes import axes_or_new
-from ..cycles.missions import ZTBUS_CITATION
+from ..cycles.missions import ZTBUS_CITATION, metadata_energy_per_km
 
 #: Upper edges (C) of the temperature bands; the last band is everything above the last edge.
 BAND_EDGES_C = (5.0, 10.0, 15.0, 20.0, 25.0)
@@ -60,7 +62,6 @@ def read_fleet_metadata(path: str | Path) -> dict[str, Any]:
     """
     import pandas as pd
 
-    from ..cycles.missions import metadata_energy_per_km
 
     path = Path(path)
     if not path.is_file():

@@ -34,6 +34,8 @@ mission's elevation processing (``missions road-load`` runs it for several eleva
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: matplotlib and the model (JAX) load only to draw or to read a vehicle
+
 import dataclasses
 import math
 from typing import Any

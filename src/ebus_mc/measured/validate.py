@@ -16,6 +16,8 @@ calibration), ``validate(...)`` runs the model and writes ``validation.json``, `
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: matplotlib and the model (JAX) load only to draw or to simulate
+
 import json
 from pathlib import Path
 from typing import Any
@@ -25,6 +27,8 @@ import numpy as np
 from ..cycles.core import Cycle
 from .._axes import axes_or_new
 from ..model.outputs import J_PER_KWH
+import dataclasses
+from .roadload import FORCE_CHANNEL, RoadLoadError, fit_road_load, vehicle_road_load
 
 
 #: The keys ``validate --json`` always gives.
@@ -88,7 +92,6 @@ def compare(mission: Cycle, trace, start_s: float | None = None, end_s: float | 
 
 def simulate_mission(mission: Cycle, params, config=None):
     """(scalar outputs, 1 s trace) of one bus on a mission."""
-    import dataclasses
 
     from .. import model
 
@@ -116,8 +119,6 @@ def validate(mission: Cycle, params, config=None, out_dir: str | Path | None = N
 def road_load_check(mission: Cycle, params, start_s: float | None = None, end_s: float | None = None) -> dict | None:
     """With a traction-force channel: the mission's road load from it (``roadload.fit_road_load``) beside the
     vehicle's, the grade gain of the mission's profile, and the resistance ratio; None without the channel."""
-    from .roadload import FORCE_CHANNEL, RoadLoadError, fit_road_load, vehicle_road_load
-
     if FORCE_CHANNEL not in (mission.channels or {}):
         return None
     try:

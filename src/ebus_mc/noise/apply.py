@@ -28,6 +28,7 @@ import pandas as pd
 from .. import params as _params
 from .limits import COUNT_FIELDS, inside, interval_text, param_limits, to_parameter
 from .spec import Spec, SpecError
+from ..cycles import synth
 
 
 def _sample_ids(table: pd.DataFrame) -> np.ndarray:
@@ -156,8 +157,6 @@ def apply_factors(params: _params.BusParams, table: pd.DataFrame, spec: Spec, *,
 def mission_base(spec: Spec):
     """The MissionFactors every sample's mission starts from: the synthesizer's reference route with the
     spec's ``[mission]`` fields."""
-    from ..cycles import synth
-
     return dataclasses.replace(synth.MissionFactors(), **dict(spec.mission_base))
 
 
@@ -171,7 +170,6 @@ def mission_rows(table: pd.DataFrame, spec: Spec) -> list[dict] | None:
     """
     if not spec.has_mission:
         return None
-    from ..cycles import synth
 
     base = mission_base(spec)
     ids = _sample_ids(table)
@@ -208,7 +206,6 @@ def mission_cycles(table: pd.DataFrame, spec: Spec, base_seed: int = 0) -> list 
     rows = mission_rows(table, spec)
     if rows is None:
         return None
-    from ..cycles import synth
 
     try:
         return synth.synthesize_batch(rows, base_seed=base_seed, base=mission_base(spec), samples=_sample_ids(table))

@@ -19,6 +19,7 @@ import numpy as np
 from .. import params as _params
 from ..params import COUNT_FIELDS
 from . import distributions as D
+from ..cycles.synth import field_defaults, MissionFactorError, MissionFactors
 
 #: Physically plausible ranges, tighter than (or in addition to) ``params.RANGES``:
 #: path -> (low, high, low_open, high_open).
@@ -83,15 +84,11 @@ def to_parameter(mode: str, nominal_value: float, value):
 
 def mission_defaults() -> dict[str, Any]:
     """Field -> default value of ``cycles.synth.MissionFactors`` (the reference route)."""
-    from ..cycles.synth import field_defaults
-
     return field_defaults()
 
 
 def check_mission_value(field: str, value: float) -> str | None:
     """Why ``mission.<field> = value`` is not allowed (other fields at their defaults), or None."""
-    from ..cycles.synth import MissionFactorError, MissionFactors
-
     if not np.isfinite(value):
         return "it must be finite"
     try:

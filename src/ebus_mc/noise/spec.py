@@ -50,6 +50,7 @@ from .. import registry
 from . import distributions as D
 from .limits import (COUNT_FIELDS, PLAUSIBLE_RANGES, factor_violation, mission_defaults, nominal_table,
                      param_limits, to_parameter)
+from ..cycles import synth
 
 
 class SpecError(ValueError):
@@ -324,7 +325,6 @@ def _parse_mission_base(origin: str, table: Any) -> dict[str, Any]:
         else:
             value = float(value)
         out[key] = value
-    from ..cycles import synth
 
     try:
         dataclasses.replace(synth.MissionFactors(), **out).validate()

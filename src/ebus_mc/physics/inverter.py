@@ -23,6 +23,7 @@ hold. ``prepare`` computes the reciprocal spacings once per run.
 from typing import Any, NamedTuple
 
 import jax.numpy as jnp
+from .motor import torque_constant
 
 
 class Table(NamedTuple):
@@ -68,8 +69,6 @@ def uses_map(inverter) -> bool:
 def prepare(inverter, motor=None):
     """The per-run form of the inverter: a ``Table`` when a map is given, else a ``LossModel``."""
     if not uses_map(inverter):
-        from .motor import torque_constant
-
         return LossModel(inverter.loss_constant_w, inverter.loss_linear_w_per_a, inverter.loss_quadratic_ohm,
                          inverter.loss_speed_w_rad_s, torque_constant(motor), motor.stator_resistance_ohm,
                          inverter.torque_min_nm, inverter.torque_max_nm, inverter.speed_min_rad_s,

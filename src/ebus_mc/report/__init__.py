@@ -20,6 +20,8 @@ paper's numbers come from ``data/paper_reference.toml`` (``ebus_mc.paper``).
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: the block report, the fleet section and their readers load only for such a folder
+
 import datetime as _dt
 import html
 import shutil

@@ -6,6 +6,8 @@
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: the sizing analysis loads only when a block report is written
+
 import datetime as _dt
 import html
 import json

@@ -5,6 +5,8 @@ Plain Python and pandas; the only model call is ``nominal_runs``.
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: the model (JAX) loads only when the nominal runs are drawn
+
 import dataclasses
 import json
 import warnings

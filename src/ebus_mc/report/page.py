@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: the run-folder helpers load only for a manifest that names a cycle
+
 import html
 import json
 import urllib.parse
@@ -14,6 +16,7 @@ import pandas as pd
 from ..cycles.core import Cycle
 from ._format import _fmt
 from .figures import FigureEntry
+import re
 
 _CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,sans-serif;margin:0 auto;max-width:1100px;padding:1em 2em;
@@ -137,7 +140,5 @@ def _spec_name(manifest: Mapping[str, Any]) -> str:
 
 def figures_in(index_html: str | Path) -> list[str]:
     """The image files an index.html references (paths relative to its folder), in page order."""
-    import re
-
     text = Path(index_html).read_text(encoding="utf-8")
     return [urllib.parse.unquote(html.unescape(m)) for m in re.findall(r"<img[^>]*\bsrc=\"([^\"]+)\"", text)]

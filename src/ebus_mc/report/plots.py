@@ -14,6 +14,8 @@ aux_power_kw``.
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: matplotlib loads only when something is drawn
+
 from collections.abc import Mapping, Sequence
 
 import numpy as np

@@ -34,11 +34,15 @@ was started with it), so N one-thread workers do not oversubscribe N cores.
 
 from __future__ import annotations
 
+# Lazy imports: dask is an optional dependency (the dask extra): it loads only for a Dask runner
+
 import logging
 import os
 import time
 from contextlib import contextmanager
 from typing import Any, Callable, Iterable, Iterator
+from ..compile_cache import CompileClock
+from concurrent.futures import CancelledError
 
 #: The optional dependency (``pip install 'ebus-mc[dask]'``).
 INSTALL_HINT = "pip install 'ebus-mc[dask]'"
@@ -74,7 +78,6 @@ def _on_worker(fn: Callable, job: Any, item: Any):
             os.environ["EBUS_MC_THREADS"] = str(max(1, int(get_worker().state.nthreads)))
         except (ImportError, ValueError, AttributeError):
             pass
-    from ..compile_cache import CompileClock
 
     clock = CompileClock()
     t0 = time.perf_counter()
@@ -114,7 +117,6 @@ class DaskRunner:
         scattered job with it, so the scheduler cancels the task as "forgotten") is submitted again with a
         fresh copy of the job, up to ``MAX_RESUBMITS`` times; a task that kills every worker it runs on is a
         ``DistributedError``. Each item is yielded once."""
-        from concurrent.futures import CancelledError
 
         from distributed import as_completed
         from distributed.scheduler import KilledWorker

@@ -44,7 +44,7 @@ from .. import compile_cache, model
 from .._xla import warn_if_slow_loops
 from ..cycles.core import Cycle, pad_cycles
 from ..model import ModelInputs, SimConfig
-from ..noise.apply import Batch
+from ..noise.apply import Batch, apply_factors, mission_cycles
 from ..params import BusParams, load_params
 
 compile_cache.enable()  # a no-op when ebus_mc was imported before JAX (it set the cache up then)
@@ -255,8 +255,6 @@ def evaluate(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | Non
     ``set_paths`` ({parameter path: (n,) values}) sets per-sample parameters
     after the factors (a block sets each trip's initial SOC this way).
     """
-    from ..noise.apply import apply_factors, mission_cycles
-
     params = load_params() if params is None else params
     config = config or SimConfig()
     table = table.reset_index(drop=True) if "sample" not in table.columns else table
@@ -340,8 +338,6 @@ def start_trace_compile(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusP
     threads wait for it), so the trace executable compiles on the idle one, and the re-runs at the end of
     the sweep only run. ``trace_samples`` waits for this compile instead of starting a second one.
     Mission specs (one cycle per sample) are traced one by one and are not compiled ahead."""
-    from ..noise.apply import apply_factors
-
     if len(table) == 0 or spec.has_mission:
         return None
     params = load_params() if params is None else params
@@ -369,8 +365,6 @@ def trace_samples(spec, table: pd.DataFrame, rows: dict[str, int], *, cycle: Cyc
     On a shared cycle the chosen samples run as one vmapped call; mission
     samples (each its own cycle) run one by one.
     """
-    from ..noise.apply import apply_factors, mission_cycles
-
     params = load_params() if params is None else params
     config = dataclasses.replace(config or SimConfig(), trace=True)
     if not rows:

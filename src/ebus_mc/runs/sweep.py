@@ -35,6 +35,7 @@ from .distributed import open_runner
 from .results import cycle_hash, model_fingerprint, summarize, versions, write_json, write_parquet
 from .store import (ChunkStore, FolderError, FolderMismatch, begin_run, folder_lock, progress_bar,
                     stderr_log)
+from ..noise.samplers import sample_unit
 
 TRACE_QUANTILES = {"p05": 0.05, "p50": 0.50, "p95": 0.95}
 #: Longest synthesized mission the default chunk size is planned for (s): the cycles are drawn chunk by chunk.
@@ -48,8 +49,6 @@ SweepMismatch = FolderMismatch
 
 
 def draw_table(spec, n: int, sampler: str, seed: int) -> pd.DataFrame:
-    from ..noise.samplers import sample_unit
-
     u = sample_unit(spec.d, n, sampler, seed)
     table = spec.ppf(u)
     table.insert(0, "sample", np.arange(n, dtype=np.int64))

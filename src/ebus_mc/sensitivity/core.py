@@ -25,6 +25,8 @@ in ``meta["n_accepted_flagged"]``; a non-finite output is never accepted.
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: the engine (JAX) loads only for the bus evaluator
+
 import dataclasses
 import math
 from typing import Any, Callable, Mapping, Sequence

@@ -17,6 +17,8 @@ Both measure association in the sample: correlated factors share credit.
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: ranking a finished sweep folder does not load JAX (the model's output names)
+
 from pathlib import Path
 from typing import Sequence
 

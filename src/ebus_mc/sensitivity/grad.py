@@ -36,6 +36,8 @@ differentiate at their arg-max/arg-min. The finite-difference check
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: the model (JAX) loads only for the bus path
+
 import time
 from typing import Any, Callable, Mapping, Sequence
 
@@ -46,6 +48,7 @@ import pandas as pd
 
 from ..params import COUNT_FIELDS, BusParams, field_paths, get_path, load_params, replace_path
 from .core import DEFAULT_OUTPUTS, SensitivityError, SensitivityResult, rank_table
+import dataclasses
 
 KELVIN_OFFSET = 273.15
 
@@ -221,7 +224,6 @@ def bus_model_fn(cycle, config=None):
 
     config = model.SimConfig() if config is None else config
     if getattr(config, "trace", False):
-        import dataclasses
         config = dataclasses.replace(config, trace=False)
     inputs = model.prepare_inputs(cycle, config)
 

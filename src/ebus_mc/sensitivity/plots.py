@@ -17,6 +17,8 @@ and writes a PNG (no pyplot state is touched, safe in the CLI).
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: matplotlib loads only when something is drawn
+
 from pathlib import Path
 from typing import Sequence
 

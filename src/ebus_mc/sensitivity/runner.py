@@ -11,6 +11,8 @@ Output folder (``save_results``)::
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: matplotlib and rich load only when results are drawn or printed
+
 import json
 import time
 from pathlib import Path

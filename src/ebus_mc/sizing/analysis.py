@@ -43,6 +43,7 @@ import pandas as pd
 
 from .blocks import Block
 from .charging import Pack, layover
+from ..physics.battery import capacity_fade
 
 RELIABILITIES = (0.95, 0.99, 0.999)
 N_BOOT = 400
@@ -52,8 +53,6 @@ GRID_POINTS = 41
 
 def eol_capacity_fraction() -> float:
     """f1 at N = N_nom (eq 12): the capacity left at end of life (0.8)."""
-    from ..physics.battery import capacity_fade
-
     return round(float(capacity_fade(1.0, 1.0)), 6)  # float32 in the model: 0.80000001
 
 

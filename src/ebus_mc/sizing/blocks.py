@@ -37,6 +37,8 @@ from pathlib import Path
 from typing import Any
 
 from .. import registry
+from ..cycles.core import CycleError
+from ..cycles.io import load_cycle
 
 __all__ = ["Block", "BlockError", "available_blocks", "load_block", "factor_scopes", "PER_TRIP_TARGETS"]
 
@@ -260,9 +262,6 @@ def load_block(name_or_path: str | Path, *, check_cycles: bool = True) -> Block:
 
 
 def _check_cycle(r: _Reader, field: str, name: str, ref: str) -> None:
-    from ..cycles.core import CycleError
-    from ..cycles.io import load_cycle
-
     try:
         load_cycle(ref)
     except (CycleError, FileNotFoundError, OSError, ValueError) as e:

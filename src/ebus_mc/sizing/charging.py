@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..model.outputs import J_PER_KWH
+from ..physics import battery
 
 DEFAULT_DT_S = 5.0  # s: sub-step of the layover integration (CV time constant R Q / (dE/dSOC) is minutes)
 
@@ -63,8 +64,6 @@ class Pack:
 
 def pack_from_params(params_batched, n: int, cv_cell_voltage_v: float) -> Pack:
     """The pack constants of (possibly batched) parameters, as float64 arrays of shape (n,)."""
-    from ..physics import battery
-
     b = params_batched.battery
     r_ss, r_tau, _, capacity_c = battery.pack_constants(b)
     full = lambda x: np.broadcast_to(np.asarray(x, dtype=np.float64), (n,)).copy()  # noqa: E731
@@ -80,8 +79,6 @@ def pack_from_params(params_batched, n: int, cv_cell_voltage_v: float) -> Pack:
 
 def open_circuit_voltage(pack: Pack, soc) -> np.ndarray:
     """Pack OCV (V) at ``soc``, eq 7 times the cells in series."""
-    from ..physics import battery
-
     return pack.cells_series * np.asarray(battery.ocv_cell(pack.ocv_coefficients, np.asarray(soc, dtype=np.float64)),
                                           dtype=np.float64)
 
@@ -117,8 +114,6 @@ def layover(soc0, duration_s: float, charger_power_w, aux_power_w: float, pack: 
 
 @functools.partial(jax.jit, static_argnums=(11,))
 def _layover_kernel(soc, power_w, cells_series, r, q, i_bms, v_cv, coefficients, aux_w, soc_max, h, steps):
-    from ..physics import battery
-
     def step(_, carry):
         soc, energy, i_max = carry
         e = cells_series * battery.ocv_cell(coefficients, soc)

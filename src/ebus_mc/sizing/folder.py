@@ -15,6 +15,9 @@ from .blocks import Block
 from .analysis import RELIABILITIES, block_outcomes, size
 from .charging import pack_from_params
 from .run import TRIP_OUTPUTS
+from ..noise.apply import apply_factors
+from ..noise.spec import SpecError, load_spec
+from ..params import load_params
 
 
 class SizingError(ValueError):
@@ -76,10 +79,6 @@ def load_block_sweep(folder: str | Path, *, soc_window: tuple[float, float] = (0
 
 
 def _one_trip(folder: Path, samples: pd.DataFrame, manifest: dict, soc_window, reserve: float) -> BlockSweep:
-    from ..noise.apply import apply_factors
-    from ..noise.spec import SpecError, load_spec
-    from ..params import load_params
-
     lo, hi = (float(x) for x in soc_window)
     if not 0.0 <= lo < hi <= 1.0:
         raise SizingError(f"soc window {list(soc_window)}: expected 0 <= low < high <= 1")

@@ -50,6 +50,9 @@ from ..runs.results import cycle_hash, model_fingerprint, versions, write_json, 
 from ..runs.store import ChunkStore, FolderDamaged, begin_run, folder_lock, progress_bar, stderr_log
 from ..runs.sweep import MISSION_BOUND_S, draw_table
 from .charging import Pack, layover, pack_from_params
+from ..cycles.io import load_cycle
+from .analysis import block_outcomes, size as size_rows
+from ..noise.apply import apply_factors
 
 #: Trip outputs kept per trip (samples.parquet ``trip{k}_<name>``), from the engine's scalar outputs.
 TRIP_OUTPUTS = {"energy_kwh": "net_battery_energy_kwh", "energy_per_km_kwh": "energy_per_km_kwh",
@@ -115,8 +118,6 @@ def run_blocks(block: Block, spec, *, n: int = 4096, sampler: str = "sobol", see
 
 def _run_locked(block: Block, spec, *, n, sampler, seed, out: Path, params, config, chunk_size, progress, overwrite,
                 on_trip, log, workers=None, scheduler=None) -> Path:
-    from ..cycles.io import load_cycle
-
     t_start = time.perf_counter()
     loaded = {c: load_cycle(c) for c in dict.fromkeys(block.cycles)}
     cycles = [loaded[c] for c in block.cycles]
@@ -161,7 +162,6 @@ def _run_locked(block: Block, spec, *, n, sampler, seed, out: Path, params, conf
                     on_trip(s, k0 + j, size[s])
     t_ran = time.perf_counter()
 
-    from .analysis import block_outcomes, size as size_rows
 
     samples = assemble(block, spec, params, block_table, stores, starts, chunk, n, per_trip)
     samples = pd.concat([samples, block_outcomes(samples, block)], axis=1)
@@ -272,8 +272,6 @@ def _pack(block: Block, spec, params: BusParams, block_rows: pd.DataFrame) -> Pa
     The layover charging uses these for every layover of the day: a battery factor forced per trip
     (``factors.per_trip``) acts on the trips but not on the charging.
     """
-    from ..noise.apply import apply_factors
-
     names = [c for c in block_rows.columns if c != "sample"]
     only = dataclasses.replace(spec, factors=tuple(f for f in spec.factors if f.name in names))
     pb = apply_factors(params, block_rows, only, check=False).params

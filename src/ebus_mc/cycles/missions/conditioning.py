@@ -22,6 +22,8 @@ How the channels become model inputs (``MissionOptions``)
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: pandas loads only when a file is read
+
 import dataclasses
 import math
 from pathlib import Path

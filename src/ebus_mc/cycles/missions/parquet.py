@@ -3,6 +3,8 @@ columns ``MISSION_COLUMNS``, the name, source and metadata in the schema's ``ebu
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: pandas and pyarrow load only when a mission file is read or written
+
 import json
 from pathlib import Path
 

@@ -10,6 +10,8 @@ inputs: ``conditioning``.
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: pandas loads only when a file is read
+
 from pathlib import Path
 
 import numpy as np

@@ -20,6 +20,8 @@ significant digits; ``ebus-mc cycles fit`` reruns it and prints it.
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: scipy.optimize loads only when a driving style is fitted
+
 import dataclasses
 import math
 from typing import Mapping
@@ -27,6 +29,9 @@ from typing import Mapping
 import numpy as np
 
 from .factors import MissionFactorError, MissionFactors
+from ..stats import cycle_stats
+from .planner import synthesize
+from .presets import PRESETS
 
 #: The reference route's statistics: (target, weight, source). The duration is not fitted: the
 #: reference sets ``target_mean_speed_kmh`` (Table 2's 10.43 km in 1548.3 s), which scales the dwells.
@@ -115,9 +120,6 @@ def misfit(stats: Mapping[str, float], targets: Mapping[str, tuple[float, float,
 
 def style_stats(factors: MissionFactors, seed: int, params=None) -> dict[str, float]:
     """``cycle_stats`` of the synthesized cycle (inf-free: a refused factor set raises)."""
-    from ..stats import cycle_stats
-    from .planner import synthesize
-
     return cycle_stats(synthesize(factors, seed, params=params))
 
 
@@ -164,8 +166,6 @@ def fit_style(targets: Mapping[str, tuple[float, float, str]] = REFERENCE_TARGET
     from scipy.optimize import differential_evolution, minimize
 
     if base is None:
-        from .presets import PRESETS
-
         base = dataclasses.replace(PRESETS["reference"][0], target_mean_speed_kmh=REFERENCE_MEAN_SPEED_KMH,
                                    dwell_mean_s=REFERENCE_DWELL_MEAN_S, **FIT_START)
     problem = _Problem(targets, base, seed, fields, params)
@@ -190,8 +190,6 @@ def dwell_for_duration(factors: MissionFactors, seed: int, params=None) -> Missi
     set gets the dwell mean (bisection, to 0.001 s) that gives the same
     duration with the same seed.
     """
-    from .planner import synthesize
-
     length_m = int(round(factors.route_length_km * 1000.0))
     want = length_m / (factors.target_mean_speed_kmh / 3.6)
     free = dataclasses.replace(factors, target_mean_speed_kmh=None)

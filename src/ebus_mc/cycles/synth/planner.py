@@ -8,6 +8,8 @@ of ``data/nominal.toml`` by default), never a second copy.
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: scipy loads only when a mission is synthesized
+
 import dataclasses
 import functools
 import math
@@ -18,6 +20,7 @@ import numpy as np
 from ..core import Cycle
 from .factors import MissionFactorError, MissionFactors, factors_from_mapping
 from . import profiles
+from ..stats import stop_episodes
 
 #: Bumped whenever the algorithm changes the output for the same factors and seed.
 SYNTH_VERSION = 2
@@ -49,7 +52,7 @@ def road_load(params=None) -> RoadLoad:
 
 @functools.lru_cache(maxsize=1)
 def _nominal_road_load() -> RoadLoad:
-    from ...params import load_params
+    from ...params import load_params  # lazy: params loads JAX, which a synthesis given its params does not need
 
     return road_load(load_params())
 
@@ -226,7 +229,6 @@ def synthesize(factors: MissionFactors | None = None, seed: int = 0, name: str |
         motions.append((stretch_times(v), np.asarray(v)))
     t, speed, width = _timeline(f, motions, dwell_planned, length_m)
 
-    from ..stats import stop_episodes
 
     stop = np.zeros(t.size, dtype=bool)
     for i0, _ in stop_episodes(t, speed):

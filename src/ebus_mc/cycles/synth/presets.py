@@ -9,6 +9,7 @@ from typing import Iterable
 from ..core import Cycle, CycleError
 from .factors import MissionFactors
 from .planner import synthesize
+from ..io import repo_cycles_dir, save_cycle
 
 #: Net elevation change of the synthetic extremes (m): the calibration knobs.
 #: Not published: the paper says only "extreme road-grade -15 % / +15 %" and
@@ -85,8 +86,6 @@ def synthesize_preset(name: str, seed: int | None = None) -> Cycle:
 
 def write_builtins(out_dir: str | Path | None = None, names: Iterable[str] | None = None) -> list[Path]:
     """Regenerate the built-in cycle files (default: the repository's cycles/ folder)."""
-    from ..io import repo_cycles_dir, save_cycle
-
     d = Path(out_dir) if out_dir is not None else repo_cycles_dir()
     written = []
     for name in (names or PRESETS):

@@ -7,6 +7,8 @@ factors leaves the other draws as they were.
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: scipy.signal loads only when a mission is synthesized
+
 import math
 from typing import Any
 
