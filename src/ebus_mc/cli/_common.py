@@ -33,6 +33,8 @@ from typing import Any, Iterable, Iterator, NoReturn, Optional
 
 import typer
 
+from .._xla import DEFAULT_DT
+
 #: Exit status of every failed command (bad input, impossible option, a library error).
 EXIT_FAILURE = 2
 
@@ -162,6 +164,25 @@ def sim_config(dt: float, integrator: str, trace_dt: float = 1.0):
 WORKERS_HELP = ("run the chunks as tasks on a Dask LocalCluster of N worker processes on this machine, one "
                 "thread each (needs the dask extra; results identical to a local run)")
 SCHEDULER_HELP = "run the chunks as tasks on the Dask cluster at ADDRESS, e.g. tcp://head:8786 (docs/scaleout.md)"
+
+# The options several commands share, each declared once (a command takes ``name: type = NAME_OPT``); an option
+# whose default or meaning differs from command to command (-n, --out, --json, simulate's --cycle) stays with
+# its command.
+VEHICLE_OPT = typer.Option(None, "--vehicle", help=VEHICLE_HELP)
+PARAMS_OPT = typer.Option(None, "--params", help="TOML parameter file (entries to change)")
+SET_OPT = typer.Option(None, "--set", help="override a parameter: section.name=value (repeatable)")
+DT_OPT = typer.Option(DEFAULT_DT, "--dt", help="time step (s)")
+INTEGRATOR_OPT = typer.Option("semi-implicit", "--integrator", help="semi-implicit (default) or rk4")
+SPEC_OPT = typer.Option("paper-2018", "--spec", help="noise spec name (noise_specs/) or TOML path")
+CYCLE_OPT = typer.Option("reference", "--cycle", help="built-in cycle name or a CSV/Parquet file")
+MISSION_OPT = typer.Option(..., "--mission", help=MISSION_HELP)
+SAMPLER_OPT = typer.Option("sobol", "--sampler", help="mc, lhs or sobol")
+SEED_OPT = typer.Option(0, "--seed", help="seed of the sample draw (and of synthesized missions)")
+CHUNK_SIZE_OPT = typer.Option(None, "--chunk-size", help="samples (blocks) per batched call (default: from memory)")
+OVERWRITE_OPT = typer.Option(False, "--overwrite", help="replace an existing, different run in --out")
+NO_PROGRESS_OPT = typer.Option(False, "--no-progress", help="no progress bar")
+WORKERS_OPT = typer.Option(None, "--workers", metavar="N", help=WORKERS_HELP)
+SCHEDULER_OPT = typer.Option(None, "--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
 
 
 def emit_result(result: dict, as_json: bool, out: Optional[Path] = None, write=None) -> bool:

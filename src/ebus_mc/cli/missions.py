@@ -10,7 +10,7 @@ from typing import Optional
 
 import typer
 
-from ._common import (CELL_OPT, ELEVATION_OPT, RESAMPLE_OPT, SMOOTH_OPT, VEHICLE_HELP, emit_result, fail,
+from ._common import (CELL_OPT, ELEVATION_OPT, RESAMPLE_OPT, SMOOTH_OPT, VEHICLE_OPT, emit_result, fail,
                       load_mission_arg, user_errors)
 
 app = typer.Typer(help="Measured missions: import a logged trip (ZTBus, ...) as a mission file; compare a sweep "
@@ -91,7 +91,7 @@ def compare(
 def road_load(
     file: Path = typer.Argument(..., help="the measured mission (ZTBus CSV or mission Parquet) with a traction-force "
                                           "channel"),
-    vehicle: Optional[str] = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
+    vehicle: Optional[str] = VEHICLE_OPT,
     windows: Optional[str] = typer.Option(
         None, "--windows", help="fit once per elevation smoothing window, comma-separated metres (e.g. "
                                 "200,400,800,1600); default: the --elevation-window-m alone"),

@@ -12,8 +12,8 @@ from typing import Optional
 
 import typer
 
-from ._common import (SCHEDULER_HELP, VEHICLE_HELP, WORKERS_HELP, fail, load_cycle_arg, load_params_arg, load_spec_arg,
-                      user_errors)
+from ._common import (CYCLE_OPT, PARAMS_OPT, SCHEDULER_OPT, SEED_OPT, SPEC_OPT, VEHICLE_OPT, WORKERS_OPT, fail,
+                      load_cycle_arg, load_params_arg, load_spec_arg, user_errors)
 
 
 class Method(str, Enum):
@@ -28,17 +28,17 @@ class Method(str, Enum):
 def sensitivity(
     method: Method = typer.Option(Method.all, "--method", "-m",
                                   help="sobol | morris | oat | grad | corr | all (corr only with --sweep)."),
-    spec: str = typer.Option("paper-2018", "--spec", help="Noise spec: a name in noise_specs/ or a TOML path."),
-    cycle: str = typer.Option("reference", "--cycle", help="Drive cycle: a built-in name or a CSV/Parquet path."),
+    spec: str = SPEC_OPT,
+    cycle: str = CYCLE_OPT,
     n: int = typer.Option(1024, "-n", "--n",
                           help="Sobol' base samples (rounded up to a power of 2; n (d + 2) runs)."),
     trajectories: int = typer.Option(40, "--trajectories", help="Morris trajectories (r (d + 1) runs)."),
     levels: int = typer.Option(4, "--levels", help="Morris grid levels (even)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the designs (and of stochastic mission cycles)."),
+    seed: int = SEED_OPT,
     out: Path = typer.Option(Path("runs/sensitivity"), "--out", help="Output folder."),
     sweep: Optional[Path] = typer.Option(None, "--sweep", help="Sweep folder for --method corr (no new runs)."),
-    vehicle: Optional[str] = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
-    params: Optional[Path] = typer.Option(None, "--params", help="Parameter set TOML (default: nominal)."),
+    vehicle: Optional[str] = VEHICLE_OPT,
+    params: Optional[Path] = PARAMS_OPT,
     q_low: float = typer.Option(0.05, "--q-low", help="OAT low quantile."),
     q_high: float = typer.Option(0.95, "--q-high", help="OAT high quantile."),
     max_failed_fraction: float = typer.Option(
@@ -53,8 +53,8 @@ def sensitivity(
              "energy_imbalance are never accepted. Pass --accept none to be strict."),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Write a PNG per method and output."),
     json_out: bool = typer.Option(False, "--json", help="Print the rankings as one JSON object (only that)."),
-    workers: Optional[int] = typer.Option(None, "--workers", metavar="N", help=WORKERS_HELP),
-    scheduler: Optional[str] = typer.Option(None, "--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP),
+    workers: Optional[int] = WORKERS_OPT,
+    scheduler: Optional[str] = SCHEDULER_OPT,
 ) -> None:
     """Rank the noise factors of a spec: Sobol', Morris, OAT tornado, elasticities, sweep correlations."""
     from rich.console import Console

@@ -10,9 +10,9 @@ from typing import List, Optional
 
 import typer
 
-from .._xla import DEFAULT_DT
-from ._common import (CELL_OPT, ELEVATION_OPT, MISSION_HELP, RESAMPLE_OPT, SMOOTH_OPT, VEHICLE_HELP, fail,
-                      load_cycle_arg, load_mission_arg, load_params_arg, sim_config, table_console)
+from ._common import (CELL_OPT, DT_OPT, ELEVATION_OPT, INTEGRATOR_OPT, MISSION_HELP, PARAMS_OPT, RESAMPLE_OPT,
+                      SET_OPT, SMOOTH_OPT, VEHICLE_OPT, fail, load_cycle_arg, load_mission_arg, load_params_arg,
+                      sim_config, table_console)
 
 #: Keys ``simulate --json`` promises (it prints every scalar output, these among them).
 SIMULATE_KEYS = ["energy_per_km_kwh", "distance_km", "duration_s", "battery_energy_out_kwh", "regen_energy_kwh",
@@ -23,16 +23,16 @@ SIMULATE_KEYS = ["energy_per_km_kwh", "distance_km", "duration_s", "battery_ener
 def simulate(
     cycle: Optional[str] = typer.Option(None, "--cycle", help="built-in cycle name or a CSV/Parquet file "
                                                                "(default reference)"),
-    vehicle: Optional[str] = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
+    vehicle: Optional[str] = VEHICLE_OPT,
     mission: Optional[Path] = typer.Option(None, "--mission", help=MISSION_HELP + " (instead of --cycle)"),
     resample_s: Optional[float] = RESAMPLE_OPT,
     speed_smoothing_s: float = SMOOTH_OPT,
     elevation_window_m: float = ELEVATION_OPT,
     elevation_cell_m: float = CELL_OPT,
-    params: Optional[Path] = typer.Option(None, "--params", help="TOML parameter file (entries to change)"),
-    set_: Optional[List[str]] = typer.Option(None, "--set", help="override a parameter: section.name=value"),
-    dt: float = typer.Option(DEFAULT_DT, "--dt", help="time step (s)"),
-    integrator: str = typer.Option("semi-implicit", "--integrator", help="semi-implicit (default) or rk4"),
+    params: Optional[Path] = PARAMS_OPT,
+    set_: Optional[List[str]] = SET_OPT,
+    dt: float = DT_OPT,
+    integrator: str = INTEGRATOR_OPT,
     trace_out: Optional[Path] = typer.Option(None, "--trace-out", help="write traces to this Parquet file"),
     trace_dt: float = typer.Option(1.0, "--trace-dt", help="trace interval (s), a multiple of --dt"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),

@@ -10,9 +10,9 @@ from typing import List, Optional
 
 import typer
 
-from .._xla import DEFAULT_DT
-from ._common import (SCHEDULER_HELP, VEHICLE_HELP, WORKERS_HELP, check_sampling, fail, load_params_arg,
-                      load_spec_arg, note, sim_config, table_console, user_errors)
+from ._common import (CHUNK_SIZE_OPT, DT_OPT, INTEGRATOR_OPT, NO_PROGRESS_OPT, OVERWRITE_OPT, PARAMS_OPT, SAMPLER_OPT,
+                      SCHEDULER_OPT, SEED_OPT, SET_OPT, SPEC_OPT, VEHICLE_OPT, WORKERS_OPT, check_sampling, fail,
+                      load_params_arg, load_spec_arg, note, sim_config, table_console, user_errors)
 
 
 def _fractions(text: str, option: str, count: int | None = None) -> list[float]:
@@ -28,21 +28,21 @@ def _fractions(text: str, option: str, count: int | None = None) -> list[float]:
 def block(
     file: str = typer.Argument(..., help="block file (TOML) or a built-in block name (reference-day)"),
     n: int = typer.Option(4096, "-n", "--n", help="number of Monte Carlo blocks"),
-    spec: str = typer.Option("paper-2018", "--spec", help="noise spec name (noise_specs/) or TOML path"),
-    vehicle: Optional[str] = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
-    params: Optional[Path] = typer.Option(None, "--params"),
-    set_: Optional[List[str]] = typer.Option(None, "--set"),
-    sampler: str = typer.Option("sobol", "--sampler", help="mc, lhs or sobol"),
-    seed: int = typer.Option(0, "--seed"),
+    spec: str = SPEC_OPT,
+    vehicle: Optional[str] = VEHICLE_OPT,
+    params: Optional[Path] = PARAMS_OPT,
+    set_: Optional[List[str]] = SET_OPT,
+    sampler: str = SAMPLER_OPT,
+    seed: int = SEED_OPT,
     out: Optional[Path] = typer.Option(None, "--out", help="output folder (default runs/block-<name>-n<N>-s<seed>)"),
-    dt: float = typer.Option(DEFAULT_DT, "--dt", help="time step (s)"),
-    integrator: str = typer.Option("semi-implicit", "--integrator"),
-    chunk_size: Optional[int] = typer.Option(None, "--chunk-size", help="blocks per batched call (default: from memory)"),
-    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing, different block sweep in --out"),
+    dt: float = DT_OPT,
+    integrator: str = INTEGRATOR_OPT,
+    chunk_size: Optional[int] = CHUNK_SIZE_OPT,
+    overwrite: bool = OVERWRITE_OPT,
     as_json: bool = typer.Option(False, "--json", help="print summary.json (the sizing at 0.95, 0.99, 0.999)"),
-    no_progress: bool = typer.Option(False, "--no-progress"),
-    workers: Optional[int] = typer.Option(None, "--workers", metavar="N", help=WORKERS_HELP),
-    scheduler: Optional[str] = typer.Option(None, "--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP),
+    no_progress: bool = NO_PROGRESS_OPT,
+    workers: Optional[int] = WORKERS_OPT,
+    scheduler: Optional[str] = SCHEDULER_OPT,
 ):
     """Run N Monte Carlo blocks (a day's trips with layovers and charging); resumable: rerun to continue."""
     check_sampling(sampler, n, "block")

@@ -10,29 +10,29 @@ from typing import List, Optional
 
 import typer
 
-from .._xla import DEFAULT_DT
-from ._common import (SCHEDULER_HELP, VEHICLE_HELP, WORKERS_HELP, check_sampling, load_inputs, load_spec_arg,
-                      note, sim_config, table_console, user_errors)
+from ._common import (CHUNK_SIZE_OPT, CYCLE_OPT, DT_OPT, INTEGRATOR_OPT, NO_PROGRESS_OPT, OVERWRITE_OPT, PARAMS_OPT,
+                      SAMPLER_OPT, SCHEDULER_OPT, SEED_OPT, SET_OPT, SPEC_OPT, VEHICLE_OPT, WORKERS_OPT,
+                      check_sampling, load_inputs, load_spec_arg, note, sim_config, table_console, user_errors)
 
 
 def sweep(
-    spec: str = typer.Option("paper-2018", "--spec", help="noise spec name (noise_specs/) or TOML path"),
-    cycle: str = typer.Option("reference", "--cycle", help="built-in cycle name or a CSV/Parquet file"),
+    spec: str = SPEC_OPT,
+    cycle: str = CYCLE_OPT,
     n: int = typer.Option(4096, "-n", "--n", help="number of samples"),
-    sampler: str = typer.Option("sobol", "--sampler", help="mc, lhs or sobol"),
-    seed: int = typer.Option(0, "--seed"),
+    sampler: str = SAMPLER_OPT,
+    seed: int = SEED_OPT,
     out: Optional[Path] = typer.Option(None, "--out", help="output folder (default runs/sweep-<spec>-<cycle>-n<N>-s<seed>)"),
-    vehicle: Optional[str] = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
-    params: Optional[Path] = typer.Option(None, "--params"),
-    set_: Optional[List[str]] = typer.Option(None, "--set"),
-    dt: float = typer.Option(DEFAULT_DT, "--dt", help="time step (s)"),
-    integrator: str = typer.Option("semi-implicit", "--integrator"),
-    chunk_size: Optional[int] = typer.Option(None, "--chunk-size", help="samples per batched call (default: from memory)"),
-    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing, different sweep in --out"),
-    workers: Optional[int] = typer.Option(None, "--workers", metavar="N", help=WORKERS_HELP),
-    scheduler: Optional[str] = typer.Option(None, "--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP),
+    vehicle: Optional[str] = VEHICLE_OPT,
+    params: Optional[Path] = PARAMS_OPT,
+    set_: Optional[List[str]] = SET_OPT,
+    dt: float = DT_OPT,
+    integrator: str = INTEGRATOR_OPT,
+    chunk_size: Optional[int] = CHUNK_SIZE_OPT,
+    overwrite: bool = OVERWRITE_OPT,
+    workers: Optional[int] = WORKERS_OPT,
+    scheduler: Optional[str] = SCHEDULER_OPT,
     as_json: bool = typer.Option(False, "--json", help="print summary.json"),
-    no_progress: bool = typer.Option(False, "--no-progress"),
+    no_progress: bool = NO_PROGRESS_OPT,
 ):
     """Monte Carlo sweep: sample a noise spec, run every sample in batched calls, write results."""
     check_sampling(sampler, n, "sample")

@@ -10,22 +10,22 @@ from typing import List, Optional
 
 import typer
 
-from .._xla import DEFAULT_DT
-from ._common import (CELL_OPT, ELEVATION_OPT, MISSION_HELP, RESAMPLE_OPT, SMOOTH_OPT, VEHICLE_HELP, fail,
-                      load_mission_arg, load_params_arg, sim_config, table_console, user_errors)
+from ._common import (CELL_OPT, DT_OPT, ELEVATION_OPT, INTEGRATOR_OPT, MISSION_OPT, PARAMS_OPT, RESAMPLE_OPT, SET_OPT,
+                      SMOOTH_OPT, VEHICLE_OPT, load_mission_arg, load_params_arg, sim_config, table_console,
+                      user_errors)
 
 
 def validate(
-    mission: Path = typer.Option(..., "--mission", help=MISSION_HELP),
-    vehicle: Optional[str] = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
-    params: Optional[Path] = typer.Option(None, "--params", help="TOML parameter file (entries to change)"),
-    set_: Optional[List[str]] = typer.Option(None, "--set", help="override a parameter: section.name=value"),
+    mission: Path = MISSION_OPT,
+    vehicle: Optional[str] = VEHICLE_OPT,
+    params: Optional[Path] = PARAMS_OPT,
+    set_: Optional[List[str]] = SET_OPT,
     resample_s: Optional[float] = RESAMPLE_OPT,
     speed_smoothing_s: float = SMOOTH_OPT,
     elevation_window_m: float = ELEVATION_OPT,
     elevation_cell_m: float = CELL_OPT,
-    dt: float = typer.Option(DEFAULT_DT, "--dt", help="time step (s)"),
-    integrator: str = typer.Option("semi-implicit", "--integrator", help="semi-implicit (default) or rk4"),
+    dt: float = DT_OPT,
+    integrator: str = INTEGRATOR_OPT,
     out: Optional[Path] = typer.Option(None, "--out", help="folder for validation.json, plots and the trace"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ):
@@ -81,9 +81,9 @@ def _print(r: dict, title: str) -> None:
 
 
 def calibrate(
-    mission: Path = typer.Option(..., "--mission", help=MISSION_HELP),
+    mission: Path = MISSION_OPT,
     out: Path = typer.Option(..., "--out", help="folder for vehicle.toml, noise_spec.toml, calibration.json, plots"),
-    vehicle: Optional[str] = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
+    vehicle: Optional[str] = VEHICLE_OPT,
     free: Optional[str] = typer.Option(None, "--free", help="parameters to fit, comma-separated section.field "
                                                             "(default: calibrate.DEFAULT_FREE)"),
     train_fraction: float = typer.Option(0.5, "--train-fraction", help="fit on this first share of the mission's "
@@ -91,14 +91,14 @@ def calibrate(
     average_s: float = typer.Option(1.0, "--average-s", help="fit power means over this many seconds (1: the 1 s "
                                                              "power)"),
     max_evaluations: int = typer.Option(30, "--max-evaluations", help="optimiser budget (model evaluations)"),
-    params: Optional[Path] = typer.Option(None, "--params", help="TOML parameter file (entries to change)"),
-    set_: Optional[List[str]] = typer.Option(None, "--set", help="override a parameter: section.name=value"),
+    params: Optional[Path] = PARAMS_OPT,
+    set_: Optional[List[str]] = SET_OPT,
     resample_s: Optional[float] = RESAMPLE_OPT,
     speed_smoothing_s: float = SMOOTH_OPT,
     elevation_window_m: float = ELEVATION_OPT,
     elevation_cell_m: float = CELL_OPT,
-    dt: float = typer.Option(DEFAULT_DT, "--dt", help="time step (s)"),
-    integrator: str = typer.Option("semi-implicit", "--integrator", help="semi-implicit (default) or rk4"),
+    dt: float = DT_OPT,
+    integrator: str = INTEGRATOR_OPT,
     as_json: bool = typer.Option(False, "--json", help="print calibration.json"),
 ):
     """Fit parameters to a measured mission's power (least squares, JAX derivatives through the whole
