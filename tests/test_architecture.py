@@ -2,6 +2,7 @@
 circles, and no import from a lower layer to a higher one. The layers are declared here, once."""
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -36,7 +37,8 @@ def _modules() -> dict[str, tuple[Path, bool]]:
     return out
 
 
-def import_edges() -> list[tuple[str, str, str]]:
+@functools.lru_cache(maxsize=1)
+def import_edges() -> tuple[tuple[str, str, str], ...]:
     """(importing module, imported module, 'file:line') for every import of an ebus_mc module; ``from X import
     name`` counts as an import of ``X.name`` when that is a module, else of ``X``."""
     modules = _modules()
@@ -65,7 +67,7 @@ def import_edges() -> list[tuple[str, str, str]]:
             else:
                 continue
             edges += [(mod, known(t), where) for t in targets if known(t) != mod]
-    return edges
+    return tuple(edges)
 
 
 def layer(module: str) -> int:
