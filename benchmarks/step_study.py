@@ -19,6 +19,7 @@ from pathlib import Path
 
 from ebus_mc import model
 from ebus_mc.cycles.io import load_cycle
+from ebus_mc.params import load_params
 
 STEPS_S = (0.001, 0.005, 0.01, 0.02, 0.04, 0.05, 0.1)
 ADVISOR = ("CYC_MANHATTAN.csv", "CYC_OCC.csv", "CYC_NewYorkBus.csv")
@@ -41,7 +42,7 @@ def study(cycles: list[str]) -> dict:
         runs.update({f"semi-implicit {dt * 1000:g} ms": model.SimConfig(dt=dt) for dt in STEPS_S})
         res = {}
         for label, cfg in runs.items():
-            r, _ = model.run(cyc, None, cfg)
+            r, _ = model.run(cyc, load_params(), cfg)
             res[label] = {k: r[k] for k in KEYS}
         ref = res["rk4 1 ms"]
         for label, r in res.items():

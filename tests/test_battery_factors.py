@@ -100,7 +100,7 @@ def test_run_cut_short_by_derating_is_flagged_incomplete():
 
 @pytest.mark.parametrize("cycle", ["reference", "best", "worst"])
 def test_every_loss_term_is_nonnegative(cycle):
-    s, _ = model.run(load_cycle(cycle))
+    s, _ = model.run(load_cycle(cycle), load_params())
     for k in LOSSES:
         assert s[k] >= 0.0, (cycle, k, s[k])
     assert s["distance_km"] == pytest.approx(s["cycle_distance_km"], rel=0.005)

@@ -139,7 +139,7 @@ def test_battery_current_step_is_rc_exponential():
 def test_energy_balance_on_real_stop_and_go_cycle(shared_cycles):
     from ebus_mc.cycles.io import load_cycle
 
-    s, tr = model.run(load_cycle(shared_cycles / "CYC_OCC.csv"), trace=True)
+    s, tr = model.run(load_cycle(shared_cycles / "CYC_OCC.csv"), load_params(), trace=True)
     assert abs(s["energy_balance_residual"]) < 1e-3
     assert s["speed_rmse_kmh"] < 0.5  # paper: 0.095 km/h on its route
     assert tr.speed_kmh.min() >= 0.0
@@ -148,7 +148,7 @@ def test_energy_balance_on_real_stop_and_go_cycle(shared_cycles):
 def test_energy_balance_and_tracking_on_reference_cycle():
     from ebus_mc.cycles.io import load_cycle
 
-    s, tr = model.run(load_cycle("reference"), trace=True)
+    s, tr = model.run(load_cycle("reference"), load_params(), trace=True)
     assert abs(s["energy_balance_residual"]) < 1e-3
     assert s["speed_rmse_kmh"] < 0.5
     assert tr.speed_kmh.min() >= 0.0
@@ -163,7 +163,7 @@ def test_speed_never_negative_and_hill_is_held():
     t = np.arange(0.0, 80.0, 0.1)
     v = np.interp(t, [0, 10, 20, 30, 40, 50, 60], [0, 8, 8, 0, 0, 8, 8])
     grade = (np.array([0.0, 50.0, 60.0, 5000.0]), np.array([0.0, 0.0, 0.15, 0.15]))
-    _, tr = model.run(make_cycle(t, v, "hill", grade=grade), trace=True)
+    _, tr = model.run(make_cycle(t, v, "hill", grade=grade), load_params(), trace=True)
     assert tr.speed_kmh.min() >= 0.0
     assert tr.loc[(tr.time_s > 33) & (tr.time_s < 40), "speed_kmh"].max() < 0.2
     # the restart asks 0.8 m/s2 up 15 %: 29 kN, at the motor's phase-current cap (2011 N m, 29.4 kN at the
@@ -220,8 +220,8 @@ def _default_and_rk4_1ms(cycle_name: str, seconds: float):
     from ebus_mc.cycles.io import load_cycle
 
     cyc = cycle_of_duration(load_cycle(cycle_name), seconds)
-    s_def, _ = model.run(cyc, config=SimConfig())
-    s_rk4, _ = model.run(cyc, config=SimConfig(dt=0.001, integrator="rk4"))
+    s_def, _ = model.run(cyc, load_params(), SimConfig())
+    s_rk4, _ = model.run(cyc, load_params(), SimConfig(dt=0.001, integrator="rk4"))
     return s_def, s_rk4
 
 
@@ -298,7 +298,7 @@ def test_every_shared_cycle_loads_and_simulates(shared_cycles):
     assert len(files) >= 8
     for path in files:
         cyc = load_cycle(path)
-        s, _ = model.run(cyc)
+        s, _ = model.run(cyc, load_params())
         assert all(np.isfinite(v) for v in s.values()), path.name
         assert abs(s["energy_balance_residual"]) < 1e-3, (path.name, s["energy_balance_residual"])
         assert s["speed_rmse_kmh"] < 1.0, (path.name, s["speed_rmse_kmh"])
@@ -316,7 +316,7 @@ def test_hill_given_by_position_is_met_where_the_bus_is():
         t_end = 10 + 1500.0 / (v_kmh / 3.6)
         t = np.arange(0.0, t_end, 0.5)
         v = np.interp(t, [0, 10, t_end], [0, v_kmh / 3.6, v_kmh / 3.6])
-        _, tr = model.run(make_cycle(t, v, f"hill{v_kmh:.0f}", grade=grade), trace=True)
+        _, tr = model.run(make_cycle(t, v, f"hill{v_kmh:.0f}", grade=grade), load_params(), trace=True)
         rising = tr[np.gradient(tr.elevation_m.to_numpy()) > 0.01]
         assert rising.position_m.min() == pytest.approx(1000.0, abs=v_kmh / 3.6 + 1.0)
         assert rising.position_m.max() == pytest.approx(1200.0, abs=v_kmh / 3.6 + 1.0)

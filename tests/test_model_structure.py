@@ -11,6 +11,7 @@ from ebus_mc import model
 from ebus_mc.cycles.core import Cycle, flat_grade
 from ebus_mc.cycles.io import load_cycle
 from ebus_mc.model import energy, outputs
+from ebus_mc.params import load_params
 
 MODEL_DIR = Path(model.__file__).resolve().parent
 
@@ -45,7 +46,7 @@ def test_the_model_takes_objects_and_the_face_takes_names_and_paths(tmp_path):
         with pytest.raises(TypeError, match="cycle"):
             model.prepare_inputs(given, cfg)
     by_name = ebus_mc.simulate("reference", trace=False).scalars
-    by_cycle, _ = model.run(load_cycle("reference"))
+    by_cycle, _ = model.run(load_cycle("reference"), load_params())
     assert by_name == by_cycle
     t = np.arange(0.0, 30.1, 0.5)
     v = np.interp(t, [0, 10, 20, 30], [0, 8, 8, 0])
@@ -53,7 +54,7 @@ def test_the_model_takes_objects_and_the_face_takes_names_and_paths(tmp_path):
     path.write_text("time_s,speed_mps\n" + "\n".join(f"{a},{b}" for a, b in zip(t, v)) + "\n")
     from_path = ebus_mc.simulate(str(path), trace=False).scalars
     gx, g = flat_grade()
-    from_cycle, _ = model.run(Cycle("short", t, v, gx, g))
+    from_cycle, _ = model.run(Cycle("short", t, v, gx, g), load_params())
     assert from_path["energy_per_km_kwh"] == pytest.approx(from_cycle["energy_per_km_kwh"], rel=1e-6)
 
 

@@ -109,10 +109,11 @@ WARN_SCRIPT = textwrap.dedent('''
         import jax  # noqa: F401
     from ebus_mc import bench, model
     from ebus_mc.cycles.io import load_cycle
+    from ebus_mc.params import load_params
     cyc = bench.cycle_of_duration(load_cycle("reference"), 10.0)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        model.run(cyc)
+        model.run(cyc, load_params())
     print(sum("not compiled as one kernel" in str(w.message) for w in caught))
 ''')
 
@@ -234,7 +235,7 @@ def test_sweep_folder_and_median_near_nominal(spec, tmp_path):
     """
     cyc = load_cycle("reference")
     folder = sweep(spec, cyc, n=128, sampler="sobol", seed=0, out_dir=tmp_path / "sw", progress=False)
-    nominal, _ = model.run(cyc)
+    nominal, _ = model.run(cyc, load_params())
     summary = json.loads((folder / "summary.json").read_text())
     e = summary["outputs"]["energy_per_km_kwh"]
     assert abs(e["p50"] / nominal["energy_per_km_kwh"] - 1.0) < 0.10

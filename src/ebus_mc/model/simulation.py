@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 
 from .._xla import warn_if_slow_loops
-from ..params import BusParams, float_dtype, load_params
+from ..params import BusParams, float_dtype
 from ..physics import battery
 from .energy import ENERGY_NAMES, ENERGY_TERMS, STEP_TERMS, Energies
 from .inputs import prepare_inputs
@@ -111,10 +111,9 @@ def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig) -> Outpu
     return Outputs(scalars=scalars(p, pl, tot, ext, s0, s_end, soc0, inputs.cycle_distance_m), traces=traces)
 
 
-def run(cycle, params: BusParams | None = None, config: SimConfig | None = None, trace: bool = False):
-    """Simulate one cycle (a ``cycles.core.Cycle``) with one parameter set
-    (default: nominal); returns (dict of Python floats, traces DataFrame or None)."""
-    params = load_params() if params is None else params
+def run(cycle, params: BusParams, config: SimConfig | None = None, trace: bool = False):
+    """Simulate one cycle (a ``cycles.core.Cycle``) with one parameter set (a ``BusParams``: the model reads no
+    file; ``ebus_mc.simulate`` takes names); returns (dict of Python floats, traces DataFrame or None)."""
     config = config or SimConfig()
     warn_if_slow_loops()
     if trace and not config.trace:

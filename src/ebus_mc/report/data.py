@@ -126,10 +126,12 @@ def nominal_runs(params=None, config=None, cycles: Sequence[str | Cycle] = NOMIN
     """Run the model once per cycle with traces: ``{name: (scalars, traces)}``.
 
     ``cycles`` are built-in names (``load_cycle``) or ``Cycle`` objects (keyed
-    by ``Cycle.name``). ``params=None`` / ``config=None`` take the model's defaults.
+    by ``Cycle.name``). ``params=None`` is the nominal vehicle, ``config=None`` the model's default.
     """
     from ..model import run
+    from ..params import load_params
 
+    params = load_params() if params is None else params
     out = {}
     for c in cycles:
         if isinstance(c, (str, Path)):
