@@ -3,13 +3,15 @@
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: `ebus-mc --help` imports every command module (see _common)
+
 from pathlib import Path
 from typing import List, Optional
 
 import typer
 
-from .._xla import DEFAULT_DT
-from ._common import VEHICLE_HELP, fail, load_params_arg, load_spec_arg, note, sim_config, user_errors
+from ._common import (DT_OPT, PARAMS_OPT, SET_OPT, VEHICLE_HELP, fail, load_params_arg, load_spec_arg, note,
+                      sim_config, user_errors)
 
 
 def calibrate_fleet(
@@ -30,8 +32,8 @@ def calibrate_fleet(
                                                 "column names (fields: docs/calibration.md)"),
     units: Optional[List[str]] = typer.Option(None, "--units", help="FIELD=UNIT,... e.g. distance=km,"
                                               "energy=kWh,temperature_mean=degC"),
-    params: Optional[Path] = typer.Option(None, "--params", help="TOML parameter file (entries to change)"),
-    set_: Optional[List[str]] = typer.Option(None, "--set", help="override a parameter: section.name=value"),
+    params: Optional[Path] = PARAMS_OPT,
+    set_: Optional[List[str]] = SET_OPT,
     chains: int = typer.Option(4, "--chains", help="NUTS chains"),
     warmup: int = typer.Option(1000, "--warmup", help="NUTS warm-up iterations per chain"),
     samples: int = typer.Option(1000, "--samples", help="NUTS draws per chain"),
@@ -40,7 +42,7 @@ def calibrate_fleet(
     route_missions: int = typer.Option(6, "--route-missions", help="route missions each design point runs on"),
     degree: int = typer.Option(4, "--degree", help="emulator polynomial degree"),
     seed: int = typer.Option(0, "--seed", help="seed of the design, the route missions and the sampler"),
-    dt: float = typer.Option(DEFAULT_DT, "--dt", help="time step (s) of the engine runs"),
+    dt: float = DT_OPT,
     as_json: bool = typer.Option(False, "--json", help="print diagnostics.json's content as one JSON object"),
 ):
     """Fit the bus to a fleet's mission log (numpyro NUTS on an emulator of the model, its error measured):
@@ -76,8 +78,8 @@ def calibrate_fleet(
                         n_routes=route_missions, degree=degree, seed=seed, holdout_after=holdout_after)
     name = Path(vehicle).stem
     with user_errors(PosteriorError, EmulatorError, SpecError, ParameterError, ValueError):
-        diag = run(log, s, p, out, settings, vehicle_name=name, base_sources=sources, config=sim_config(dt, "semi-implicit"),
-                   log=None if as_json else note)
+        diag = run(log, s, p, out, settings, vehicle_name=name, base_sources=sources,
+                   config=sim_config(dt, "semi-implicit"), log=None if as_json else note)
     if as_json:
         typer.echo(json.dumps(diag, default=str))
         return
@@ -100,11 +102,13 @@ def _print(d: dict) -> None:
         t.add_row(name, f"{p['median']:.5g}", f"{p['p5']:.5g} - {p['p95']:.5g}",
                   "-" if p["r_hat"] is None else f"{p['r_hat']:.3f}", "-" if p["ess"] is None else f"{p['ess']:.0f}")
     c.print(t)
+    test = d["emulator"]["test"]
     c.print(f"divergences: {s['divergences']}; emulator held-out error: max "
-            f"{100 * d['emulator']['test']['max_abs_rel_error']:.2f} %, rms {100 * d['emulator']['test']['rms_rel_error']:.2f} %")
+            f"{100 * test['max_abs_rel_error']:.2f} %, rms {100 * test['rms_rel_error']:.2f} %")
     for key, chk in d["prediction"].items():
         c.print(f"{chk['set']}: median {chk['predicted_median']:.3f} vs measured {chk['measured_median']:.3f} kWh/km "
                 f"({100 * chk['median_rel_diff']:+.1f} %), 90 % interval covers {100 * chk['coverage_90']:.1f} %; "
-                + ", ".join(f"{b['band']} {100 * b['rel_diff']:+.1f} %" for b in chk["bands"] if b["rel_diff"] is not None))
+                + ", ".join(f"{b['band']} {100 * b['rel_diff']:+.1f} %" for b in chk["bands"]
+                            if b["rel_diff"] is not None))
     sec = d["seconds"]
     c.print("time (s): " + ", ".join(f"{k} {v:.1f}" for k, v in sec.items()))

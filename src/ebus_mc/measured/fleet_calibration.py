@@ -21,6 +21,8 @@ ones, and with ``holdout_after`` the later ones it did not see) and ``write_fold
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: the engine, pandas, scipy and matplotlib load only when a calibration runs or is drawn
+
 import dataclasses
 import json
 import math

@@ -29,6 +29,8 @@ calibration it is part of the residual spread.
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: JAX, pandas, the noise specs and the engine load only when an emulator is used
+
 import dataclasses
 import itertools
 import time

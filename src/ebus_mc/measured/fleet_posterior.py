@@ -33,6 +33,8 @@ Sampling: numpyro's NUTS, ``chains`` chains (vectorized), ``warmup`` + ``samples
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: JAX, numpyro and pandas load only when a posterior is sampled or used
+
 import dataclasses
 import json
 import math

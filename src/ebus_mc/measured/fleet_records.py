@@ -33,6 +33,8 @@ beyond 6 kWh/km: more than twice the worst winter figure of a 19 m articulated e
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: pandas loads only when a log is read
+
 import dataclasses
 from collections.abc import Mapping
 from pathlib import Path
