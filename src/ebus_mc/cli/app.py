@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from . import bench, cycles, missions, report, sensitivity, simulate, sizing, sweep, validate
+from . import bench, cycles, missions, network, report, sensitivity, simulate, sizing, sweep, validate
 
 app = typer.Typer(help="ebus-mc: electric city bus energy demand under uncertainty.", no_args_is_help=True,
                   pretty_exceptions_enable=False, add_completion=False)
@@ -22,3 +22,4 @@ app.command("report")(report.report)
 app.command("block")(sizing.block)
 app.command("size")(sizing.size)
 app.command("bench")(bench.bench)
+app.add_typer(network.app, name="network")
