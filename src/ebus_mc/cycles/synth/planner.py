@@ -251,6 +251,13 @@ def synthesize(factors: MissionFactors | None = None, seed: int = 0, name: str |
                  synthesized=True, meta=meta)
 
 
+def smoothing_half_width(f: MissionFactors) -> int:
+    """Half the width (samples) of the jerk-limiting moving average: each standstill loses this many samples
+    at each end to the motion beside it (``_timeline`` lengthens the dwells by as much)."""
+    top = max(f.accel_mps2 * f.accel_scale, f.decel_mps2 * f.decel_scale)
+    return int(round(top / f.jerk_mps3 / (2.0 * f.dt_s)))
+
+
 def _timeline(f: MissionFactors, motions: list[tuple[np.ndarray, np.ndarray]], dwell_planned: np.ndarray,
               length_m: int) -> tuple[np.ndarray, np.ndarray, int]:
     """(time, speed, smoothing width in samples): the stretches and dwells on the dt_s grid, smoothed (step 3)."""
@@ -259,8 +266,7 @@ def _timeline(f: MissionFactors, motions: list[tuple[np.ndarray, np.ndarray]], d
     # the moving average takes half its width off each side of every standstill and
     # spreads the motion over it: the dwells get that time added back, so it counts as motion
     dt = f.dt_s
-    top = max(f.accel_mps2 * f.accel_scale, f.decel_mps2 * f.decel_scale)
-    half = int(round(top / f.jerk_mps3 / (2.0 * dt)))
+    half = smoothing_half_width(f)
     width = 2 * half + 1
     pad = half * dt
     dwell = dwell_planned.copy()

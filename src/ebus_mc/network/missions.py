@@ -1,0 +1,281 @@
+"""Missions from the schedule: a trip's stop-to-stop segments driven in their scheduled running times.
+
+``schedule_mission(net, trip_id, factors, seed)`` builds the trip as the synthesizer builds a mission
+(``cycles.synth``: the same speed limits, driving style, planner, jerk smoothing and auxiliary power), but
+with the trip's own stops, dwells, grade and running times instead of drawn ones:
+
+1. Stops: the trip's stops at their distances along the shape (rounded to the planner's 1 m grid). Between
+   two stops, ``signal_stops_per_km`` (signals, traffic; unbiased rounding, placed uniformly at least
+   ``SIGNAL_CLEARANCE_M`` from the stops) stops of ``signal_wait_s`` (exponential, that mean) each.
+2. Dwell: the scheduled one (departure - arrival); where the schedule has none (arrival = departure, as most
+   timetables), a dwell drawn from the factors' dwell distribution, taken out of the next running time.
+3. Running time: each segment's scheduled time (departure from a stop to arrival at the next) times a
+   traffic factor, lognormal with mean 1 and coefficient of variation ``running_time_cv``, drawn per segment.
+   A bus behind its timetable (a segment shorter than it can be driven in: minute-rounded times give one
+   segment 0 s and the next 2 min) drives at its limits until it is on time again
+   (``catch_up_running_times``); ``meta["behind_schedule_s"]`` is its lateness at each stop.
+4. Speed: the synthesizer's speed limits for the factors (``planner._speed_limits``: cruise fraction,
+   style spreads, wobble, traffic caps, slowdowns, the bus's power on hills; the road's limit, which no
+   timetable gives, is ``max_speed_kmh``), capped per segment at the
+   cruise speed that makes the planned motion (``planner.plan_stretch``) take the running time (Brent's
+   method on the cap). A segment that would need a crawl below ``MIN_CRUISE_KMH`` runs at that and waits
+   the rest at the stop before it (holding, ``meta["held_s"]``).
+5. Grade: the shape's elevation (``elevation.parquet``) smoothed over ``elevation_window_m`` as measured
+   missions are (``cycles.missions.elevation_profile``) and differentiated by position; flat without one.
+
+Deterministic for a seed: every random part draws from its own stream of the seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from ..cycles.core import Cycle
+from ..cycles.synth import planner, profiles
+from ..cycles.synth.factors import MissionFactorError, MissionFactors
+from .tables import Network, NetworkError
+
+SIGNAL_CLEARANCE_M = 40.0
+MIN_CRUISE_KMH = 8.0
+MIN_SEGMENT_M = 10          # stops closer than this are one stop
+SCHEDULE_STREAMS = {"running_time": 101, "signals": 102, "schedule_dwell": 103}
+SCHEDULE_VERSION = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class ScheduleFactors:
+    """What turns a timetable into a mission beyond the driving style (``MissionFactors``)."""
+    running_time_cv: float = 0.10       # assumption: stop-to-stop running times vary ~10 % with traffic
+    signal_stops_per_km: float = 0.5    # assumption: stops at signals / in traffic between the bus stops
+    signal_wait_s: float = 20.0         # assumption: mean wait at such a stop
+    elevation_window_m: float = 200.0   # as measured missions (cycles.missions.MissionOptions)
+    max_speed_kmh: float = 70.0         # assumption: the fastest a city bus is driven where a timetable needs it
+
+    def validate(self) -> "ScheduleFactors":
+        for f, lo, hi in (("running_time_cv", 0.0, 1.0), ("signal_stops_per_km", 0.0, 10.0),
+                          ("signal_wait_s", 0.0, 600.0), ("elevation_window_m", 0.0, 5000.0),
+                          ("max_speed_kmh", 10.0, 120.0)):
+            v = getattr(self, f)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
+                raise NetworkError(f"schedule factor '{f}' = {v!r}: expected {lo:g} to {hi:g}")
+        return self
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def network_factors(**changes) -> MissionFactors:
+    """The driving style of schedule missions: the synthesizer's reference driver (``MissionFactors()``), less
+    what a timetable or this module gives instead, and with the power a timetable needs.
+
+    - ``slowdowns_per_km`` 0 and ``traffic_level`` 0: the reference route's roundabouts and traffic caps
+      belong to that route; here traffic is the running-time factor and the signal stops;
+    - ``power_to_mass_w_per_kg`` 8.0 (assumption: a driver keeping a timetable with 50-60 km/h stretches uses
+      about half of a city bus's traction power, ~100 kW of ~200 kW for a 12 t bus; the reference driver's
+      4.3 W/kg cannot reach 50 km/h between stops 500 m apart in the times timetables give).
+    """
+    return dataclasses.replace(MissionFactors(), slowdowns_per_km=0.0, traffic_level=0.0,
+                               power_to_mass_w_per_kg=8.0, **changes)
+
+
+def _rng(seed: int, stream: str) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(SCHEDULE_STREAMS[stream],)))
+
+
+def trip_grade(net: Network, trip: dict, d0: float, length_m: float, window_m: float):
+    """(distance_m, grade) over the trip from its shape's elevation, smoothed; flat without one."""
+    from ..cycles.missions import elevation_profile, grade_from_samples
+
+    e = net.elevation_of(trip["shape_id"])
+    if e is None or len(e) < 2:
+        return np.array([0.0, max(length_m, 1.0)]), np.zeros(2)
+    x, h = elevation_profile(e["dist_m"].to_numpy(float), e["elevation_m"].to_numpy(float), window_m)
+    hx = np.interp(d0 + np.arange(0.0, length_m + 5.0, 5.0), x, h)
+    return grade_from_samples(np.arange(hx.size) * 5.0, hx)
+
+
+def catch_up_running_times(target: np.ndarray, fastest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(running time of each segment, lateness at its end): a bus behind its timetable drives at its limits
+    until it is back on it, then keeps it.
+
+    With A_j the scheduled time at the end of segment j (cumulative ``target``) and ``fastest`` the least
+    times, the bus reaches stop j at a_j = max(A_j, a_{j-1} + fastest_j). Timetables round to the minute (a
+    segment 0 s, the next 2 min): the bus is late at the first stop and on time again at the next.
+    """
+    sched = np.cumsum(np.asarray(target, float))
+    actual = np.empty_like(sched)
+    prev = 0.0
+    for j in range(sched.size):
+        prev = actual[j] = max(sched[j], prev + fastest[j])
+    return np.diff(np.concatenate([[0.0], actual])), actual - sched
+
+
+def _stretch_time(vlim, grade_l, i0, i1, accel, decel, power, force, road, approach) -> tuple[float, list[float]]:
+    v = planner.plan_stretch(vlim, grade_l, i0, i1, accel, decel, power, force, road, approach)
+    return float(planner.stretch_times(v)[-1]), v
+
+
+def schedule_mission(net: Network, trip_id: str, factors: MissionFactors | None = None, seed: int = 0,
+                     schedule: ScheduleFactors | None = None, params=None, name: str | None = None) -> Cycle:
+    """The trip as a mission on its timetable (module docstring), deterministic for ``seed``."""
+    from scipy.optimize import brentq
+
+    f = dataclasses.replace(factors or network_factors(), initial_standstill_s=0.0, final_standstill_s=0.0,
+                            target_mean_speed_kmh=None).validate()
+    sch = (schedule or ScheduleFactors()).validate()
+    seed = int(seed)
+    road = planner.road_load(params)
+    trip = net.trip(trip_id).to_dict()
+    st = net.stops_of(trip_id)
+    d_abs = st["dist_m"].to_numpy(float)
+    d0 = float(d_abs[0])
+    pos = np.rint(d_abs - d0).astype(int)
+    arr, dep = st["arrival_s"].to_numpy(float), st["departure_s"].to_numpy(float)
+    # merge stops closer than MIN_SEGMENT_M (one stop: the first arrival, the last departure)
+    keep = [0]
+    for i in range(1, len(pos)):
+        if pos[i] - pos[keep[-1]] < MIN_SEGMENT_M:
+            if i == len(pos) - 1:
+                keep[-1] = i if len(keep) > 1 else keep[-1]
+            continue
+        keep.append(i)
+    if len(keep) < 2:
+        raise NetworkError(f"trip {trip_id!r}: its stops span {pos[-1] - pos[0]} m, too short to drive")
+    arr_k = np.array([arr[keep[0]]] + [arr[i] for i in keep[1:]])
+    dep_k = np.array([dep[keep[j + 1] - 1] if j + 1 < len(keep) and keep[j + 1] - 1 > keep[j] else dep[keep[j]]
+                      for j in range(len(keep))])
+    pos = pos[keep]
+    pos[0] = 0
+    length_m = int(pos[-1])
+    n_seg = len(pos) - 1
+
+    # dwell at the intermediate stops: scheduled, or drawn and taken out of the next running time
+    drawn = profiles.dwells(f, n_seg - 1, _rng(seed, "schedule_dwell"))
+    sched_dwell = dep_k[1:-1] - arr_k[1:-1]
+    dwell = np.where(sched_dwell > 0, sched_dwell, drawn)
+    run_sched = arr_k[1:] - dep_k[:-1]                       # scheduled departure -> next arrival
+    run_budget = run_sched - np.concatenate([[0.0], np.where(sched_dwell > 0, 0.0, drawn)])
+    sigma = math.sqrt(math.log1p(sch.running_time_cv ** 2))
+    traffic = np.exp(_rng(seed, "running_time").normal(-0.5 * sigma * sigma, sigma, n_seg)) if sigma > 0 \
+        else np.ones(n_seg)
+    target = run_budget * traffic
+
+    # signal stops inside the segments
+    srng = _rng(seed, "signals")
+    sub_stops, waits, seg_of_sub = [], [], []
+    for j in range(n_seg):
+        a, b = int(pos[j]), int(pos[j + 1])
+        inner = []
+        if b - a > 2 * SIGNAL_CLEARANCE_M + 20:
+            k = profiles.unbiased_round(sch.signal_stops_per_km * (b - a) / 1000.0, srng)
+            if k:
+                inner = sorted(set(np.rint(srng.uniform(a + SIGNAL_CLEARANCE_M, b - SIGNAL_CLEARANCE_M, k))
+                                   .astype(int).tolist()))
+        w = srng.exponential(sch.signal_wait_s, len(inner)) if sch.signal_wait_s > 0 else np.zeros(len(inner))
+        for p, wt in zip(inner, w):
+            sub_stops.append(p)
+            waits.append(float(wt))
+            seg_of_sub.append(j)
+        sub_stops.append(b)
+        seg_of_sub.append(j)
+        if j < n_seg - 1:
+            waits.append(float(dwell[j]))
+    stops_all = np.asarray(sub_stops, dtype=int)
+    starts_all = np.concatenate([[0], stops_all[:-1]])
+    seg_of_sub = np.asarray(seg_of_sub)
+
+    xg = np.arange(length_m + 1, dtype=float) * planner.PLAN_DX_M
+    gx, gtab = trip_grade(net, trip, d0, float(length_m), sch.elevation_window_m)
+    grade = np.interp(xg, gx, gtab)
+    # the road's limit is not in a timetable: the driver may go up to max_speed_kmh where the schedule needs it
+    f_lim = dataclasses.replace(f, speed_limit_kmh=sch.max_speed_kmh, zone_length_km=0.0)
+    lim = planner._speed_limits(f_lim, seed, xg, stops_all, starts_all, grade, road)
+    grade_l = grade.tolist()
+    power, force = f.power_to_mass_w_per_kg, f.force_to_mass_n_per_kg
+    if power is not None:
+        power = power * f.accel_scale
+    approach = ((f.approach_speed_kmh / 3.6, f.approach_decel_mps2 * f.decel_scale) if f.approach_speed_kmh > 0
+                else None)
+    pad = planner.smoothing_half_width(f) * f.dt_s
+    motions: list = [None] * stops_all.size
+    hold = np.zeros(n_seg)
+    planned = np.zeros(n_seg)
+
+    def run(j: int, cap: float):
+        """Motion time of segment j's stretches with the cruise speed capped at ``cap`` (and their speeds)."""
+        total, vs = 0.0, []
+        for k in subs_of[j]:
+            i0 = int(starts_all[k])
+            n_k = int(stops_all[k]) - i0
+            vl = np.minimum(lim.vlim[i0:i0 + n_k + 1], cap).tolist()
+            tm, v = _stretch_time(vl, grade_l[i0:i0 + n_k + 1], 0, n_k,
+                                  f.accel_mps2 * lim.accel_mult[k] * f.accel_scale,
+                                  f.decel_mps2 * lim.decel_mult[k] * f.decel_scale, power, force, road, approach)
+            total += tm
+            vs.append(v)
+        return total, vs
+
+    subs_of = [np.flatnonzero(seg_of_sub == j) for j in range(n_seg)]
+    fixed = np.array([float(sum(waits[k] for k in subs_of[j][:-1])) + 2.0 * pad * subs_of[j].size
+                      for j in range(n_seg)])   # signal waits, and the 2 pad the smoothing adds to each stretch
+    v_top = [float(lim.vlim[starts_all[subs_of[j][0]]:stops_all[subs_of[j][-1]] + 1].max()) for j in range(n_seg)]
+    fast = [run(j, v_top[j]) for j in range(n_seg)]
+    fastest = np.array([t for t, _ in fast]) + fixed
+    goal_total, behind = catch_up_running_times(target, fastest)
+    for j in range(n_seg):
+        goal = goal_total[j] - fixed[j]
+        t_fast, v_fast = fast[j]
+        if t_fast >= goal - 1e-6:   # behind the timetable: at the limits
+            chosen, t_run = v_fast, t_fast
+        else:
+            v_min = MIN_CRUISE_KMH / 3.6
+            t_slow, v_slow = run(j, v_min)
+            if t_slow <= goal:    # timetable slack beyond a crawl: wait at the stop before (holding)
+                chosen, t_run = v_slow, t_slow
+                hold[j] = goal - t_slow
+            else:
+                cap = brentq(lambda c: run(j, c)[0] - goal, v_min, v_top[j], xtol=1e-3, rtol=1e-6, maxiter=60)
+                t_run, chosen = run(j, cap)
+        planned[j] = t_run + fixed[j]
+        for k, v in zip(subs_of[j], chosen):
+            motions[k] = (planner.stretch_times(v), np.asarray(v))
+    # holding goes into the standstill before the segment (the first segment: the departure itself)
+    waits_arr = np.asarray(waits, dtype=float)
+    end_of_seg = {}
+    for k in range(stops_all.size):
+        end_of_seg[seg_of_sub[k]] = k
+    for j in range(1, n_seg):
+        waits_arr[end_of_seg[j - 1]] += hold[j]
+    f_t = dataclasses.replace(f, initial_standstill_s=float(hold[0]))
+    t, speed, width = planner._timeline(f_t, motions, waits_arr, length_m)
+
+    from ..cycles.stats import stop_episodes
+
+    stop = np.zeros(t.size, dtype=bool)
+    for i0, _ in stop_episodes(t, speed):
+        stop[i0] = True
+    aux = profiles.aux_profile(f, t.size, f.dt_s, profiles.stream_rng(seed, "aux"))
+    meta = {
+        "schedule_version": SCHEDULE_VERSION, "synth_version": planner.SYNTH_VERSION, "seed": seed,
+        "trip_id": trip_id, "route_id": trip["route_id"], "direction_id": int(trip["direction_id"]),
+        "factors": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(f).items()},
+        "schedule": sch.to_dict(),
+        "stop_positions_m": [int(p) for p in pos],
+        "signal_positions_m": [int(p) for p, s in zip(stops_all, range(stops_all.size)) if int(p) not in set(pos.tolist())],
+        "scheduled_running_s": run_sched.round(3).tolist(), "traffic_factor": traffic.round(6).tolist(),
+        "target_running_s": target.round(3).tolist(), "running_s": goal_total.round(3).tolist(),
+        "behind_schedule_s": behind.round(3).tolist(),
+        "planned_running_s": (planned + hold).round(3).tolist(),
+        "dwell_s": dwell.round(3).tolist(), "dwell_drawn": (sched_dwell <= 0).tolist(),
+        "held_s": hold.round(3).tolist(),
+        "segments_late": int((behind > 1e-6).sum()), "segments_held": int((hold > 0).sum()),
+        "max_behind_schedule_s": float(behind.max()),
+        "scheduled_duration_s": float(arr_k[-1] - dep_k[0]),
+        "smoothing_window_s": round(width * f.dt_s, 6),
+    }
+    return Cycle(name=name or f"trip-{trip_id}", time_s=t, speed_mps=speed, grade_distance_m=gx, grade=gtab,
+                 aux_power_w=aux, stop=stop, source=f"ebus_mc.network.schedule_mission({trip_id!r}, seed={seed})",
+                 synthesized=True, meta=meta)
