@@ -7,7 +7,9 @@ from typing import List, Optional
 
 import typer
 
-from ._common import fail, note, user_errors
+from .. import DEFAULT_DT
+from ._common import (SCHEDULER_HELP, VEHICLE_HELP, WORKERS_HELP, check_sampling, fail, load_params_arg,
+                      load_spec_arg, note, sim_config, user_errors)
 
 app = typer.Typer(help="Networks from a GTFS feed: import, sweep every trip and block.", no_args_is_help=True)
 
@@ -43,3 +45,92 @@ def import_(
     typer.echo(f"{out}: {m['n_trips']} trips on {m['n_routes']} routes on {m['date']}, "
                f"{net.blocks['block_id'].nunique()} blocks ({', '.join(f'{v} {k}' for k, v in m['blocks'].items())}), "
                f"distances {m['distances']}, elevation {m['elevation']}")
+
+
+def _chargers(values: Optional[List[str]]) -> tuple:
+    out = []
+    for v in values or []:
+        stop, sep, kw = v.partition("=")
+        try:
+            power = float(kw)
+        except ValueError:
+            power = None
+        if not sep or not stop.strip() or power is None:
+            fail(f"--charger {v!r}: expected STOP_ID=KW, e.g. --charger S15=300")
+        out.append((stop.strip(), power))
+    return tuple(out)
+
+
+@app.command("sweep")
+def sweep(
+    net: Path = typer.Argument(..., help="network folder (ebus-mc network import)"),
+    out: Path = typer.Option(..., "--out", help="output folder (resumable: rerun to continue)"),
+    n: int = typer.Option(256, "-n", "--n", help="Monte Carlo samples of every trip and block"),
+    spec: str = typer.Option("paper-2018", "--spec", help="noise spec name (noise_specs/) or TOML path"),
+    vehicle: Optional[str] = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
+    params: Optional[Path] = typer.Option(None, "--params"),
+    set_: Optional[List[str]] = typer.Option(None, "--set"),
+    battery_kwh: Optional[float] = typer.Option(None, "--battery-kwh", help="scale the pack to K kWh nominal "
+                                                                             "(strings in parallel)"),
+    charger: Optional[List[str]] = typer.Option(None, "--charger", help="STOP_ID=KW: a charger at that stop "
+                                                                         "(layovers there charge); repeatable"),
+    layover_aux_kw: float = typer.Option(5.0, "--layover-aux-kw", help="auxiliary power while standing in a layover"),
+    depot_soc: float = typer.Option(0.90, "--depot-soc", help="SOC at pull-out"),
+    variants: int = typer.Option(4, "--variants", help="schedule missions drawn per trip (sample i drives i mod M)"),
+    per_block: Optional[List[str]] = typer.Option(None, "--per-block", help="a spec factor drawn once a block "
+                                                                             "(e.g. ambient_temperature); repeatable"),
+    block: Optional[List[str]] = typer.Option(None, "--block", help="run only this block (repeatable)"),
+    route: Optional[List[str]] = typer.Option(None, "--route", help="run only the blocks with a trip of this "
+                                                                     "route_short_name or route_id (repeatable)"),
+    sampler: str = typer.Option("sobol", "--sampler", help="mc, lhs or sobol"),
+    seed: int = typer.Option(0, "--seed"),
+    dt: float = typer.Option(DEFAULT_DT, "--dt", help="time step (s)"),
+    integrator: str = typer.Option("semi-implicit", "--integrator"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing, different network sweep in --out"),
+    no_progress: bool = typer.Option(False, "--no-progress"),
+    workers: Optional[int] = typer.Option(None, "--workers", metavar="N", help=WORKERS_HELP),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP),
+):
+    """Every trip and block of a network, N samples each: trips.parquet, blocks.parquet, network_summary.json."""
+    check_sampling(sampler, n, "network sweep")
+    from ..distributed import DistributedError
+    from ..network import NetworkError, load_network
+    from ..network.sweep import NetworkSettings, run_network, with_battery_kwh
+    from ..noise.spec import SpecError
+    from ..sweep import SweepError
+
+    with user_errors(NetworkError):
+        network = load_network(net)
+        ids = list(block) if block else None
+        if route:
+            want = set(route)
+            t = network.trips
+            hit = set(t.loc[t["route_short_name"].isin(want) | t["route_id"].isin(want), "trip_id"])
+            if not hit:
+                fail(f"--route {', '.join(route)}: no trip of the network runs it")
+            chosen = [b for b, trips in network.block_trips().items() if hit & set(trips)]
+            ids = chosen if ids is None else [b for b in ids if b in chosen]
+    sp = load_spec_arg(spec)
+    p = load_params_arg(params, set_, vehicle)
+    cfg = sim_config(dt, integrator)
+    with user_errors(NetworkError, SpecError, SweepError, DistributedError, ValueError):
+        if battery_kwh is not None:
+            p = with_battery_kwh(p, battery_kwh)
+        st = NetworkSettings(chargers=_chargers(charger), layover_aux_kw=layover_aux_kw, depot_soc=depot_soc,
+                             variants=variants, per_block_factors=tuple(per_block or ()))
+        folder = run_network(network, sp, n=n, sampler=sampler, seed=seed, out_dir=out, params=p, config=cfg,
+                             settings=st, block_ids=ids, overwrite=overwrite, progress=not no_progress,
+                             workers=workers, scheduler=scheduler, log=note)
+    import json
+
+    s = json.loads((folder / "network_summary.json").read_text())
+    typer.echo(f"{folder}: {s['network']['trips']} trips in {s['network']['blocks']} blocks x {n} samples; "
+               f"status {s['network']['status_counts']}")
+    for r in s["routes"]:
+        q = r["energy_per_km_kwh"]
+        typer.echo(f"  route {r['route_short_name']} dir {r['direction_id']}: kWh/km p5/p50/p95 "
+                   + "/".join("-" if q[k] is None else f"{q[k]:.3f}" for k in ("p5", "p50", "p95")))
+    worst = s["blocks"][:5]
+    for b in worst:
+        typer.echo(f"  block {b['block_id']}: P(finish) {b['p_finish']:.3f}"
+                   + (f", infeasible: {b['infeasible_why']}" if b["infeasible_why"] else ""))
