@@ -158,11 +158,15 @@ class _Job(NamedTuple):
 
 
 def evaluate_trip(spec, rows: pd.DataFrame, cycles: list, variant: np.ndarray, params, config,
-                  set_paths: dict, chunk: int | None = None) -> pd.DataFrame:
-    """The engine's outputs for each row, sample i on ``cycles[variant[i]]`` padded to its bucket."""
+                  set_paths: dict, chunk: int | None = None, bucket_s: float | None = None) -> pd.DataFrame:
+    """The engine's outputs for each row, sample i on ``cycles[variant[i]]`` padded to its bucket (or to
+    ``bucket_s``)."""
     from .. import engine, model
+    from ..params import load_params
+
     from ..noise.apply import apply_factors
 
+    params = load_params() if params is None else params
     n = len(rows)
     batch = apply_factors(params, rows, spec)
     for path, values in set_paths.items():
@@ -172,7 +176,8 @@ def evaluate_trip(spec, rows: pd.DataFrame, cycles: list, variant: np.ndarray, p
         idx = np.flatnonzero(variant == v)
         if idx.size == 0:
             continue
-        out = engine.run_batch(batch.take(idx), bucket_inputs(cyc, config), config, chunk_size=chunk)
+        out = engine.run_batch(batch.take(idx), bucket_inputs(cyc, config, bucket_s), config,
+                               chunk_size=chunk)
         for k, x in out.items():
             outputs.setdefault(k, np.full(n, np.nan))[idx] = x
     df = rows[["sample"]].copy()
