@@ -12,8 +12,9 @@ from ._xla import (DEFAULT_DT, LOOP_KERNEL_BYTES, loop_kernels_active, loop_kern
 
 #: The public API (``ebus_mc.api``), loaded on first use so that ``import ebus_mc`` stays light (the CLI's
 #: start-up does not pay for JAX until a command simulates).
-__all__ = ["simulate", "sweep", "load_sweep", "SimulationResult", "SweepResult", "DEFAULT_DT", "__version__"]
-_API = {"simulate", "load_sweep", "SimulationResult", "SweepResult"}
+__all__ = ["simulate", "sweep", "load_sweep", "network", "load_network_sweep", "SimulationResult", "SweepResult",
+           "NetworkResult", "DEFAULT_DT", "__version__"]
+_API = {"simulate", "load_sweep", "load_network_sweep", "SimulationResult", "SweepResult", "NetworkResult"}
 
 
 def __getattr__(name):
@@ -21,8 +22,8 @@ def __getattr__(name):
         from . import api
 
         return getattr(api, name)
-    if name == "sweep":  # the module ebus_mc.sweep, callable as ebus_mc.sweep(...) (see its end)
+    if name in ("sweep", "network"):  # the modules, callable as ebus_mc.sweep(...) / ebus_mc.network(...)
         import importlib
 
-        return importlib.import_module(".sweep", __name__)
+        return importlib.import_module(f".{name}", __name__)
     raise AttributeError(f"module 'ebus_mc' has no attribute {name!r}")

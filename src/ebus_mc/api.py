@@ -177,3 +177,55 @@ def sweep(spec="paper-2018", cycle="reference", vehicle=None, overrides: Mapping
                                 params=_params(vehicle, params_file, overrides), config=_config(dt, integrator),
                                 progress=progress, overwrite=overwrite, workers=workers, scheduler=scheduler)
     return load_sweep(folder)
+
+
+@dataclasses.dataclass(frozen=True)
+class NetworkResult:
+    """A network sweep read back: ``summary`` (network_summary.json), ``trips`` (trips.parquet, one row a trip
+    and sample), ``blocks`` (blocks.parquet, one row a block and sample) and the folder."""
+
+    summary: dict
+    trips: Any
+    blocks: Any
+    folder: Path
+
+
+def load_network_sweep(folder: str | os.PathLike) -> NetworkResult:
+    import pandas as pd
+
+    f = Path(folder)
+    return NetworkResult(summary=json.loads((f / "network_summary.json").read_text()),
+                         trips=pd.read_parquet(f / "trips.parquet"), blocks=pd.read_parquet(f / "blocks.parquet"),
+                         folder=f)
+
+
+def network(net, vehicle=None, spec="paper-2018", overrides: Mapping[str, Any] | None = None, *, n: int = 256,
+            out: str | os.PathLike = "runs/network", sampler: str = "sobol", seed: int = 0,
+            chargers: Mapping[str, float] | None = None, battery_kwh: float | None = None,
+            variants: int = 4, blocks: list[str] | None = None, date: str | None = None,
+            elevation: str | os.PathLike | None = None, dem: str | os.PathLike | None = None,
+            dt: float | None = None, progress: bool = False, overwrite: bool = False,
+            workers: int | None = None, scheduler: str | None = None) -> NetworkResult:
+    """Every trip and block of a network, ``n`` samples each, as ``ebus-mc network sweep``; returns it read back.
+
+    ``net``: a network folder (``ebus-mc network import``), a ``Network``, or a GTFS feed (imported for
+    ``date`` with ``elevation``/``dem``, not written). ``chargers``: {stop_id: kW}. docs/network.md.
+    """
+    from .network import Network, import_feed, load_network
+    from .network.sweep import NetworkSettings, run_network, with_battery_kwh
+    from .noise.spec import Spec, load_spec
+
+    if not isinstance(net, Network):
+        p = Path(net)
+        net = load_network(p) if (p / "network.json").is_file() else import_feed(p, date=date, elevation_csv=elevation,
+                                                                                  dem=dem)
+    s = spec if isinstance(spec, Spec) else load_spec(spec)
+    params = _params(vehicle, None, overrides)
+    if battery_kwh is not None:
+        params = with_battery_kwh(params, battery_kwh)
+    settings = NetworkSettings(chargers=tuple((str(k), float(v)) for k, v in (chargers or {}).items()),
+                               variants=variants)
+    folder = run_network(net, s, n=n, sampler=sampler, seed=seed, out_dir=out, params=params,
+                         config=_config(dt, "semi-implicit"), settings=settings, block_ids=blocks,
+                         overwrite=overwrite, progress=progress, workers=workers, scheduler=scheduler)
+    return load_network_sweep(folder)

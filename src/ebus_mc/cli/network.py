@@ -134,3 +134,18 @@ def sweep(
     for b in worst:
         typer.echo(f"  block {b['block_id']}: P(finish) {b['p_finish']:.3f}"
                    + (f", infeasible: {b['infeasible_why']}" if b["infeasible_why"] else ""))
+
+
+@app.command("report")
+def report(
+    folder: Path = typer.Argument(..., help="network sweep folder (ebus-mc network sweep --out)"),
+    out: Optional[Path] = typer.Option(None, "--out", help="report folder (default FOLDER/report)"),
+    dpi: int = typer.Option(110, "--dpi"),
+):
+    """Route map coloured by p95 kWh/km, per-route distributions, blocks ranked by P(finish), the infeasible."""
+    from ..network import NetworkError
+    from ..network.report import build_network_report
+
+    with user_errors(NetworkError):
+        path = build_network_report(folder, out, dpi=dpi)
+    typer.echo(f"{path / 'index.html'}")

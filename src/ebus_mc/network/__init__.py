@@ -7,9 +7,25 @@
 See docs/network.md.
 """
 
+import sys
+import types
+
 from .blocks import BlockRule, form_blocks, make_blocks, read_blocks_csv
 from .gtfs import import_feed, parse_route_types
 from .tables import Network, NetworkError, load_network, write_network
 
 __all__ = ["BlockRule", "Network", "NetworkError", "form_blocks", "import_feed", "load_network", "make_blocks",
            "parse_route_types", "read_blocks_csv", "write_network"]
+
+
+class _CallableModule(types.ModuleType):
+    """``ebus_mc.network(...)`` is the public API's network sweep (``ebus_mc.api.network``), while this package
+    stays the library it calls (as ``ebus_mc.sweep``)."""
+
+    def __call__(self, *args, **kwargs):
+        from ..api import network as api_network
+
+        return api_network(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule

@@ -362,7 +362,8 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     items = [(order.index(b), b, tuple(ids)) for b, ids in chosen.items()]
     trip_index = {tid: i for i, tid in enumerate(net.trips["trip_id"])}
     run_settings = {
-        "kind": "network", "model_sha256": model_fingerprint(), "network": net.meta,
+        "kind": "network", "model_sha256": model_fingerprint(),
+        "network": {k: v for k, v in net.meta.items() if k != "folder"},
         "network_tables_sha256": _hash({k: pd.util.hash_pandas_object(getattr(net, k), index=False).sum()
                                         for k in ("trips", "stop_times", "elevation", "blocks")}),
         "spec": spec.to_dict(), "sampler": sampler, "seed": int(seed), "n": int(n),
@@ -413,7 +414,8 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
                            "network_settings": dataclasses.asdict(settings), "schedule": sch.to_dict(),
                            "mission_factors_not_used": dropped}
     write_json(out / "network_summary.json", summary)
-    write_json(out / "manifest.json", {"tool": "ebus-mc", **run_settings, "versions": versions(),
+    write_json(out / "manifest.json", {"tool": "ebus-mc", **run_settings, "network_folder": net.meta.get("folder"),
+                                       "versions": versions(),
                                        "machine": {"platform": platform.platform(), "devices": engine.n_devices()},
                                        "status_rules": {**engine.STATUS_RULES,
                                                         "no_mission": "the trip's schedule mission could not be made"}})

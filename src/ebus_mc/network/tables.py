@@ -80,7 +80,8 @@ def write_network(net: Network, out: str | Path, *, overwrite: bool = False) -> 
         tmp.mkdir()
         for name in TABLES:
             getattr(net, name).to_parquet(tmp / f"{name}.parquet", index=False)
-        (tmp / META_FILE).write_text(json.dumps({**net.meta, "network_version": NETWORK_VERSION}, indent=2,
+        meta = {k: v for k, v in net.meta.items() if k != "folder"}
+        (tmp / META_FILE).write_text(json.dumps({**meta, "network_version": NETWORK_VERSION}, indent=2,
                                                 default=str))
         if out.exists():
             old = out.parent / f".{out.name}.old-{os.getpid()}"
@@ -110,4 +111,5 @@ def load_network(path: str | Path) -> Network:
         if not f.is_file():
             raise NetworkError(f"{f}: missing (the network folder is incomplete; import it again)")
         tables[name] = pd.read_parquet(f)
+    meta["folder"] = str(p.resolve())   # where it was read from (not part of what a sweep's settings hash)
     return Network(meta=meta, **tables)
