@@ -200,3 +200,23 @@ def test_zurich_83_distances_from_the_feed_and_elevation_csv(gtfs_dir):
     first = raw[raw["trip_id"] == net.trips["trip_id"].iloc[0]]
     assert np.allclose(net.stops_of(net.trips["trip_id"].iloc[0])["dist_m"], first["shape_dist_traveled"])
     assert set(net.elevation["shape_id"]) == {"83-0", "83-1"}
+
+
+def test_cli_import_and_one_line_errors(tmp_path):
+    from typer.testing import CliRunner
+
+    from ebus_mc.cli import app
+
+    feed = write_feed(tmp_path / "feed")
+    r = CliRunner().invoke(app, ["network", "import", str(feed), "--out", str(tmp_path / "net"), "--date", "20240102"])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "net" / "trips.parquet").is_file() and "2 trips on 1 routes" in r.output
+    bad = write_feed(tmp_path / "bad", drop_column=("stops.txt", "stop_lat"))
+    r = CliRunner().invoke(app, ["network", "import", str(bad), "--out", str(tmp_path / "net2")])
+    assert r.exit_code == 2 and "column 'stop_lat' is missing" in r.output and not (tmp_path / "net2").exists()
+    r = CliRunner().invoke(app, ["network", "sweep", str(tmp_path / "net"), "--out", str(tmp_path / "run"),
+                                 "--charger", "P2:150"])
+    assert r.exit_code == 2 and "expected STOP_ID=KW" in r.output
+    r = CliRunner().invoke(app, ["network", "sweep", str(tmp_path / "net"), "--out", str(tmp_path / "run"),
+                                 "--charger", "NOPE=150", "-n", "8"])
+    assert r.exit_code == 2 and "stop 'NOPE' is not a stop of the network" in r.output

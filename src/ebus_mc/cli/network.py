@@ -79,6 +79,12 @@ def sweep(
     variants: int = typer.Option(4, "--variants", help="schedule missions drawn per trip (sample i drives i mod M)"),
     per_block: Optional[List[str]] = typer.Option(None, "--per-block", help="a spec factor drawn once a block "
                                                                              "(e.g. ambient_temperature); repeatable"),
+    running_time_cv: float = typer.Option(0.10, "--running-time-cv", help="spread of each segment's running time "
+                                                                           "(traffic factor, lognormal mean 1)"),
+    signal_stops_per_km: float = typer.Option(0.5, "--signal-stops-per-km", help="stops between bus stops "
+                                                                                  "(signals, traffic) per km"),
+    elevation_window_m: float = typer.Option(200.0, "--elevation-window-m", help="smoothing of the shapes' "
+                                                                                  "elevation (m)"),
     block: Optional[List[str]] = typer.Option(None, "--block", help="run only this block (repeatable)"),
     route: Optional[List[str]] = typer.Option(None, "--route", help="run only the blocks with a trip of this "
                                                                      "route_short_name or route_id (repeatable)"),
@@ -95,6 +101,7 @@ def sweep(
     check_sampling(sampler, n, "network sweep")
     from ..distributed import DistributedError
     from ..network import NetworkError, load_network
+    from ..network.missions import ScheduleFactors
     from ..network.sweep import NetworkSettings, run_network, with_battery_kwh
     from ..noise.spec import SpecError
     from ..sweep import SweepError
@@ -118,8 +125,10 @@ def sweep(
             p = with_battery_kwh(p, battery_kwh)
         st = NetworkSettings(chargers=_chargers(charger), layover_aux_kw=layover_aux_kw, depot_soc=depot_soc,
                              variants=variants, per_block_factors=tuple(per_block or ()))
+        sch = ScheduleFactors(running_time_cv=running_time_cv, signal_stops_per_km=signal_stops_per_km,
+                              elevation_window_m=elevation_window_m).validate()
         folder = run_network(network, sp, n=n, sampler=sampler, seed=seed, out_dir=out, params=p, config=cfg,
-                             settings=st, block_ids=ids, overwrite=overwrite, progress=not no_progress,
+                             settings=st, schedule=sch, block_ids=ids, overwrite=overwrite, progress=not no_progress,
                              workers=workers, scheduler=scheduler, log=note)
     import json
 
