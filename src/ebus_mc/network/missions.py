@@ -264,7 +264,7 @@ def schedule_mission(net: Network, trip_id: str, factors: MissionFactors | None 
         "factors": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(f).items()},
         "schedule": sch.to_dict(),
         "stop_positions_m": [int(p) for p in pos],
-        "signal_positions_m": [int(p) for p, s in zip(stops_all, range(stops_all.size)) if int(p) not in set(pos.tolist())],
+        "signal_positions_m": sorted(set(stops_all.tolist()) - set(pos.tolist())),
         "scheduled_running_s": run_sched.round(3).tolist(), "traffic_factor": traffic.round(6).tolist(),
         "target_running_s": target.round(3).tolist(), "running_s": goal_total.round(3).tolist(),
         "behind_schedule_s": behind.round(3).tolist(),

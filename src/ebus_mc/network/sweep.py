@@ -162,9 +162,8 @@ def evaluate_trip(spec, rows: pd.DataFrame, cycles: list, variant: np.ndarray, p
     """The engine's outputs for each row, sample i on ``cycles[variant[i]]`` padded to its bucket (or to
     ``bucket_s``)."""
     from .. import engine, model
-    from ..params import load_params
-
     from ..noise.apply import apply_factors
+    from ..params import load_params
 
     params = load_params() if params is None else params
     n = len(rows)
@@ -331,7 +330,6 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     t0 = time.perf_counter()
     if settings.variants < 1:
         raise NetworkError(f"variants = {settings.variants!r}: expected >= 1 mission a trip")
-    known = set(net.trips["trip_id"])
     stops = set(net.stop_times["stop_id"])
     for sid, kw in settings.chargers:
         if str(sid) not in stops:
@@ -346,7 +344,6 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
         chosen = {b: all_blocks[b] for b in block_ids}
     else:
         chosen = all_blocks
-    assert all(t in known for ids in chosen.values() for t in ids)
     pspec, style, dropped = network_spec(spec)
     if dropped:
         log(f"spec '{spec.name}': mission factors {', '.join(dropped)} are not used (the timetable gives the "
@@ -388,7 +385,6 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     t_run = time.perf_counter()
     buckets = sorted({bucket_of(float(net.trip(t)["end_s"] - net.trip(t)["start_s"])) for _, _, ids in todo
                       for t in ids})
-    index = {it[0]: it for it in items}
     with _progress(progress, n_trips * n, done_trips * n) as advance, \
             open_runner(workers, scheduler, log=log) as runner:
         for it, rec in runner.map(_run_block, todo, job):
