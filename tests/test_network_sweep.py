@@ -74,3 +74,26 @@ def test_block_soc_carried_through_layovers_and_charger_and_resumed(tiny, tmp_pa
     again = run_network(tiny, spec, n=8, out_dir=tmp_path / "run", config=CFG, settings=st, progress=False)
     assert json.loads((again / "timings.json").read_text())["blocks_resumed"] == 1
     pd.testing.assert_frame_equal(pd.read_parquet(again / "trips.parquet"), trips)
+
+
+def test_a_trip_without_a_mission_is_counted_not_dropped(tiny, tmp_path, monkeypatch):
+    from ebus_mc.cycles.synth.factors import MissionFactorError
+    from ebus_mc.network import missions
+
+    real = missions.schedule_mission
+
+    def refuse_t2(net, trip_id, *a, **kw):
+        if trip_id == "T2":
+            raise MissionFactorError("mission factor 'x' = 1: refused for the test")
+        return real(net, trip_id, *a, **kw)
+
+    monkeypatch.setattr(missions, "schedule_mission", refuse_t2)
+    out = run_network(tiny, load_spec("paper-2018"), n=8, out_dir=tmp_path / "run", config=CFG,
+                      settings=NetworkSettings(variants=1), progress=False)
+    trips = pd.read_parquet(out / "trips.parquet")
+    assert len(trips) == 16 and (trips.loc[trips["trip_id"] == "T2", "status"] == "no_mission").all()
+    blocks = pd.read_parquet(out / "blocks.parquet")
+    assert not blocks["feasible"].any() and set(blocks["status"]) == {"trip2:no_mission"}
+    s = json.loads((out / "network_summary.json").read_text())
+    assert s["blocks"][0]["p_finish"] == 0.0 and s["blocks"][0]["infeasible_why"] == {"trip2:no_mission": 8}
+    assert s["network"]["status_counts"] == {"ok": 8, "no_mission": 8}
