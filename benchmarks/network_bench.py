@@ -51,6 +51,9 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     net = load_network(write_network(import_feed(FEED, date=a.date), a.out / "net", overwrite=True))
     t_import = time.perf_counter() - t0
+    from ebus_mc.compile_cache import CompileClock
+
+    clock = CompileClock()
     t1 = time.perf_counter()
     all_blocks = list(net.block_trips())
     chosen = all_blocks[::a.every]
@@ -75,7 +78,8 @@ def main(argv=None) -> int:
         "feed": str(FEED), "date": a.date, "trips": int(net.n_trips), "blocks": int(net.blocks["block_id"].nunique()),
         "n": a.n, "variants": a.variants, "vehicle": a.vehicle, "import_s": round(t_import, 2),
         "sweep_wall_s": round(t_sweep, 1), "engine_and_missions_s": round(timings["run_s"], 1),
-        "summary_s": round(timings["summary_s"], 1), "trip_samples": ts,
+        "summary_s": round(timings["summary_s"], 1), "missions_s": round(timings["missions_s"], 1),
+        "engine_s": round(timings["engine_s"], 1), "compile_s": round(clock.seconds(), 1), "trip_samples": ts,
         "trip_samples_per_s": round(ts / t_sweep, 1), "real_time_factor": round(bus_s / t_sweep, 0),
         "buckets_s": timings["buckets_s"], "executables_compiled": len(timings["buckets_s"]),
         "status_counts": trips["status"].value_counts().to_dict(), "peak_rss_mb": round(rss_mb, 0),

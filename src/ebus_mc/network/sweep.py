@@ -212,12 +212,14 @@ def _run_block(job: _Job, item: tuple[int, str, tuple]) -> pd.DataFrame:
     recs, broken = [], None
     for k, tid in enumerate(trip_ids):
         rec = pd.DataFrame({"sample": np.arange(n), "variant": variant, "soc_start": soc})
+        tm0 = time.perf_counter()
         if broken is None:
             try:
                 cycles = [schedule_mission(job.net, tid, job.style, mission_seed(job.seed, job.trip_index[tid], v),
                                            job.schedule, params=job.params) for v in range(st.variants)]
             except (MissionFactorError, NetworkError) as e:
                 broken = f"no_mission: trip {tid}: {str(e).splitlines()[0]}"
+        tm1 = time.perf_counter()
         if broken is None:
             res = evaluate_trip(job.spec, tables[k], cycles, variant, job.params, job.config,
                                 {"battery.initial_soc": soc}, chunk)
@@ -233,6 +235,7 @@ def _run_block(job: _Job, item: tuple[int, str, tuple]) -> pd.DataFrame:
             for name in TRIP_COLUMNS[2:]:
                 rec[name] = np.nan
             rec["behind_schedule_s"] = np.nan
+        rec["mission_s"], rec["engine_s"] = tm1 - tm0, time.perf_counter() - tm1   # wall time of this trip's parts
         soc_next = rec["soc_end"].to_numpy(dtype=np.float64)
         if k < len(trip_ids) - 1:
             dur = blk.layover_s[k]
@@ -392,6 +395,8 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
             advance(n * len(it[2]))
     t_ran = time.perf_counter()
     trips = pd.concat([store.read(i) for i, _, _ in items], ignore_index=True)
+    ran = trips[trips["block_id"].isin({b for _, b, _ in todo})].groupby(["block_id", "trip_id"])
+    part_s = {"missions_s": float(ran["mission_s"].first().sum()), "engine_s": float(ran["engine_s"].first().sum())}
     info = net.trips.set_index("trip_id")
     for c in ("route_id", "route_short_name", "direction_id"):
         trips[c] = info.loc[trips["trip_id"], c].to_numpy()
@@ -418,6 +423,6 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     t1 = time.perf_counter()
     write_json(out / "timings.json", {
         "total_s": t1 - t0, "run_s": t_ran - t_run, "summary_s": t1 - t_ran, "blocks_run": len(todo),
-        "blocks_resumed": len(items) - len(todo), "trips": n_trips, "n": n, "buckets_s": buckets,
+        "blocks_resumed": len(items) - len(todo), "trips": n_trips, "n": n, "buckets_s": buckets, **part_s,
         "trip_samples_per_s": ((n_trips - done_trips) * n / (t_ran - t_run)) if todo else None})
     return out
