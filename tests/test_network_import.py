@@ -220,3 +220,32 @@ def test_cli_import_and_one_line_errors(tmp_path):
     r = CliRunner().invoke(app, ["network", "sweep", str(tmp_path / "net"), "--out", str(tmp_path / "run"),
                                  "--charger", "NOPE=150", "-n", "8"])
     assert r.exit_code == 2 and "stop 'NOPE' is not a stop of the network" in r.output
+
+
+def test_loop_shape_keeps_its_stops_in_order(tmp_path):
+    """A loop that comes back past its first stops: each stop on its own pass, even where a later pass of the
+    shape is nearer to it (stop B is 16 m from the first leg and 14 m from the last one)."""
+    feed = write_feed(tmp_path / "feed")
+    m_lat = 111_200.0
+    corners = [(0, 0), (1000, 0), (1000, 300), (0, 300), (0, 30), (60, 30)]
+    pts = []
+    for (x0, y0), (x1, y1) in zip(corners, corners[1:]):
+        for k in range(10):
+            pts.append((x0 + (x1 - x0) * k / 10, y0 + (y1 - y0) * k / 10))
+    pts.append(corners[-1])
+    lines = ["shape_id,shape_pt_lat,shape_pt_lon,shape_pt_sequence"]
+    for i, (x, y) in enumerate(pts):
+        lines.append(f"L,{LAT0 + y / m_lat:.7f},{lon_at(x):.7f},{i + 1}")
+    (feed / "shapes.txt").write_text("\n".join(lines) + "\n")
+    stops = {"A": (0, 0), "B": (50, 16), "C": (1000, 150), "D": (100, 300), "E": (55, 30)}
+    (feed / "stops.txt").write_text("stop_id,stop_name,stop_lat,stop_lon\n" + "".join(
+        f"{k},{k},{LAT0 + y / m_lat:.7f},{lon_at(x):.7f}\n" for k, (x, y) in stops.items()))
+    (feed / "trips.txt").write_text("route_id,service_id,trip_id,direction_id,shape_id\nR1,WD,T1,0,L\n")
+    (feed / "stop_times.txt").write_text(
+        "trip_id,arrival_time,departure_time,stop_id,stop_sequence\n" + "".join(
+            f"T1,08:{2 * i:02d}:00,08:{2 * i:02d}:00,{k},{i + 1}\n" for i, k in enumerate(stops)))
+    net = import_feed(feed, date="20240102")
+    st = net.stops_of("T1")
+    # along the loop: B on the first leg, C on the east leg, D on the west leg, E on the last leg
+    assert np.allclose(st["dist_m"], [0.0, 50.0, 1150.0, 2200.0, 2625.0], rtol=3e-3, atol=1.0)
+    assert st["offset_m"].iloc[1] == pytest.approx(16.0, abs=0.5)
