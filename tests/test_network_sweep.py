@@ -97,3 +97,11 @@ def test_a_trip_without_a_mission_is_counted_not_dropped(tiny, tmp_path, monkeyp
     s = json.loads((out / "network_summary.json").read_text())
     assert s["blocks"][0]["p_finish"] == 0.0 and s["blocks"][0]["infeasible_why"] == {"trip2:no_mission": 8}
     assert s["network"]["status_counts"] == {"ok": 8, "no_mission": 8}
+
+
+def test_root_api_network(tiny, tmp_path):
+    import ebus_mc
+
+    r = ebus_mc.network(tiny, spec="paper-2018", n=8, out=tmp_path / "api", variants=1, dt=0.1)
+    assert isinstance(r, ebus_mc.NetworkResult) and len(r.trips) == 16 and len(r.blocks) == 8
+    assert r.summary["network"]["trips"] == 2 and (r.folder / "network_summary.json").is_file()
