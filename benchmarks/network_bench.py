@@ -66,29 +66,33 @@ def main(argv=None) -> int:
     bus_s = float(trips["duration_s"].sum())
     ts = len(trips)
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    per_core = ts / t_sweep / max(engine.n_workers(), 1)
+    compile_s = clock.seconds()
+    # warm rate: compiling is once per bucket and process (the executables are cached on disk), not per trip
+    per_core = ts / max(t_sweep - compile_s, 1e-9) / max(engine.n_workers(), 1)
     mean_trip_s = bus_s / ts
     proj_trip_samples = 20_000 * 1_000
     core_h = proj_trip_samples / per_core / 3600.0
     share = sum(len(net.block_trips()[b]) for b in chosen) / net.n_trips
     res = {
         "blocks_run": len(chosen), "trips_run": int(round(share * net.n_trips)),
-        "full_weekday_wall_s_extrapolated": round(t_sweep / share, 0) if a.every > 1 else None,
+        "full_weekday_wall_s_extrapolated": (round((t_sweep - compile_s) / share + compile_s, 0) if a.every > 1
+                                             else None),
         "resumed_blocks": timings["blocks_resumed"],
         "feed": str(FEED), "date": a.date, "trips": int(net.n_trips), "blocks": int(net.blocks["block_id"].nunique()),
         "n": a.n, "variants": a.variants, "vehicle": a.vehicle, "import_s": round(t_import, 2),
         "sweep_wall_s": round(t_sweep, 1), "engine_and_missions_s": round(timings["run_s"], 1),
         "summary_s": round(timings["summary_s"], 1), "missions_s": round(timings["missions_s"], 1),
-        "engine_s": round(timings["engine_s"], 1), "compile_s": round(clock.seconds(), 1), "trip_samples": ts,
+        "engine_s": round(timings["engine_s"], 1), "compile_s": round(compile_s, 1), "trip_samples": ts,
         "trip_samples_per_s": round(ts / t_sweep, 1), "real_time_factor": round(bus_s / t_sweep, 0),
         "buckets_s": timings["buckets_s"], "executables_compiled": len(timings["buckets_s"]),
         "status_counts": trips["status"].value_counts().to_dict(), "peak_rss_mb": round(rss_mb, 0),
         "cores": os.cpu_count(), "engine_threads": engine.n_workers(), "platform": platform.platform(),
         "projection_20000x1000": {
-            "trip_samples_per_s_per_core": round(per_core, 1), "mean_trip_s": round(mean_trip_s, 0),
+            "warm_trip_samples_per_s_per_core": round(per_core, 1), "mean_trip_s": round(mean_trip_s, 0),
             "core_hours": round(core_h, 1),
             "wall_h_on_64_cores": round(core_h / 64, 2), "wall_h_on_256_cores": round(core_h / 256, 2),
-            "assumes": "the measured per-core rate (missions + engine + summaries) holds per Dask worker process; "
+            "assumes": "the measured warm per-core rate (missions + engine + summaries, compile time taken out) holds "
+                       "per Dask worker process, plus one compile per bucket per worker (the executables cache); "
                        "one block a task, so the task overhead (~10 ms) is small against a block's seconds"},
     }
     print(json.dumps(res, indent=1))
