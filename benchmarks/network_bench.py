@@ -42,7 +42,7 @@ def main(argv=None) -> int:
         return 2
     import pandas as pd
 
-    from ebus_mc import engine
+    from ebus_mc.runs import engine
     from ebus_mc.network import import_feed, load_network, write_network
     from ebus_mc.network.sweep import NetworkSettings, run_network
     from ebus_mc.noise.spec import load_spec

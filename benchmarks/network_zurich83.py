@@ -56,7 +56,7 @@ def main(argv=None) -> int:
     from ebus_mc.network.sweep import network_spec
     from ebus_mc.noise.spec import load_spec
     from ebus_mc.params import load_params
-    from ebus_mc.validate import validate
+    from ebus_mc.measured.validate import validate
 
     net = import_feed(FEED, elevation_csv=FEED / "shape_elevation.csv")
     _, style, _ = network_spec(load_spec("ztbus-zurich"))

@@ -11,7 +11,7 @@ import pytest
 
 from ebus_mc.model import SimConfig
 from ebus_mc.network import import_feed, load_network, write_network
-from ebus_mc.network.report import blocks_ranked, build_network_report, route_distributions, route_map
+from ebus_mc.report.network import blocks_ranked, build_network_report, route_distributions, route_map
 from ebus_mc.network.sweep import NetworkSettings, run_network
 from ebus_mc.noise.spec import load_spec
 

@@ -99,12 +99,12 @@ def sweep(
 ):
     """Every trip and block of a network, N samples each: trips.parquet, blocks.parquet, network_summary.json."""
     check_sampling(sampler, n, "network sweep")
-    from ..distributed import DistributedError
+    from ..runs.distributed import DistributedError
     from ..network import NetworkError, load_network
     from ..network.missions import ScheduleFactors
     from ..network.sweep import NetworkSettings, run_network, with_battery_kwh
     from ..noise.spec import SpecError
-    from ..sweep import SweepError
+    from ..runs.sweep import SweepError
 
     with user_errors(NetworkError):
         network = load_network(net)
@@ -153,7 +153,7 @@ def report(
 ):
     """Route map coloured by p95 kWh/km, per-route distributions, blocks ranked by P(finish), the infeasible."""
     from ..network import NetworkError
-    from ..network.report import build_network_report
+    from ..report.network import build_network_report
 
     with user_errors(NetworkError):
         path = build_network_report(folder, out, dpi=dpi)

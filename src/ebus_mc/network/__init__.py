@@ -19,13 +19,14 @@ __all__ = ["BlockRule", "Network", "NetworkError", "form_blocks", "import_feed",
 
 
 class _CallableModule(types.ModuleType):
-    """``ebus_mc.network(...)`` is the public API's network sweep (``ebus_mc.api.network``), while this package
-    stays the library it calls (as ``ebus_mc.sweep``)."""
+    """``ebus_mc.network(...)`` is the public API's network sweep (``entry.run``, re-exported as
+    ``ebus_mc.api.network``), while this package stays the library it calls: the package and the root function
+    share one name, so the package is made callable."""
 
     def __call__(self, *args, **kwargs):
-        from ..api import network as api_network
+        from .entry import run
 
-        return api_network(*args, **kwargs)
+        return run(*args, **kwargs)
 
 
 sys.modules[__name__].__class__ = _CallableModule

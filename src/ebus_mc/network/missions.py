@@ -87,7 +87,7 @@ def _rng(seed: int, stream: str) -> np.random.Generator:
 
 def trip_grade(net: Network, trip: dict, d0: float, length_m: float, window_m: float):
     """(distance_m, grade) over the trip from its shape's elevation, smoothed; flat without one."""
-    from ..cycles.missions import elevation_profile, grade_from_samples
+    from ..cycles.missions.conditioning import elevation_profile, grade_from_samples
 
     e = net.elevation_of(trip["shape_id"])
     if e is None or len(e) < 2:

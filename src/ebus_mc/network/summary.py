@@ -36,7 +36,7 @@ def summarize(net, trips: pd.DataFrame, settings, block_ids: list[str], params, 
               n_boot: int = 200) -> tuple[pd.DataFrame, dict]:
     """(blocks.parquet rows, network_summary.json) of a network sweep's trip rows."""
     from ..sizing.analysis import block_outcomes, size
-    from .sweep import sizing_block, wide
+    from .day import sizing_block, wide
 
     ocv = np.asarray(params.battery.ocv_coefficients, dtype=float).tolist()
     all_blocks = net.block_trips()

@@ -18,7 +18,7 @@ For each block (one task: a local call or a Dask task), in order of its trips:
 A trip whose mission cannot be made (the synthesizer refuses it) gets status ``no_mission`` for every
 sample, and so do the block's later trips: the block counts as infeasible, it is never dropped.
 
-Folder (resumable: a finished block is a checksummed chunk file, ``store.ChunkStore``; the folder is locked
+Folder (resumable: a finished block is a checksummed chunk file, ``runs.store.ChunkStore``; the folder is locked
 while a run holds it, as sweeps are)::
 
     trips.parquet          per trip and sample: block_id, position, trip_id, route_id, route_short_name,
@@ -45,13 +45,13 @@ from typing import Any, NamedTuple
 import numpy as np
 import pandas as pd
 
+from .day import TRIP_COLUMNS, NetworkSettings, sizing_block
 from .tables import Network, NetworkError
 
 BUCKET_S = 600.0            # trip-duration buckets of the compiled executables
 GRADE_DX_M = 2.0            # grade table spacing of every bucket
 BUCKET_MEAN_SPEED_MPS = 30.0  # a bucket's grade table covers this mean speed over its duration
-TRIP_COLUMNS = ("status", "soc_start", "energy_kwh", "energy_per_km_kwh", "distance_km", "duration_s", "soc_end",
-                "soc_min", "min_voltage_v", "peak_power_kw")
+
 
 
 def bucket_of(duration_s: float) -> float:
@@ -99,50 +99,6 @@ def network_spec(spec):
     return params_only, factors, [f.name for f in spec.factors if f.is_mission]
 
 
-@dataclasses.dataclass(frozen=True)
-class NetworkSettings:
-    """The day's operating rules of a network sweep (beyond the spec and the vehicle)."""
-    chargers: tuple[tuple[str, float], ...] = ()   # (stop_id, kW)
-    layover_aux_kw: float = 5.0       # assumption: HVAC and 24 V loads while standing at a terminus
-    depot_soc: float = 0.90
-    soc_window: tuple[float, float] = (0.10, 0.90)
-    reserve: float = 0.0
-    cv_cell_voltage_v: float = 3.65   # as blocks.py's default (LFP charge voltage)
-    variants: int = 4                 # schedule missions per trip
-    per_block_factors: tuple[str, ...] = ()   # spec factors drawn once a block instead (e.g. the temperature)
-
-    def charger_kw(self, stop_id: str) -> float:
-        return dict(self.chargers).get(str(stop_id), 0.0)
-
-
-def sizing_block(net: Network, block_id: str, trip_ids: list[str], st: NetworkSettings):
-    """The ``blocks.Block`` of a network block: its layovers, the charger flags and the SOC rules.
-
-    Charging flags mark layovers at a stop with a charger. Without any charger on the block, every layover
-    is marked at 0 kW, so sizing's replay gives the least power of a charger at every terminus.
-    """
-    from ..blocks import Block
-
-    t = net.trips.set_index("trip_id")
-    lay, flags, powers = [], [], []
-    for a, b in zip(trip_ids, trip_ids[1:]):
-        lay.append(float(t.at[b, "start_s"] - t.at[a, "end_s"]))
-        p = st.charger_kw(t.at[a, "last_stop_id"])
-        flags.append(p > 0)
-        powers.append(p)
-    distinct = sorted({p for p in powers if p > 0})
-    if not distinct:
-        flags = [True] * len(lay)
-        power = 0.0
-    else:
-        power = distinct[-1]
-    return Block(name=str(block_id), description=f"network block {block_id}", path="", cycles=tuple(trip_ids),
-                 layover_s=tuple(lay), charging=tuple(flags), charger_power_kw=power,
-                 cv_cell_voltage_v=st.cv_cell_voltage_v, layover_aux_kw=st.layover_aux_kw,
-                 depot_soc=st.depot_soc, soc_min=st.soc_window[0], soc_max=st.soc_window[1], reserve=st.reserve,
-                 per_block=tuple(st.per_block_factors)), powers
-
-
 class _Job(NamedTuple):
     net: Network
     spec: Any
@@ -161,7 +117,8 @@ def evaluate_trip(spec, rows: pd.DataFrame, cycles: list, variant: np.ndarray, p
                   set_paths: dict, chunk: int | None = None, bucket_s: float | None = None) -> pd.DataFrame:
     """The engine's outputs for each row, sample i on ``cycles[variant[i]]`` padded to its bucket (or to
     ``bucket_s``)."""
-    from .. import engine, model
+    from .. import model
+    from ..runs import engine
     from ..noise.apply import apply_factors
     from ..params import load_params
 
@@ -189,9 +146,9 @@ def evaluate_trip(spec, rows: pd.DataFrame, cycles: list, variant: np.ndarray, p
 def _run_block(job: _Job, item: tuple[int, str, tuple]) -> pd.DataFrame:
     """Every trip of one block for all samples, SOC carried, layovers charged: one chunk file."""
     from ..cycles.synth.factors import MissionFactorError
-    from ..engine import _round_chunk
+    from ..runs.engine import _round_chunk
     from ..sizing.charging import layover
-    from ..blocks import factor_scopes
+    from ..sizing.blocks import factor_scopes
     from ..sizing.run import _pack, trip_tables
     from .missions import schedule_mission
 
@@ -270,25 +227,6 @@ def _run_block(job: _Job, item: tuple[int, str, tuple]) -> pd.DataFrame:
     return out
 
 
-def wide(block_rows: pd.DataFrame, blk) -> pd.DataFrame:
-    """A block's long rows (one a trip and sample) as ``ebus-mc block``'s samples (one row a sample)."""
-    from ..sizing.charging import Pack
-
-    rows = block_rows.sort_values(["position", "sample"])
-    first = rows[rows["position"] == 0].reset_index(drop=True)
-    cols = {"sample": first["sample"].to_numpy(), "capacity_kwh": first["capacity_kwh"].to_numpy()}
-    for c in Pack.COLUMNS:
-        cols[f"pack_{c}"] = first[f"pack_{c}"].to_numpy()
-    for k in range(blk.n_trips):
-        r = rows[rows["position"] == k]
-        for c in TRIP_COLUMNS:
-            cols[f"trip{k + 1}_{c}"] = r[c].to_numpy()
-        if k < blk.n_trips - 1:
-            for c in ("soc_end", "charged_kwh", "max_current_a"):
-                cols[f"layover{k + 1}_{c}"] = r[f"layover_{c}"].to_numpy()
-    return pd.DataFrame(cols)
-
-
 def with_battery_kwh(params, kwh: float):
     """``params`` with the pack scaled to ``kwh`` nominal (more or fewer cells in parallel: capacity, current
     limits and resistance scale together, as for a pack of more or fewer strings)."""
@@ -309,7 +247,7 @@ def run_network(net: Network, spec, *, n: int = 256, sampler: str = "sobol", see
     """Run every block of ``net`` (or ``block_ids``) ``n`` times into ``out_dir`` (see the module docstring)."""
     from ..model import SimConfig
     from ..params import load_params
-    from ..sweep import _stderr, run_in_folder
+    from ..runs.sweep import _stderr, run_in_folder
 
     params = load_params() if params is None else params
     config = config or SimConfig()
@@ -322,12 +260,12 @@ def run_network(net: Network, spec, *, n: int = 256, sampler: str = "sobol", see
 
 def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, settings: NetworkSettings, schedule,
                 block_ids, overwrite, progress, workers, scheduler, log) -> Path:
-    from .. import engine
-    from ..distributed import open_runner
+    from ..runs import engine
+    from ..runs.distributed import open_runner
     from ..params import to_flat_dict
-    from ..results import write_json
-    from ..store import ChunkStore
-    from ..sweep import SweepMismatch, _clear_folder, _hash, _progress, _read_settings, model_fingerprint, versions
+    from ..runs.results import write_json
+    from ..runs.store import ChunkStore
+    from ..runs.sweep import SweepMismatch, _clear_folder, _hash, _progress, _read_settings, model_fingerprint, versions
     from .missions import SCHEDULE_VERSION, ScheduleFactors
 
     t0 = time.perf_counter()

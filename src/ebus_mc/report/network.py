@@ -25,7 +25,7 @@ def route_map(shapes: pd.DataFrame, value_of_shape: dict, ax=None, label: str = 
     from matplotlib.colors import Normalize
 
     if ax is None:
-        from ..report.figures import _figure
+        from .figures import _figure
 
         _, (ax,) = _figure(height=6.0, width=8.0)
     segs, vals = [], []
@@ -52,7 +52,7 @@ def route_map(shapes: pd.DataFrame, value_of_shape: dict, ax=None, label: str = 
 def route_distributions(trips: pd.DataFrame, ax=None):
     """Box plot of kWh/km per route and direction, the samples that ran cleanly; returns the Axes."""
     if ax is None:
-        from ..report.figures import _figure
+        from .figures import _figure
 
         _, (ax,) = _figure(height=4.0, width=10.0)
     ok = trips[trips["status"] == "ok"]
@@ -71,7 +71,7 @@ def route_distributions(trips: pd.DataFrame, ax=None):
 def blocks_ranked(blocks: list[dict], ax=None):
     """P(finish) of each block, lowest first (percent); returns the Axes."""
     if ax is None:
-        from ..report.figures import _figure
+        from .figures import _figure
 
         _, (ax,) = _figure(height=4.0, width=10.0)
     p = np.array([100.0 * b["p_finish"] for b in blocks])
@@ -85,11 +85,11 @@ def blocks_ranked(blocks: list[dict], ax=None):
 
 def build_network_report(run_dir: str | Path, out_dir: str | Path | None = None, *, dpi: int = 110) -> Path:
     """Write the report of a network sweep folder into ``out_dir`` (default ``run_dir/report``)."""
-    from ..report.figures import _figure, _save
+    from .figures import _figure, _save
     from ..sizing.analysis import block_outcomes
     from ..sizing.folder import BlockSweep
-    from .sweep import NetworkSettings, sizing_block, wide
-    from .tables import NetworkError, load_network
+    from ..network.day import NetworkSettings, sizing_block, wide
+    from ..network.tables import NetworkError, load_network
 
     run = Path(run_dir)
     for f in ("trips.parquet", "network_summary.json", "manifest.json"):
@@ -132,7 +132,7 @@ def build_network_report(run_dir: str | Path, out_dir: str | Path | None = None,
                  "Share of Monte Carlo days each block finishes with the SOC above the floor and every trip ok."))
     # the worst block's charts, as the block report draws them
     if net is not None and summary["blocks"]:
-        from ..report.blocks import block_figures
+        from .blocks import block_figures
 
         worst = summary["blocks"][0]
         st = manifest.get("settings") or {}

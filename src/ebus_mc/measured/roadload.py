@@ -27,7 +27,7 @@ least squares (``numpy.linalg.lstsq``):
 
 Speed and force are smoothed by the same centred moving average first (``RoadLoadOptions.smoothing_s``; a
 linear filter on both sides keeps the relation for the linear terms). Standard errors are the OLS ones
-inflated for the residuals' lag-1 autocorrelation, as ``calibrate`` does (``calibrate.ar1_inflation``).
+inflated for the residuals' lag-1 autocorrelation, as ``calibrate`` does (``residuals.ar1_inflation``).
 Nothing here is a model input or changes a parameter: it is a diagnostic of a vehicle file and of a
 mission's elevation processing (``missions road-load`` runs it for several elevation windows).
 """
@@ -40,9 +40,10 @@ from typing import Any
 
 import numpy as np
 
-from .cycles.core import Cycle, cumulative_distance_m, grade_at
-from .cycles.missions import _moving_average
-from .cycles.stats import elevation_stats
+from ..cycles.core import Cycle, cumulative_distance_m, grade_at
+from ..cycles.missions import moving_average
+from ..cycles.stats import elevation_stats
+from .residuals import ar1_inflation, white_covariance
 
 FORCE_CHANNEL = "measured_traction_force_n"
 BRAKE_CHANNEL = "measured_brake_pressure_pa"
@@ -86,7 +87,7 @@ def fit_road_load(mission: Cycle, options: RoadLoadOptions | None = None, start_
         raise RoadLoadError(f"mission {mission.name!r}: {FORCE_CHANNEL} is not finite at sample {i} (t = {t[i]:g} s)")
     step = float(np.median(np.diff(t)))
     n = max(1, int(round(options.smoothing_s / step)))
-    v_s, f_s = _moving_average(v, n), _moving_average(force, n)
+    v_s, f_s = moving_average(v, n), moving_average(force, n)
     accel = np.gradient(v_s, t)
     theta = np.arctan(grade_at(mission, cumulative_distance_m(t, v)))
     use = (v_s > options.min_speed_mps) & (np.abs(accel) < options.max_accel_mps2)
@@ -109,10 +110,8 @@ def fit_road_load(mission: Cycle, options: RoadLoadOptions | None = None, start_
     y = f_s[use]
     coef, *_ = np.linalg.lstsq(x, y, rcond=None)
     r = y - x @ coef
-    from .calibrate import ar1_inflation
-
     rho, inflation = ar1_inflation(r)
-    cov = float(r @ r) / max(r.size - len(names), 1) * np.linalg.pinv(x.T @ x) * inflation
+    cov = white_covariance(x, r) * inflation
     est = dict(zip(names, (float(c) for c in coef)))
     std = dict(zip(names, (float(s) for s in np.sqrt(np.maximum(np.diag(cov), 0.0)))))
     at = {name: i for i, name in enumerate(names)}
@@ -149,8 +148,8 @@ def vehicle_road_load(params, mission: Cycle, mean_speed_squared_m2ps2: float | 
     """The same four coefficients as a vehicle file gives them for this mission: the equivalent mass with the
     mission's mean passengers, the rolling force f_r m g, and 1/2 rho C_d A at the mission's mean temperature;
     with ``mean_speed_squared_m2ps2`` (a fit's) also their sum at that mean v^2, ``resistance_at_mean_speed_n``."""
-    from .model.instant import aero_coefficient, equivalent_drive
-    from .physics.road import equivalent_mass
+    from ..model.instant import aero_coefficient, equivalent_drive
+    from ..physics.road import equivalent_mass
 
     p = equivalent_drive(params)
     ch = mission.channels or {}

@@ -1,0 +1,77 @@
+"""A network block's day for sizing: the operating rules (``NetworkSettings``), the ``sizing`` Block of a
+network block, and a block's trip rows in the column layout of ``ebus-mc block`` (so ``sizing.analysis``
+answers for it)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pandas as pd
+
+from .tables import Network
+
+TRIP_COLUMNS = ("status", "soc_start", "energy_kwh", "energy_per_km_kwh", "distance_km", "duration_s", "soc_end",
+                "soc_min", "min_voltage_v", "peak_power_kw")
+
+
+@dataclasses.dataclass(frozen=True)
+class NetworkSettings:
+    """The day's operating rules of a network sweep (beyond the spec and the vehicle)."""
+    chargers: tuple[tuple[str, float], ...] = ()   # (stop_id, kW)
+    layover_aux_kw: float = 5.0       # assumption: HVAC and 24 V loads while standing at a terminus
+    depot_soc: float = 0.90
+    soc_window: tuple[float, float] = (0.10, 0.90)
+    reserve: float = 0.0
+    cv_cell_voltage_v: float = 3.65   # as blocks.py's default (LFP charge voltage)
+    variants: int = 4                 # schedule missions per trip
+    per_block_factors: tuple[str, ...] = ()   # spec factors drawn once a block instead (e.g. the temperature)
+
+    def charger_kw(self, stop_id: str) -> float:
+        return dict(self.chargers).get(str(stop_id), 0.0)
+
+
+def sizing_block(net: Network, block_id: str, trip_ids: list[str], st: NetworkSettings):
+    """The ``blocks.Block`` of a network block: its layovers, the charger flags and the SOC rules.
+
+    Charging flags mark layovers at a stop with a charger. Without any charger on the block, every layover
+    is marked at 0 kW, so sizing's replay gives the least power of a charger at every terminus.
+    """
+    from ..sizing.blocks import Block
+
+    t = net.trips.set_index("trip_id")
+    lay, flags, powers = [], [], []
+    for a, b in zip(trip_ids, trip_ids[1:]):
+        lay.append(float(t.at[b, "start_s"] - t.at[a, "end_s"]))
+        p = st.charger_kw(t.at[a, "last_stop_id"])
+        flags.append(p > 0)
+        powers.append(p)
+    distinct = sorted({p for p in powers if p > 0})
+    if not distinct:
+        flags = [True] * len(lay)
+        power = 0.0
+    else:
+        power = distinct[-1]
+    return Block(name=str(block_id), description=f"network block {block_id}", path="", cycles=tuple(trip_ids),
+                 layover_s=tuple(lay), charging=tuple(flags), charger_power_kw=power,
+                 cv_cell_voltage_v=st.cv_cell_voltage_v, layover_aux_kw=st.layover_aux_kw,
+                 depot_soc=st.depot_soc, soc_min=st.soc_window[0], soc_max=st.soc_window[1], reserve=st.reserve,
+                 per_block=tuple(st.per_block_factors)), powers
+
+
+def wide(block_rows: pd.DataFrame, blk) -> pd.DataFrame:
+    """A block's long rows (one a trip and sample) as ``ebus-mc block``'s samples (one row a sample)."""
+    from ..sizing.charging import Pack
+
+    rows = block_rows.sort_values(["position", "sample"])
+    first = rows[rows["position"] == 0].reset_index(drop=True)
+    cols = {"sample": first["sample"].to_numpy(), "capacity_kwh": first["capacity_kwh"].to_numpy()}
+    for c in Pack.COLUMNS:
+        cols[f"pack_{c}"] = first[f"pack_{c}"].to_numpy()
+    for k in range(blk.n_trips):
+        r = rows[rows["position"] == k]
+        for c in TRIP_COLUMNS:
+            cols[f"trip{k + 1}_{c}"] = r[c].to_numpy()
+        if k < blk.n_trips - 1:
+            for c in ("soc_end", "charged_kwh", "max_current_a"):
+                cols[f"layover{k + 1}_{c}"] = r[f"layover_{c}"].to_numpy()
+    return pd.DataFrame(cols)
