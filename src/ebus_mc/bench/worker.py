@@ -9,6 +9,8 @@ configuration really compiles.
 
 from __future__ import annotations
 
+# Lazy imports: the child sets its device and thread settings from the job before JAX loads
+
 import json
 import math
 import os
@@ -138,7 +140,7 @@ class _Worker:
         if kind == "one-sample":
             chunk, lanes = 1, 1
         else:
-            chunk = engine._round_chunk(engine.default_chunk_size(n))  # what run_batch will use
+            chunk = engine.plan_chunk(n)  # what run_batch will use
             lanes = -(-n // chunk) * chunk
         scale = float(job["scale"])
         full_steps = int(self.reference.duration_s * scale / cfg.dt)
