@@ -249,3 +249,11 @@ def test_loop_shape_keeps_its_stops_in_order(tmp_path):
     # along the loop: B on the first leg, C on the east leg, D on the west leg, E on the last leg
     assert np.allclose(st["dist_m"], [0.0, 50.0, 1150.0, 2200.0, 2625.0], rtol=3e-3, atol=1.0)
     assert st["offset_m"].iloc[1] == pytest.approx(16.0, abs=0.5)
+
+
+def test_a_feed_is_resolved_by_the_registry(tmp_path, monkeypatch):
+    write_feed(tmp_path / "feeds" / "tiny")
+    monkeypatch.setenv("EBUS_MC_NETWORKS_DIR", str(tmp_path / "feeds"))
+    assert len(import_feed("tiny", date="20240102").trips) == 2
+    with pytest.raises(NetworkError, match=r"network file .*nope\.zip: not found"):
+        import_feed(tmp_path / "nope.zip")

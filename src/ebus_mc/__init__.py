@@ -25,7 +25,7 @@ def __getattr__(name):
 
         return getattr(api, name)
     if name == "network":  # the package ebus_mc.network, callable as ebus_mc.network(...) (see its __init__)
-        import importlib
+        import importlib  # lazy: start-up time (see _API)
 
         return importlib.import_module(".network", __name__)
     raise AttributeError(f"module 'ebus_mc' has no attribute {name!r}")

@@ -1,6 +1,8 @@
-"""``ebus-mc network import | sweep``: a GTFS feed into a network folder, and every trip and block of it swept."""
+"""``ebus-mc network import | sweep | report``: a GTFS feed into a network folder, swept, reported."""
 
 from __future__ import annotations
+
+# Lazy imports: start-up time (`ebus-mc --help` imports every command module: cli/_common.py)
 
 from pathlib import Path
 from typing import List, Optional
@@ -104,7 +106,7 @@ def sweep(
     from ..network.missions import ScheduleFactors
     from ..network.sweep import NetworkSettings, run_network, with_battery_kwh
     from ..noise.spec import SpecError
-    from ..runs.sweep import SweepError
+    from ..runs.store import FolderError
 
     with user_errors(NetworkError):
         network = load_network(net)
@@ -120,7 +122,7 @@ def sweep(
     sp = load_spec_arg(spec)
     p = load_params_arg(params, set_, vehicle)
     cfg = sim_config(dt, integrator)
-    with user_errors(NetworkError, SpecError, SweepError, DistributedError, ValueError):
+    with user_errors(NetworkError, SpecError, FolderError, DistributedError, ValueError):
         if battery_kwh is not None:
             p = with_battery_kwh(p, battery_kwh)
         st = NetworkSettings(chargers=_chargers(charger), layover_aux_kw=layover_aux_kw, depot_soc=depot_soc,

@@ -24,7 +24,7 @@ class _CallableModule(types.ModuleType):
     share one name, so the package is made callable."""
 
     def __call__(self, *args, **kwargs):
-        from .entry import run
+        from .entry import run  # lazy: the package loads without the sweep machinery until it is called
 
         return run(*args, **kwargs)
 

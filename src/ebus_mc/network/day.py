@@ -4,6 +4,8 @@ answers for it)."""
 
 from __future__ import annotations
 
+# Lazy imports: start-up time (JAX, scipy, shapely, pyproj, rasterio and gtfs-kit load only when a feed is read, a mission made or a sweep run)
+
 import dataclasses
 
 import pandas as pd

@@ -6,6 +6,8 @@ smoothed (``cycles.missions.elevation_profile``, a centred moving average over d
 
 from __future__ import annotations
 
+# Lazy imports: start-up time (JAX, scipy, shapely, pyproj, rasterio and gtfs-kit load only when a feed is read, a mission made or a sweep run)
+
 from pathlib import Path
 
 import numpy as np

@@ -6,6 +6,8 @@ callable (``ebus_mc.network(...)`` is ``run(...)``) without an import up to the 
 
 from __future__ import annotations
 
+# Lazy imports: start-up time (JAX, scipy, shapely, pyproj, rasterio and gtfs-kit load only when a feed is read, a mission made or a sweep run)
+
 import dataclasses
 import json
 import os

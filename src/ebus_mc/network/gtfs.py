@@ -17,6 +17,8 @@ Every error is one line naming the file, the row (line of the file, header = lin
 
 from __future__ import annotations
 
+# Lazy imports: start-up time (JAX, scipy, shapely, pyproj, rasterio and gtfs-kit load only when a feed is read, a mission made or a sweep run)
+
 import math
 from pathlib import Path
 from typing import Callable
@@ -79,9 +81,9 @@ def read_feed(feed: str | Path):
     """The gtfs-kit Feed with the files and columns the importer needs (else one NetworkError line)."""
     import gtfs_kit as gk
 
-    path = Path(feed)
-    if not path.exists():
-        raise NetworkError(f"{path}: no such GTFS feed (a .zip or a folder of .txt files)")
+    from ..registry import resolve
+
+    path = resolve("network", feed, NetworkError)   # a path, or a name in EBUS_MC_NETWORKS_DIR / networks/
     try:
         f = gk.read_feed(path, dist_units="m")
     except Exception as e:  # gtfs-kit raises plain exceptions for unreadable archives

@@ -28,6 +28,8 @@ Deterministic for a seed: every random part draws from its own stream of the see
 
 from __future__ import annotations
 
+# Lazy imports: start-up time (JAX, scipy, shapely, pyproj, rasterio and gtfs-kit load only when a feed is read, a mission made or a sweep run)
+
 import dataclasses
 import math
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+# Lazy imports: start-up time (JAX, scipy, shapely, pyproj, rasterio and gtfs-kit load only when a feed is read, a mission made or a sweep run)
+
 import numpy as np
 import pandas as pd
 

@@ -35,6 +35,8 @@ while a run holds it, as sweeps are)::
 
 from __future__ import annotations
 
+# Lazy imports: start-up time (JAX, scipy, shapely, pyproj, rasterio and gtfs-kit load only when a feed is read, a mission made or a sweep run)
+
 import dataclasses
 import math
 import platform
@@ -247,15 +249,16 @@ def run_network(net: Network, spec, *, n: int = 256, sampler: str = "sobol", see
     """Run every block of ``net`` (or ``block_ids``) ``n`` times into ``out_dir`` (see the module docstring)."""
     from ..model import SimConfig
     from ..params import load_params
-    from ..runs.sweep import _stderr, run_in_folder
+    from ..runs.store import folder_lock, stderr_log
 
     params = load_params() if params is None else params
     config = config or SimConfig()
-    log = log or _stderr
-    return run_in_folder(Path(out_dir), log, _run_locked, net, spec, n=n, sampler=sampler, seed=seed, params=params,
-                         config=config, settings=settings or NetworkSettings(), schedule=schedule,
-                         block_ids=block_ids, overwrite=overwrite, progress=progress, workers=workers,
-                         scheduler=scheduler)
+    log = log or stderr_log
+    out = Path(out_dir)
+    with folder_lock(out, log=log):
+        return _run_locked(net, spec, n=n, sampler=sampler, seed=seed, out=out, params=params, config=config,
+                           settings=settings or NetworkSettings(), schedule=schedule, block_ids=block_ids,
+                           overwrite=overwrite, progress=progress, workers=workers, scheduler=scheduler, log=log)
 
 
 def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, settings: NetworkSettings, schedule,
@@ -263,9 +266,8 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     from ..runs import engine
     from ..runs.distributed import open_runner
     from ..params import to_flat_dict
-    from ..runs.results import write_json
-    from ..runs.store import ChunkStore
-    from ..runs.sweep import SweepMismatch, _clear_folder, _hash, _progress, _read_settings, model_fingerprint, versions
+    from ..runs.results import model_fingerprint, versions, write_json
+    from ..runs.store import ChunkStore, begin_run, progress_bar, settings_hash
     from .missions import SCHEDULE_VERSION, ScheduleFactors
 
     t0 = time.perf_counter()
@@ -292,33 +294,25 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     sch = schedule or ScheduleFactors()
     if "speed_limit_kmh" in dict(spec.mission_base):
         sch = dataclasses.replace(sch, max_speed_kmh=float(dict(spec.mission_base)["speed_limit_kmh"]))
-    if overwrite:
-        _clear_folder(out)
-    chunks_dir = out / "chunks"
-    chunks_dir.mkdir(parents=True, exist_ok=True)
     order = list(all_blocks)
     items = [(order.index(b), b, tuple(ids)) for b, ids in chosen.items()]
     trip_index = {tid: i for i, tid in enumerate(net.trips["trip_id"])}
     run_settings = {
         "kind": "network", "model_sha256": model_fingerprint(),
         "network": {k: v for k, v in net.meta.items() if k != "folder"},
-        "network_tables_sha256": _hash({k: pd.util.hash_pandas_object(getattr(net, k), index=False).sum()
+        "network_tables_sha256": settings_hash({k: pd.util.hash_pandas_object(getattr(net, k), index=False).sum()
                                         for k in ("trips", "stop_times", "elevation", "blocks")}),
         "spec": spec.to_dict(), "sampler": sampler, "seed": int(seed), "n": int(n),
         "params": to_flat_dict(params), "settings": dataclasses.asdict(settings), "schedule": sch.to_dict(),
         "style": dataclasses.asdict(style), "schedule_version": SCHEDULE_VERSION, "blocks": [b for _, b, _ in items],
         "config": {"dt": config.dt, "integrator": config.integrator, "trace_dt": config.trace_dt},
     }
-    key = _hash(run_settings)
-    settings_file = chunks_dir / "settings.json"
-    old = _read_settings(settings_file, log)
-    damaged = old is not None and old.get("damaged", False)
-    if old is not None and not damaged and old.get("hash") != key:
-        raise SweepMismatch(f"{out}: this folder holds a different network sweep (other network, spec, seed, n, "
-                            "parameters or settings); use another --out, or --overwrite to replace it")
-    if old is None or damaged:
-        write_json(settings_file, {"hash": key, "settings": run_settings})
-    store = ChunkStore(chunks_dir / "blocks", key, log=log)
+    # one chunk a block, all n samples of it: the chunk size is n
+    start = begin_run(out, what="network sweep", differs="network, spec, seed, n, parameters or settings",
+                      chunk_size=n, plan_chunk=lambda c: int(n), settings_for=lambda c: {**run_settings, "chunk_size": c},
+                      index_dirs=lambda d: [d / "blocks"], overwrite=overwrite, log=log)
+    run_settings = start.settings
+    store = ChunkStore(start.chunks_dir / "blocks", start.key, log=log)
     todo = [it for it in items if not store.verified(it[0], rows=n * len(it[2]))]
     n_trips = sum(len(ids) for _, _, ids in items)
     done_trips = n_trips - sum(len(ids) for _, _, ids in todo)
@@ -326,7 +320,7 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     t_run = time.perf_counter()
     buckets = sorted({bucket_of(float(net.trip(t)["end_s"] - net.trip(t)["start_s"])) for _, _, ids in todo
                       for t in ids})
-    with _progress(progress, n_trips * n, done_trips * n) as advance, \
+    with progress_bar(progress, n_trips * n, done_trips * n, label="network sweep") as advance, \
             open_runner(workers, scheduler, log=log) as runner:
         for it, rec in runner.map(_run_block, todo, job):
             store.write(it[0], rec)

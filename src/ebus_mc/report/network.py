@@ -10,6 +10,8 @@ The worst block's charts are the block report's (``report.blocks.block_figures``
 
 from __future__ import annotations
 
+# Lazy imports: start-up time (matplotlib and the sweep modules load only when a report is drawn)
+
 import html
 import json
 from pathlib import Path
