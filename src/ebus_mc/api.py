@@ -27,7 +27,8 @@ import os
 from pathlib import Path
 from typing import Any, Mapping
 
-__all__ = ["SimulationResult", "SweepResult", "simulate", "sweep", "load_sweep"]
+__all__ = ["SimulationResult", "SweepResult", "NetworkResult", "simulate", "sweep", "load_sweep", "network",
+           "load_network_sweep"]
 
 
 def _cycle(cycle):
@@ -180,3 +181,8 @@ def sweep(spec="paper-2018", cycle="reference", vehicle=None, overrides: Mapping
                                 params=_params(vehicle, params_file, overrides), config=_config(dt, integrator),
                                 progress=progress, overwrite=overwrite, workers=workers, scheduler=scheduler)
     return load_sweep(folder)
+
+
+# networks: the implementation lives in the network package (same layer as the sweeps it runs), so that the
+# package ``ebus_mc.network`` can be called as ``ebus_mc.network(...)`` without importing this module
+from .network.entry import NetworkResult, load_network_sweep, run as network  # noqa: E402
