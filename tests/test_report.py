@@ -89,13 +89,20 @@ def write_synthetic_sweep(folder: Path, n=64, seed=0, failed=3) -> Path:
     (folder / "summary.json").write_text(json.dumps({"n": n, "failed": failed,
                                                      "outputs": {"energy_per_km_kwh": stats}}))
     (folder / "manifest.json").write_text(json.dumps({
-        "spec": "test-spec", "sampler": "lhs", "seed": seed, "params": {"vehicle.mass_kg": 15000.0},
+        "spec": "test-spec", "sampler": "lhs", "seed": seed, "params": paper_bus_params(),
         "cycle": {"name": "reference", "sha256": "ab" * 32, "synthesized": True},
         "versions": {"ebus_mc": "0.1.0"}, "timings": {"run_s": 1.0}}))
     (folder / "traces").mkdir()
     for i, name in enumerate(report.TRACE_NAMES):
         synthetic_traces(400 + 5 * i, 0.6 + 0.25 * i, sample=i).to_parquet(folder / "traces" / f"{name}.parquet")
     return folder
+
+
+def paper_bus_params() -> dict:
+    """The paper's bus as a manifest records it (flat section.field -> value)."""
+    from ebus_mc.params import vehicle_values
+
+    return {k: (np.asarray(v).tolist()) for k, v in vehicle_values("paper-2018")[0].items()}
 
 
 def synthetic_nominal():

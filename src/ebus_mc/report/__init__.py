@@ -4,9 +4,11 @@ Data flow::
 
     sweep_dir/ samples.parquet, summary.json, manifest.json, traces/*.parquet
         --load_sweep--> SweepData                                    (report.data)
+    manifest --subject_of--> Subject: the bus, what it drove, where powers are measured  (report.subject)
     reference / best / worst cycles --nominal_runs(params, config, cycles)--> {name: (scalars, traces)}
-    SweepData + nominal runs --paper_figures / sweep_figures--> PNGs + FigureEntry  (report.figures,
-                                                                 drawn with report.plots)
+                                                                 (the paper's bus only)
+    SweepData + nominal runs --paper_figures / sample_figures / sweep_figures--> PNGs + FigureEntry
+                                                                 (report.figures, drawn with report.plots)
     tables + figure entries --build_report--> out_dir/ *.png, *.csv, index.html    (report.page)
     samples + a measured metaData file (measured=) --fleet.compare_fleet--> fleet_comparison.json,
                                                  fleet_measured_vs_simulated.png    (report.fleet)
@@ -15,7 +17,10 @@ Everything here is plain Python, pandas and matplotlib (Agg canvases, no
 pyplot state). The only model call is in ``nominal_runs``, so tests and
 notebooks can pass their own ``nominal`` runs to ``build_report``. The page
 uses relative paths only and loads nothing from outside its folder. The
-paper's numbers come from ``data/paper_reference.toml`` (``ebus_mc.paper``).
+paper's numbers come from ``data/paper_reference.toml`` (``ebus_mc.paper``);
+they and the paper's figures appear only in a report of the paper's bus: a
+report of another bus names it, what it drove (a cycle, or the missions its
+spec synthesized), and where each power and voltage is measured.
 """
 
 from __future__ import annotations
@@ -34,13 +39,17 @@ from ..cycles.core import Cycle
 from ._format import _fmt, _numbers
 from .data import (NOMINAL_CYCLES, PAPER_AUX_POWER_KW, PAPER_CYCLE_INPUTS, PAPER_ENERGY_BY_CYCLE, TRACE_NAMES,
                    ReportError, SweepData, _nominal_params_config, _read_json, cycle_inputs_table,
-                   default_out_dir, load_cycles, load_sweep, nominal_runs, nominal_table, summary_table)
-from .figures import FigureEntry, copy_sensitivity, paper_figures, sweep_figures
-from .page import _CSS, _cycle_note, _figure_html, _html_table, _manifest_html, _spec_name, _status_html, _url, figures_in
+                   default_out_dir, load_cycles, load_sweep, mission_inputs_table, nominal_runs, nominal_table,
+                   summary_table)
+from .figures import FigureEntry, copy_sensitivity, paper_figures, sample_figures, sweep_figures
+from .page import (_CSS, _drive_note, _figure_html, _html_table, _manifest_html, _spec_name, _status_html, _url,
+                   figures_in)
+from .subject import PAPER_VEHICLE, Subject, subject_of
 
-__all__ = ["NOMINAL_CYCLES", "PAPER_AUX_POWER_KW", "PAPER_CYCLE_INPUTS", "PAPER_ENERGY_BY_CYCLE", "TRACE_NAMES",
-           "FigureEntry", "ReportError", "SweepData", "build_report", "cycle_inputs_table", "default_out_dir",
-           "figures_in", "load_cycles", "load_sweep", "nominal_runs", "nominal_table", "summary_table"]
+__all__ = ["NOMINAL_CYCLES", "PAPER_AUX_POWER_KW", "PAPER_CYCLE_INPUTS", "PAPER_ENERGY_BY_CYCLE", "PAPER_VEHICLE",
+           "TRACE_NAMES", "FigureEntry", "ReportError", "Subject", "SweepData", "build_report", "cycle_inputs_table",
+           "default_out_dir", "figures_in", "load_cycles", "load_sweep", "mission_inputs_table", "nominal_runs",
+           "nominal_table", "subject_of", "summary_table"]
 
 
 def _note(missing: list[str], strict: bool, msg: str) -> None:
@@ -50,8 +59,8 @@ def _note(missing: list[str], strict: bool, msg: str) -> None:
     warnings.warn(f"report: {msg}", stacklevel=3)
 
 
-_GENERATED = ("fig*.png", "mc_*.png", "fleet_*.png", "fleet_comparison.json", "fleet_*.csv", "index.html",
-              "nominal_runs.csv", "cycle_inputs.csv", "summary_table.csv")
+_GENERATED = ("fig*.png", "mc_*.png", "sample_*.png", "fleet_*.png", "fleet_comparison.json", "fleet_*.csv",
+              "index.html", "nominal_runs.csv", "cycle_inputs.csv", "mission_inputs.csv", "summary_table.csv")
 
 
 def _clear_previous_report(out: Path) -> None:
@@ -81,6 +90,9 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
     with the manifest's parameters and simulation settings; ``cycles`` ({name:
     Cycle}, for the inputs table) defaults to ``nominal_cycles`` and the sweep's
     cycle.
+    The paper's figures, its nominal runs and its cycles are drawn only when the sweep
+    ran the paper's bus (``report.subject``); the report of another bus shows its median
+    sample's traces instead (``nominal`` and ``nominal_cycles`` are then not used).
     Parts that cannot be made are listed at the top of the page and warned
     about; with ``strict=True`` they raise instead. A block sweep folder
     (``ebus-mc block``) gets the block report instead (``report.blocks``).
@@ -96,6 +108,7 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
         return build_block_report(sweep_dir, Path(out_dir) if out_dir is not None else default_out_dir(sweep_dir),
                                   dpi=dpi, strict=strict)
     sweep = load_sweep(sweep_dir)
+    subject = subject_of(sweep.manifest)
     fleet_data = None
     if measured is not None:  # bad input fails here, before the nominal runs
         from ..fleet import compare_fleet, read_fleet_metadata
@@ -118,7 +131,10 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
             warnings.warn(f"report: {msg}", stacklevel=3)
             return None
 
-    if nominal is None:
+    if not subject.paper_bus:
+        nominal = None
+        nominal_cycles = ()
+    elif nominal is None:
         def _run():
             p, c = _nominal_params_config(sweep.manifest, params, config)
             return nominal_runs(p, c, nominal_cycles)
@@ -128,7 +144,7 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
         names = [str(c) for c in nominal_cycles if not isinstance(c, Cycle)]
         sweep_cycle = sweep.manifest.get("cycle", {})
         fallbacks = {}
-        if isinstance(sweep_cycle, Mapping) and sweep_cycle.get("name"):
+        if isinstance(sweep_cycle, Mapping) and sweep_cycle.get("name") and not subject.missions:
             sname = str(sweep_cycle["name"])
             if sname not in names and sname not in given:
                 names.append(sname)
@@ -143,8 +159,10 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
     else:
         if not sweep.traces:
             _note(missing, strict, f"SOC and power envelopes: no quantile traces in {sweep.path / 'traces'}")
-        sweep_figs = sweep_figures(sweep, out, dpi)
-    paper_figs = []
+        sweep_figs = sweep_figures(sweep, out, dpi, subject)
+    paper_figs, sample_figs = [], []
+    if not subject.paper_bus and sweep.traces:
+        sample_figs = _attempt("median sample figures", lambda: sample_figures(sweep, out, dpi, subject)) or []
     if nominal:
         absent = [k for k in NOMINAL_CYCLES if k not in nominal]
         if absent:
@@ -156,6 +174,11 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
     inputs = _attempt("cycle inputs table (Table 6)", lambda: cycle_inputs_table(cycles)) if cycles else None
     if inputs is not None:
         inputs.to_csv(out / "cycle_inputs.csv")
+    missions = None
+    if subject.missions and sweep.traces:
+        missions = _attempt("missions table", lambda: mission_inputs_table(sweep.traces))
+        if missions is not None:
+            missions.to_csv(out / "mission_inputs.csv")
     stab = summary_table(sweep.summary)
     stab.to_csv(out / "summary_table.csv")
 
@@ -163,7 +186,7 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
     if fleet_data is not None:
         from .fleet import fleet_section
 
-        fleet_html = fleet_section(sweep, *fleet_data, out, dpi)
+        fleet_html = fleet_section(sweep, *fleet_data, out, dpi, subject)
 
     sens_dir = Path(sensitivity_dir) if sensitivity_dir is not None else Path(sweep_dir) / "sensitivity"
     sens_figs, sens_tables = [], []
@@ -177,19 +200,27 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
              f"<meta name='viewport' content='width=device-width, initial-scale=1'>"
              f"<title>ebus-mc report: {html.escape(name)}</title><style>{_CSS}</style></head><body>",
              f"<h1>ebus-mc report: {html.escape(name)}</h1>",
+             f"<p>Bus <b>{html.escape(subject.bus)}</b>"
+             + (f" ({html.escape(subject.vehicle_description)})" if subject.vehicle_description else "")
+             + (f"; fields changed from its file: {html.escape(', '.join(subject.differs))}" if subject.differs
+                else "")
+             + f". Driven: {html.escape(subject.drive_long)}.</p>",
              f"<p>Sweep folder <code>{html.escape(name)}</code>; spec <b>{html.escape(str(_spec_name(man)))}</b>, "
              f"sampler <b>{html.escape(str(man.get('sampler', '?')))}</b>, seed "
              f"<b>{html.escape(str(man.get('seed', '?')))}</b>, N = <b>{html.escape(str(n))}</b>, failed samples "
              f"<b>{html.escape(str(failed))}</b>. Written by ebus-mc {__version__} on "
              f"{_dt.datetime.now().astimezone().strftime('%Y-%m-%d %H:%M %Z')}.</p>",
-             "<nav><a href='#summary'>summary</a><a href='#mc'>Monte Carlo</a><a href='#paper'>paper figures</a>"
-             "<a href='#cycles'>cycle inputs</a>" + ("<a href='#fleet'>measured fleet</a>" if fleet_html else "")
+             "<nav><a href='#summary'>summary</a><a href='#mc'>Monte Carlo</a>"
+             + ("<a href='#paper'>paper figures</a>" if subject.paper_bus else "<a href='#sample'>median sample</a>")
+             + ("<a href='#missions'>missions</a>" if missions is not None else "")
+             + ("<a href='#cycles'>cycle inputs</a>" if cycles else "")
+             + ("<a href='#fleet'>measured fleet</a>" if fleet_html else "")
              + ("<a href='#sensitivity'>sensitivity</a>" if sens_figs or
                                                      sens_tables else "") + "<a href='#manifest'>manifest</a></nav>"]
     if missing:
         parts.append("<div class='missing'><b>Not in this report:</b><ul>" +
                      "".join(f"<li>{html.escape(m)}</li>" for m in missing) + "</ul></div>")
-    parts.append(_cycle_note(cycles, man))
+    parts.append(_drive_note(subject, cycles, man))
     parts.append("<h2 id='summary'>Summary (summary.json)</h2>")
     parts.append(f"<p>N = {html.escape(str(n))} samples, of which {html.escape(str(failed))} failed "
                  "(flagged per sample and left out of the statistics). CIs are the sweep's own intervals.</p>")
@@ -197,22 +228,43 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
     parts.append("<p>Sample status counts (samples.parquet):</p>" + _status_html(sweep.samples))
     parts.append("<h2 id='mc'>Monte Carlo results</h2>")
     parts.extend(_figure_html(f) for f in sweep_figs)
-    parts.append("<h2 id='paper'>The paper's figures from nominal runs</h2>")
-    if paper_figs:
-        parts.append("<p>One run per cycle with nominal parameters (the sweep's base parameter set). "
-                     "Numbers of these runs (also in <a href='nominal_runs.csv'>nominal_runs.csv</a>):</p>")
-        parts.append(_html_table(nominal_table(nominal)))
-        parts.extend(_figure_html(f) for f in paper_figs)
+    if subject.paper_bus:
+        parts.append("<h2 id='paper'>The paper's figures from nominal runs</h2>")
+        if paper_figs:
+            parts.append("<p>One run per cycle with nominal parameters (the sweep's base parameter set). "
+                         "Numbers of these runs (also in <a href='nominal_runs.csv'>nominal_runs.csv</a>):</p>")
+            parts.append(_html_table(nominal_table(nominal)))
+            parts.extend(_figure_html(f) for f in paper_figs)
+        else:
+            parts.append("<p class='missing'>No nominal runs: see the list at the top.</p>")
     else:
-        parts.append("<p class='missing'>No nominal runs: see the list at the top.</p>")
-    parts.append("<h2 id='cycles'>Cycle inputs (cf. the paper's Tables 2 and 6)</h2>")
-    if inputs is not None:
-        parts.append("<p>From <code>cycle_stats</code> of each cycle used, beside the paper's values where it "
-                     "gives one (Table 2: measured route; Table 6: synthetic best and worst cases). Also in "
-                     "<a href='cycle_inputs.csv'>cycle_inputs.csv</a>.</p>")
-        parts.append(_html_table(inputs))
-    else:
-        parts.append("<p class='missing'>No cycle inputs table: see the list at the top.</p>")
+        parts.append(f"<h2 id='sample'>The median sample of {html.escape(subject.bus)}</h2>")
+        parts.append(f"<p>The sweep ran {html.escape(subject.bus)}, not the reference paper's bus: the paper's "
+                     "figures and numbers (its nominal runs on its Espoo cycles) belong to a report of the paper's "
+                     "bus and are not drawn here. These are the traces of the sample whose kWh/km is the sweep's "
+                     f"median. {html.escape(subject.power_note)}</p>")
+        if sample_figs:
+            parts.extend(_figure_html(f) for f in sample_figs)
+        else:
+            parts.append("<p class='missing'>No median-sample trace (traces/p50.parquet).</p>")
+    if missions is not None:
+        parts.append("<h2 id='missions'>The missions driven</h2>")
+        parts.append("<p>Every sample drove its own mission. From <code>cycle_stats</code> of the missions of the "
+                     "quantile samples, rebuilt from their 1 s traces (speed command; grade from elevation over "
+                     "position). Also in <a href='mission_inputs.csv'>mission_inputs.csv</a>.</p>")
+        parts.append(_html_table(missions))
+    if cycles:
+        paper_cols = any(c.endswith(" (paper)") for c in inputs.columns) if inputs is not None else False
+        parts.append("<h2 id='cycles'>Cycle inputs" + (" (cf. the paper's Tables 2 and 6)" if paper_cols else "")
+                     + "</h2>")
+        if inputs is not None:
+            parts.append("<p>From <code>cycle_stats</code> of each cycle used"
+                         + (", beside the paper's values where it gives one (Table 2: measured route; Table 6: "
+                            "synthetic best and worst cases)" if paper_cols else "")
+                         + ". Also in <a href='cycle_inputs.csv'>cycle_inputs.csv</a>.</p>")
+            parts.append(_html_table(inputs))
+        else:
+            parts.append("<p class='missing'>No cycle inputs table: see the list at the top.</p>")
     if fleet_html:
         parts.append(fleet_html)
     if sens_figs or sens_tables:

@@ -191,6 +191,31 @@ def cycle_inputs_table(cycles: Mapping[str, Cycle], paper: Mapping[str, Mapping[
     return pd.DataFrame(cols, index=pd.Index(list(_CYCLE_ROWS.values()), name="quantity"))
 
 
+def trace_cycle(name: str, traces: pd.DataFrame) -> Cycle:
+    """The mission a traced sample drove, rebuilt from its trace (speed command; grade from elevation over
+    position), for its statistics. The trace's step (``trace_dt``, 1 s) sets the resolution."""
+    t = traces["time_s"].to_numpy(dtype=float)
+    v = np.clip(traces["speed_cmd_kmh"].to_numpy(dtype=float) / 3.6, 0.0, None)
+    x, keep = np.unique(traces["position_m"].to_numpy(dtype=float), return_index=True)
+    z = traces["elevation_m"].to_numpy(dtype=float)[keep]
+    grade = np.gradient(z, x) if x.size > 1 else np.zeros(2)
+    if x.size < 2:
+        x = np.array([0.0, 1.0])
+    if t.size and t[0] > 0:  # trace rows are at the end of each trace step: the run starts at rest at 0
+        t, v = np.concatenate([[0.0], t]), np.concatenate([[0.0], v])
+    return Cycle(name=name, time_s=t, speed_mps=v, grade_distance_m=x - x[0], grade=grade,
+                 source=f"trace of sample {int(traces['sample'].iloc[0])}" if "sample" in traces.columns
+                 else "trace", synthesized=True)
+
+
+def mission_inputs_table(traces: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
+    """``cycle_inputs_table`` of the missions the quantile samples drove (from their traces), one column each."""
+    from .plots import TRACE_LABELS
+
+    cycles = {TRACE_LABELS.get(k, k): trace_cycle(k, tr) for k, tr in traces.items() if len(tr) > 2}
+    return cycle_inputs_table(cycles, paper={})
+
+
 def summary_table(summary: Mapping[str, Any]) -> pd.DataFrame:
     """summary.json's outputs as rows: mean, std, p5, p50, p95 and the two intervals."""
     rows = []

@@ -1,8 +1,12 @@
 """The report's figures: each composes plot functions on an Agg canvas, saves a PNG and notes its numbers.
 
-``paper_figures`` draws Figs 7-13 from nominal runs, ``sweep_figures`` the
-Monte Carlo figures of a sweep, ``copy_sensitivity`` brings a sensitivity
-folder's PNGs and tables along. Each returns ``FigureEntry`` records for the page.
+``paper_figures`` draws Figs 7-13 from nominal runs (a report of the paper's
+bus only), ``sample_figures`` the speed, electrical and auxiliary traces of the
+median sample (a report of any other bus), ``sweep_figures`` the Monte Carlo
+figures of a sweep, ``copy_sensitivity`` brings a sensitivity folder's PNGs and
+tables along. Each returns ``FigureEntry`` records for the page. Titles and
+labels name the bus and what it drove, and where each power and voltage is
+measured (``report.subject.Subject``).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from ..paper import paper_values
 from . import plots
 from ._format import _fmt, _numbers
 from .data import PAPER_AUX_POWER_KW, PAPER_ENERGY_BY_CYCLE, ReportError, SweepData
+from .subject import Subject
 
 _ENERGY = paper_values("energy_per_km_kwh")
 _FIT = paper_values("battery_power_fit")
@@ -46,11 +51,18 @@ def _save(fig: Figure, out_dir: Path, name: str, dpi: int) -> str:
     return name
 
 
+def _cap(text: str) -> str:
+    """First letter upper case, the rest as written (``DC-link``, not ``Dc-link``)."""
+    return text[:1].upper() + text[1:]
+
+
 def _col(df: pd.DataFrame, name: str) -> np.ndarray:
     return df[name].to_numpy(dtype=float) if name in df.columns else np.array([np.nan])
 
 
 def paper_figures(nominal: Mapping[str, tuple[dict, pd.DataFrame]], out: Path, dpi: int) -> list[FigureEntry]:
+    """Figs 7-13 of the paper from nominal runs of its bus on its cycles (a battery bus: powers and voltages
+    at the battery terminals)."""
     entries = []
     ref_s, ref = nominal["reference"]
     cases = {k: nominal[k][1] for k in ("best", "worst") if k in nominal}
@@ -96,7 +108,7 @@ def paper_figures(nominal: Mapping[str, tuple[dict, pd.DataFrame]], out: Path, d
                                          ("max (kW)", float(np.nanmax(aux)))])))
 
     fig, (ax,) = _figure()
-    plots.battery_power(ref, ax, window=(100.0, 300.0))
+    plots.battery_power(ref, ax, window=(100.0, 300.0), ylabel="battery power (kW)")
     ax.set_title("Reference cycle: battery power, 100-300 s")
     t = _col(ref, "time_s")
     win = _col(ref, "battery_power_kw")[(t >= 100) & (t <= 300)]
@@ -153,7 +165,55 @@ def paper_figures(nominal: Mapping[str, tuple[dict, pd.DataFrame]], out: Path, d
     return entries
 
 
-def sweep_figures(sweep: SweepData, out: Path, dpi: int) -> list[FigureEntry]:
+def sample_figures(sweep: SweepData, out: Path, dpi: int, subject: Subject) -> list[FigureEntry]:
+    """Speed, electrical and auxiliary traces of the median sample (``traces/p50.parquet``): what one run
+    of this bus on what it drove looks like (the report of a bus other than the paper's has no nominal runs)."""
+    tr = sweep.traces.get("p50")
+    if tr is None or len(tr) == 0:
+        return []
+    entries = []
+    sample = f"sample {int(tr['sample'].iloc[0])}" if "sample" in tr.columns else "the p50 sample"
+    what = f"{subject.bus}, {subject.drive}: {sample} (p50 of kWh/km)"
+    fig, (ax,) = _figure()
+    plots.speed_tracking(tr, ax)
+    ax.set_title(f"{what}\nspeed command and simulated speed", fontsize="medium")
+    err = _col(tr, "speed_kmh") - _col(tr, "speed_cmd_kmh")
+    entries.append(FigureEntry(_save(fig, out, "sample_speed.png", dpi), "Median sample: speed tracking",
+                               f"Speed command and simulated speed of {sample}, whose kWh/km is the sweep's median "
+                               f"({subject.drive_long}).",
+                               _numbers([("RMSE on the 1 s trace (km/h)", float(np.sqrt(np.nanmean(err**2)))),
+                                         ("max speed (km/h)", float(np.nanmax(_col(tr, "speed_kmh")))),
+                                         ("duration (s)", float(np.nanmax(_col(tr, "time_s"))))])))
+
+    fig, axes = _figure(3, height=2.4, sharex=True)
+    plots.battery_voltage(tr, axes[0], ylabel=subject.voltage_label)
+    plots.battery_current(tr, axes[1])
+    plots.battery_soc(tr, axes[2])
+    for ax in axes[:-1]:
+        ax.set_xlabel("")
+    axes[0].set_title(f"{what}\n{subject.voltage_label.split(' (')[0]}, battery current and battery SOC",
+                      fontsize="medium")
+    soc = plots.soc_percent(_col(tr, "soc"))
+    entries.append(FigureEntry(
+        _save(fig, out, "sample_electrical.png", dpi), f"Median sample: {subject.where} voltage, battery current, SOC",
+        f"{subject.voltage_label.split(' (')[0]}, battery current (positive = discharge) and battery state of charge "
+        f"of {sample}. {subject.power_note}",
+        _numbers([(f"min {subject.where} voltage (V)", float(np.nanmin(_col(tr, "battery_voltage_v")))),
+                  ("max battery current (A)", float(np.nanmax(_col(tr, "battery_current_a")))),
+                  ("battery SOC start -> end (%)", f"{_fmt(soc[0])} -> {_fmt(soc[-1])}")])))
+
+    fig, (ax,) = _figure()
+    plots.aux_power(tr, ax)
+    ax.set_title(f"{what}\nauxiliary power", fontsize="medium")
+    aux = _col(tr, "aux_power_kw")
+    entries.append(FigureEntry(_save(fig, out, "sample_aux_power.png", dpi), "Median sample: auxiliary power",
+                               f"Auxiliary power of {sample}.",
+                               _numbers([("mean (kW)", float(np.nanmean(aux))), ("max (kW)", float(np.nanmax(aux)))])))
+    return entries
+
+
+def sweep_figures(sweep: SweepData, out: Path, dpi: int, subject: Subject) -> list[FigureEntry]:
+    """The Monte Carlo figures: kWh/km histogram, CDF and convergence, quantile-sample envelopes, peak power."""
     entries = []
     ok = sweep.ok
     n_all, n_ok = len(sweep.samples), len(ok)
@@ -162,45 +222,51 @@ def sweep_figures(sweep: SweepData, out: Path, dpi: int) -> list[FigureEntry]:
     qs = {k: float(np.quantile(e, q)) for k, q in plots.DEFAULT_QUANTILES.items()} if e.size else {}
     qnums = _numbers([(k, v) for k, v in qs.items()] + [("mean", float(np.mean(e)) if e.size else np.nan),
                                                          ("samples used (status ok)", f"{n_ok} of {n_all}")])
+    what = f"{subject.bus}, {subject.drive}"
 
     fig, (ax,) = _figure()
-    plots.energy_histogram(e, ax)
-    ax.set_title("Monte Carlo: energy consumption")
+    plots.energy_histogram(e, ax, xlabel=subject.energy_label)
+    ax.set_title(f"{what}: energy consumption")
     entries.append(FigureEntry(_save(fig, out, "mc_energy_histogram.png", dpi), "Energy consumption: histogram",
-                               "Per-sample kWh/km of the sweep (samples with status ok) with p5, p50 and p95.", qnums))
+                               f"Per-sample kWh/km at the {subject.where} (samples with status ok) with p5, p50 and "
+                               "p95.", qnums))
 
     fig, (ax,) = _figure()
-    plots.energy_cdf(e, ax)
-    ax.set_title("Monte Carlo: energy consumption, empirical CDF")
+    plots.energy_cdf(e, ax, xlabel=subject.energy_label)
+    ax.set_title(f"{what}: energy consumption, empirical CDF")
     entries.append(FigureEntry(_save(fig, out, "mc_energy_cdf.png", dpi), "Energy consumption: CDF",
                                "Empirical cumulative distribution of kWh/km with p5, p50 and p95.", qnums))
 
     if sweep.traces:
         def _trace_numbers(col: str, fn) -> str:
-            return _numbers([(f"{k}", fn(_col(tr, col))) for k, tr in sweep.traces.items()])
+            return _numbers([(plots.TRACE_LABELS.get(k, k), fn(_col(tr, col))) for k, tr in sweep.traces.items()])
 
         fig, (ax,) = _figure()
         plots.soc_envelope(sweep.traces, ax)
-        ax.set_title("Quantile samples: SOC over time")
+        ax.set_title(f"{what}: battery SOC of the quantile samples")
         entries.append(FigureEntry(
-            _save(fig, out, "mc_envelope_soc.png", dpi), "SOC of the quantile samples",
-            "SOC over time of the samples whose kWh/km sits at p5, p50 and p95 (and the lowest and highest "
-            "samples); the band spans these samples, it is not a pointwise quantile over all samples.",
-            "final SOC (%) - " + _trace_numbers("soc", lambda s: float(plots.soc_percent(s)[-1]))))
+            _save(fig, out, "mc_envelope_soc.png", dpi), "Battery SOC of the quantile samples",
+            "Battery SOC over time of the samples whose kWh/km sits at p5, p50 and p95 (and the lowest and highest "
+            "kWh/km): the samples are chosen by their energy, not by their SOC (on a battery bus the p95 sample ends "
+            "lowest). "
+            "The band spans these samples; it is not a pointwise quantile over all samples.",
+            "final battery SOC (%) - " + _trace_numbers("soc", lambda s: float(plots.soc_percent(s)[-1]))))
 
         fig, (ax,) = _figure()
-        plots.power_envelope(sweep.traces, ax)
-        ax.set_title("Quantile samples: battery power over time")
+        plots.power_envelope(sweep.traces, ax, ylabel=subject.power_label)
+        ax.set_title(f"{what}: {subject.power_name} of the quantile samples")
         entries.append(FigureEntry(
-            _save(fig, out, "mc_envelope_power.png", dpi), "Battery power of the quantile samples",
-            "Battery power over time of the same quantile samples; band as above.",
-            "peak power (kW) - " + _trace_numbers("battery_power_kw", lambda p: float(np.nanmax(p)))))
+            _save(fig, out, "mc_envelope_power.png", dpi), f"{_cap(subject.power_name)} of the quantile samples",
+            f"{_cap(subject.power_name)} over time of the same quantile samples; band as above. "
+            f"{subject.power_note}",
+            f"peak {subject.power_name} (kW) - " + _trace_numbers("battery_power_kw", lambda p: float(np.nanmax(p)))))
 
     fig, axes = _figure(2, height=3.0, sharex=True)
-    plots.convergence(e, axes[0], statistic="mean", final_ci=stats.get("mean_ci"))
-    plots.convergence(e, axes[1], statistic="p95", final_ci=stats.get("p95_ci"))
+    plots.convergence(e, axes[0], statistic="mean", final_ci=stats.get("mean_ci"), ylabel=subject.energy_label)
+    plots.convergence(e, axes[1], statistic="p95", final_ci=stats.get("p95_ci"), ylabel=subject.energy_label)
     axes[0].set_xlabel("")
-    axes[0].set_title("Convergence of the mean and p95 of kWh/km against N (sample order)")
+    axes[0].set_title(f"{what}: convergence of the mean and p95 of kWh/km against N (sample order)",
+                      fontsize="medium")
     run_mean = plots.running_statistic(e, "mean")
     half = float((run_mean["hi"] - run_mean["lo"]).iloc[-1] / 2) if len(run_mean) else np.nan
     entries.append(FigureEntry(_save(fig, out, "mc_convergence.png", dpi), "Convergence against N",
@@ -214,10 +280,12 @@ def sweep_figures(sweep: SweepData, out: Path, dpi: int) -> list[FigureEntry]:
     if "peak_power_kw" in ok.columns:
         pk = ok["peak_power_kw"].to_numpy(dtype=float)
         fig, (ax,) = _figure()
-        plots.peak_power_histogram(pk, ax)
-        ax.set_title("Monte Carlo: peak battery power")
-        entries.append(FigureEntry(_save(fig, out, "mc_peak_power.png", dpi), "Peak power distribution",
-                                   "Per-sample peak battery power (kW) with p5, p50 and p95.",
+        plots.peak_power_histogram(pk, ax, xlabel=f"peak {subject.power_label}")
+        ax.set_title(f"{what}: peak {subject.power_name}")
+        entries.append(FigureEntry(_save(fig, out, "mc_peak_power.png", dpi),
+                                   f"Peak {subject.power_name} distribution",
+                                   f"Per-sample peak {subject.power_name} (kW) with p5, p50 and p95. "
+                                   f"{subject.power_note}",
                                    _numbers([(k, float(np.quantile(pk, q))) for k, q in
                                              plots.DEFAULT_QUANTILES.items()] if pk.size else [])))
     return entries

@@ -40,8 +40,9 @@ def _misses(comparison: Mapping[str, Any]) -> list[str]:
 
 
 def fleet_section(sweep: SweepData, measured: Mapping[str, Any], comparison: Mapping[str, Any], out: Path,
-                  dpi: int) -> str:
-    """Write the figure and ``fleet_comparison.json`` into ``out``; return the section's HTML."""
+                  dpi: int, subject=None) -> str:
+    """Write the figure and ``fleet_comparison.json`` into ``out``; return the section's HTML. ``subject``
+    (``report.subject.Subject``) names the simulated bus and what it drove in the legend."""
     fleet.write_comparison(comparison, out / JSON)
     qtab, btab = fleet.comparison_tables(comparison)
     qtab.to_csv(out / "fleet_percentiles.csv", index=False)
@@ -51,7 +52,9 @@ def fleet_section(sweep: SweepData, measured: Mapping[str, Any], comparison: Map
 
     fig, axes = _figure(2, height=3.4)
     fleet.plot_energy_ecdf(measured["kwh_per_km"], sim, ax=axes[0],
-                           labels=(f"measured ({Path(m['path']).name})", "simulated (status ok)"))
+                           labels=(f"measured ({Path(m['path']).name})",
+                                   f"simulated: {subject.bus}, {subject.drive} (status ok)" if subject is not None
+                                   else "simulated (status ok)"))
     axes[0].set_title("Energy per km: measured missions and simulated samples")
     fleet.plot_band_medians(comparison["bands"], ax=axes[1])
     axes[1].set_title("Median per mission-mean ambient temperature band")

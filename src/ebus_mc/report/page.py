@@ -14,6 +14,7 @@ import pandas as pd
 from ..cycles.core import Cycle
 from ._format import _fmt
 from .figures import FigureEntry
+from .subject import Subject
 
 _CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,sans-serif;margin:0 auto;max-width:1100px;padding:1em 2em;
@@ -53,24 +54,44 @@ def _figure_html(f: FigureEntry) -> str:
             f"<figcaption><b>{html.escape(f.title)}.</b> {html.escape(f.caption)}{numbers}</figcaption></figure>")
 
 
-def _cycle_note(cycles: Mapping[str, Cycle], manifest: Mapping[str, Any]) -> str:
+def _mission_line(subject: Subject, manifest: Mapping[str, Any]) -> str:
+    spec = manifest.get("spec") if isinstance(manifest.get("spec"), Mapping) else {}
+    route = spec.get("mission") if isinstance(spec.get("mission"), Mapping) else {}
+    factors = spec.get("factors") if isinstance(spec.get("factors"), Mapping) else {}
+    drawn = [n for n, f in factors.items() if isinstance(f, Mapping) and f.get("kind") == "mission"]
+    parts = []
+    if route.get("route_length_km") is not None:
+        parts.append(f"route length {_fmt(route['route_length_km'])} km")
+    if drawn:
+        parts.append("mission factors drawn per sample: " + ", ".join(drawn))
+    return (f"<b>Every sample drove its own mission</b>, synthesized from spec <b>{html.escape(subject.spec)}</b>"
+            + (f" ({html.escape('; '.join(parts))})" if parts else "")
+            + f"; the sweep's cycle <b>{html.escape(subject.cycle)}</b> was not driven. The missions of the "
+              "quantile samples are summarized below (\"The missions driven\").")
+
+
+def _drive_note(subject: Subject, cycles: Mapping[str, Cycle], manifest: Mapping[str, Any]) -> str:
+    """What the samples drove and, for the paper's bus, what its nominal runs drove."""
+    lines = []
+    if subject.missions:
+        lines.append(_mission_line(subject, manifest))
     ref = cycles.get("reference")
-    if ref is None or ref.synthesized:
-        head = ("<b>The reference cycle is SYNTHESIZED</b> from the paper's route statistics (Table 2 and the "
-                "validation-route facts: length, duration, stops, speeds, grade range and climb); it is "
-                "<b>not the measured Tapiola-Friisil&auml; trace</b>, which may not be redistributed. Nominal "
-                "figures therefore compare with the paper's numbers, not with its measured curves.")
-    else:
-        head = (f"The reference cycle is read from {html.escape(ref.source or 'a file')} "
-                "(marked as not synthesized).")
-    lines = [head]
+    if subject.paper_bus and "reference" in cycles:
+        if ref.synthesized:
+            lines.append("<b>The reference cycle is SYNTHESIZED</b> from the paper's route statistics (Table 2 and "
+                         "the validation-route facts: length, duration, stops, speeds, grade range and climb); it is "
+                         "<b>not the measured Tapiola-Friisil&auml; trace</b>, which may not be redistributed. "
+                         "Nominal figures therefore compare with the paper's numbers, not with its measured curves.")
+        else:
+            lines.append(f"The reference cycle is read from {html.escape(ref.source or 'a file')} "
+                         "(marked as not synthesized).")
     for name, c in cycles.items():
-        if name == "reference":
+        if name == "reference" and subject.paper_bus:
             continue
         kind = "SYNTHESIZED" if c.synthesized else "from a file"
         lines.append(f"Cycle <b>{html.escape(name)}</b>: {kind} ({html.escape(c.source or '-')}).")
     mc = manifest.get("cycle", {}) if isinstance(manifest.get("cycle"), Mapping) else {}
-    if mc:
+    if mc and not subject.missions:
         syn = mc.get("synthesized")
         sha = str(mc.get("sha256", "-"))
         same = ""
@@ -83,9 +104,10 @@ def _cycle_note(cycles: Mapping[str, Cycle], manifest: Mapping[str, Any]) -> str
                         "the inputs table use the built-in one")
             except ImportError:
                 pass
-        lines.append(f"Sweep cycle <b>{html.escape(str(mc.get('name', '?')))}</b>: "
+        lines.append(f"Sweep cycle <b>{html.escape(str(mc.get('name', '?')))}</b> (driven by every sample): "
                      f"{'SYNTHESIZED' if syn else 'from a file' if syn is not None else 'origin not recorded'}"
                      f" (sha256 {html.escape(sha[:16])}...){same}.")
+    lines.append(html.escape(subject.power_note))
     return "<div class='note'>" + "<br>".join(lines) + "</div>"
 
 

@@ -45,10 +45,14 @@ def _window(traces: pd.DataFrame, window: tuple[float, float] | None) -> pd.Data
     return traces[(t >= window[0]) & (t <= window[1])]
 
 
-def soc_percent(soc: np.ndarray) -> np.ndarray:
-    """SOC in percent; traces carry it as a fraction in [0, 1]."""
-    soc = np.asarray(soc, dtype=float)
-    return soc * 100.0 if np.nanmax(np.abs(soc), initial=0.0) <= 1.5 else soc
+def soc_percent(soc) -> np.ndarray:
+    """SOC in percent from the fraction in [0, 1] that traces and block rows carry (docs/INTERFACES.md).
+
+    Always scaled (never guessed from the values: one numerically broken sample must not turn a whole plot
+    into fractions on a percent axis); a non-finite value becomes NaN, so it is neither drawn nor moves the axis.
+    """
+    s = np.asarray(soc, dtype=float) * 100.0
+    return np.where(np.isfinite(s), s, np.nan)
 
 
 # --- the paper's figures, from nominal runs --------------------------------------------------
@@ -81,19 +85,20 @@ def _time_series(traces: pd.DataFrame, column: str, ylabel: str, color: str, lw:
     return ax
 
 
-def battery_voltage(traces: pd.DataFrame, ax=None):
-    """Fig. 8, top: battery terminal voltage against time."""
-    return _time_series(traces, "battery_voltage_v", "voltage (V)", "tab:purple", 0.8, ax)
+def battery_voltage(traces: pd.DataFrame, ax=None, *, ylabel: str = "battery terminal voltage (V)"):
+    """Fig. 8, top: the traced voltage (``battery_voltage_v``, at the DC link: the battery's terminals on a
+    battery bus, the line's under load on the wire) against time."""
+    return _time_series(traces, "battery_voltage_v", ylabel, "tab:purple", 0.8, ax)
 
 
 def battery_current(traces: pd.DataFrame, ax=None):
     """Fig. 8, middle: battery current against time (positive = discharge)."""
-    return _time_series(traces, "battery_current_a", "current (A)", "tab:orange", 0.6, ax, zero_line=True)
+    return _time_series(traces, "battery_current_a", "battery current (A)", "tab:orange", 0.6, ax, zero_line=True)
 
 
 def battery_soc(traces: pd.DataFrame, ax=None):
     """Fig. 8, bottom: battery state of charge against time."""
-    return _time_series(traces, "soc", "SOC (%)", "tab:green", 1.0, ax, transform=soc_percent)
+    return _time_series(traces, "soc", "battery SOC (%)", "tab:green", 1.0, ax, transform=soc_percent)
 
 
 def aux_power(traces: pd.DataFrame, ax=None):
@@ -111,25 +116,25 @@ def aux_power(traces: pd.DataFrame, ax=None):
     return ax
 
 
-def _finish_power_axes(ax, window):
+def _finish_power_axes(ax, window, ylabel):
     """Zero line, window, labels and legend shared by the battery-power plots (Figs 10 and 13)."""
     ax.axhline(0.0, color="k", lw=0.5)
     if window is not None:
         ax.set_xlim(*window)
     ax.set_xlabel("time (s)")
-    ax.set_ylabel("battery power (kW)")
+    ax.set_ylabel(ylabel)
     ax.legend(loc="upper right", fontsize="small")
     ax.grid(alpha=0.3)
     return ax
 
 
 def battery_power(traces: pd.DataFrame, ax=None, *, window: tuple[float, float] | None = (100.0, 300.0),
-                  label: str = "simulated"):
-    """Fig. 10: battery power against time, by default over 100-300 s."""
+                  label: str = "simulated", ylabel: str = "battery power (kW)"):
+    """Fig. 10: the traced power (``battery_power_kw``, at the DC link) against time, by default over 100-300 s."""
     ax = axes_or_new(ax)
     part = _window(traces, window)
     ax.plot(_column(part, "time_s"), _column(part, "battery_power_kw"), color="tab:blue", lw=0.9, label=label)
-    return _finish_power_axes(ax, window)
+    return _finish_power_axes(ax, window, ylabel)
 
 
 _CASE_COLORS = {"best": "tab:green", "worst": "tab:red", "reference": "tab:blue"}
@@ -198,7 +203,7 @@ def consumption_bars(simulated: Mapping[str, float], ax=None, *,
 
 
 def power_comparison(traces_by_name: Mapping[str, pd.DataFrame], ax=None, *,
-                     window: tuple[float, float] | None = (100.0, 300.0)):
+                     window: tuple[float, float] | None = (100.0, 300.0), ylabel: str = "battery power (kW)"):
     """Fig. 13: battery power of several cycles over one time window."""
     ax = axes_or_new(ax)
     for i, (name, tr) in enumerate(traces_by_name.items()):
@@ -207,7 +212,7 @@ def power_comparison(traces_by_name: Mapping[str, pd.DataFrame], ax=None, *,
         peak = np.nanmax(p) if p.size else np.nan
         ax.plot(_column(part, "time_s"), p, lw=0.9, color=_CASE_COLORS.get(name, f"C{i}"),
                 label=f"{name} (peak here {peak:.0f} kW)")
-    return _finish_power_axes(ax, window)
+    return _finish_power_axes(ax, window, ylabel)
 
 
 # --- Monte Carlo results ---------------------------------------------------------------------
@@ -269,17 +274,26 @@ def _on_grid(traces_by_name: Mapping[str, pd.DataFrame], column: str) -> tuple[n
     return grid, np.vstack(rows)
 
 
+#: Legend text of each quantile sample: the samples are chosen by their kWh/km, not by the plotted quantity.
+TRACE_LABELS = {"p05": "sample at p5 of kWh/km", "p50": "sample at p50 of kWh/km",
+                "p95": "sample at p95 of kWh/km", "best": "lowest kWh/km", "worst": "highest kWh/km"}
+
+
 def trace_envelope(traces_by_name: Mapping[str, pd.DataFrame], column: str, ax=None, *,
-                   ylabel: str | None = None, scale: float = 1.0):
+                   ylabel: str | None = None, transform=None):
     """Band from the pointwise min to max over several sample traces, and each trace as a line.
 
     Used for the quantile samples of a sweep (the samples whose kWh/km sits at
     p5, p50, p95, and the lowest and highest). The band spans those samples;
-    it is not a pointwise quantile over all samples.
+    it is not a pointwise quantile over all samples, and the legend says by
+    which quantity the samples were chosen (kWh/km: the p95 sample is the one
+    with the lowest SOC at the end). ``transform`` maps the column's values
+    to the plotted unit (e.g. ``soc_percent``).
     """
     ax = axes_or_new(ax)
     grid, ys = _on_grid(traces_by_name, column)
-    ys = ys * scale
+    if transform is not None:
+        ys = transform(ys)
     # the grid ends where the longest trace ends, so every column has a value
     lo, hi = np.nanmin(ys, axis=0), np.nanmax(ys, axis=0)
     ax.fill_between(grid, lo, hi, color="tab:blue", alpha=0.18, lw=0, label="min-max of these samples")
@@ -288,23 +302,22 @@ def trace_envelope(traces_by_name: Mapping[str, pd.DataFrame], column: str, ax=N
     for i, (name, row) in enumerate(zip(traces_by_name, ys)):
         color, lw = styles.get(name, (f"C{i}", 0.7))
         ls = ":" if name in ("best", "worst") else "-"
-        ax.plot(grid, row, color=color, lw=lw, ls=ls, label=name)
+        ax.plot(grid, row, color=color, lw=lw, ls=ls, label=TRACE_LABELS.get(name, name))
     ax.set_xlabel("time (s)")
     ax.set_ylabel(ylabel or column)
-    ax.legend(loc="best", fontsize="x-small", ncol=2)
+    ax.legend(loc="best", fontsize="x-small", ncol=2, title="samples chosen by kWh/km", title_fontsize="x-small")
     ax.grid(alpha=0.3)
     return ax
 
 
 def soc_envelope(traces_by_name: Mapping[str, pd.DataFrame], ax=None):
-    """SOC of the quantile samples over time (``trace_envelope`` on ``soc``, in percent)."""
-    scale = 100.0 if all(np.nanmax(_column(t, "soc"), initial=0.0) <= 1.5 for t in traces_by_name.values()) else 1.0
-    return trace_envelope(traces_by_name, "soc", ax, ylabel="SOC (%)", scale=scale)
+    """Battery SOC of the quantile samples over time (``trace_envelope`` on ``soc``, in percent)."""
+    return trace_envelope(traces_by_name, "soc", ax, ylabel="battery SOC (%)", transform=soc_percent)
 
 
-def power_envelope(traces_by_name: Mapping[str, pd.DataFrame], ax=None):
-    """Battery power of the quantile samples over time (``trace_envelope`` on ``battery_power_kw``)."""
-    return trace_envelope(traces_by_name, "battery_power_kw", ax, ylabel="battery power (kW)")
+def power_envelope(traces_by_name: Mapping[str, pd.DataFrame], ax=None, *, ylabel: str = "battery power (kW)"):
+    """Power of the quantile samples over time (``trace_envelope`` on ``battery_power_kw``, at the DC link)."""
+    return trace_envelope(traces_by_name, "battery_power_kw", ax, ylabel=ylabel)
 
 
 def running_statistic(values, statistic: str = "mean", n_points: int = 200) -> pd.DataFrame:
@@ -358,9 +371,10 @@ def convergence(values, ax=None, *, statistic: str = "mean", final_ci: Sequence[
     return ax
 
 
-def peak_power_histogram(values, ax=None, *, quantiles: Mapping[str, float] = DEFAULT_QUANTILES, bins="auto"):
-    """Distribution of the per-sample peak battery power (kW)."""
-    ax = energy_histogram(values, ax, quantiles=quantiles, bins=bins, xlabel="peak battery power (kW)")
+def peak_power_histogram(values, ax=None, *, quantiles: Mapping[str, float] = DEFAULT_QUANTILES, bins="auto",
+                         xlabel: str = "peak battery power (kW)"):
+    """Distribution of the per-sample peak power (kW; ``peak_power_kw``, at the DC link)."""
+    ax = energy_histogram(values, ax, quantiles=quantiles, bins=bins, xlabel=xlabel)
     for p in ax.patches:
         p.set_facecolor("tab:red")
     return ax
@@ -377,8 +391,8 @@ def soc_fan(time_h, soc_by_block, ax=None, *, floor: float | None = None, top: f
     """SOC over the day: p1-p99, p5-p95 and p25-p75 bands and the median across blocks.
 
     ``time_h`` (m,) are the day's event times in hours (trip starts and ends, layover ends);
-    ``soc_by_block`` (n, m) the SOC of every block at those times (fractions or percent; NaN
-    ignored). ``floor`` / ``top`` draw the reserve floor and the window top; ``trip_spans``
+    ``soc_by_block`` (n, m) the SOC of every block at those times (fractions; NaN and non-finite
+    values ignored), drawn in percent. ``floor`` / ``top`` (fractions) draw the reserve floor and the window top; ``trip_spans``
     ((start_h, end_h) per trip) shade the driving time.
     """
     ax = axes_or_new(ax)
@@ -392,8 +406,7 @@ def soc_fan(time_h, soc_by_block, ax=None, *, floor: float | None = None, top: f
     ax.plot(t, np.nanquantile(s, 0.5, axis=0), color="k", lw=1.2, label="median")
     for value, style, label in ((floor, "tab:red", "floor (window low + reserve)"), (top, "0.4", "window top")):
         if value is not None:
-            ax.axhline(soc_percent(np.array([value]))[0] if value <= 1.5 else value, color=style, ls="--", lw=0.9,
-                       label=label)
+            ax.axhline(100.0 * value, color=style, ls="--", lw=0.9, label=label)
     ax.set_xlabel("time of the block (h; grey: driving)")
     ax.set_ylabel("SOC (%)")
     ax.set_xlim(t[0], t[-1])
@@ -430,7 +443,7 @@ def finish_probability_curve(charger_kw, p_feasible, ax=None, *, block_kw: float
             lw=1.3, marker=".", label="P(finish)")
     for i, r in enumerate(reliabilities):
         ax.axhline(100 * r, color="0.6", ls=":", lw=0.8,
-                   label="reliabilities " + ", ".join(f"{x:g}" for x in reliabilities) if i == 0 else None)
+                   label="reliabilities " + ", ".join(f"{100 * x:g}" for x in reliabilities) + " %" if i == 0 else None)
     if block_kw is not None:
         ax.axvline(block_kw, color="tab:red", ls="--", lw=0.9, label=f"this block's charger {block_kw:g} kW")
     ax.set_xlabel("terminus charger power (kW)")

@@ -152,10 +152,13 @@ def replay(samples: pd.DataFrame, block: Block, pack: Pack, charger_kw, *, socs:
 
 
 def charger_grid(pack: Pack, block: Block, points: int = GRID_POINTS) -> np.ndarray:
-    """Charger powers (kW) from 0 to the most any block can take (BMS limit at the charge voltage + aux)."""
+    """Charger powers (kW) from 0 to the most any block can take (BMS limit at the charge voltage + aux),
+    and the block's own charger power where it lies above that (so the curve reaches the block's charger)."""
     top = float(np.nanmax(pack.max_charge_current_a * pack.cv_voltage_v)) / 1e3 + block.layover_aux_kw
     top = max(10.0, math.ceil(top / 10.0) * 10.0)
-    return np.linspace(0.0, top, points)
+    grid = np.linspace(0.0, top, points)
+    own = float(block.charger_power_kw)
+    return np.append(grid, own) if np.isfinite(own) and own > top else grid
 
 
 # --- statistics ---------------------------------------------------------------------------------
