@@ -52,6 +52,8 @@ def test_continuous_paths_selection(map_params):
         assert skipped[count] == "integer count"
     assert "nominal value 0" in skipped["environment.headwind_mps"]
     assert "array" in skipped["inverter.efficiency"]
+    for constant in ("vehicle.gravity_mps2", "environment.air_gas_constant"):  # not ranked beside noise factors
+        assert "physical constant" in skipped[constant]
     assert "environment.ambient_temperature_c" in paths and "vehicle.mass_kg" in paths
     with_arrays, _ = continuous_paths(params, include_arrays=True)
     assert "inverter.efficiency" in with_arrays and "battery.ocv_coefficients" in with_arrays

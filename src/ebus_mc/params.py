@@ -374,6 +374,9 @@ FIELDS: dict[str, FieldInfo] = {
 ARRAY_FIELDS = {k: v.ndim for k, v in FIELDS.items() if v.ndim}
 #: Parameters that take whole-number values only.
 COUNT_FIELDS = frozenset(k for k, v in FIELDS.items() if v.kind == "count")
+#: Constants of nature, not properties of a bus or of how it is used: local sensitivities leave them out of
+#: the ranking of what can vary (``sensitivity.grad``).
+PHYSICAL_CONSTANTS = frozenset({"vehicle.gravity_mps2", "environment.air_gas_constant"})
 #: Temperatures (degrees Celsius): an offset, never a relative change.
 TEMPERATURE_FIELDS = frozenset(k for k, v in FIELDS.items() if v.kind == "temperature")
 #: Values that must be strictly positive (physics or a division needs it), from ``FIELDS``.
@@ -677,7 +680,7 @@ def to_flat_dict(params: BusParams) -> dict[str, Any]:
 
 __all__ = ["BusParams", "ParameterError", "load_params", "load_vehicle", "vehicle_values", "vehicle_meta",
            "write_vehicle", "builtin_vehicles", "DEFAULT_VEHICLE", "FIELDS", "FieldInfo", "KINDS", "COUNT_FIELDS",
-           "TEMPERATURE_FIELDS", "get_path", "replace_path", "field_paths", "parameter_table", "to_flat_dict"]
+           "TEMPERATURE_FIELDS", "PHYSICAL_CONSTANTS", "get_path", "replace_path", "field_paths", "parameter_table", "to_flat_dict"]
 
 
 def _check_table() -> None:

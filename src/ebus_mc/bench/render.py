@@ -10,7 +10,7 @@ from pathlib import Path
 
 from .._xla import loop_kernels_active
 from ..results import _json_default
-from .plan import REFERENCE_POINTS
+from .plan import REFERENCE_POINTS, TARGETS
 
 def _loop_kernels(machine: dict) -> bool:
     """Whether the workers compiled the time-step loops as one kernel each (ebus_mc/_xla.py)."""
@@ -112,7 +112,10 @@ def plot_rtf(result: dict, ax=None):
     for j, (rtf, label) in enumerate(refs):
         ax.axhline(rtf, color="grey" if j < 3 else "black", ls=styles[j % len(styles)], lw=1.2,
                    label=f"{label}: {rtf:,.0f}x" if rtf >= 100 else f"{label}: {rtf:.3g}x")
-    ax.axhline(1e6, color="tab:red", lw=0.8, alpha=0.5, label="target: default, N=4096, 1,000,000x")
+    target = target_line()
+    if target is not None:
+        ax.axhline(target["target"], color="tab:red", lw=0.8, alpha=0.5,
+                   label=f"target: {target['what']} {target['op']} {target['target']:,.0f}x")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("samples in the batch N")
@@ -124,6 +127,15 @@ def plot_rtf(result: dict, ax=None):
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
     return ax
+
+
+#: The target drawn on the real-time-factor plot (plan.TARGETS, the one source of every target).
+TARGET_LINE_KEY = "default_n4096_rtf"
+
+
+def target_line() -> dict | None:
+    """The plan's real-time-factor target drawn on the plot (None when the plan has none)."""
+    return next((t for t in TARGETS if t["key"] == TARGET_LINE_KEY), None)
 
 
 def to_markdown(result: dict) -> str:

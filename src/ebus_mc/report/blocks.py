@@ -51,12 +51,15 @@ def block_figures(bs, res: dict, out: Path, dpi: int) -> list[FigureEntry]:
     from ..sizing.analysis import quantile_needed
     from . import plots
 
+    from .subject import subject_of
+
     rows, block = bs.samples, bs.block
+    bus = subject_of(bs.manifest).bus
     entries = []
     t, soc, spans = day_timeline(rows, block)
     fig, (ax,) = _figure(height=4.2, width=9.0)
     plots.soc_fan(t, soc, ax, floor=block.floor_soc, top=block.soc_max, trip_spans=spans)
-    ax.set_title(f"{block.name}: SOC over the day, {len(rows)} Monte Carlo blocks")
+    ax.set_title(f"{bus}, block {block.name}: battery SOC over the day, {len(rows)} Monte Carlo blocks")
     end = rows[f"trip{block.n_trips}_soc_end"].to_numpy(dtype=float)
     entries.append(FigureEntry(
         _save(fig, out, "block_soc_fan.png", dpi), "SOC over the day",
@@ -66,7 +69,7 @@ def block_figures(bs, res: dict, out: Path, dpi: int) -> list[FigureEntry]:
         _numbers([("SOC at the end of the day, p1 / p50 / p99 (%)",
                    " / ".join(_fmt(100 * np.nanquantile(end, q)) for q in (0.01, 0.5, 0.99))),
                   ("lowest SOC of the day, p1 (%)", 100 * float(np.nanquantile(rows["min_soc"], 0.01))),
-                  ("floor (%)", 100 * block.floor_soc)])))
+                  ("floor (%)", 100 * block.floor_soc)]), figure=fig))
 
     req = rows["required_usable_kwh"].to_numpy(dtype=float)
     eol = res["eol_capacity_fraction"]
@@ -74,7 +77,7 @@ def block_figures(bs, res: dict, out: Path, dpi: int) -> list[FigureEntry]:
     pack = float(np.nanmedian((rows["trip1_soc_start"] - block.soc_min) * rows["capacity_kwh"]))
     fig, (ax,) = _figure(height=4.0)
     plots.required_energy_curve(CURVE_RELIABILITIES, new, np.asarray(new) / eol, ax, pack_kwh=pack)
-    ax.set_title("Required usable battery energy against reliability")
+    ax.set_title(f"{bus}, block {block.name}: required usable battery energy against reliability")
     entries.append(FigureEntry(
         _save(fig, out, "block_required_energy.png", dpi), "Required energy against reliability",
         "Usable energy (from the charged state down to the window floor, plus the reserve) that makes a share r of "
@@ -82,21 +85,22 @@ def block_figures(bs, res: dict, out: Path, dpi: int) -> list[FigureEntry]:
         "flagged trip needs an unbounded pack: the curve stops where their share exceeds 1 - r.",
         _numbers([(f"r = {k}: new / end of life (kWh)", f"{_fmt(v['new'])} / {_fmt(v['end_of_life'])}"
                    if v["new"] is not None else "unbounded") for k, v in res["required_usable_kwh"].items()]
-                 + [("usable energy of this block's pack, median (kWh)", pack)])))
+                 + [("usable energy of this block's pack, median (kWh)", pack)]), figure=fig))
 
     curve = res.get("charger_curve")
     if curve:
         fig, (ax,) = _figure(height=4.0)
         plots.finish_probability_curve(curve["charger_kw"], curve["p_feasible"], ax, block_kw=block.charger_power_kw,
                                        reliabilities=[float(k) for k in res["min_charger_kw"]])
-        ax.set_title("Probability of finishing against terminus charger power")
+        ax.set_title(f"{bus}, block {block.name}: probability of finishing against terminus charger power",
+                     fontsize="medium")
         entries.append(FigureEntry(
             _save(fig, out, "block_charger.png", dpi), "P(finish) against charger power",
             "Share of blocks that finish when the charger on the block's charging layovers delivers this power "
             "(the day replayed from each block's stored trip SOC changes; docs/sizing.md explains the approximation).",
             _numbers([(f"least power for r = {k} (kW)", "unreachable" if v is None else v)
                       for k, v in res["min_charger_kw"].items()]
-                     + [("P(finish) at this block's charger", res["p_feasible"])])))
+                     + [("P(finish) at this block's charger", res["p_feasible"])]), figure=fig))
     return entries
 
 
@@ -123,6 +127,7 @@ def _ci(pair) -> str:
 def build_block_report(folder: str | Path, out_dir: str | Path, *, dpi: int = 110, strict: bool = False) -> Path:
     """Write the report of a block sweep folder into ``out_dir``; return the path of its index.html."""
     from ..sizing import SizingError, load_block_sweep, size
+    from .subject import subject_of
 
     try:
         bs = load_block_sweep(folder)
@@ -159,7 +164,8 @@ def build_block_report(folder: str | Path, out_dir: str | Path, *, dpi: int = 11
              f"<meta name='viewport' content='width=device-width, initial-scale=1'>"
              f"<title>ebus-mc block report: {html.escape(name)}</title><style>{_CSS}</style></head><body>",
              f"<h1>ebus-mc block report: {html.escape(name)}</h1>",
-             f"<p>Block <b>{html.escape(block.name)}</b> ({html.escape(block.description)}); spec "
+             f"<p>Bus <b>{html.escape(subject_of(bs.manifest).bus)}</b>; block <b>{html.escape(block.name)}</b> "
+             f"({html.escape(block.description)}); spec "
              f"<b>{html.escape(str(bs.manifest.get('spec', {}).get('name', '?')))}</b>, sampler "
              f"<b>{html.escape(str(bs.manifest.get('sampler', '?')))}</b>, seed "
              f"<b>{html.escape(str(bs.manifest.get('seed', '?')))}</b>, N = <b>{len(rows)}</b> blocks. Written by "

@@ -37,6 +37,7 @@ class FigureEntry:
     title: str
     caption: str
     numbers: str = ""   # HTML fragment (escaped) with the figure's numbers
+    figure: Figure | None = dataclasses.field(default=None, repr=False, compare=False)  # what was drawn, to check
 
 
 def _figure(nrows: int = 1, height: float = 3.6, width: float = 8.0, sharex: bool = False):
@@ -75,7 +76,7 @@ def paper_figures(nominal: Mapping[str, tuple[dict, pd.DataFrame]], out: Path, d
                                "Speed command of the reference cycle and the simulated bus speed.",
                                _numbers([("speed RMSE (km/h, model output)", ref_s.get("speed_rmse_kmh", np.nan)),
                                          ("RMSE on the 1 s trace (km/h)", float(np.sqrt(np.nanmean(err**2)))),
-                                         ("max speed (km/h)", float(np.nanmax(_col(ref, "speed_kmh"))))])))
+                                         ("max speed (km/h)", float(np.nanmax(_col(ref, "speed_kmh"))))]), figure=fig))
 
     fig, axes = _figure(3, height=2.4, sharex=True)
     plots.battery_voltage(ref, axes[0])
@@ -91,7 +92,7 @@ def paper_figures(nominal: Mapping[str, tuple[dict, pd.DataFrame]], out: Path, d
                                _numbers([("min voltage (V)", float(np.nanmin(_col(ref, "battery_voltage_v")))),
                                          ("max current (A)", float(np.nanmax(_col(ref, "battery_current_a")))),
                                          ("min current (A)", float(np.nanmin(_col(ref, "battery_current_a")))),
-                                         ("SOC start -> end (%)", f"{_fmt(soc[0])} -> {_fmt(soc[-1])}")])))
+                                         ("SOC start -> end (%)", f"{_fmt(soc[0])} -> {_fmt(soc[-1])}")]), figure=fig))
 
     fig, (ax,) = _figure()
     plots.aux_power(ref, ax)
@@ -105,7 +106,7 @@ def paper_figures(nominal: Mapping[str, tuple[dict, pd.DataFrame]], out: Path, d
                                _numbers([("mean (kW)", float(np.nanmean(aux))),
                                          ("p5 - p95 (kW)", f"{_fmt(np.nanquantile(aux, 0.05))} - "
                                                            f"{_fmt(np.nanquantile(aux, 0.95))}"),
-                                         ("max (kW)", float(np.nanmax(aux)))])))
+                                         ("max (kW)", float(np.nanmax(aux)))]), figure=fig))
 
     fig, (ax,) = _figure()
     plots.battery_power(ref, ax, window=(100.0, 300.0), ylabel="battery power (kW)")
@@ -120,7 +121,7 @@ def paper_figures(nominal: Mapping[str, tuple[dict, pd.DataFrame]], out: Path, d
                                _numbers([("mean (kW)", float(np.nanmean(win)) if win.size else np.nan),
                                          ("mean |P| (kW)", float(np.nanmean(np.abs(win))) if win.size else np.nan),
                                          ("peak (kW)", float(np.nanmax(win)) if win.size else np.nan),
-                                         ("peak regen (kW)", float(np.nanmin(win)) if win.size else np.nan)])))
+                                         ("peak regen (kW)", float(np.nanmin(win)) if win.size else np.nan)]), figure=fig))
 
     if cases:
         fig, axes = _figure(2, height=3.0)
@@ -135,7 +136,7 @@ def paper_figures(nominal: Mapping[str, tuple[dict, pd.DataFrame]], out: Path, d
         entries.append(FigureEntry(_save(fig, out, "fig11_best_worst_speed_elevation.png", dpi),
                                    "Fig. 11 - best and worst speed and elevation",
                                    "Speed command against time and elevation against distance of the synthetic "
-                                   "best- and worst-case cycles.", _numbers(nums)))
+                                   "best- and worst-case cycles.", _numbers(nums), figure=fig))
 
     sim = {"nominal": ref_s.get("energy_per_km_kwh", np.nan)}
     sim.update({k: nominal[k][0].get("energy_per_km_kwh", np.nan) for k in cases})
@@ -151,7 +152,7 @@ def paper_figures(nominal: Mapping[str, tuple[dict, pd.DataFrame]], out: Path, d
                                "Energy per km of the nominal run on the reference cycle and of the best and worst "
                                "cycles, beside the paper's values (nominal measured "
                                f"{_ENERGY['nominal measured']}, simulated {_ENERGY['nominal simulated']}, "
-                               f"best {_ENERGY['best']}, worst {_ENERGY['worst']} kWh/km).", _numbers(nums)))
+                               f"best {_ENERGY['best']}, worst {_ENERGY['worst']} kWh/km).", _numbers(nums), figure=fig))
 
     if cases:
         fig, (ax,) = _figure()
@@ -161,7 +162,7 @@ def paper_figures(nominal: Mapping[str, tuple[dict, pd.DataFrame]], out: Path, d
         entries.append(FigureEntry(_save(fig, out, "fig13_best_worst_power_100_300s.png", dpi),
                                    "Fig. 13 - best vs worst power, 100-300 s",
                                    "Battery power of the best- and worst-case runs over 100-300 s. The paper finds "
-                                   "the best case needs about half the worst case's peak power.", _numbers(nums)))
+                                   "the best case needs about half the worst case's peak power.", _numbers(nums), figure=fig))
     return entries
 
 
@@ -183,7 +184,7 @@ def sample_figures(sweep: SweepData, out: Path, dpi: int, subject: Subject) -> l
                                f"({subject.drive_long}).",
                                _numbers([("RMSE on the 1 s trace (km/h)", float(np.sqrt(np.nanmean(err**2)))),
                                          ("max speed (km/h)", float(np.nanmax(_col(tr, "speed_kmh")))),
-                                         ("duration (s)", float(np.nanmax(_col(tr, "time_s"))))])))
+                                         ("duration (s)", float(np.nanmax(_col(tr, "time_s"))))]), figure=fig))
 
     fig, axes = _figure(3, height=2.4, sharex=True)
     plots.battery_voltage(tr, axes[0], ylabel=subject.voltage_label)
@@ -200,7 +201,7 @@ def sample_figures(sweep: SweepData, out: Path, dpi: int, subject: Subject) -> l
         f"of {sample}. {subject.power_note}",
         _numbers([(f"min {subject.where} voltage (V)", float(np.nanmin(_col(tr, "battery_voltage_v")))),
                   ("max battery current (A)", float(np.nanmax(_col(tr, "battery_current_a")))),
-                  ("battery SOC start -> end (%)", f"{_fmt(soc[0])} -> {_fmt(soc[-1])}")])))
+                  ("battery SOC start -> end (%)", f"{_fmt(soc[0])} -> {_fmt(soc[-1])}")]), figure=fig))
 
     fig, (ax,) = _figure()
     plots.aux_power(tr, ax)
@@ -208,7 +209,7 @@ def sample_figures(sweep: SweepData, out: Path, dpi: int, subject: Subject) -> l
     aux = _col(tr, "aux_power_kw")
     entries.append(FigureEntry(_save(fig, out, "sample_aux_power.png", dpi), "Median sample: auxiliary power",
                                f"Auxiliary power of {sample}.",
-                               _numbers([("mean (kW)", float(np.nanmean(aux))), ("max (kW)", float(np.nanmax(aux)))])))
+                               _numbers([("mean (kW)", float(np.nanmean(aux))), ("max (kW)", float(np.nanmax(aux)))]), figure=fig))
     return entries
 
 
@@ -229,13 +230,13 @@ def sweep_figures(sweep: SweepData, out: Path, dpi: int, subject: Subject) -> li
     ax.set_title(f"{what}: energy consumption")
     entries.append(FigureEntry(_save(fig, out, "mc_energy_histogram.png", dpi), "Energy consumption: histogram",
                                f"Per-sample kWh/km at the {subject.where} (samples with status ok) with p5, p50 and "
-                               "p95.", qnums))
+                               "p95.", qnums, figure=fig))
 
     fig, (ax,) = _figure()
     plots.energy_cdf(e, ax, xlabel=subject.energy_label)
     ax.set_title(f"{what}: energy consumption, empirical CDF")
     entries.append(FigureEntry(_save(fig, out, "mc_energy_cdf.png", dpi), "Energy consumption: CDF",
-                               "Empirical cumulative distribution of kWh/km with p5, p50 and p95.", qnums))
+                               "Empirical cumulative distribution of kWh/km with p5, p50 and p95.", qnums, figure=fig))
 
     if sweep.traces:
         def _trace_numbers(col: str, fn) -> str:
@@ -250,7 +251,7 @@ def sweep_figures(sweep: SweepData, out: Path, dpi: int, subject: Subject) -> li
             "kWh/km): the samples are chosen by their energy, not by their SOC (on a battery bus the p95 sample ends "
             "lowest). "
             "The band spans these samples; it is not a pointwise quantile over all samples.",
-            "final battery SOC (%) - " + _trace_numbers("soc", lambda s: float(plots.soc_percent(s)[-1]))))
+            "final battery SOC (%) - " + _trace_numbers("soc", lambda s: float(plots.soc_percent(s)[-1])), figure=fig))
 
         fig, (ax,) = _figure()
         plots.power_envelope(sweep.traces, ax, ylabel=subject.power_label)
@@ -259,7 +260,7 @@ def sweep_figures(sweep: SweepData, out: Path, dpi: int, subject: Subject) -> li
             _save(fig, out, "mc_envelope_power.png", dpi), f"{_cap(subject.power_name)} of the quantile samples",
             f"{_cap(subject.power_name)} over time of the same quantile samples; band as above. "
             f"{subject.power_note}",
-            f"peak {subject.power_name} (kW) - " + _trace_numbers("battery_power_kw", lambda p: float(np.nanmax(p)))))
+            f"peak {subject.power_name} (kW) - " + _trace_numbers("battery_power_kw", lambda p: float(np.nanmax(p))), figure=fig))
 
     fig, axes = _figure(2, height=3.0, sharex=True)
     plots.convergence(e, axes[0], statistic="mean", final_ci=stats.get("mean_ci"), ylabel=subject.energy_label)
@@ -275,7 +276,7 @@ def sweep_figures(sweep: SweepData, out: Path, dpi: int, subject: Subject) -> li
                                "summary.json.",
                                _numbers([("final mean", float(np.mean(e)) if e.size else np.nan),
                                          ("95 % half-width of the mean", half),
-                                         ("final p95", qs.get("p95", np.nan))])))
+                                         ("final p95", qs.get("p95", np.nan))]), figure=fig))
 
     if "peak_power_kw" in ok.columns:
         pk = ok["peak_power_kw"].to_numpy(dtype=float)
@@ -287,7 +288,7 @@ def sweep_figures(sweep: SweepData, out: Path, dpi: int, subject: Subject) -> li
                                    f"Per-sample peak {subject.power_name} (kW) with p5, p50 and p95. "
                                    f"{subject.power_note}",
                                    _numbers([(k, float(np.quantile(pk, q))) for k, q in
-                                             plots.DEFAULT_QUANTILES.items()] if pk.size else [])))
+                                             plots.DEFAULT_QUANTILES.items()] if pk.size else []), figure=fig))
     return entries
 
 

@@ -62,7 +62,7 @@ def fleet_section(sweep: SweepData, measured: Mapping[str, Any], comparison: Map
     entry = FigureEntry(_save(fig, out, FIGURE, dpi), "Measured fleet vs simulated",
                         "Top: empirical CDFs of energy per km of the measured missions and of the sweep's samples "
                         "with status ok (dots: p5, p50, p95). Bottom: medians per temperature band, measured (with "
-                        "the +-10 % band of the check) and simulated; the counts are missions / ok samples.")
+                        "the +-10 % band of the check) and simulated; the counts are missions / ok samples.", figure=fig)
 
     flagged = s["flagged"]
     reasons = ", ".join(f"{html.escape(k)}: {v}" for k, v in s["flagged_by_status"].items())

@@ -195,6 +195,7 @@ def consumption_bars(simulated: Mapping[str, float], ax=None, *,
                             ha="center", va="bottom", fontsize="x-small", xytext=(0, 2),
                             textcoords="offset points")
     ax.set_xticks(x, cases)
+    ax.set_xlabel("cycle (nominal: the reference cycle)")
     ax.set_ylabel("energy consumption (kWh/km)")
     ax.legend(loc="upper left", fontsize="small")
     ax.grid(alpha=0.3, axis="y")

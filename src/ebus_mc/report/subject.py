@@ -126,7 +126,7 @@ def identify_vehicle(params: Mapping[str, Any]) -> tuple[str, tuple[str, ...]]:
         diff = tuple(k for k, v in params.items() if k not in values or not _close(v, values[k]))
         if len(diff) < len(best_diff):
             best, best_diff = name, diff
-    if best != "custom parameters" and len(best_diff) > len(params) / 2:
+    if best == "custom parameters" or len(best_diff) > len(params) / 2:
         return "custom parameters", ()
     return best, best_diff
 

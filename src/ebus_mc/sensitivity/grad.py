@@ -17,6 +17,9 @@ except
   their elasticity is 0 by construction and says nothing; they are listed in
   ``meta["skipped"]`` (their influence shows in OAT and Sobol' when a spec
   varies them);
+* physical constants (``params.PHYSICAL_CONSTANTS``: gravity, the gas constant
+  of air): not properties of a bus or its use, so they are not ranked beside
+  what a spec can vary (pass them in ``paths`` to differentiate them anyway);
 * array leaves (OCV polynomial, inverter map and its grids), unless
   ``include_arrays=True``: then the whole array is scaled by one multiplier
   (e.g. "the inverter efficiency level").
@@ -44,7 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from ..params import COUNT_FIELDS, BusParams, field_paths, get_path, load_params, replace_path
+from ..params import COUNT_FIELDS, PHYSICAL_CONSTANTS, BusParams, field_paths, get_path, load_params, replace_path
 from .core import DEFAULT_OUTPUTS, SensitivityError, SensitivityResult, rank_table
 
 KELVIN_OFFSET = 273.15
@@ -62,6 +65,8 @@ def continuous_paths(params: BusParams, include_arrays: bool = False) -> tuple[l
         value = np.asarray(get_path(params, path))
         if path in COUNT_FIELDS:
             skipped[path] = "integer count"
+        elif path in PHYSICAL_CONSTANTS:
+            skipped[path] = "physical constant: not a property of the bus or its use"
         elif value.ndim > 0 and not include_arrays:
             skipped[path] = "array leaf (include_arrays=False)"
         elif not is_temperature(path) and np.all(value == 0):

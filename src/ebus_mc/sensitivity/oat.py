@@ -125,6 +125,9 @@ def oat_tornado(problem, evaluate: Evaluator, *, q_low: float = 0.05, q_high: fl
     meta = {"method": "oat", "q_low": q_low, "q_high": q_high, "n_runs": int(len(table)), **fmeta,
             "nominal_from": "problem.nominal_row/quantile_row" if hasattr(problem, "quantile_row")
             else "median (ppf(0.5)): the problem has no nominal_row",
+            "columns": {"range": "max - min of the output over low, nominal (where inside the factor's band) and "
+                                 "high: the ranking value",
+                        "swing": "|high - low|: equals the range when the output is monotone in the factor"},
             "notes": [f"{n_failed} OAT run(s) failed; their factors have value NaN"] if n_failed else []}
     evals = pd.concat([rows[["case", "varied"]].reset_index(drop=True),
                        evaluations_frame(names, None, table, res, outputs)], axis=1)

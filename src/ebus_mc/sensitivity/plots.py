@@ -109,6 +109,16 @@ def ranking_bars(table: pd.DataFrame, ax=None, *, columns: Sequence[str] = ("val
     return ax
 
 
+def _grad_label(factor: str, row) -> str:
+    """A grad tick: the factor, and for a temperature its derivative per kelvin (the elasticity is in K)."""
+    from .grad import is_temperature
+
+    if not is_temperature(factor):
+        return factor
+    deriv = row.get("derivative", np.nan)
+    return f"{factor} (in K; {deriv:+.2g} per K)" if np.isfinite(deriv) else f"{factor} (in K)"
+
+
 def plot_result(result, output: str, ax=None):
     """The method's plot for one output of a ``SensitivityResult``."""
     table = result.tables[output]
@@ -120,9 +130,14 @@ def plot_result(result, output: str, ax=None):
     if m == "morris":
         return morris_scatter(table, ax, output=output)
     if m == "grad":
-        return ranking_bars(table, ax, columns=("value",), output=output,
-                            xlabel="elasticity d ln(output) / d ln(parameter)",
-                            title=f"Local elasticities at nominal: {output}")
+        # temperatures are differentiated in kelvin: their tick says so, beside the per-kelvin derivative
+        labelled = table.assign(factor=[_grad_label(f, row) for f, (_, row) in zip(table["factor"], table.iterrows())])
+        skipped = result.meta.get("skipped", {})
+        constants = sorted(k for k, why in skipped.items() if "physical constant" in str(why))
+        return ranking_bars(labelled, ax, columns=("value",), output=output,
+                            xlabel="elasticity d ln(output) / d ln(parameter), temperatures in K",
+                            title=f"Local elasticities at nominal: {output}"
+                                  + (f"\n(not ranked: physical constants {', '.join(constants)})" if constants else ""))
     if m == "corr":
         return ranking_bars(table, ax, columns=("spearman", "src"), output=output,
                             xlabel="Spearman rho / standardised regression coefficient",

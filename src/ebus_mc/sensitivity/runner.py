@@ -122,6 +122,16 @@ def save_results(results: Mapping[str, SensitivityResult], out_dir: str | Path, 
     return out
 
 
+#: What the printed columns of a method mean (printed under its tables; also in meta.json as "columns").
+COLUMN_NOTES = {
+    "oat": ("range = max - min of the output over the factor's low, nominal and high runs (the ranking); "
+            "swing = |high - low|. They are equal when the output is monotone in the factor; the range is larger "
+            "for a factor that acts both ways (ambient temperature: heating below, cooling above the comfort point)."),
+    "grad": ("elasticity = d ln(output) / d ln(parameter) at nominal, temperatures in kelvin; derivative = per unit "
+             "of the parameter (per K for temperatures). Physical constants (gravity, the gas constant of air) are "
+             "not ranked."),
+}
+
 _VALUE_COLUMNS = {
     "sobol": ("ST", "ST_conf", "S1", "S1_conf"),
     "morris": ("mu_star", "mu_star_conf", "mu", "sigma"),
@@ -150,6 +160,8 @@ def print_results(results: Mapping[str, SensitivityResult], console=None, top: i
                 table.add_row(str(row["rank"]), str(row["factor"]),
                               *[_fmt(row[c]) for c in cols if c in t.columns])
             console.print(table)
+        if method in COLUMN_NOTES:
+            console.print(f"[dim]{method}: {COLUMN_NOTES[method]}[/dim]", highlight=False)
         for note in res.meta.get("notes", []):
             console.print(f"[dim]{method}: {note}[/dim]")
 
