@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import types
+from pathlib import Path
 
 import matplotlib
 
@@ -23,7 +24,7 @@ from ebus_mc.params import vehicle_values  # noqa: E402
 from ebus_mc.report import figures, plots  # noqa: E402
 from ebus_mc.report.subject import identify_vehicle, subject_of  # noqa: E402
 from figure_checks import check_figure, line_by_label, texts  # noqa: E402
-from test_report import synthetic_nominal, write_synthetic_sweep  # noqa: E402
+from test_report import synthetic_cycle, synthetic_nominal, write_synthetic_sweep  # noqa: E402
 
 #: A spec that synthesizes a mission per sample (as noise_specs/ztbus-zurich.toml records it in a manifest).
 MISSION_SPEC = {"name": "zurich-test", "mission": {"route_length_km": 8.0},
@@ -209,3 +210,62 @@ def test_grad_plot_marks_temperatures_in_kelvin_and_names_the_constants_left_out
     ticks = [x.get_text() for x in ax.get_yticklabels()]
     assert "environment.ambient_temperature_c (in K; -0.004 per K)" in ticks and "vehicle.mass_kg" in ticks
     assert "vehicle.gravity_mps2" in ax.get_title() and "K" in ax.get_xlabel()
+
+
+def test_another_bus_on_a_cycle_names_the_cycle_it_drove(tmp_path, monkeypatch):
+    monkeypatch.setattr(report, "nominal_runs", lambda *a, **k: pytest.fail("no nominal run for another bus"))
+    folder = write_synthetic_sweep(tmp_path / "s", n=16)
+    man = json.loads((folder / "manifest.json").read_text())
+    man["params"] = _flat("ztbus-19m")
+    man["cycle"]["name"] = "route-x"
+    (folder / "manifest.json").write_text(json.dumps(man))
+    index = report.build_report(folder, tmp_path / "out", cycles={"route-x": synthetic_cycle("route-x")},
+                                strict=True, dpi=50)
+    text = index.read_text(encoding="utf-8")
+    assert "every sample drove cycle route-x (SYNTHESIZED)" in text and "Sweep cycle <b>route-x</b>" in text
+    table = pd.read_csv(index.parent / "cycle_inputs.csv", index_col=0)
+    assert list(table.columns) == ["route-x"]  # no paper column beside a cycle the paper did not drive
+    assert not list(index.parent.glob("fig*.png")) and not (index.parent / "mission_inputs.csv").exists()
+
+
+# --- the real ZTBus trolleybus on its spec's missions, against the measured fleet ----------------
+
+ZTBUS_META = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ztbus" / "metaData_bus183.csv"
+
+
+@pytest.mark.slow
+def test_ztbus_report_labels_line_quantities_and_draws_no_paper_figure(tmp_path):
+    """`ebus-mc sweep --vehicle ztbus-19m --spec ztbus-zurich` (4 samples) and its report with --measured:
+    the page and every figure name the bus and its missions, no label calls a DC-link quantity the battery's,
+    and none of the paper's figures or numbers is there."""
+    if not ZTBUS_META.is_file():
+        pytest.skip(f"shared ZTBus data {ZTBUS_META} is absent")
+    from ebus_mc.cycles.io import load_cycle
+    from ebus_mc.noise.spec import load_spec
+    from ebus_mc.params import load_params
+    from ebus_mc.sweep import sweep
+
+    folder = sweep(load_spec("ztbus-zurich"), load_cycle("reference"), n=4, sampler="sobol", seed=0,
+                   out_dir=tmp_path / "zt", params=load_params(vehicle="ztbus-19m"), progress=False)
+    index = report.build_report(folder, tmp_path / "report", measured=ZTBUS_META, strict=True, dpi=50)
+    out = index.parent
+    text = index.read_text(encoding="utf-8")
+    assert "Bus <b>ztbus-19m</b>" in text and "Every sample drove its own mission" in text
+    assert "ztbus-zurich" in text and "the same cycle as the one above" not in text
+    assert not list(out.glob("fig*.png")) and not (out / "nominal_runs.csv").exists()
+    assert "paper simulated" not in text and "Tapiola" not in text
+    sweep_data = report.load_sweep(folder)
+    subject = subject_of(sweep_data.manifest)
+    entries = figures.sweep_figures(sweep_data, out, 50, subject) + figures.sample_figures(sweep_data, out, 50, subject)
+    for e in entries:
+        check_figure(e.figure, e.file)
+        words = texts(e.figure)
+        assert "ztbus-19m" in words and "missions of spec ztbus-zurich" in words, e.file
+        for wrong in ("battery power", "battery voltage", "battery terminal"):
+            assert wrong not in words, f"{e.file} calls a DC-link quantity '{wrong}'"
+    # on the wire all the way: the DC-link voltage is the line's under load, the battery idle
+    tr = sweep_data.traces["p50"]
+    assert (tr["battery_current_a"] == 0).all() and tr["battery_voltage_v"].max() > 600.0
+    elec = {e.file: e for e in entries}["sample_electrical.png"].figure.axes
+    assert elec[0].get_ylabel() == "DC-link voltage (V)"
+    assert np.nanmax(elec[0].lines[0].get_ydata()) == pytest.approx(tr["battery_voltage_v"].max())
