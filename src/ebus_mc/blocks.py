@@ -104,8 +104,11 @@ def resolve_block(name_or_path: str | Path) -> Path:
         builtin = blocks_dir() / f"{name_or_path}.toml"
         if builtin.is_file():
             return builtin
-        raise BlockError(f"{name_or_path}: no such block file or built-in block "
-                         f"(built-in: {', '.join(available_blocks())})")
+        from ._names import did_you_mean
+
+        known = available_blocks()
+        raise BlockError(f"{name_or_path}: no such block file or built-in block"
+                         f"{did_you_mean(str(name_or_path), known)} (built-in: {', '.join(known)})")
     if not p.is_file():
         raise BlockError(f"{p}: no such block file")
     return p

@@ -86,9 +86,9 @@ def check_free(free: Sequence[str]) -> tuple[str, ...]:
     for name in free:
         name = name.strip()
         if name not in FIELDS:
-            close = [k for k in FIELDS if k.endswith("." + name.split(".")[-1])]
-            hint = f" (did you mean {close[0]}?)" if close else ""
-            raise CalibrationError(f"--free: unknown parameter '{name}'{hint}")
+            from ._names import did_you_mean
+
+            raise CalibrationError(f"--free: unknown parameter '{name}'{did_you_mean(name, FIELDS)}")
         info = FIELDS[name]
         if info.ndim or info.kind == "count":
             raise CalibrationError(f"--free: '{name}' is a {'table' if info.ndim else 'whole count'}; only "

@@ -431,7 +431,10 @@ def _read_vehicle_toml(name_or_path: str | Path) -> tuple[dict, str]:
     else:
         path = Path(name_or_path).expanduser()
         if not path.is_file():
-            raise ParameterError(f"vehicle {key!r}: no such built-in vehicle ({', '.join(builtins)}) or file")
+            from ._names import did_you_mean
+
+            raise ParameterError(f"vehicle {key!r}: no such built-in vehicle ({', '.join(builtins)}) or file"
+                                 f"{did_you_mean(key, builtins)}")
         origin, text = str(path), path.read_text()
     try:
         return tomllib.loads(text), origin
@@ -565,8 +568,9 @@ def _flatten(raw: Mapping, origin: str, strict: bool = False) -> dict[str, Any]:
         for name, entry in entries.items():
             path = f"{section}.{name}"
             if path not in known:
-                close = [k for k in known if k.startswith(section + ".") and (name in k or k.split(".")[1] in name)]
-                hint = f" (did you mean '{close[0]}'?)" if close else ""
+                from ._names import did_you_mean
+
+                hint = did_you_mean(path, sorted(known))
                 raise ParameterError(f"{origin}: unknown field '{path}'{hint}")
             out[path] = _entry_value(entry, path, origin, strict)
     if strict:
@@ -647,9 +651,9 @@ def load_params(path: str | Path | None = None, overrides: Mapping[str, Any] | N
         known = set(field_paths())
         for name, value in overrides.items():
             if name not in known:
-                close = [k for k in known if k.endswith("." + name.split(".")[-1])]
-                hint = f" (did you mean {close[0]}?)" if close else ""
-                raise ParameterError(f"--set: unknown parameter '{name}'{hint}")
+                from ._names import did_you_mean
+
+                raise ParameterError(f"--set: unknown parameter '{name}'{did_you_mean(name, sorted(known))}")
             values[name] = parse_value(value) if isinstance(value, str) else value
         origin = f"{origin} + --set"
     return _build(values, origin)

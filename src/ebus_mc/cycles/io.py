@@ -113,8 +113,10 @@ def resolve(name_or_path: str | os.PathLike) -> Path:
     cycles = list_cycles()
     if s in cycles:
         return cycles[s]
+    from .._names import did_you_mean
+
     avail = ", ".join(cycles) or "none"
-    raise CycleError(f"cycle '{s}': not a file and not a built-in cycle (built-ins: {avail}; "
+    raise CycleError(f"cycle '{s}': not a file and not a built-in cycle{did_you_mean(s, cycles)} (built-ins: {avail}; "
                      f"searched {', '.join(str(d) for d in builtin_dirs()) or 'no folder'})")
 
 

@@ -238,7 +238,10 @@ def resolve_spec(name_or_path: str | Path, relative_to: Path | None = None) -> P
     for c in candidates:
         if c.is_file():
             return c
-    raise SpecError(f"{name_or_path}: noise spec not found (looked in "
+    from .._names import did_you_mean
+
+    hint = "" if looks_like_path else did_you_mean(str(name_or_path), available_specs())
+    raise SpecError(f"{name_or_path}: noise spec not found{hint} (looked in "
                     f"{', '.join(str(d) for d in specs_dirs())}; available: {', '.join(available_specs()) or 'none'})")
 
 
@@ -269,7 +272,9 @@ def _load(path: Path, chain: tuple[Path, ...]) -> Spec:
         raise SpecError(f"{origin}: [meta] must be a table")
     for key in meta:
         if key not in META_FIELDS:
-            raise SpecError(f"{origin}: [meta]: unknown field '{key}' = {meta[key]!r}; "
+            from .._names import did_you_mean
+
+            raise SpecError(f"{origin}: [meta]: unknown field '{key}' = {meta[key]!r}{did_you_mean(key, META_FIELDS)}; "
                             f"expected one of {', '.join(META_FIELDS)}")
     for key in ("name", "description", "extends", "notes"):
         if key in meta and not isinstance(meta[key], str):
@@ -328,8 +333,10 @@ def _parse_mission_base(origin: str, table: Any) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, value in table.items():
         if key not in defaults:
-            raise SpecError(f"{origin}: [mission]: unknown field '{key}' = {value!r}; expected one of "
-                            f"{', '.join(defaults)}")
+            from .._names import did_you_mean
+
+            raise SpecError(f"{origin}: [mission]: unknown field '{key}' = {value!r}{did_you_mean(key, defaults)}; "
+                            f"expected one of {', '.join(defaults)}")
         if isinstance(value, str) and value.strip().lower() == "none":
             value = None
         elif isinstance(value, list):
@@ -390,8 +397,11 @@ def _parse_factor(origin: str, spec_dir: Path, name: str, entry: Any, nominal: d
         defaults = mission_defaults()
         fields = tuple(defaults)
         if field_name not in fields:
+            from .._names import did_you_mean
+
             raise _err(origin, name, "target", target,
-                       f"unknown mission factor; expected mission.<field> with field one of {', '.join(fields)}")
+                       f"unknown mission factor{did_you_mean(target, [f'mission.{f}' for f in fields])}; expected "
+                       f"mission.<field> with field one of {', '.join(fields)}")
         if kind != "mission":
             raise _err(origin, name, "kind", kind, "a mission.<field> target needs kind = \"mission\"")
         base = defaults[field_name]
@@ -405,8 +415,9 @@ def _parse_factor(origin: str, spec_dir: Path, name: str, entry: Any, nominal: d
                            "factor cannot move it; use mode = \"absolute\"")
     else:
         if target not in nominal:
-            close = [p for p in nominal if p.split(".")[-1] == target.split(".")[-1]]
-            hint = f" (did you mean {close[0]}?)" if close else ""
+            from .._names import did_you_mean
+
+            hint = did_you_mean(target, nominal)
             raise _err(origin, name, "target", target,
                        f"unknown parameter{hint}; expected a section.field of data/nominal.toml or mission.<field>")
         if kind == "mission":

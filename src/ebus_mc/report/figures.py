@@ -121,7 +121,8 @@ def paper_figures(nominal: Mapping[str, tuple[dict, pd.DataFrame]], out: Path, d
                                _numbers([("mean (kW)", float(np.nanmean(win)) if win.size else np.nan),
                                          ("mean |P| (kW)", float(np.nanmean(np.abs(win))) if win.size else np.nan),
                                          ("peak (kW)", float(np.nanmax(win)) if win.size else np.nan),
-                                         ("peak regen (kW)", float(np.nanmin(win)) if win.size else np.nan)]), figure=fig))
+                                         ("peak regen (kW)", float(np.nanmin(win)) if win.size else np.nan)]),
+                                         figure=fig))
 
     if cases:
         fig, axes = _figure(2, height=3.0)
@@ -152,7 +153,8 @@ def paper_figures(nominal: Mapping[str, tuple[dict, pd.DataFrame]], out: Path, d
                                "Energy per km of the nominal run on the reference cycle and of the best and worst "
                                "cycles, beside the paper's values (nominal measured "
                                f"{_ENERGY['nominal measured']}, simulated {_ENERGY['nominal simulated']}, "
-                               f"best {_ENERGY['best']}, worst {_ENERGY['worst']} kWh/km).", _numbers(nums), figure=fig))
+                               f"best {_ENERGY['best']}, worst {_ENERGY['worst']} kWh/km).", _numbers(nums),
+                               figure=fig))
 
     if cases:
         fig, (ax,) = _figure()
@@ -162,7 +164,8 @@ def paper_figures(nominal: Mapping[str, tuple[dict, pd.DataFrame]], out: Path, d
         entries.append(FigureEntry(_save(fig, out, "fig13_best_worst_power_100_300s.png", dpi),
                                    "Fig. 13 - best vs worst power, 100-300 s",
                                    "Battery power of the best- and worst-case runs over 100-300 s. The paper finds "
-                                   "the best case needs about half the worst case's peak power.", _numbers(nums), figure=fig))
+                                   "the best case needs about half the worst case's peak power.", _numbers(nums),
+                                   figure=fig))
     return entries
 
 
@@ -209,7 +212,8 @@ def sample_figures(sweep: SweepData, out: Path, dpi: int, subject: Subject) -> l
     aux = _col(tr, "aux_power_kw")
     entries.append(FigureEntry(_save(fig, out, "sample_aux_power.png", dpi), "Median sample: auxiliary power",
                                f"Auxiliary power of {sample}.",
-                               _numbers([("mean (kW)", float(np.nanmean(aux))), ("max (kW)", float(np.nanmax(aux)))]), figure=fig))
+                               _numbers([("mean (kW)", float(np.nanmean(aux))), ("max (kW)", float(np.nanmax(aux)))]),
+                               figure=fig))
     return entries
 
 
@@ -260,7 +264,8 @@ def sweep_figures(sweep: SweepData, out: Path, dpi: int, subject: Subject) -> li
             _save(fig, out, "mc_envelope_power.png", dpi), f"{_cap(subject.power_name)} of the quantile samples",
             f"{_cap(subject.power_name)} over time of the same quantile samples; band as above. "
             f"{subject.power_note}",
-            f"peak {subject.power_name} (kW) - " + _trace_numbers("battery_power_kw", lambda p: float(np.nanmax(p))), figure=fig))
+            f"peak {subject.power_name} (kW) - " + _trace_numbers("battery_power_kw", lambda p: float(np.nanmax(p))),
+            figure=fig))
 
     fig, axes = _figure(2, height=3.0, sharex=True)
     plots.convergence(e, axes[0], statistic="mean", final_ci=stats.get("mean_ci"), ylabel=subject.energy_label)

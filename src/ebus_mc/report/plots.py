@@ -393,7 +393,8 @@ def soc_fan(time_h, soc_by_block, ax=None, *, floor: float | None = None, top: f
 
     ``time_h`` (m,) are the day's event times in hours (trip starts and ends, layover ends);
     ``soc_by_block`` (n, m) the SOC of every block at those times (fractions; NaN and non-finite
-    values ignored), drawn in percent. ``floor`` / ``top`` (fractions) draw the reserve floor and the window top; ``trip_spans``
+    values ignored), drawn in percent. ``floor`` / ``top`` (fractions) draw the reserve floor and the
+    window top; ``trip_spans``
     ((start_h, end_h) per trip) shade the driving time.
     """
     ax = axes_or_new(ax)

@@ -191,7 +191,10 @@ def factors_from_mapping(values: Mapping[str, Any], base: MissionFactors | None 
     for k, v in values.items():
         field = k.split(".", 1)[1] if k.startswith("mission.") else k
         if field not in names:
-            raise MissionFactorError(f"unknown mission factor '{k}' (known: {', '.join(sorted(names))})")
+            from ..._names import did_you_mean
+
+            raise MissionFactorError(f"unknown mission factor '{k}'{did_you_mean(field, sorted(names))} "
+                                     f"(known: {', '.join(sorted(names))})")
         if isinstance(v, np.generic):
             v = v.item()
         kw[field] = v

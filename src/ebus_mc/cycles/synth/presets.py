@@ -66,7 +66,10 @@ def preset(name: str) -> tuple[MissionFactors, int]:
     try:
         return PRESETS[name]
     except KeyError:
-        raise CycleError(f"unknown preset '{name}' (presets: {', '.join(PRESETS)})") from None
+        from ..._names import did_you_mean
+
+        raise CycleError(f"unknown preset '{name}'{did_you_mean(name, PRESETS)} "
+                         f"(presets: {', '.join(PRESETS)})") from None
 
 
 def builtin_command(name: str) -> str:
