@@ -22,8 +22,6 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 
@@ -31,11 +29,30 @@ class ParameterError(ValueError):
     """A parameter file, override or value is invalid (message names file, field, value)."""
 
 
+_PYTREE_CLASSES: list[type] = []
+_PYTREES_REGISTERED = False
+
+
+def _register_pytrees() -> None:
+    """Register every parameter class as a JAX PyTree (every field a data leaf), once, when the first
+    parameter object is made: importing this module (to read or check a vehicle file, to list fields, as the
+    CLI does before anything is simulated) does not import JAX."""
+    global _PYTREES_REGISTERED
+    if _PYTREES_REGISTERED:
+        return
+    import jax  # lazy: checking inputs must not pay JAX's import (seconds)
+
+    for cls in _PYTREE_CLASSES:
+        jax.tree_util.register_dataclass(cls, data_fields=[f.name for f in dataclasses.fields(cls)], meta_fields=[])
+    _PYTREES_REGISTERED = True
+
+
 def _pytree(cls):
-    """Frozen dataclass registered as a PyTree with every field a data leaf."""
+    """Frozen dataclass, a JAX PyTree with every field a data leaf (registered by its first instance)."""
+    cls.__post_init__ = lambda self: _register_pytrees()
     cls = dataclasses.dataclass(frozen=True)(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
-    return jax.tree_util.register_dataclass(cls, data_fields=names, meta_fields=[])
+    _PYTREE_CLASSES.append(cls)
+    return cls
 
 
 @_pytree
@@ -388,6 +405,9 @@ RANGES = {k: (-np.inf if v.low is None else v.low, np.inf if v.high is None else
 
 def float_dtype():
     """float64 when JAX runs with x64 enabled (tests of convergence order), else float32."""
+    import jax  # lazy: see _register_pytrees
+    import jax.numpy as jnp
+
     return jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
 
 
@@ -583,24 +603,34 @@ def _flatten(raw: Mapping, origin: str, strict: bool = False) -> dict[str, Any]:
 
 
 def _build(values: Mapping[str, Any], origin: str) -> BusParams:
+    check_values(values, origin)
+    import jax.numpy as jnp  # lazy: see _register_pytrees (every value is checked before JAX is imported)
+
     sections = {}
     for section, cls in SECTIONS.items():
         kwargs = {}
         for f in dataclasses.fields(cls):
             path = f"{section}.{f.name}"
-            if path not in values:
-                raise ParameterError(f"{origin}: parameter '{path}' is missing")
             # converted on the host: a device-side conversion would compile a kernel per shape at start-up
-            kwargs[f.name] = jnp.asarray(np.asarray(_check_value(path, values[path], origin), dtype=float_dtype()))
+            kwargs[f.name] = jnp.asarray(np.asarray(np.asarray(values[path], dtype=np.float64), dtype=float_dtype()))
         sections[section] = cls(**kwargs)
-    params = BusParams(**sections)
-    _check_consistency(params, origin)
-    return params
+    return BusParams(**sections)
 
 
-def _check_consistency(p: BusParams, origin: str) -> None:
-    tg, sg, eff = (np.asarray(p.inverter.torque_grid_nm), np.asarray(p.inverter.speed_grid_rad_s),
-                   np.asarray(p.inverter.efficiency))
+def check_values(values: Mapping[str, Any], origin: str) -> None:
+    """Every field present, each value a finite number in its range, and the fields that go together
+    consistent (``ParameterError`` naming ``origin``, the field and the value); needs no JAX."""
+    for path in field_paths():
+        if path not in values:
+            raise ParameterError(f"{origin}: parameter '{path}' is missing")
+        _check_value(path, values[path], origin)
+    _check_consistency(values, origin)
+
+
+def _check_consistency(values: Mapping[str, Any], origin: str) -> None:
+    tg, sg, eff = (np.asarray(values["inverter.torque_grid_nm"], dtype=float),
+                   np.asarray(values["inverter.speed_grid_rad_s"], dtype=float),
+                   np.asarray(values["inverter.efficiency"], dtype=float))
     if tg.size == 0 and sg.size == 0 and eff.size == 0:
         pass  # no measured map: the loss model applies
     elif eff.shape != (tg.size, sg.size):
@@ -615,7 +645,7 @@ def _check_consistency(p: BusParams, origin: str) -> None:
                       ("braking.regen_min_speed_mps", "braking.regen_full_speed_mps"),
                       ("inverter.torque_min_nm", "inverter.torque_max_nm"),
                       ("inverter.speed_min_rad_s", "inverter.speed_max_rad_s")):
-        lo, hi = np.asarray(get_path(p, low)), np.asarray(get_path(p, high))
+        lo, hi = np.asarray(values[low], dtype=float), np.asarray(values[high], dtype=float)
         if np.any(lo >= hi):
             raise ParameterError(f"{origin}: '{high}' = {hi.tolist()} must be greater than '{low}' = {lo.tolist()}")
 
@@ -668,6 +698,8 @@ def replace_path(params: BusParams, path: str, value) -> BusParams:
     """A copy of ``params`` with one leaf replaced (value may carry a batch axis)."""
     if path not in set(field_paths()):
         raise ParameterError(f"unknown parameter '{path}'")
+    import jax.numpy as jnp  # lazy: see _register_pytrees
+
     section, name = path.split(".", 1)
     sec = dataclasses.replace(getattr(params, section), **{name: jnp.asarray(value, dtype=float_dtype())})
     return dataclasses.replace(params, **{section: sec})
@@ -684,7 +716,7 @@ def to_flat_dict(params: BusParams) -> dict[str, Any]:
 
 __all__ = ["BusParams", "ParameterError", "load_params", "load_vehicle", "vehicle_values", "vehicle_meta",
            "write_vehicle", "builtin_vehicles", "DEFAULT_VEHICLE", "FIELDS", "FieldInfo", "KINDS", "COUNT_FIELDS",
-           "TEMPERATURE_FIELDS", "PHYSICAL_CONSTANTS", "get_path", "replace_path", "field_paths", "parameter_table", "to_flat_dict"]
+           "TEMPERATURE_FIELDS", "PHYSICAL_CONSTANTS", "check_values", "get_path", "replace_path", "field_paths", "parameter_table", "to_flat_dict"]
 
 
 def _check_table() -> None:
