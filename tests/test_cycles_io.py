@@ -261,3 +261,18 @@ def test_resample_and_pad(tmp_path):
     assert padded[1].distance_m == pytest.approx(b.distance_m)
     with pytest.raises(CycleError, match="common uniform step"):
         pad_cycles([a, b2])
+
+
+def test_cycle_summary_agrees_with_load_cycle_without_pandas(tmp_path):
+    """`cycles list` reads each built-in CSV line by line: the same duration and distance as load_cycle."""
+    from ebus_mc.cycles.io import cycle_summary, list_cycles
+
+    for name, path in list_cycles().items():
+        s, c = cycle_summary(path), load_cycle(path)
+        assert s["duration_s"] == pytest.approx(c.duration_s, rel=1e-12)
+        assert s["distance_km"] == pytest.approx(c.distance_m / 1e3, rel=1e-9)
+        assert s["synthesized"] == c.synthesized
+    bad = tmp_path / "bad.csv"
+    bad.write_text("# name: bad\ntime_s,speed_kmh\n0,0\n1,x\n")
+    with pytest.raises(CycleError, match=r"bad\.csv, line 4: time_s or speed_kmh is not a number"):
+        cycle_summary(bad)

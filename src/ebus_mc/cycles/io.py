@@ -102,6 +102,62 @@ def list_cycles() -> dict[str, Path]:
     return dict(sorted(found.items()))
 
 
+def cycle_summary(path: str | os.PathLike) -> dict[str, Any]:
+    """``name, duration_s, distance_km, synthesized, path`` of a cycle file, for listing.
+
+    A CSV is read line by line with the standard library (no pandas: ``ebus-mc cycles list`` starts in well
+    under a second): duration and distance (trapezoid of the speed command) as ``load_cycle`` gives them,
+    every number checked, nothing else validated. Parquet files go through ``load_cycle``.
+    """
+    path = Path(path)
+    if path.suffix.lower() != ".csv":
+        c = load_cycle(path)
+        return {"name": c.name, "duration_s": c.duration_s, "distance_km": c.distance_m / 1e3,
+                "synthesized": bool(c.synthesized), "path": str(path)}
+    header: dict[str, str] = {}
+    cols: list[str] | None = None
+    t0 = t_prev = v_prev = None
+    dist = 0.0
+    try:
+        with open(path, encoding="utf-8") as fh:
+            for lineno, line in enumerate(fh, start=1):
+                if line.startswith("#"):
+                    body = line[1:].strip()
+                    if ":" in body:
+                        k, v = body.split(":", 1)
+                        header.setdefault(k.strip().lower(), v.strip())
+                    continue
+                if not line.strip():
+                    continue
+                row = [c.strip() for c in line.rstrip("\r\n").split(",")]
+                if cols is None:
+                    cols = row
+                    if "time_s" not in cols or not any(c in cols for c in SPEED_COLUMNS):
+                        raise CycleError(f"cycle file {path}: needs columns time_s and one of "
+                                         f"{', '.join(SPEED_COLUMNS)} (found: {', '.join(cols)})")
+                    it = cols.index("time_s")
+                    speed_col = next(c for c in SPEED_COLUMNS if c in cols)
+                    iv, scale = cols.index(speed_col), (1 / 3.6 if speed_col == "speed_kmh" else 1.0)
+                    continue
+                try:
+                    t, v = float(row[it]), float(row[iv]) * scale
+                except (ValueError, IndexError):
+                    raise CycleError(f"cycle file {path}, line {lineno}: time_s or {speed_col} is not a number "
+                                     f"({line.strip()[:60]!r})") from None
+                if t0 is None:
+                    t0 = t
+                else:
+                    dist += 0.5 * (v + v_prev) * (t - t_prev)
+                t_prev, v_prev = t, v
+    except UnicodeDecodeError as e:
+        raise CycleError(f"cycle file {path}: not a UTF-8 text CSV ({e})") from None
+    if t0 is None:
+        raise CycleError(f"cycle file {path}: no data rows")
+    synthesized = header.get("synthesized", "false").strip().lower() in ("true", "1", "yes")
+    return {"name": header.get("name", path.stem), "duration_s": t_prev - t0, "distance_km": dist / 1e3,
+            "synthesized": synthesized, "path": str(path)}
+
+
 def resolve(name_or_path: str | os.PathLike) -> Path:
     """The file behind a built-in name or a path (CycleError if neither)."""
     p = Path(name_or_path).expanduser()
