@@ -87,6 +87,11 @@ def size(
         fail(f"--window {window!r}: expected 0 <= low < high <= 1")
     if n_boot < 0:
         fail(f"--n-boot {n_boot}: expected >= 0")
+    from ..folders import wrong_folder_message
+
+    wrong = wrong_folder_message(folder, "block sweep or sweep")  # before the sizing code imports JAX
+    if wrong:
+        fail(wrong)
     from ..sizing import SizingError, size_folder
 
     with user_errors(SizingError):

@@ -100,9 +100,9 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
     simulated" (``report.fleet``; ``fleet_comparison.json``); a file that cannot be read raises
     ``fleet.FleetError`` before anything is simulated or written.
     """
-    from ..sizing.folder import is_block_folder
+    from ..folders import folder_kind
 
-    if is_block_folder(sweep_dir):  # a block sweep (ebus-mc block) has its own page
+    if folder_kind(sweep_dir) == "block":  # a block sweep (ebus-mc block) has its own page
         from .blocks import build_block_report
 
         return build_block_report(sweep_dir, Path(out_dir) if out_dir is not None else default_out_dir(sweep_dir),

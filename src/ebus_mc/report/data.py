@@ -94,6 +94,11 @@ def load_sweep(sweep_dir: str | Path) -> SweepData:
     sweep_dir = Path(sweep_dir)
     if not sweep_dir.is_dir():
         raise ReportError(f"{sweep_dir}: not a folder (expected a sweep folder)")
+    from ..folders import wrong_folder_message
+
+    wrong = wrong_folder_message(sweep_dir, "sweep")
+    if wrong:
+        raise ReportError(wrong)
     sp = sweep_dir / "samples.parquet"
     try:
         samples = pd.read_parquet(sp)

@@ -58,6 +58,11 @@ def load_block_sweep(folder: str | Path, *, soc_window: tuple[float, float] = (0
     folder = Path(folder)
     if not folder.is_dir():
         raise SizingError(f"{folder}: not a folder (expected a block sweep or sweep folder)")
+    from ..folders import wrong_folder_message
+
+    wrong = wrong_folder_message(folder, "block sweep or sweep")
+    if wrong:
+        raise SizingError(wrong)
     manifest = _manifest(folder)
     sp = folder / "samples.parquet"
     try:

@@ -1,0 +1,109 @@
+"""Bad input is rejected with one clear line, before JAX is imported; the wrong folder says what it is.
+
+The JAX checks run the command in a fresh interpreter (``python -c``) and look at ``sys.modules`` when the
+command has failed: nothing is timed.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from ebus_mc.cli import app
+
+ROOT = Path(__file__).resolve().parents[1]
+
+_PROBE = """
+import json, sys
+from ebus_mc.cli import app
+try:
+    app(sys.argv[1:])
+    code = 0
+except SystemExit as e:
+    code = e.code
+print("PROBE " + json.dumps({"code": code, "jax": "jax" in sys.modules}), file=sys.stderr)
+"""
+
+
+def run_fresh(*args: str) -> tuple[int, bool, str]:
+    """(exit code, whether JAX was imported, stderr) of ``ebus-mc ARGS`` in a new interpreter."""
+    env = {"PYTHONPATH": str(ROOT / "src"), "PATH": "/usr/bin:/bin", "COLUMNS": "200",
+           "EBUS_MC_COMPILE_CACHE": "/nonexistent-ebus-mc-cache"}
+    res = subprocess.run([sys.executable, "-c", _PROBE, *args], capture_output=True, text=True, timeout=120,
+                         env=env, cwd=ROOT)
+    lines = [ln for ln in res.stderr.splitlines() if ln.startswith("PROBE ")]
+    assert lines, f"no probe line: {res.stdout[-500:]} {res.stderr[-1500:]}"
+    probe = json.loads(lines[-1][6:])
+    return probe["code"], probe["jax"], res.stderr + res.stdout
+
+
+def write_unfinished(folder: Path, kind: str = "sweep") -> Path:
+    """What a sweep (or block sweep) stopped after its first chunk leaves: chunks/settings.json, one chunk."""
+    (folder / "chunks").mkdir(parents=True)
+    settings = {"spec": {"name": "paper-2018"}, "sampler": "sobol", "seed": 3, "n": 512, "chunk_size": 128,
+                "cycle": {"name": "reference"}}
+    if kind == "block":
+        settings.update(kind="block", block={"name": "reference-day", "path": "reference-day",
+                                             "cycles": ["reference"] * 2})
+    (folder / "chunks" / "settings.json").write_text(json.dumps({"hash": "x", "settings": settings}))
+    (folder / "chunks" / "chunk_00000000.parquet").write_bytes(b"")
+    return folder
+
+
+def test_an_unfinished_sweep_says_so_and_how_to_resume(tmp_path):
+    folder = write_unfinished(tmp_path / "stopped")
+    runner = CliRunner()
+    for cmd in (["size", str(folder)], ["report", str(folder), "--out", str(tmp_path / "r")]):
+        res = runner.invoke(app, cmd)
+        assert res.exit_code == 2, res.output
+        assert "an unfinished sweep (1 of 4 chunks done" in res.output
+        assert f"ebus-mc sweep --cycle reference --spec paper-2018 -n 512 --sampler sobol --seed 3 --out {folder}" \
+            in " ".join(res.output.split())
+    block = write_unfinished(tmp_path / "stopped-block", "block")
+    res = runner.invoke(app, ["size", str(block)])
+    assert res.exit_code == 2 and "an unfinished block sweep (1 of 8 chunks done" in res.output
+    assert "ebus-mc block reference-day --spec paper-2018 -n 512" in " ".join(res.output.split())
+
+
+def test_report_on_a_sensitivity_folder_points_to_the_option(tmp_path):
+    folder = tmp_path / "sens"
+    folder.mkdir()
+    (folder / "sensitivity.json").write_text("{}")
+    (folder / "meta.json").write_text("{}")
+    res = CliRunner().invoke(app, ["report", str(folder)])
+    assert res.exit_code == 2 and "a sensitivity folder" in res.output
+    assert f"ebus-mc report SWEEP_DIR --sensitivity {folder}" in " ".join(res.output.split())
+
+
+@pytest.mark.parametrize("args,message", [
+    (["report", "{sens}"], "--sensitivity"),
+    (["size", "{stopped}"], "unfinished sweep"),
+    (["report", "{stopped}"], "unfinished sweep"),
+])
+def test_folder_errors_come_before_jax(tmp_path, args, message):
+    sens = tmp_path / "sens"
+    sens.mkdir()
+    (sens / "sensitivity.json").write_text("{}")
+    (sens / "meta.json").write_text("{}")
+    stopped = write_unfinished(tmp_path / "stopped")
+    code, jax, err = run_fresh(*[a.format(sens=sens, stopped=stopped) for a in args])
+    assert code == 2 and message in err, err[-800:]
+    assert not jax, f"{args}: JAX was imported before the error"
+
+
+def test_a_bad_vehicle_file_is_rejected_before_jax(tmp_path):
+    from ebus_mc.params import load_params  # noqa: F401  (the library path: the module itself needs no JAX)
+
+    bad = tmp_path / "bus.toml"
+    bad.write_text('[vehicle]\npasenger_mass_kg = { value = 70.0, unit = "kg", source = "x" }\n')
+    probe = ("import sys\nfrom ebus_mc.params import ParameterError, load_params\n"
+             f"try:\n    load_params({str(bad)!r})\nexcept ParameterError as e:\n    print(e)\n"
+             "print('JAX', 'jax' in sys.modules)\n")
+    res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120,
+                         env={"PYTHONPATH": str(ROOT / "src"), "PATH": "/usr/bin:/bin"}, cwd=ROOT)
+    assert "did you mean 'vehicle.passenger_mass_kg'" in res.stdout and "JAX False" in res.stdout, res.stderr
