@@ -6,8 +6,12 @@ import typer
 
 from . import bench, cycles, missions, report, sensitivity, simulate, sizing, sweep, validate
 
+#: Help is plain text (click's formatter), not rich markup: help texts may hold "[default: ...]" and brackets,
+#: and an 80-column terminal gets every option name whole (rich's tables cut long names).
+HELP_MARKUP = None
+
 app = typer.Typer(help="ebus-mc: electric city bus energy demand under uncertainty.", no_args_is_help=True,
-                  pretty_exceptions_enable=False, add_completion=False)
+                  pretty_exceptions_enable=False, add_completion=False, rich_markup_mode=HELP_MARKUP)
 
 app.command("simulate")(simulate.simulate)
 app.command("sweep")(sweep.sweep)

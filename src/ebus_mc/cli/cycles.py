@@ -11,7 +11,8 @@ import typer
 
 from ._common import fail, load_cycle_arg, parse_sets, user_errors
 
-app = typer.Typer(help="Drive cycles: list, show, stats, synthesize.", no_args_is_help=True)
+app = typer.Typer(help="Drive cycles: list, show, stats, synthesize.", no_args_is_help=True,
+                  rich_markup_mode=None)  # plain help, as the root app (cli/app.py HELP_MARKUP)
 
 
 @app.command("list")
@@ -125,7 +126,8 @@ def synth_cmd(
     net_rise_m: Optional[float] = typer.Option(None, help="End elevation minus start (m)."),
     set_: List[str] = typer.Option([], "--set", help="Any MissionFactors field: FIELD=VALUE (repeatable)."),
     name: Optional[str] = typer.Option(None, help="Cycle name [default: the preset or 'synthetic']."),
-    builtin: bool = typer.Option(False, "--builtin", help="Regenerate every built-in cycle file instead."),
+    builtin: bool = typer.Option(False, "--builtin", help="Regenerate every built-in cycle (reference, best, worst) "
+                                 "instead, OVERWRITING the files in the repository's cycles/ folder (or --out-dir)."),
     out_dir: Optional[Path] = typer.Option(None, "--out-dir", help="Folder for --builtin [default: repo cycles/]."),
 ) -> None:
     """Synthesize a cycle from mission factors (deterministic for a seed) and write it."""

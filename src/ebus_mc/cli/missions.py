@@ -11,9 +11,9 @@ import typer
 from ._common import (CELL_OPT, ELEVATION_OPT, RESAMPLE_OPT, SMOOTH_OPT, VEHICLE_HELP, emit_result, fail,
                       load_mission_arg, user_errors)
 
-app = typer.Typer(help="Measured missions: import a logged trip (ZTBus, ...) as a mission file; compare a sweep "
+app = typer.Typer(help="Measured missions: import a logged trip (a ZTBus file) as a mission file; compare a sweep "
                        "with a measured fleet.",
-                  no_args_is_help=True)
+                  no_args_is_help=True, rich_markup_mode=None)  # plain help, as the root app (cli/app.py)
 
 
 @app.command("import")
