@@ -107,3 +107,29 @@ def test_a_bad_vehicle_file_is_rejected_before_jax(tmp_path):
     res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120,
                          env={"PYTHONPATH": str(ROOT / "src"), "PATH": "/usr/bin:/bin"}, cwd=ROOT)
     assert "did you mean 'vehicle.passenger_mass_kg'" in res.stdout and "JAX False" in res.stdout, res.stderr
+
+
+def test_sensitivity_method_choices_are_the_library_methods():
+    from ebus_mc.cli.sensitivity import Method
+    from ebus_mc.sensitivity import METHODS
+
+    assert [m.value for m in Method if m is not Method.all] == list(METHODS)
+
+
+@pytest.mark.parametrize("args,message", [
+    (["sweep", "--sampler", "xyz"], "--sampler 'xyz'"),
+    (["sweep", "--spec", "ztbus-zurch"], "did you mean 'ztbus-zurich'"),
+    (["sweep", "--cycle", "referense"], "did you mean 'reference'"),
+    (["sweep", "--vehicle", "{bad}"], "did you mean 'vehicle.passenger_mass_kg'"),
+    (["sweep", "--set", "vehicle.mas_kg=1"], "did you mean 'vehicle.mass_kg'"),
+    (["simulate", "--cycle", "nope"], "not a built-in cycle"),
+    (["block", "referance-day"], "did you mean 'reference-day'"),
+    (["sensitivity", "--method", "oat", "--spec", "nope"], "noise spec not found"),
+    (["sensitivity", "--method", "corr"], "--method corr needs --sweep"),
+])
+def test_bad_arguments_and_files_are_rejected_before_jax(tmp_path, args, message):
+    bad = tmp_path / "bus.toml"
+    bad.write_text('[vehicle]\npasenger_mass_kg = { value = 70.0, unit = "kg", source = "x" }\n')
+    code, jax, err = run_fresh(*[a.format(bad=bad) for a in args])
+    assert code == 2 and message in err, err[-800:]
+    assert not jax, f"{args}: JAX was imported before the error"

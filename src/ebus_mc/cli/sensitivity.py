@@ -57,11 +57,9 @@ def sensitivity(
     """Rank the noise factors of a spec: Sobol', Morris, OAT tornado, elasticities, sweep correlations."""
     from rich.console import Console
 
-    from .. import sensitivity as sens
-
     console = Console(stderr=json_out)  # with --json, stdout holds only the JSON
-    if method is Method.all:
-        methods = [m for m in sens.METHODS if m != "corr" or sweep is not None]
+    if method is Method.all:  # Method lists sensitivity.METHODS (tests/test_cli_errors.py), without importing JAX
+        methods = [m.value for m in Method if m is not Method.all and (m is not Method.corr or sweep is not None)]
         if sweep is None:
             console.print("[dim]corr skipped: it reads an existing sweep (--sweep DIR)[/dim]")
     else:
@@ -72,11 +70,12 @@ def sensitivity(
     needs_model = any(m in methods for m in ("sobol", "morris", "oat", "grad"))
     needs_spec = any(m in methods for m in ("sobol", "morris", "oat"))
     problem = cyc = bus_params = None
-    if needs_model:
-        cyc = load_cycle_arg(cycle)
-        bus_params = load_params_arg(params, None, vehicle)
     if needs_spec:
         problem = load_spec_arg(spec)
+    if needs_model:  # the parameters last: building them imports JAX
+        cyc = load_cycle_arg(cycle)
+        bus_params = load_params_arg(params, None, vehicle)
+    from .. import sensitivity as sens
     from ..distributed import DistributedError, open_runner
 
     log = lambda msg: console.print(f"[dim]{msg}[/dim]")  # noqa: E731

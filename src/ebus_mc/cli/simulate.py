@@ -36,8 +36,6 @@ def simulate(
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ):
     """Simulate one bus on one cycle with the full dynamic model."""
-    from .. import engine, model
-
     if mission is not None and cycle is not None:
         fail("give --cycle or --mission, not both")
     if mission is not None:
@@ -47,6 +45,8 @@ def simulate(
         cyc = load_cycle_arg(cycle or "reference")
     p = load_params_arg(params, set_, vehicle)
     cfg = sim_config(dt, integrator, trace_dt)
+    from .. import engine, model  # after the inputs are checked: JAX's import takes seconds
+
     scalars, traces = model.run(cyc, p, cfg, trace=trace_out is not None)
     if trace_out is not None:
         trace_out.parent.mkdir(parents=True, exist_ok=True)

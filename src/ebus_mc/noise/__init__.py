@@ -6,9 +6,20 @@
                                                                  # and the jax.vmap in_axes of them
 """
 
-from .apply import Batch, apply_factors, mission_cycles
 from .samplers import SAMPLERS, SamplerWarning, sample_unit
 from .spec import Factor, Spec, SpecError, available_specs, load_spec
+
+_APPLY = {"Batch", "apply_factors", "mission_cycles"}
+
+
+def __getattr__(name):
+    # lazy: reading and checking a spec needs no JAX; applying it to parameters does (noise.apply imports it)
+    if name in _APPLY:
+        from . import apply
+
+        return getattr(apply, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["Spec", "Factor", "SpecError", "load_spec", "available_specs", "sample_unit", "SAMPLERS",
            "SamplerWarning", "Batch", "apply_factors", "mission_cycles"]
