@@ -18,14 +18,15 @@ app = typer.Typer(help="Drive cycles: list, show, stats, synthesize.", no_args_i
 @app.command("list")
 def list_cmd(as_json: bool = typer.Option(False, "--json", help="Print a JSON list.")) -> None:
     """List the built-in cycles with their length, duration and origin."""
-    from ..cycles.io import list_cycles, load_cycle
+    from ..cycles.io import cycle_summary, list_cycles
 
     rows = []
     for name, path in list_cycles().items():
-        try:
-            c = load_cycle(path)
-            rows.append({"name": name, "duration_s": round(c.duration_s, 1), "distance_km": round(c.distance_m / 1e3, 3),
-                         "synthesized": c.synthesized, "path": str(path)})
+        try:  # read line by line, without pandas: the list starts in well under a second
+            c = cycle_summary(path)
+            rows.append({"name": name, "duration_s": round(c["duration_s"], 1),
+                         "distance_km": round(c["distance_km"], 3), "synthesized": c["synthesized"],
+                         "path": str(path)})
         except Exception as e:  # a broken file must not hide the others
             rows.append({"name": name, "error": str(e), "path": str(path)})
     if as_json:
