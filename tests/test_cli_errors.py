@@ -126,6 +126,8 @@ def test_sensitivity_method_choices_are_the_library_methods():
     (["block", "referance-day"], "did you mean 'reference-day'"),
     (["sensitivity", "--method", "oat", "--spec", "nope"], "noise spec not found"),
     (["sensitivity", "--method", "corr"], "--method corr needs --sweep"),
+    (["sensitivity", "--method", "oat", "-n", "64"], "-n is used by --method sobol only; this run is oat"),
+    (["sensitivity", "--method", "grad", "--trajectories", "8"], "--trajectories is used by --method morris only"),
 ])
 def test_bad_arguments_and_files_are_rejected_before_jax(tmp_path, args, message):
     bad = tmp_path / "bus.toml"

@@ -23,7 +23,24 @@ class Method(str, Enum):
     all = "all"
 
 
+#: Options that only some methods read: option name -> (flag, the methods that use it). Given on the command
+#: line to a run of none of those methods, it is rejected rather than silently ignored.
+METHOD_OPTIONS = {"n": ("-n", ("sobol",)), "trajectories": ("--trajectories", ("morris",)),
+                  "levels": ("--levels", ("morris",)), "q_low": ("--q-low", ("oat",)),
+                  "q_high": ("--q-high", ("oat",)), "sweep": ("--sweep", ("corr",)),
+                  "max_failed_fraction": ("--max-failed-fraction", ("sobol", "morris"))}
+
+
+def _unused_options(ctx: typer.Context, methods: list[str]) -> None:
+    for name, (flag, users) in METHOD_OPTIONS.items():
+        source = ctx.get_parameter_source(name)  # an enum of click's (or of the click typer bundles)
+        if getattr(source, "name", "") == "COMMANDLINE" and not set(users) & set(methods):
+            fail(f"{flag} is used by --method {' or '.join(users)} only; this run is {', '.join(methods)} "
+                 "(drop it, or add the method)")
+
+
 def sensitivity(
+    ctx: typer.Context,
     method: Method = typer.Option(Method.all, "--method", "-m",
                                   help="sobol | morris | oat | grad | corr | all (corr only with --sweep)."),
     spec: str = typer.Option("paper-2018", "--spec", help="Noise spec: a name in noise_specs/ or a TOML path."),
@@ -66,6 +83,7 @@ def sensitivity(
         methods = [method.value]
     if "corr" in methods and sweep is None:
         fail("--method corr needs --sweep DIR (a folder written by `ebus-mc sweep`)")
+    _unused_options(ctx, methods)
 
     needs_model = any(m in methods for m in ("sobol", "morris", "oat", "grad"))
     needs_spec = any(m in methods for m in ("sobol", "morris", "oat"))
