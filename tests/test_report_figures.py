@@ -269,3 +269,15 @@ def test_ztbus_report_labels_line_quantities_and_draws_no_paper_figure(tmp_path)
     elec = {e.file: e for e in entries}["sample_electrical.png"].figure.axes
     assert elec[0].get_ylabel() == "DC-link voltage (V)"
     assert np.nanmax(elec[0].lines[0].get_ydata()) == pytest.approx(tr["battery_voltage_v"].max())
+
+
+def test_the_summary_table_names_the_bus_and_its_missions(tmp_path):
+    from typer.testing import CliRunner
+
+    from ebus_mc.cli import app
+
+    folder = write_trolleybus_sweep(tmp_path / "zt")
+    res = CliRunner().invoke(app, ["summary", str(folder)], terminal_width=200)
+    assert res.exit_code == 0, res.output
+    words = " ".join(res.output.split())  # the title wraps at the table's width
+    assert "bus ztbus-19m, missions of spec zurich-test" in words and "cycle reference" not in words

@@ -63,10 +63,13 @@ def summary(folder: Path = typer.Argument(..., help="a sweep output folder")):
         s = load_summary(folder)
     manifest_path = Path(folder) / "manifest.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
-    cyc = manifest.get("cycle", {})
-    title = (f"{folder}: {s['n']} samples, {s['failed']} flagged"
-             + (f" | spec {manifest['spec']['name']}, cycle {cyc.get('name')}" if manifest else "")
-             + (" (SYNTHESIZED)" if cyc.get("synthesized") else ""))
+    title = f"{folder}: {s['n']} samples, {s['failed']} flagged"
+    if manifest:
+        from ..report.subject import subject_of
+
+        sub = subject_of(manifest)
+        title += f" | bus {sub.bus}, {sub.drive}" + (" (SYNTHESIZED)" if sub.cycle_synthesized and not sub.missions
+                                                    else "")
     t = Table(title=title)
     for c in ("output", "mean [95% CI]", "std", "p1", "p5", "p50", "p95 [95% CI]", "p99"):
         t.add_column(c, justify="right")
