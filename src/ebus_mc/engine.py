@@ -301,20 +301,24 @@ def evaluate_rows(job: EvaluateJob, bounds: tuple[int, int]) -> pd.DataFrame:
 
 def evaluate_on(runner, spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | None = None,
                 config: SimConfig | None = None, seed: int = 0, chunk_size: int | None = None,
-                check: bool = True) -> pd.DataFrame:
+                check: bool = True, on_chunk: Callable[[int, int], None] | None = None) -> pd.DataFrame:
     """``evaluate`` with the rows cut into chunk tasks on ``runner`` (``ebus_mc.distributed.open_runner``);
     the same DataFrame, bit for bit (results do not depend on the chunking). A local runner (or None)
-    runs ``evaluate`` directly."""
+    runs ``evaluate`` directly. ``on_chunk(start, rows)`` is called as each chunk of rows is done."""
     if runner is None or runner.kind == "local":
         return evaluate(spec, table, cycle=cycle, params=params, config=config, seed=seed, chunk_size=chunk_size,
-                        check=check)
+                        check=check, on_chunk=on_chunk)
     n = len(table)
     numbered = "sample" in table.columns
     # rows keep their sample numbers across chunks (mission cycles are seeded by them)
     full = table if numbered else table.reset_index(drop=True).assign(sample=np.arange(n, dtype=np.int64))
     chunk = chunk_size or min(default_chunk_size(n), _round_chunk(-(-n // max(runner.workers, 1))))
     bounds = [(s, min(s + chunk, n)) for s in range(0, n, chunk)]
-    parts = dict(runner.map(evaluate_rows, bounds, EvaluateJob(spec, full, cycle, params, config, seed, check)))
+    parts = {}
+    for b, part in runner.map(evaluate_rows, bounds, EvaluateJob(spec, full, cycle, params, config, seed, check)):
+        parts[b] = part
+        if on_chunk:
+            on_chunk(b[0], b[1] - b[0])
     out = pd.concat([parts[b] for b in bounds], ignore_index=True)
     return out if numbered else out.drop(columns="sample")
 

@@ -33,6 +33,7 @@ import numpy as np
 import pandas as pd
 
 from . import compile_cache, engine
+from ._progress import ProgressBar
 from .cycles.core import Cycle
 from .model import SimConfig
 from .params import BusParams, load_params, to_flat_dict
@@ -307,37 +308,8 @@ def write_traces(spec, samples, table, out: Path, *, cycle, params, config, seed
         write_parquet(tdir / f"{label}.parquet", df)
 
 
-class _progress:
-    """A rich progress bar (samples/s, time left), or nothing."""
-
-    def __init__(self, enabled: bool, total: int, completed: int):
-        self.enabled, self.total, self.completed = enabled, total, completed
-
-    def __enter__(self):
-        if not self.enabled:
-            return lambda k: None
-        from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
-                                   TimeRemainingColumn)
-
-        self._p = Progress(TextColumn("sweep"), BarColumn(), MofNCompleteColumn(),
-                           TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TextColumn("left"),
-                           TimeRemainingColumn(), transient=False)
-        self._p.__enter__()
-        self._task = self._p.add_task("sweep", total=self.total, completed=self.completed, rate="")
-        self._t0 = time.perf_counter()
-        self._n = 0
-
-        def advance(k):
-            self._n += k
-            rate = self._n / max(time.perf_counter() - self._t0, 1e-9)
-            self._p.update(self._task, advance=k, rate=f"{rate:,.0f} samples/s")
-
-        return advance
-
-    def __exit__(self, *exc):
-        if self.enabled:
-            self._p.__exit__(*exc)
-        return False
+#: The sweep's progress bar (samples); blocks count trips and blocks with the same bar (``_progress.py``).
+_progress = ProgressBar
 
 
 __all__ = ["sweep", "run_chunk", "SweepJob", "draw_table", "trace_rows", "SweepError", "SweepMismatch", "versions"]

@@ -103,7 +103,7 @@ def sensitivity(
             methods, problem=problem, cycle=cyc, params=bus_params, sweep=sweep, n=n,
             trajectories=trajectories, levels=levels, seed=seed, q_low=q_low, q_high=q_high,
             max_failed_fraction=max_failed_fraction, accept=tuple(a for a in accept if a != "none"),
-            log=log, runner=runner)
+            log=log, runner=runner, progress=not json_out)
 
     run_meta = {"methods": methods, "spec": spec if needs_spec else None, "cycle": cycle if needs_model else None,
                 "params": str(params) if params else "nominal", "sweep": str(sweep) if sweep else None,

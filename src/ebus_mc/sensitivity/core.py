@@ -270,7 +270,7 @@ def check_failed_blocks(method: str, n_bad: int, n_blocks: int, n_failed_rows: i
 # ---------------------------------------------------------------------------------------------
 
 def bus_evaluator(spec, cycle, params=None, config=None, seed: int = 0, *,
-                  fixed_mission_seed: bool = True, runner=None) -> Evaluator:
+                  fixed_mission_seed: bool = True, runner=None, on_chunk=None) -> Evaluator:
     """``evaluate(table)`` running the bus model via ``ebus_mc.engine.evaluate``.
 
     Sobol' and Morris need a deterministic model: identical factor rows must
@@ -281,7 +281,8 @@ def bus_evaluator(spec, cycle, params=None, config=None, seed: int = 0, *,
     mission randomness, chosen by ``seed``; rerun with other seeds to see how
     much that realisation matters). Specs without mission factors are
     unaffected. ``runner`` (``ebus_mc.distributed.open_runner``) runs each
-    table's rows as chunk tasks on a Dask cluster (same results).
+    table's rows as chunk tasks on a Dask cluster (same results). ``on_chunk(start, rows)`` is called as
+    each chunk of rows is done (a progress bar).
     """
     from .. import engine  # imported here: the model is heavy and only this evaluator needs it
 
@@ -289,7 +290,8 @@ def bus_evaluator(spec, cycle, params=None, config=None, seed: int = 0, *,
         table = table.reset_index(drop=True)
         if fixed_mission_seed:
             table = table.assign(sample=0)
-        return engine.evaluate_on(runner, spec, table, cycle=cycle, params=params, config=config, seed=seed)
+        return engine.evaluate_on(runner, spec, table, cycle=cycle, params=params, config=config, seed=seed,
+                                  on_chunk=on_chunk)
 
     return evaluate
 

@@ -32,7 +32,7 @@ def run_methods(methods: Sequence[str], *, problem=None, evaluate=None, cycle=No
                 levels: int = 4, seed: int = 0, q_low: float = 0.05, q_high: float = 0.95,
                 outputs: Sequence[str] = DEFAULT_OUTPUTS, max_failed_fraction: float = 0.05,
                 batch_rows: int | None = None, accept: Sequence[str] = (),
-                log: Callable[[str], None] | None = None, runner=None
+                log: Callable[[str], None] | None = None, runner=None, progress: bool = False
                 ) -> dict[str, SensitivityResult]:
     """Run ``methods`` (names of :data:`METHODS`) and return {method: result}.
 
@@ -41,7 +41,8 @@ def run_methods(methods: Sequence[str], *, problem=None, evaluate=None, cycle=No
     differentiates ``grad_fn = (fn, args)`` or, by default, the bus model on
     ``cycle``; corr reads ``sweep`` (a folder or DataFrame) and runs nothing.
     ``runner`` (``ebus_mc.distributed.open_runner``) runs the default
-    evaluator's rows as Dask tasks (sobol, morris, oat); grad stays local.
+    evaluator's rows as Dask tasks (sobol, morris, oat); grad stays local. ``progress`` shows the sweeps'
+    progress bar for each of sobol, morris and oat (runs done of the design, runs/s, time left).
     """
     log = log or (lambda msg: None)
     unknown = [m for m in methods if m not in METHODS]
@@ -50,41 +51,70 @@ def run_methods(methods: Sequence[str], *, problem=None, evaluate=None, cycle=No
     design = [m for m in methods if m in ("sobol", "morris", "oat")]
     if design and problem is None:
         raise SensitivityError(f"{design} need a problem (a noise spec)")
+    bar: list = [None]  # the running method's ProgressBar, or None
+
+    def on_chunk(start: int, rows: int) -> None:
+        if bar[0] is not None:
+            bar[0](rows)
+
+    chunked = design and evaluate is None  # the bus model reports each chunk; another evaluate, each call
     if design and evaluate is None:
         if cycle is None:
             raise SensitivityError(f"{design} need a cycle (or an evaluate function)")
-        evaluate = bus_evaluator(problem, cycle, params=params, config=config, seed=seed, runner=runner)
+        evaluate = bus_evaluator(problem, cycle, params=params, config=config, seed=seed, runner=runner,
+                                 on_chunk=on_chunk)
+    model = evaluate
+
+    def counted(table):  # each design grows the bar's total as it is evaluated
+        if bar[0] is not None:
+            bar[0].add_total(len(table))
+        res = model(table)
+        if bar[0] is not None and not chunked:
+            bar[0](len(table))
+        return res
+
+    if design:
+        evaluate = counted
     results: dict[str, SensitivityResult] = {}
     for m in methods:
         t0 = time.perf_counter()
-        if m == "sobol":
-            d = len(problem.factor_names)
-            log(f"sobol: n = {n} base samples, about {n * (d + 2)} runs")
-            res = sobol_indices(problem, evaluate, n, seed=seed, outputs=outputs,
-                                max_failed_fraction=max_failed_fraction, batch_rows=batch_rows, accept=accept)
-        elif m == "morris":
-            d = len(problem.factor_names)
-            log(f"morris: {trajectories} trajectories x {d + 1} = {trajectories * (d + 1)} runs")
-            res = morris_screening(problem, evaluate, trajectories, levels=levels, seed=seed, outputs=outputs,
-                                   max_failed_fraction=max_failed_fraction, batch_rows=batch_rows,
-                                   accept=accept)
-        elif m == "oat":
-            log(f"oat: {2 * len(problem.factor_names) + 1} runs at q = {q_low}, {q_high}")
-            res = oat_tornado(problem, evaluate, q_low=q_low, q_high=q_high, params=params, outputs=outputs,
-                              accept=accept)
-        elif m == "grad":
-            if grad_fn is not None:
-                fn, args = grad_fn
-                res = elasticities(fn, params, outputs=outputs, args=args)
-            elif cycle is not None:
-                log("grad: forward-mode autodiff through the simulation (one batched jvp)")
-                res = bus_elasticities(cycle, params=params, config=config, outputs=outputs)
-            else:
-                raise SensitivityError("grad needs a cycle (or grad_fn)")
-        elif m == "corr":
-            if sweep is None:
-                raise SensitivityError("corr needs an existing sweep folder (--sweep DIR)")
-            res = correlation_ranking(sweep, outputs=outputs, accept=accept)
+        if m in design:
+            from .._progress import ProgressBar
+
+            bar[0] = ProgressBar(progress, 0, label=m, unit="runs").__enter__()
+        try:
+            if m == "sobol":
+                d = len(problem.factor_names)
+                log(f"sobol: n = {n} base samples, about {n * (d + 2)} runs")
+                res = sobol_indices(problem, evaluate, n, seed=seed, outputs=outputs,
+                                    max_failed_fraction=max_failed_fraction, batch_rows=batch_rows, accept=accept)
+            elif m == "morris":
+                d = len(problem.factor_names)
+                log(f"morris: {trajectories} trajectories x {d + 1} = {trajectories * (d + 1)} runs")
+                res = morris_screening(problem, evaluate, trajectories, levels=levels, seed=seed, outputs=outputs,
+                                       max_failed_fraction=max_failed_fraction, batch_rows=batch_rows,
+                                       accept=accept)
+            elif m == "oat":
+                log(f"oat: {2 * len(problem.factor_names) + 1} runs at q = {q_low}, {q_high}")
+                res = oat_tornado(problem, evaluate, q_low=q_low, q_high=q_high, params=params, outputs=outputs,
+                                  accept=accept)
+            elif m == "grad":
+                if grad_fn is not None:
+                    fn, args = grad_fn
+                    res = elasticities(fn, params, outputs=outputs, args=args)
+                elif cycle is not None:
+                    log("grad: forward-mode autodiff through the simulation (one batched jvp)")
+                    res = bus_elasticities(cycle, params=params, config=config, outputs=outputs)
+                else:
+                    raise SensitivityError("grad needs a cycle (or grad_fn)")
+            elif m == "corr":
+                if sweep is None:
+                    raise SensitivityError("corr needs an existing sweep folder (--sweep DIR)")
+                res = correlation_ranking(sweep, outputs=outputs, accept=accept)
+        finally:  # the bar ends with its method, also when the method fails
+            if bar[0] is not None:
+                bar[0].__exit__(None, None, None)
+                bar[0] = None
         res.meta["wall_s"] = time.perf_counter() - t0
         for note in res.meta.get("notes", []):
             log(f"{m}: {note}")

@@ -160,7 +160,10 @@ def _run_locked(block: Block, spec, *, n, sampler, seed, out: Path, params, conf
         if k0 < block.n_trips:
             todo[s] = (k0, soc)
     job = _BlockJob(block, spec, block_table, tables, cycles, params, config, seed, chunk, per_trip, size, todo)
-    with _progress(progress, n * block.n_trips, resumed_samples) as advance, \
+    blocks_resumed = sum(size[s] for s in starts if s not in todo)
+    # one bar counting trips (block x trip samples) and the blocks whose every trip is done
+    with _progress(progress, n * block.n_trips, resumed_samples, label=f"block {block.name}", unit="trips",
+                   groups=("blocks", n, blocks_resumed)) as advance, \
             open_runner(workers, scheduler, log=log) as runner:
         for s, recs in runner.map(_run_chunk, list(todo), job):
             k0 = todo[s][0]
@@ -170,6 +173,8 @@ def _run_locked(block: Block, spec, *, n, sampler, seed, out: Path, params, conf
                 advance(size[s])
                 if on_trip:
                     on_trip(s, k0 + j, size[s])
+            if k0 + len(recs) == block.n_trips:
+                advance.group_done(size[s])
     t_ran = time.perf_counter()
 
     from .analysis import block_outcomes, size as size_rows
