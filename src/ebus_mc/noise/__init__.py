@@ -7,17 +7,18 @@
 """
 
 from .samplers import SAMPLERS, SamplerWarning, sample_unit
-from .spec import Factor, Spec, SpecError, available_specs, load_spec
 
-_APPLY = {"Batch", "apply_factors", "mission_cycles"}
+#: Names loaded on first use, by module: checking a --sampler needs neither pandas nor scipy (spec), and
+#: reading a spec needs no JAX (apply); each costs seconds to import.
+_LAZY = {"Factor": "spec", "Spec": "spec", "SpecError": "spec", "available_specs": "spec", "load_spec": "spec",
+         "Batch": "apply", "apply_factors": "apply", "mission_cycles": "apply"}
 
 
 def __getattr__(name):
-    # lazy: reading and checking a spec needs no JAX; applying it to parameters does (noise.apply imports it)
-    if name in _APPLY:
-        from . import apply
+    if name in _LAZY:
+        import importlib
 
-        return getattr(apply, name)
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 

@@ -20,7 +20,6 @@ import math
 import warnings
 
 import numpy as np
-from scipy.stats import qmc
 
 SAMPLERS = ("mc", "lhs", "sobol")
 SOBOL_BITS = 30
@@ -49,6 +48,8 @@ def sample_unit(d: int, n: int, sampler: str = "mc", seed: int = 0) -> np.ndarra
     if sampler == "mc":
         return _open_interval(np.random.default_rng(seed).random((n, d)))
     if sampler == "lhs":
+        from scipy.stats import qmc  # lazy: the CLI checks --sampler against SAMPLERS without scipy (a second)
+
         return _open_interval(qmc.LatinHypercube(d, scramble=True, rng=seed).random(n))
     # sobol
     if n > 2 ** SOBOL_BITS:
@@ -58,6 +59,8 @@ def sample_unit(d: int, n: int, sampler: str = "mc", seed: int = 0) -> np.ndarra
         lower = 2 ** (m - 1) if m > 0 else 1
         warnings.warn(f"Sobol' sample of n = {n} is not a power of 2, so it loses the balance properties; "
                       f"n = {lower} or n = {2 ** m} would keep them", SamplerWarning, stacklevel=2)
+    from scipy.stats import qmc  # lazy: see above
+
     eng = qmc.Sobol(d, scramble=True, bits=SOBOL_BITS, rng=seed)
     u = eng.random_base2(m)[:n]
     return u + 2.0 ** -(SOBOL_BITS + 1)
