@@ -29,7 +29,7 @@ def test_a_misspelt_vehicle_field_suggests_the_field_meant(tmp_path):
 
 
 def test_misspelt_cycle_spec_block_preset_and_mission_names_suggest_the_closest():
-    from ebus_mc.blocks import BlockError, resolve_block
+    from ebus_mc.sizing.blocks import BlockError, resolve_block
     from ebus_mc.cycles.core import CycleError
     from ebus_mc.cycles.io import resolve
     from ebus_mc.cycles.synth.presets import preset

@@ -22,7 +22,8 @@ from matplotlib.figure import Figure  # noqa: E402
 from ebus_mc import report  # noqa: E402
 from ebus_mc.params import vehicle_values  # noqa: E402
 from ebus_mc.report import figures, plots  # noqa: E402
-from ebus_mc.report.subject import identify_vehicle, subject_of  # noqa: E402
+from ebus_mc.params import identify_vehicle  # noqa: E402
+from ebus_mc.report.subject import subject_of  # noqa: E402
 from figure_checks import check_figure, line_by_label, texts  # noqa: E402
 from test_report import synthetic_cycle, synthetic_nominal, write_synthetic_sweep  # noqa: E402
 
@@ -243,7 +244,7 @@ def test_ztbus_report_labels_line_quantities_and_draws_no_paper_figure(tmp_path)
     from ebus_mc.cycles.io import load_cycle
     from ebus_mc.noise.spec import load_spec
     from ebus_mc.params import load_params
-    from ebus_mc.sweep import sweep
+    from ebus_mc.runs.sweep import sweep
 
     folder = sweep(load_spec("ztbus-zurich"), load_cycle("reference"), n=4, sampler="sobol", seed=0,
                    out_dir=tmp_path / "zt", params=load_params(vehicle="ztbus-19m"), progress=False)

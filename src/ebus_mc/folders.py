@@ -9,7 +9,8 @@ Kinds, from the files each command writes (docs/INTERFACES.md):
 - ``sensitivity``: an ``ebus-mc sensitivity`` output (``sensitivity.json`` and ``meta.json``);
 - ``other``: none of these.
 
-Plain Python and JSON only (no pandas, no JAX): the commands call it before they read anything heavy.
+Plain Python, JSON and the vehicle files (no pandas, no JAX): the commands call it before they read
+anything heavy.
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ import math
 import shlex
 from pathlib import Path
 from typing import Any
+
+from .params import DEFAULT_VEHICLE, identify_vehicle
 
 
 def folder_kind(folder: str | Path) -> str:
@@ -63,10 +66,8 @@ def resume_command(folder: str | Path) -> str:
     params = s.get("params")
     same = ""
     if isinstance(params, dict) and params:
-        from .report.subject import identify_vehicle  # lazy: reads the built-in vehicle files only when needed
-
         vehicle, differs = identify_vehicle(params)
-        if vehicle != "custom parameters" and vehicle != "paper-2018":
+        if vehicle not in ("custom parameters", DEFAULT_VEHICLE):
             words += ["--vehicle", vehicle]
         if vehicle == "custom parameters" or differs:
             same = " with the same --vehicle, --params and --set as before"

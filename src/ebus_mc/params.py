@@ -469,6 +469,35 @@ def vehicle_values(name_or_path: str | Path = DEFAULT_VEHICLE) -> tuple[dict[str
     return _flatten(raw, origin, strict=True), origin
 
 
+def _close(a: Any, b: Any) -> bool:
+    try:
+        x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    except (TypeError, ValueError):
+        return a == b
+    return x.shape == y.shape and bool(np.allclose(x, y, rtol=1e-6, atol=1e-9, equal_nan=True))
+
+
+def identify_vehicle(params: Mapping[str, Any]) -> tuple[str, tuple[str, ...]]:
+    """(built-in vehicle name, fields that differ) of the closest built-in vehicle to ``params``.
+
+    ``params`` is a manifest's flat ``section.field -> value`` mapping (float32 values, compared to 1e-6).
+    Only the fields ``params`` holds are compared. "custom parameters" when no vehicle shares more than
+    half of them.
+    """
+    best, best_diff = "custom parameters", tuple(params)
+    for name in builtin_vehicles():
+        try:
+            values, _ = vehicle_values(name)
+        except Exception:  # noqa: BLE001 - a broken built-in file: compare with the others
+            continue
+        diff = tuple(k for k, v in params.items() if k not in values or not _close(v, values[k]))
+        if len(diff) < len(best_diff):
+            best, best_diff = name, diff
+    if best == "custom parameters" or len(best_diff) > len(params) / 2:
+        return "custom parameters", ()
+    return best, best_diff
+
+
 def vehicle_meta(name_or_path: str | Path = DEFAULT_VEHICLE) -> dict:
     """The ``[meta]`` table of a vehicle file (name, description, ...), empty if it has none."""
     return dict(_read_vehicle_toml(name_or_path)[0].get("meta", {}))
@@ -716,7 +745,8 @@ def to_flat_dict(params: BusParams) -> dict[str, Any]:
 
 __all__ = ["BusParams", "ParameterError", "load_params", "load_vehicle", "vehicle_values", "vehicle_meta",
            "write_vehicle", "builtin_vehicles", "DEFAULT_VEHICLE", "FIELDS", "FieldInfo", "KINDS", "COUNT_FIELDS",
-           "TEMPERATURE_FIELDS", "PHYSICAL_CONSTANTS", "check_values", "get_path", "replace_path", "field_paths", "parameter_table", "to_flat_dict"]
+           "TEMPERATURE_FIELDS", "PHYSICAL_CONSTANTS", "check_values", "identify_vehicle", "get_path",
+           "replace_path", "field_paths", "parameter_table", "to_flat_dict"]
 
 
 def _check_table() -> None:

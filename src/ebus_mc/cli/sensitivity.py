@@ -94,7 +94,7 @@ def sensitivity(
         cyc = load_cycle_arg(cycle)
         bus_params = load_params_arg(params, None, vehicle)
     from .. import sensitivity as sens
-    from ..distributed import DistributedError, open_runner
+    from ..runs.distributed import DistributedError, open_runner
 
     log = lambda msg: console.print(f"[dim]{msg}[/dim]")  # noqa: E731
     with user_errors(sens.SensitivityError, ValueError, FileNotFoundError, DistributedError), \

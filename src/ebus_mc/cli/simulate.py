@@ -8,7 +8,7 @@ from typing import List, Optional
 
 import typer
 
-from .. import DEFAULT_DT
+from .._xla import DEFAULT_DT
 from ._common import (CELL_OPT, ELEVATION_OPT, MISSION_HELP, RESAMPLE_OPT, SMOOTH_OPT, VEHICLE_HELP, fail,
                       load_cycle_arg, load_mission_arg, load_params_arg, sim_config, table_console)
 
@@ -45,7 +45,8 @@ def simulate(
         cyc = load_cycle_arg(cycle or "reference")
     p = load_params_arg(params, set_, vehicle)
     cfg = sim_config(dt, integrator, trace_dt)
-    from .. import engine, model  # after the inputs are checked: JAX's import takes seconds
+    from .. import model  # after the inputs are checked: JAX's import takes seconds
+    from ..runs import engine
 
     scalars, traces = model.run(cyc, p, cfg, trace=trace_out is not None)
     if trace_out is not None:

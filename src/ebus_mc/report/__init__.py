@@ -34,7 +34,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .. import __version__
+from .._version import __version__
 from ..cycles.core import Cycle
 from ._format import _fmt, _numbers
 from .data import (NOMINAL_CYCLES, PAPER_AUX_POWER_KW, PAPER_CYCLE_INPUTS, PAPER_ENERGY_BY_CYCLE, TRACE_NAMES,
@@ -111,7 +111,7 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
     subject = subject_of(sweep.manifest)
     fleet_data = None
     if measured is not None:  # bad input fails here, before the nominal runs
-        from ..fleet import compare_fleet, read_fleet_metadata
+        from ..measured.fleet import compare_fleet, read_fleet_metadata
 
         measured_fleet = read_fleet_metadata(measured)
         fleet_data = (measured_fleet, compare_fleet(sweep.samples, measured_fleet, sweep.manifest,

@@ -21,10 +21,10 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
-import numpy as np
+from ..params import DEFAULT_VEHICLE, identify_vehicle
 
 #: The bus of the reference paper: its report draws the paper's figures beside ebus-mc's.
-PAPER_VEHICLE = "paper-2018"
+PAPER_VEHICLE = DEFAULT_VEHICLE
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,37 +98,6 @@ class Subject:
     def energy_label(self) -> str:
         """Axis label of ``energy_per_km_kwh`` (energy at the DC link per km)."""
         return f"energy consumption at the {self.where} (kWh/km)"
-
-
-def _close(a: Any, b: Any) -> bool:
-    try:
-        x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    except (TypeError, ValueError):
-        return a == b
-    return x.shape == y.shape and bool(np.allclose(x, y, rtol=1e-6, atol=1e-9, equal_nan=True))
-
-
-def identify_vehicle(params: Mapping[str, Any]) -> tuple[str, tuple[str, ...]]:
-    """(built-in vehicle name, fields that differ) of the closest built-in vehicle to ``params``.
-
-    ``params`` is a manifest's flat ``section.field -> value`` mapping (float32 values, compared to 1e-6).
-    Only the fields ``params`` holds are compared. "custom parameters" when no vehicle shares more than
-    half of them.
-    """
-    from ..params import builtin_vehicles, vehicle_values
-
-    best, best_diff = "custom parameters", tuple(params)
-    for name in builtin_vehicles():
-        try:
-            values, _ = vehicle_values(name)
-        except Exception:  # noqa: BLE001 - a broken built-in file is not this report's error
-            continue
-        diff = tuple(k for k, v in params.items() if k not in values or not _close(v, values[k]))
-        if len(diff) < len(best_diff):
-            best, best_diff = name, diff
-    if best == "custom parameters" or len(best_diff) > len(params) / 2:
-        return "custom parameters", ()
-    return best, best_diff
 
 
 def _is_mission_spec(spec: Any) -> bool:

@@ -284,7 +284,7 @@ def bus_evaluator(spec, cycle, params=None, config=None, seed: int = 0, *,
     table's rows as chunk tasks on a Dask cluster (same results). ``on_chunk(start, rows)`` is called as
     each chunk of rows is done (a progress bar).
     """
-    from .. import engine  # imported here: the model is heavy and only this evaluator needs it
+    from ..runs import engine  # imported here: the model is heavy and only this evaluator needs it
 
     def evaluate(table: pd.DataFrame) -> pd.DataFrame:
         table = table.reset_index(drop=True)

@@ -104,7 +104,7 @@ def resolve_block(name_or_path: str | Path) -> Path:
         builtin = blocks_dir() / f"{name_or_path}.toml"
         if builtin.is_file():
             return builtin
-        from ._names import did_you_mean
+        from .._names import did_you_mean
 
         known = available_blocks()
         raise BlockError(f"{name_or_path}: no such block file or built-in block"
@@ -274,8 +274,8 @@ def load_block(name_or_path: str | Path, *, check_cycles: bool = True) -> Block:
 
 
 def _check_cycle(r: _Reader, field: str, name: str, ref: str) -> None:
-    from .cycles.core import CycleError
-    from .cycles.io import load_cycle
+    from ..cycles.core import CycleError
+    from ..cycles.io import load_cycle
 
     try:
         load_cycle(ref)
