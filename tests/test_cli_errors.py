@@ -128,10 +128,12 @@ def test_sensitivity_method_choices_are_the_library_methods():
     (["sensitivity", "--method", "corr"], "--method corr needs --sweep"),
     (["sensitivity", "--method", "oat", "-n", "64"], "-n is used by --method sobol only; this run is oat"),
     (["sensitivity", "--method", "grad", "--trajectories", "8"], "--trajectories is used by --method morris only"),
+    (["validate", "--mission", "{tmp}/nope.csv"], "mission file"),
+    (["calibrate", "--mission", "{tmp}/nope.csv", "--out", "{tmp}/cal"], "mission file"),
 ])
 def test_bad_arguments_and_files_are_rejected_before_jax(tmp_path, args, message):
     bad = tmp_path / "bus.toml"
     bad.write_text('[vehicle]\npasenger_mass_kg = { value = 70.0, unit = "kg", source = "x" }\n')
-    code, jax, err = run_fresh(*[a.format(bad=bad) for a in args])
+    code, jax, err = run_fresh(*[a.format(bad=bad, tmp=tmp_path) for a in args])
     assert code == 2 and message in err, err[-800:]
     assert not jax, f"{args}: JAX was imported before the error"

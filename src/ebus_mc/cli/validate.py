@@ -29,12 +29,12 @@ def validate(
 ):
     """Simulate a measured mission and compare with its measured electric power: energy per km, positive and
     recuperated energy, power RMSE and correlation at 1 Hz (plots with --out)."""
-    from ..measured.validate import ValidationError, validate as run_validate
-
     cyc = load_mission_arg(mission, None, resample_s=resample_s, speed_smoothing_s=speed_smoothing_s,
                            elevation_window_m=elevation_window_m, elevation_cell_m=elevation_cell_m)
     p = load_params_arg(params, set_, vehicle)
     cfg = sim_config(dt, integrator)
+    from ..measured.validate import ValidationError, validate as run_validate  # the inputs are checked: now JAX
+
     with user_errors(ValidationError):
         result = run_validate(cyc, p, cfg, out_dir=out, vehicle_name=str(vehicle or "paper-2018"))
     if as_json:
@@ -102,14 +102,15 @@ def calibrate(
     """Fit parameters to a measured mission's power (least squares, JAX derivatives through the whole
     mission), with their uncertainty; write the calibrated vehicle file and a noise spec from the fit, and
     predict the held-back part."""
-    from ..measured.calibrate import DEFAULT_FREE, CalibrationError, calibrate as run_calibrate, write_calibration
     from ..params import ParameterError, vehicle_values, parameter_table
-    from ..measured.validate import ValidationError
 
     cyc = load_mission_arg(mission, None, resample_s=resample_s, speed_smoothing_s=speed_smoothing_s,
                            elevation_window_m=elevation_window_m, elevation_cell_m=elevation_cell_m)
     p = load_params_arg(params, set_, vehicle)
     cfg = sim_config(dt, integrator)
+    # the inputs are checked: now the model and JAX
+    from ..measured.calibrate import DEFAULT_FREE, CalibrationError, calibrate as run_calibrate, write_calibration
+    from ..measured.validate import ValidationError
     names = DEFAULT_FREE if free is None else [f for f in free.split(",") if f.strip()]
     name = str(vehicle or "paper-2018")
     with user_errors(CalibrationError, ValidationError, ParameterError):
