@@ -1,7 +1,7 @@
 """Bad input is rejected with one clear line, before JAX is imported; the wrong folder says what it is.
 
-The JAX checks run the command in a fresh interpreter (``python -c``) and look at ``sys.modules`` when the
-command has failed: nothing is timed.
+The JAX checks run the commands in a fresh interpreter (``python -c``), one after another, and look at
+``sys.modules`` after each has failed: nothing is timed.
 """
 
 from __future__ import annotations
@@ -19,27 +19,31 @@ from ebus_mc.cli import app
 ROOT = Path(__file__).resolve().parents[1]
 
 _PROBE = """
-import json, sys
+import contextlib, io, json, sys
 from ebus_mc.cli import app
-try:
-    app(sys.argv[1:])
-    code = 0
-except SystemExit as e:
-    code = e.code
-print("PROBE " + json.dumps({"code": code, "jax": "jax" in sys.modules}), file=sys.stderr)
+for args in json.loads(sys.argv[1]):
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(err):
+            app(args)
+        code = 0
+    except SystemExit as e:
+        code = e.code
+    print("PROBE " + json.dumps({"code": code, "jax": "jax" in sys.modules, "out": err.getvalue()}))
 """
 
 
-def run_fresh(*args: str) -> tuple[int, bool, str]:
-    """(exit code, whether JAX was imported, stderr) of ``ebus-mc ARGS`` in a new interpreter."""
+def run_fresh(*commands: list[str]) -> list[tuple[int, bool, str]]:
+    """(exit code, whether JAX has been imported, output) after each of ``commands``, run in turn in one new
+    interpreter. None of them may import JAX, so running them one after another checks each one: the first
+    that imports it is the first with True."""
     env = {"PYTHONPATH": str(ROOT / "src"), "PATH": "/usr/bin:/bin", "COLUMNS": "200",
            "EBUS_MC_COMPILE_CACHE": "/nonexistent-ebus-mc-cache"}
-    res = subprocess.run([sys.executable, "-c", _PROBE, *args], capture_output=True, text=True, timeout=120,
-                         env=env, cwd=ROOT)
-    lines = [ln for ln in res.stderr.splitlines() if ln.startswith("PROBE ")]
-    assert lines, f"no probe line: {res.stdout[-500:]} {res.stderr[-1500:]}"
-    probe = json.loads(lines[-1][6:])
-    return probe["code"], probe["jax"], res.stderr + res.stdout
+    res = subprocess.run([sys.executable, "-c", _PROBE, json.dumps([list(c) for c in commands])],
+                         capture_output=True, text=True, timeout=300, env=env, cwd=ROOT)
+    probes = [json.loads(ln[6:]) for ln in res.stdout.splitlines() if ln.startswith("PROBE ")]
+    assert len(probes) == len(commands), f"{res.stdout[-800:]} {res.stderr[-1500:]}"
+    return [(p["code"], p["jax"], p["out"]) for p in probes]
 
 
 def write_unfinished(folder: Path, kind: str = "sweep") -> Path:
@@ -80,20 +84,17 @@ def test_report_on_a_sensitivity_folder_points_to_the_option(tmp_path):
     assert f"ebus-mc report SWEEP_DIR --sensitivity {folder}" in " ".join(res.output.split())
 
 
-@pytest.mark.parametrize("args,message", [
-    (["report", "{sens}"], "--sensitivity"),
-    (["size", "{stopped}"], "unfinished sweep"),
-    (["report", "{stopped}"], "unfinished sweep"),
-])
-def test_folder_errors_come_before_jax(tmp_path, args, message):
+def test_folder_errors_come_before_jax(tmp_path):
     sens = tmp_path / "sens"
     sens.mkdir()
     (sens / "sensitivity.json").write_text("{}")
     (sens / "meta.json").write_text("{}")
     stopped = write_unfinished(tmp_path / "stopped")
-    code, jax, err = run_fresh(*[a.format(sens=sens, stopped=stopped) for a in args])
-    assert code == 2 and message in err, err[-800:]
-    assert not jax, f"{args}: JAX was imported before the error"
+    cases = [(["report", str(sens)], "--sensitivity"), (["size", str(stopped)], "unfinished sweep"),
+             (["report", str(stopped)], "unfinished sweep")]
+    for (args, message), (code, jax, out) in zip(cases, run_fresh(*[c for c, _ in cases])):
+        assert code == 2 and message in out, f"{args}: {out[-800:]}"
+        assert not jax, f"{args}: JAX was imported before the error"
 
 
 def test_a_bad_vehicle_file_is_rejected_before_jax(tmp_path):
@@ -116,7 +117,8 @@ def test_sensitivity_method_choices_are_the_library_methods():
     assert [m.value for m in Method if m is not Method.all] == list(METHODS)
 
 
-@pytest.mark.parametrize("args,message", [
+#: Bad commands and what their one line says ({bad}: a vehicle file with a misspelt field; {tmp}: a folder).
+BAD_COMMANDS = [
     (["sweep", "--sampler", "xyz"], "--sampler 'xyz'"),
     (["sweep", "--spec", "ztbus-zurch"], "did you mean 'ztbus-zurich'"),
     (["sweep", "--cycle", "referense"], "did you mean 'reference'"),
@@ -130,10 +132,14 @@ def test_sensitivity_method_choices_are_the_library_methods():
     (["sensitivity", "--method", "grad", "--trajectories", "8"], "--trajectories is used by --method morris only"),
     (["validate", "--mission", "{tmp}/nope.csv"], "mission file"),
     (["calibrate", "--mission", "{tmp}/nope.csv", "--out", "{tmp}/cal"], "mission file"),
-])
-def test_bad_arguments_and_files_are_rejected_before_jax(tmp_path, args, message):
+]
+
+
+def test_bad_arguments_and_files_are_rejected_before_jax(tmp_path):
     bad = tmp_path / "bus.toml"
     bad.write_text('[vehicle]\npasenger_mass_kg = { value = 70.0, unit = "kg", source = "x" }\n')
-    code, jax, err = run_fresh(*[a.format(bad=bad, tmp=tmp_path) for a in args])
-    assert code == 2 and message in err, err[-800:]
-    assert not jax, f"{args}: JAX was imported before the error"
+    commands = [[a.format(bad=bad, tmp=tmp_path) for a in args] for args, _ in BAD_COMMANDS]
+    for (args, message), (code, jax, out) in zip(BAD_COMMANDS, run_fresh(*commands)):
+        assert code == 2 and message in out, f"{args}: {out[-800:]}"
+        assert len(out.strip().splitlines()) == 1, f"{args}: more than one line: {out}"
+        assert not jax, f"{args}: JAX was imported before the error"

@@ -409,6 +409,30 @@ def test_a_plain_sweep_sizes_as_one_trip(folder, fixed_spec):
     assert res["p_feasible"] == 1.0 and res["max_trips"]["0.9"] == 1 and res["min_charger_kw"]["0.9"] is None
 
 
+def test_block_figures_show_the_days_soc_in_percent_and_name_the_bus(fixed_run, tmp_path):
+    """The block report's figures, read back from what they draw: the fan's median is the blocks' median SOC
+    in percent (not a fraction on a percent axis), every line inside the axes, the charger curve reaching
+    the block's own charger, the bus and the block in every title."""
+    from ebus_mc.report.blocks import block_figures, day_timeline
+    from ebus_mc.sizing import load_block_sweep, size
+    from figure_checks import check_figure, line_by_label, texts
+
+    block, out = fixed_run
+    bs = load_block_sweep(out)
+    res = size(bs.samples, bs.block, bs.ocv_coefficients, n_boot=10)
+    entries = {e.file: e for e in block_figures(bs, res, tmp_path, 40)}
+    assert set(entries) == {"block_soc_fan.png", "block_required_energy.png", "block_charger.png"}
+    for name, e in entries.items():
+        check_figure(e.figure, name)
+        assert "paper-2018, block fixed" in texts(e.figure), name
+    (ax,) = entries["block_soc_fan.png"].figure.axes
+    _, soc, _ = day_timeline(bs.samples, bs.block)
+    assert line_by_label(ax, "median").get_ydata() == pytest.approx(100 * np.nanmedian(soc, axis=0), rel=1e-6)
+    assert ax.get_ylabel() == "SOC (%)" and np.nanmin(line_by_label(ax, "median").get_ydata()) > 1.5
+    (ax,) = entries["block_charger.png"].figure.axes
+    assert line_by_label(ax, "P(finish)").get_xdata().max() >= block.charger_power_kw
+
+
 def test_block_plots_draw_on_the_given_axes():
     import matplotlib
 
