@@ -126,7 +126,7 @@ BAD_COMMANDS = [
     (["sweep", "--set", "vehicle.mas_kg=1"], "did you mean 'vehicle.mass_kg'"),
     (["simulate", "--cycle", "nope"], "not a built-in cycle"),
     (["block", "referance-day"], "did you mean 'reference-day'"),
-    (["sensitivity", "--method", "oat", "--spec", "nope"], "noise spec not found"),
+    (["sensitivity", "--method", "oat", "--spec", "nope"], "not a built-in noise spec"),
     (["sensitivity", "--method", "corr"], "--method corr needs --sweep"),
     (["sensitivity", "--method", "oat", "-n", "64"], "-n is used by --method sobol only; this run is oat"),
     (["sensitivity", "--method", "grad", "--trajectories", "8"], "--trajectories is used by --method morris only"),

@@ -29,6 +29,7 @@ class ProgressBar:
     def __enter__(self):
         if not self.enabled:
             return self
+        # lazy: rich's progress module loads only when a bar is shown (start-up time)
         from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
                                    TimeRemainingColumn)
 

@@ -46,9 +46,12 @@ import numpy as np
 import pandas as pd
 
 from .. import params as _params
+from .. import registry
 from . import distributions as D
 from .limits import (COUNT_FIELDS, PLAUSIBLE_RANGES, factor_violation, mission_defaults, nominal_table,
                      param_limits, to_parameter)
+from ..cycles import synth
+from .._names import did_you_mean
 
 
 class SpecError(ValueError):
@@ -205,44 +208,23 @@ class Spec:
 # ---------------------------------------------------------------------------
 
 def specs_dirs() -> list[Path]:
-    """Where spec names are looked up: $EBUS_MC_SPECS_DIR, the repo's noise_specs/, the package copy."""
-    dirs = []
-    env = os.environ.get("EBUS_MC_SPECS_DIR")
-    if env:
-        dirs += [Path(p) for p in env.split(os.pathsep) if p]
-    here = Path(__file__).resolve()
-    dirs.append(here.parents[3] / "noise_specs")       # src/ebus_mc/noise/spec.py -> repo/noise_specs
-    dirs.append(here.parents[1] / "data" / "noise_specs")  # package copy (installed wheels)
-    return dirs
+    """Where spec names are looked up: $EBUS_MC_SPECS_DIR, the repo's noise_specs/, the package copy
+    (``registry``)."""
+    return registry.search_folders("spec")
 
 
 def available_specs() -> list[str]:
-    names = set()
-    for d in specs_dirs():
-        if d.is_dir():
-            names.update(p.stem for p in d.glob("*.toml"))
-    return sorted(names)
+    return list(registry.available("spec"))
 
 
 def resolve_spec(name_or_path: str | Path, relative_to: Path | None = None) -> Path:
-    p = Path(name_or_path)
-    candidates = []
+    """The spec file behind a name or path (``registry.resolve``); ``relative_to`` (the folder of a spec that
+    ``extends`` this one) is tried first, as a path and as ``NAME.toml``."""
     if relative_to is not None:
-        candidates += [relative_to / p, relative_to / f"{p}.toml"]
-    looks_like_path = isinstance(name_or_path, Path) or p.suffix == ".toml" or os.sep in str(name_or_path)
-    if looks_like_path:
-        candidates.append(p)
-    else:
-        candidates += [d / f"{p}.toml" for d in specs_dirs()]
-        candidates.append(p)
-    for c in candidates:
-        if c.is_file():
-            return c
-    from .._names import did_you_mean
-
-    hint = "" if looks_like_path else did_you_mean(str(name_or_path), available_specs())
-    raise SpecError(f"{name_or_path}: noise spec not found{hint} (looked in "
-                    f"{', '.join(str(d) for d in specs_dirs())}; available: {', '.join(available_specs()) or 'none'})")
+        for c in (relative_to / name_or_path, relative_to / f"{name_or_path}.toml"):
+            if c.is_file():
+                return c
+    return registry.resolve("spec", name_or_path, SpecError)
 
 
 def load_spec(name_or_path: str | Path = "paper-2018") -> Spec:
@@ -272,9 +254,8 @@ def _load(path: Path, chain: tuple[Path, ...]) -> Spec:
         raise SpecError(f"{origin}: [meta] must be a table")
     for key in meta:
         if key not in META_FIELDS:
-            from .._names import did_you_mean
-
-            raise SpecError(f"{origin}: [meta]: unknown field '{key}' = {meta[key]!r}{did_you_mean(key, META_FIELDS)}; "
+            raise SpecError(f"{origin}: [meta]: unknown field '{key}' = {meta[key]!r}"
+                            f"{did_you_mean(key, META_FIELDS)}; "
                             f"expected one of {', '.join(META_FIELDS)}")
     for key in ("name", "description", "extends", "notes"):
         if key in meta and not isinstance(meta[key], str):
@@ -333,8 +314,6 @@ def _parse_mission_base(origin: str, table: Any) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, value in table.items():
         if key not in defaults:
-            from .._names import did_you_mean
-
             raise SpecError(f"{origin}: [mission]: unknown field '{key}' = {value!r}{did_you_mean(key, defaults)}; "
                             f"expected one of {', '.join(defaults)}")
         if isinstance(value, str) and value.strip().lower() == "none":
@@ -348,7 +327,6 @@ def _parse_mission_base(origin: str, table: Any) -> dict[str, Any]:
         else:
             value = float(value)
         out[key] = value
-    from ..cycles import synth
 
     try:
         dataclasses.replace(synth.MissionFactors(), **out).validate()
@@ -397,8 +375,6 @@ def _parse_factor(origin: str, spec_dir: Path, name: str, entry: Any, nominal: d
         defaults = mission_defaults()
         fields = tuple(defaults)
         if field_name not in fields:
-            from .._names import did_you_mean
-
             raise _err(origin, name, "target", target,
                        f"unknown mission factor{did_you_mean(target, [f'mission.{f}' for f in fields])}; expected "
                        f"mission.<field> with field one of {', '.join(fields)}")
@@ -415,8 +391,6 @@ def _parse_factor(origin: str, spec_dir: Path, name: str, entry: Any, nominal: d
                            "factor cannot move it; use mode = \"absolute\"")
     else:
         if target not in nominal:
-            from .._names import did_you_mean
-
             hint = did_you_mean(target, nominal)
             raise _err(origin, name, "target", target,
                        f"unknown parameter{hint}; expected a section.field of data/nominal.toml or mission.<field>")

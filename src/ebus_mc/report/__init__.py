@@ -25,6 +25,8 @@ spec synthesized), and where each power and voltage is measured.
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: the block report, the fleet section and their readers load only for such a folder
+
 import datetime as _dt
 import html
 import shutil

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: the run-folder helpers load only for a manifest that names a cycle
+
 import html
 import json
+import re
 import urllib.parse
 from collections.abc import Mapping
 from pathlib import Path
@@ -159,7 +162,5 @@ def _spec_name(manifest: Mapping[str, Any]) -> str:
 
 def figures_in(index_html: str | Path) -> list[str]:
     """The image files an index.html references (paths relative to its folder), in page order."""
-    import re
-
     text = Path(index_html).read_text(encoding="utf-8")
     return [urllib.parse.unquote(html.unescape(m)) for m in re.findall(r"<img[^>]*\bsrc=\"([^\"]+)\"", text)]

@@ -21,7 +21,7 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
-from ..params import DEFAULT_VEHICLE, identify_vehicle
+from ..params import DEFAULT_VEHICLE, identify_vehicle, vehicle_meta
 
 #: The bus of the reference paper: its report draws the paper's figures beside ebus-mc's.
 PAPER_VEHICLE = DEFAULT_VEHICLE
@@ -124,8 +124,6 @@ def subject_of(manifest: Mapping[str, Any]) -> Subject:
     description = ""
     if vehicle != "custom parameters":
         try:
-            from ..params import vehicle_meta
-
             description = str(vehicle_meta(vehicle).get("description", ""))
         except Exception:  # noqa: BLE001 - a vehicle file not on this machine: the name alone
             description = ""

@@ -17,7 +17,7 @@ _LAZY = {"RELIABILITIES": "analysis", "block_outcomes": "analysis", "replay": "a
 
 def __getattr__(name):
     if name in _LAZY:
-        import importlib
+        import importlib  # lazy: the whole point of this function (see _LAZY)
 
         return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -11,10 +11,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ..folders import wrong_folder_message
 from .blocks import Block
 from .analysis import RELIABILITIES, block_outcomes, size
 from .charging import pack_from_params
 from .run import TRIP_OUTPUTS
+from ..noise.apply import apply_factors
+from ..noise.spec import SpecError, load_spec
+from ..params import load_params
 
 
 class SizingError(ValueError):
@@ -58,8 +62,6 @@ def load_block_sweep(folder: str | Path, *, soc_window: tuple[float, float] = (0
     folder = Path(folder)
     if not folder.is_dir():
         raise SizingError(f"{folder}: not a folder (expected a block sweep or sweep folder)")
-    from ..folders import wrong_folder_message
-
     wrong = wrong_folder_message(folder, "block sweep or sweep")
     if wrong:
         raise SizingError(wrong)
@@ -81,10 +83,6 @@ def load_block_sweep(folder: str | Path, *, soc_window: tuple[float, float] = (0
 
 
 def _one_trip(folder: Path, samples: pd.DataFrame, manifest: dict, soc_window, reserve: float) -> BlockSweep:
-    from ..noise.apply import apply_factors
-    from ..noise.spec import SpecError, load_spec
-    from ..params import load_params
-
     lo, hi = (float(x) for x in soc_window)
     if not 0.0 <= lo < hi <= 1.0:
         raise SizingError(f"soc window {list(soc_window)}: expected 0 <= low < high <= 1")

@@ -13,6 +13,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..core import CycleError
+from ..._names import did_you_mean
 
 
 class MissionFactorError(CycleError):
@@ -191,8 +192,6 @@ def factors_from_mapping(values: Mapping[str, Any], base: MissionFactors | None 
     for k, v in values.items():
         field = k.split(".", 1)[1] if k.startswith("mission.") else k
         if field not in names:
-            from ..._names import did_you_mean
-
             raise MissionFactorError(f"unknown mission factor '{k}'{did_you_mean(field, sorted(names))} "
                                      f"(known: {', '.join(sorted(names))})")
         if isinstance(v, np.generic):
