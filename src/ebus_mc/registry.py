@@ -20,6 +20,8 @@ import dataclasses
 import os
 from pathlib import Path
 
+from ._names import did_you_mean
+
 _PACKAGE = Path(__file__).resolve().parent
 _REPOSITORY = _PACKAGE.parents[1]  # src/ebus_mc -> the checkout
 
@@ -112,7 +114,8 @@ def resolve(kind: str | Kind, name_or_path: str | os.PathLike, error: type[Excep
     names = available(k)
     if s in names:
         return names[s]
-    raise error(f"{k.label} '{s}': not a file and not a built-in {k.label} (built-ins: {', '.join(names) or 'none'}; "
+    raise error(f"{k.label} '{s}': not a file and not a built-in {k.label}{did_you_mean(s, names)} "
+                f"(built-ins: {', '.join(names) or 'none'}; "
                 f"searched {', '.join(str(d) for d in search_folders(k)) or 'no folder'})")
 
 

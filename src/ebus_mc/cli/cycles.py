@@ -13,20 +13,22 @@ import typer
 
 from ._common import fail, load_cycle_arg, parse_sets, user_errors
 
-app = typer.Typer(help="Drive cycles: list, show, stats, synthesize.", no_args_is_help=True)
+app = typer.Typer(help="Drive cycles: list, show, stats, synthesize.", no_args_is_help=True,
+                  rich_markup_mode=None)  # plain help, as the root app (cli/app.py HELP_MARKUP)
 
 
 @app.command("list")
 def list_cmd(as_json: bool = typer.Option(False, "--json", help="Print a JSON list.")) -> None:
     """List the built-in cycles with their length, duration and origin."""
-    from ..cycles.io import list_cycles, load_cycle
+    from ..cycles.io import cycle_summary, list_cycles
 
     rows = []
     for name, path in list_cycles().items():
-        try:
-            c = load_cycle(path)
-            rows.append({"name": name, "duration_s": round(c.duration_s, 1), "distance_km": round(c.distance_m / 1e3, 3),
-                         "synthesized": c.synthesized, "path": str(path)})
+        try:  # read line by line, without pandas: the list starts in well under a second
+            c = cycle_summary(path)
+            rows.append({"name": name, "duration_s": round(c["duration_s"], 1),
+                         "distance_km": round(c["distance_km"], 3), "synthesized": c["synthesized"],
+                         "path": str(path)})
         except Exception as e:  # a broken file must not hide the others
             rows.append({"name": name, "error": str(e), "path": str(path)})
     if as_json:
@@ -127,7 +129,8 @@ def synth_cmd(
     net_rise_m: Optional[float] = typer.Option(None, help="End elevation minus start (m)."),
     set_: List[str] = typer.Option([], "--set", help="Any MissionFactors field: FIELD=VALUE (repeatable)."),
     name: Optional[str] = typer.Option(None, help="Cycle name [default: the preset or 'synthetic']."),
-    builtin: bool = typer.Option(False, "--builtin", help="Regenerate every built-in cycle file instead."),
+    builtin: bool = typer.Option(False, "--builtin", help="Regenerate every built-in cycle (reference, best, worst) "
+                                 "instead, OVERWRITING the files in the repository's cycles/ folder (or --out-dir)."),
     out_dir: Optional[Path] = typer.Option(None, "--out-dir", help="Folder for --builtin [default: repo cycles/]."),
 ) -> None:
     """Synthesize a cycle from mission factors (deterministic for a seed) and write it."""

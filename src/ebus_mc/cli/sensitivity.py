@@ -25,7 +25,24 @@ class Method(str, Enum):
     all = "all"
 
 
+#: Options that only some methods read: option name -> (flag, the methods that use it). Given on the command
+#: line to a run of none of those methods, it is rejected rather than silently ignored.
+METHOD_OPTIONS = {"n": ("-n", ("sobol",)), "trajectories": ("--trajectories", ("morris",)),
+                  "levels": ("--levels", ("morris",)), "q_low": ("--q-low", ("oat",)),
+                  "q_high": ("--q-high", ("oat",)), "sweep": ("--sweep", ("corr",)),
+                  "max_failed_fraction": ("--max-failed-fraction", ("sobol", "morris"))}
+
+
+def _unused_options(ctx: typer.Context, methods: list[str]) -> None:
+    for name, (flag, users) in METHOD_OPTIONS.items():
+        source = ctx.get_parameter_source(name)  # an enum of click's (or of the click typer bundles)
+        if getattr(source, "name", "") == "COMMANDLINE" and not set(users) & set(methods):
+            fail(f"{flag} is used by --method {' or '.join(users)} only; this run is {', '.join(methods)} "
+                 "(drop it, or add the method)")
+
+
 def sensitivity(
+    ctx: typer.Context,
     method: Method = typer.Option(Method.all, "--method", "-m",
                                   help="sobol | morris | oat | grad | corr | all (corr only with --sweep)."),
     spec: str = SPEC_OPT,
@@ -59,26 +76,26 @@ def sensitivity(
     """Rank the noise factors of a spec: Sobol', Morris, OAT tornado, elasticities, sweep correlations."""
     from rich.console import Console
 
-    from .. import sensitivity as sens
-
     console = Console(stderr=json_out)  # with --json, stdout holds only the JSON
-    if method is Method.all:
-        methods = [m for m in sens.METHODS if m != "corr" or sweep is not None]
+    if method is Method.all:  # Method lists sensitivity.METHODS (tests/test_cli_errors.py), without importing JAX
+        methods = [m.value for m in Method if m is not Method.all and (m is not Method.corr or sweep is not None)]
         if sweep is None:
             console.print("[dim]corr skipped: it reads an existing sweep (--sweep DIR)[/dim]")
     else:
         methods = [method.value]
     if "corr" in methods and sweep is None:
         fail("--method corr needs --sweep DIR (a folder written by `ebus-mc sweep`)")
+    _unused_options(ctx, methods)
 
     needs_model = any(m in methods for m in ("sobol", "morris", "oat", "grad"))
     needs_spec = any(m in methods for m in ("sobol", "morris", "oat"))
     problem = cyc = bus_params = None
-    if needs_model:
-        cyc = load_cycle_arg(cycle)
-        bus_params = load_params_arg(params, None, vehicle)
     if needs_spec:
         problem = load_spec_arg(spec)
+    if needs_model:  # the parameters last: building them imports JAX
+        cyc = load_cycle_arg(cycle)
+        bus_params = load_params_arg(params, None, vehicle)
+    from .. import sensitivity as sens
     from ..runs.distributed import DistributedError, open_runner
 
     log = lambda msg: console.print(f"[dim]{msg}[/dim]")  # noqa: E731
@@ -88,7 +105,7 @@ def sensitivity(
             methods, problem=problem, cycle=cyc, params=bus_params, sweep=sweep, n=n,
             trajectories=trajectories, levels=levels, seed=seed, q_low=q_low, q_high=q_high,
             max_failed_fraction=max_failed_fraction, accept=tuple(a for a in accept if a != "none"),
-            log=log, runner=runner)
+            log=log, runner=runner, progress=not json_out)
 
     run_meta = {"methods": methods, "spec": spec if needs_spec else None, "cycle": cycle if needs_model else None,
                 "params": str(params) if params else "nominal", "sweep": str(sweep) if sweep else None,

@@ -39,6 +39,7 @@ from ..params import FIELDS, BusParams, ParameterError, get_path, replace_path, 
 from .residuals import ar1_inflation, white_covariance
 from .validate import aligned_power, compare, simulate_mission, write_outputs, road_load_check
 from ..noise.spec import load_spec
+from .._names import did_you_mean
 
 #: Parameters fitted when none are named: the rolling resistance (tyres on the mission's streets), the
 #: auxiliary load without heating or cooling and the regenerative power the DC link returns on the wire (line
@@ -82,9 +83,7 @@ def check_free(free: Sequence[str]) -> tuple[str, ...]:
     for name in free:
         name = name.strip()
         if name not in FIELDS:
-            close = [k for k in FIELDS if k.endswith("." + name.split(".")[-1])]
-            hint = f" (did you mean {close[0]}?)" if close else ""
-            raise CalibrationError(f"--free: unknown parameter '{name}'{hint}")
+            raise CalibrationError(f"--free: unknown parameter '{name}'{did_you_mean(name, FIELDS)}")
         info = FIELDS[name]
         if info.ndim or info.kind == "count":
             raise CalibrationError(f"--free: '{name}' is a {'table' if info.ndim else 'whole count'}; only "

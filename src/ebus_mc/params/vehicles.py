@@ -13,6 +13,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .. import registry
+from .._names import did_you_mean
 from .core import FIELDS, SECTIONS, BusParams, ParameterError, _build, field_paths
 
 
@@ -51,6 +52,35 @@ def vehicle_values(name_or_path: str | Path = DEFAULT_VEHICLE) -> tuple[dict[str
     and source (values are range-checked when built into ``BusParams``)."""
     raw, origin = _read_vehicle_toml(name_or_path)
     return _flatten(raw, origin, strict=True), origin
+
+
+def _close(a: Any, b: Any) -> bool:
+    try:
+        x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    except (TypeError, ValueError):
+        return a == b
+    return x.shape == y.shape and bool(np.allclose(x, y, rtol=1e-6, atol=1e-9, equal_nan=True))
+
+
+def identify_vehicle(params: Mapping[str, Any]) -> tuple[str, tuple[str, ...]]:
+    """(built-in vehicle name, fields that differ) of the closest built-in vehicle to ``params``.
+
+    ``params`` is a manifest's flat ``section.field -> value`` mapping (float32 values, compared to 1e-6).
+    Only the fields ``params`` holds are compared. "custom parameters" when no vehicle shares more than
+    half of them.
+    """
+    best, best_diff = "custom parameters", tuple(params)
+    for name in builtin_vehicles():
+        try:
+            values, _ = vehicle_values(name)
+        except Exception:  # noqa: BLE001 - a broken built-in file: compare with the others
+            continue
+        diff = tuple(k for k, v in params.items() if k not in values or not _close(v, values[k]))
+        if len(diff) < len(best_diff):
+            best, best_diff = name, diff
+    if best == "custom parameters" or len(best_diff) > len(params) / 2:
+        return "custom parameters", ()
+    return best, best_diff
 
 
 def vehicle_meta(name_or_path: str | Path = DEFAULT_VEHICLE) -> dict:
@@ -149,9 +179,7 @@ def _flatten(raw: Mapping, origin: str, strict: bool = False) -> dict[str, Any]:
         for name, entry in entries.items():
             path = f"{section}.{name}"
             if path not in known:
-                close = [k for k in known if k.startswith(section + ".") and (name in k or k.split(".")[1] in name)]
-                hint = f" (did you mean '{close[0]}'?)" if close else ""
-                raise ParameterError(f"{origin}: unknown field '{path}'{hint}")
+                raise ParameterError(f"{origin}: unknown field '{path}'{did_you_mean(path, sorted(known))}")
             out[path] = _entry_value(entry, path, origin, strict)
     if strict:
         missing = [k for k in field_paths() if k not in out]
@@ -193,9 +221,7 @@ def load_params(path: str | Path | None = None, overrides: Mapping[str, Any] | N
         known = set(field_paths())
         for name, value in overrides.items():
             if name not in known:
-                close = [k for k in known if k.endswith("." + name.split(".")[-1])]
-                hint = f" (did you mean {close[0]}?)" if close else ""
-                raise ParameterError(f"--set: unknown parameter '{name}'{hint}")
+                raise ParameterError(f"--set: unknown parameter '{name}'{did_you_mean(name, sorted(known))}")
             values[name] = parse_value(value) if isinstance(value, str) else value
         origin = f"{origin} + --set"
     return _build(values, origin)

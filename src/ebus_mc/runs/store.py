@@ -49,6 +49,7 @@ from typing import Callable, Iterable, Iterator, NamedTuple
 import pandas as pd
 
 from .results import write_json
+from .._progress import ProgressBar
 
 LOCK_NAME = "run.lock"
 INDEX_NAME = "index.json"
@@ -355,38 +356,9 @@ def begin_run(out: Path, *, what: str, differs: str, chunk_size: int | None, pla
 # progress
 # ---------------------------------------------------------------------------------------------------------
 
-class progress_bar:
-    """A rich progress bar (samples/s, time left), or nothing: ``with progress_bar(on, total, done) as advance:
-    advance(k)``."""
-
-    def __init__(self, enabled: bool, total: int, completed: int, label: str = "sweep"):
-        self.enabled, self.total, self.completed, self.label = enabled, total, completed, label
-
-    def __enter__(self):
-        if not self.enabled:
-            return lambda k: None
-        from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,  # lazy: start-up time
-                                   TimeElapsedColumn, TimeRemainingColumn)
-
-        self._p = Progress(TextColumn(self.label), BarColumn(), MofNCompleteColumn(),
-                           TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TextColumn("left"),
-                           TimeRemainingColumn(), transient=False)
-        self._p.__enter__()
-        self._task = self._p.add_task(self.label, total=self.total, completed=self.completed, rate="")
-        self._t0 = time.perf_counter()
-        self._n = 0
-
-        def advance(k):
-            self._n += k
-            rate = self._n / max(time.perf_counter() - self._t0, 1e-9)
-            self._p.update(self._task, advance=k, rate=f"{rate:,.0f} samples/s")
-
-        return advance
-
-    def __exit__(self, *exc):
-        if self.enabled:
-            self._p.__exit__(*exc)
-        return False
+#: The progress bar of sweeps and block sweeps: the one bar of the long commands (``ebus_mc._progress``):
+#: ``with progress_bar(on, total, done, label=, unit=, groups=) as advance: advance(k)``.
+progress_bar = ProgressBar
 
 
 __all__ = ["folder_lock", "begin_run", "RunStart", "ChunkStore", "progress_bar", "settings_hash", "read_settings",

@@ -8,10 +8,20 @@
 See docs/sizing.md.
 """
 
-from .analysis import RELIABILITIES, block_outcomes, replay, size
-from .charging import Pack, layover
-from .folder import SizingError, is_block_folder, load_block_sweep, size_folder
-from .run import run_blocks, trip_seed
+#: Names loaded on first use, by module: reading and checking a block file (``sizing.blocks``) needs no JAX,
+#: while the charging replay and the runs import it (seconds), so a bad block name fails fast.
+_LAZY = {"RELIABILITIES": "analysis", "block_outcomes": "analysis", "replay": "analysis", "size": "analysis",
+         "Pack": "charging", "layover": "charging", "SizingError": "folder", "is_block_folder": "folder",
+         "load_block_sweep": "folder", "size_folder": "folder", "run_blocks": "run", "trip_seed": "run"}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib  # lazy: the whole point of this function (see _LAZY)
+
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["RELIABILITIES", "Pack", "SizingError", "block_outcomes", "is_block_folder", "layover",
            "load_block_sweep", "replay", "run_blocks", "size", "size_folder", "trip_seed"]

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ..folders import wrong_folder_message
 from .blocks import Block
 from .analysis import RELIABILITIES, block_outcomes, size
 from .charging import pack_from_params
@@ -61,6 +62,9 @@ def load_block_sweep(folder: str | Path, *, soc_window: tuple[float, float] = (0
     folder = Path(folder)
     if not folder.is_dir():
         raise SizingError(f"{folder}: not a folder (expected a block sweep or sweep folder)")
+    wrong = wrong_folder_message(folder, "block sweep or sweep")
+    if wrong:
+        raise SizingError(wrong)
     manifest = _manifest(folder)
     sp = folder / "samples.parquet"
     try:

@@ -13,6 +13,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..core import CycleError
+from ..._names import did_you_mean
 
 
 class MissionFactorError(CycleError):
@@ -191,7 +192,8 @@ def factors_from_mapping(values: Mapping[str, Any], base: MissionFactors | None 
     for k, v in values.items():
         field = k.split(".", 1)[1] if k.startswith("mission.") else k
         if field not in names:
-            raise MissionFactorError(f"unknown mission factor '{k}' (known: {', '.join(sorted(names))})")
+            raise MissionFactorError(f"unknown mission factor '{k}'{did_you_mean(field, sorted(names))} "
+                                     f"(known: {', '.join(sorted(names))})")
         if isinstance(v, np.generic):
             v = v.item()
         kw[field] = v

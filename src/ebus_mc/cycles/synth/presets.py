@@ -10,6 +10,7 @@ from ..core import Cycle, CycleError
 from .factors import MissionFactors
 from .planner import synthesize
 from ..io import repo_cycles_dir, save_cycle
+from ..._names import did_you_mean
 
 #: Net elevation change of the synthetic extremes (m): the calibration knobs.
 #: Not published: the paper says only "extreme road-grade -15 % / +15 %" and
@@ -67,7 +68,8 @@ def preset(name: str) -> tuple[MissionFactors, int]:
     try:
         return PRESETS[name]
     except KeyError:
-        raise CycleError(f"unknown preset '{name}' (presets: {', '.join(PRESETS)})") from None
+        raise CycleError(f"unknown preset '{name}'{did_you_mean(name, PRESETS)} "
+                         f"(presets: {', '.join(PRESETS)})") from None
 
 
 def builtin_command(name: str) -> str:
