@@ -15,22 +15,22 @@ from ._common import (DT_OPT, PARAMS_OPT, SET_OPT, VEHICLE_HELP, fail, load_para
 
 
 def calibrate_fleet(
-    vehicle: str = typer.Option(..., "--vehicle", help=VEHICLE_HELP),
+    vehicle: str = typer.Option(..., "--vehicle", help="vehicle: built-in name (paper-2018, ztbus-19m) or a whole vehicle TOML file"),
     records: Path = typer.Option(..., "--records", help="mission log CSV, one row a mission (ZTBus metaData "
                                                         "names built in; others with --columns)"),
     spec: str = typer.Option(..., "--spec", help="noise spec whose route missions the model runs on (e.g. "
                                                  "ztbus-zurich)"),
     out: Path = typer.Option(..., "--out", help="calibration folder to write"),
     free: Optional[str] = typer.Option(None, "--free", help="free parameters, comma-separated [default: "
-                                       "rolling_resistance,drivetrain_loss_scale,aux_base_w,heating_w_per_k,"
-                                       "cooling_w_per_k]; the residual spread is always fitted"),
+                                       "rolling_resistance, drivetrain_loss_scale, aux_base_w, "
+                                       "heating_w_per_k, cooling_w_per_k]; the residual spread is always fitted"),
     route_column: Optional[str] = typer.Option(None, "--route-column", help="the log's route column [default: "
                                                                             "busRoute]"),
     holdout_after: Optional[str] = typer.Option(None, "--holdout-after", help="fit on the missions starting "
                                                 "before this date (UTC, e.g. 2021-01-01), predict the rest"),
-    columns: Optional[List[str]] = typer.Option(None, "--columns", help="FIELD=COLUMN,... for a log with other "
-                                                "column names (fields: docs/calibration.md)"),
-    units: Optional[List[str]] = typer.Option(None, "--units", help="FIELD=UNIT,... e.g. distance=km,"
+    columns: Optional[List[str]] = typer.Option(None, "--columns", help="FIELD=COLUMN pairs, comma-separated, for a log "
+                                                "with other column names (fields: docs/calibration.md)"),
+    units: Optional[List[str]] = typer.Option(None, "--units", help="FIELD=UNIT pairs, comma-separated, e.g. distance=km,"
                                               "energy=kWh,temperature_mean=degC"),
     params: Optional[Path] = PARAMS_OPT,
     set_: Optional[List[str]] = SET_OPT,
