@@ -85,10 +85,10 @@ def test_on_the_wire_the_line_supplies_the_dc_link():
     power = 1000.0 * steady.battery_power_kw.to_numpy()
     i = (e - np.sqrt(e * e - 4 * r * power)) / (2 * r)
     np.testing.assert_allclose(steady.battery_voltage_v.to_numpy(), e - r * i, rtol=1e-4)
-    assert s["grid_energy_kwh"] == pytest.approx(s["net_battery_energy_kwh"] + s["loss_line_kwh"], rel=1e-4)
+    assert s["line_energy_kwh"] == pytest.approx(s["net_battery_energy_kwh"] + s["loss_line_kwh"], rel=1e-4)
     assert s["loss_battery_kwh"] < 1e-6 and abs(s["energy_balance_residual"]) < 1e-4
     off, _ = model.run(cycle(t, v, grid_available=0.0), p)
-    assert off["final_soc"] < pf(p, "battery.initial_soc") - 1e-4 and off["grid_energy_kwh"] == 0.0
+    assert off["final_soc"] < pf(p, "battery.initial_soc") - 1e-4 and off["line_energy_kwh"] == 0.0
 
 
 def test_on_the_wire_a_full_battery_does_not_stop_regeneration():

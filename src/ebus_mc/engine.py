@@ -53,7 +53,8 @@ STATUS_RULES = {
     "nan": "an output is NaN or infinite (the sample diverged)",
     "energy_imbalance": "|energy balance residual| > 1 % (the integration went wrong)",
     "tracking": "speed RMSE > 2 km/h (the bus could not follow the speed command)",
-    "voltage_limit": "the battery could not deliver the demanded power or fell below its cut-off voltage",
+    "voltage_limit": "the battery could not deliver the demanded power, fell below its cut-off voltage or reached "
+                     "its BMS's SOC floor (discharge power cut)",
     "incomplete": "the bus covered a distance more than 0.5 % off the cycle's (e.g. derated below the command)",
 }
 RESIDUAL_LIMIT = 0.01
@@ -198,7 +199,8 @@ def status_column(outputs: dict, params_batched: BusParams) -> np.ndarray:
             "nan": ~finite,
             "energy_imbalance": finite & (np.abs(outputs["energy_balance_residual"]) > RESIDUAL_LIMIT),
             "tracking": finite & (outputs["speed_rmse_kmh"] > TRACKING_LIMIT_KMH),
-            "voltage_limit": finite & ((outputs["infeasible_steps"] > 0) | (outputs["min_voltage_v"] < cutoff)),
+            "voltage_limit": finite & ((outputs["infeasible_steps"] > 0) | (outputs["min_voltage_v"] < cutoff)
+                                       | (outputs["bms_limited_s"] > 0)),
             "incomplete": finite & (np.abs(outputs["distance_km"] - outputs["cycle_distance_km"])
                                     > DISTANCE_LIMIT * outputs["cycle_distance_km"]),
         }

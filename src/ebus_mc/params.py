@@ -82,6 +82,9 @@ class Battery:
     charge_derate_zero_fraction: Any
     derate_cell_voltage_v: Any
     min_cell_voltage_v: Any
+    max_cell_voltage_v: Any
+    min_soc: Any
+    max_soc: Any
 
 
 @_pytree
@@ -153,6 +156,9 @@ class Supply:
     grid_voltage_v: Any
     grid_resistance_ohm: Any
     grid_max_regen_power_w: Any
+    charge_power_w: Any
+    charge_target_soc: Any
+    charger_efficiency: Any
 
 
 @_pytree
@@ -282,6 +288,12 @@ FIELDS: dict[str, FieldInfo] = {
     "battery.derate_cell_voltage_v": _f("V", "voltage", "cell voltage the BMS keeps the terminal above", **_POS),
     "battery.min_cell_voltage_v": _f("V", "voltage", "cell cut-off voltage; below it a sample is flagged",
                                      **_NONNEG),
+    "battery.max_cell_voltage_v": _f("V", "voltage", "cell voltage the BMS keeps the terminal below while "
+                                     "charging (the charge current is cut to hold it)", **_POS),
+    "battery.min_soc": _f("-", "fraction", "BMS discharge floor: the discharge power falls to zero at this SOC "
+                          "(from full 2 % above it); the bus then slows and stops", **_NONNEG, high=1.0),
+    "battery.max_soc": _f("-", "fraction", "BMS charge ceiling: the charge current (regeneration, charging) "
+                          "falls to zero at this SOC (from full 2 % below it)", **_POS, high=1.0),
     # motor --------------------------------------------------------------------------------------
     "motor.pole_pairs": _f("-", "count", "PMSM pole pairs p", **_POS, high=100.0),
     "motor.magnet_flux_vs": _f("V s", "flux", "permanent-magnet flux linkage psi_f (one motor)", **_POS),
@@ -368,6 +380,13 @@ FIELDS: dict[str, FieldInfo] = {
                                      "(substation, feeder, contact wire, return)", **_NONNEG),
     "supply.grid_max_regen_power_w": _f("W", "power", "regenerative power the DC link can return on the wire "
                                         "(line receptivity and on-board storage)", **_NONNEG),
+    "supply.charge_power_w": _f("W", "power", "in-motion charging: the most power the line's charger puts into "
+                                "the battery (at its terminals) on the wire; 0: no charging", **_NONNEG),
+    "supply.charge_target_soc": _f("-", "fraction", "in-motion charging charges up to this SOC (full power up to "
+                                   "2 % below it); within the BMS's charge-current and voltage limits", **_NONNEG,
+                                   high=1.0),
+    "supply.charger_efficiency": _f("-", "fraction", "efficiency of the on-board charger from the line to the "
+                                    "battery terminals", **_POS, high=1.0),
 }
 
 #: Parameters whose value is an array (not a scalar) and its expected ndim.
@@ -606,6 +625,8 @@ def _check_consistency(p: BusParams, origin: str) -> None:
         raise ParameterError(f"{origin}: 'inverter.efficiency' values must lie in (0, 1]")
     for low, high in (("battery.charge_derate_onset_fraction", "battery.charge_derate_zero_fraction"),
                       ("braking.regen_min_speed_mps", "braking.regen_full_speed_mps"),
+                      ("battery.min_soc", "battery.max_soc"),
+                      ("battery.derate_cell_voltage_v", "battery.max_cell_voltage_v"),
                       ("inverter.torque_min_nm", "inverter.torque_max_nm"),
                       ("inverter.speed_min_rad_s", "inverter.speed_max_rad_s")):
         lo, hi = np.asarray(get_path(p, low)), np.asarray(get_path(p, high))

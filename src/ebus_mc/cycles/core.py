@@ -216,3 +216,25 @@ def pad_cycles(cycles: list[Cycle], duration_s: float | None = None) -> tuple[li
         out.append(dataclasses.replace(c, time_s=t.copy(), speed_mps=speed, aux_power_w=aux, stop=stop, coast=coast,
                                        channels=channels, meta=meta))
     return out, valid
+
+
+def repeat(cycle: Cycle, times: int) -> Cycle:
+    """The cycle driven ``times`` times in a row, as one cycle (a longer mission: each copy follows the last
+    one sample interval later, its route continues where the last one ended, every per-sample channel and
+    marker repeats). The speed should end where it starts (a mission ends and starts at standstill)."""
+    if int(times) != times or times < 1:
+        raise CycleError(f"repeat: times must be a whole number >= 1, got {times!r}")
+    times = int(times)
+    t = np.asarray(cycle.time_s, float) - float(cycle.time_s[0])
+    step = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    length = float(position_m(cycle)[-1])
+    x, g = np.asarray(cycle.grade_distance_m, float), np.asarray(cycle.grade, float)
+    inner = x < length                       # the table up to the end of the route, then the next copy's
+    xs, gs = [x[inner] + k * length for k in range(times)], [g[inner] for _ in range(times)]
+    xs[-1], gs[-1] = x + (times - 1) * length, g
+    tile = lambda a: None if a is None else np.concatenate([np.asarray(a)] * times)
+    return dataclasses.replace(
+        cycle, name=f"{cycle.name} x{times}", time_s=np.concatenate([t + k * (t[-1] + step) for k in range(times)]),
+        speed_mps=tile(cycle.speed_mps), grade_distance_m=np.concatenate(xs), grade=np.concatenate(gs),
+        aux_power_w=tile(cycle.aux_power_w), stop=tile(cycle.stop), coast=tile(cycle.coast),
+        channels=None if cycle.channels is None else {k: tile(v) for k, v in cycle.channels.items()})

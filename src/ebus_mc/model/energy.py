@@ -42,8 +42,11 @@ class EnergyTerm(NamedTuple):
 ENERGY_TERMS: tuple[EnergyTerm, ...] = (
     EnergyTerm("chem", +1, "cell_energy_kwh", lambda p, pl, x: x.ocv_pack * x.i_b,
                doc="drawn from the cells' open-circuit voltage, u_oc i_b (negative while charging)"),
-    EnergyTerm("line", +1, "grid_energy_kwh", lambda p, pl, x: pl.line_v * x.i_line,
-               doc="drawn from the overhead line at its no-load voltage, E i_line (negative while feeding back)"),
+    EnergyTerm("line", +1, "line_energy_kwh", lambda p, pl, x: pl.line_v * x.i_line,
+               doc="drawn from the overhead line at its no-load voltage, E i_line (negative while feeding back); "
+                   "traction, auxiliaries and in-motion charging on the wire"),
+    EnergyTerm("charge", 0, "charge_energy_kwh", lambda p, pl, x: x.p_chg,
+               doc="put into the battery terminals by in-motion charging on the wire (not part of the demand)"),
     EnergyTerm("batt_out", 0, "battery_energy_out_kwh", lambda p, pl, x: jnp.maximum(x.p_term, 0.0),
                doc="delivered at the pack terminals"),
     EnergyTerm("batt_in", 0, "regen_energy_kwh", lambda p, pl, x: jnp.maximum(-x.p_term, 0.0),
@@ -67,6 +70,9 @@ ENERGY_TERMS: tuple[EnergyTerm, ...] = (
     EnergyTerm("brake", -1, "loss_brake_kwh", lambda p, pl, x: x.f_brake * x.v, doc="friction brakes"),
     EnergyTerm("battery_loss", -1, "loss_battery_kwh", lambda p, pl, x: pl.r_ss * x.i_b * x.i_b + x.rc_loss_w,
                doc="battery internal: R_ss i_b^2 + u_tau^2 / R_tau"),
+    EnergyTerm("charger", -1, "loss_charger_kwh",
+               lambda p, pl, x: x.p_chg * (1.0 / p.supply.charger_efficiency - 1.0),
+               doc="on-board charger from the line to the battery, p_chg (1 / eta_charger - 1)"),
     EnergyTerm("line_loss", -1, "loss_line_kwh", lambda p, pl, x: pl.line_r * x.i_line * x.i_line,
                doc="overhead line and feeder, R_line i_line^2 (zero off the wire)"),
     EnergyTerm("sq_err", 0, None, lambda p, pl, x: x.error * x.error, doc="squared speed error (m2/s2 s)"),

@@ -130,8 +130,13 @@ class Held(NamedTuple):
     hold: Any           # commanded standstill of a stopped bus: the service brake holds it
     u_b: Any            # terminal voltage of the last step (V)
     u_max: Any          # phase-voltage limit from it
-    p_batt_max: Any     # discharge-power limit: the BMS's (terminal voltage >= derating voltage), or the line's
+    p_batt_max: Any     # discharge-power limit: the BMS's (terminal voltage >= derating voltage, SOC floor), or the
+                        # line's less what charging takes
     ocv_pack: Any       # open-circuit voltage at the step's start SOC
+    source_v: Any       # u_oc - u_tau at the step start (V)
+    soc: Any            # SOC at the step start, clipped to [0, 1]
+    p_chg: Any          # in-motion charging power into the battery terminals (W, >= 0; 0 off the wire)
+    limited: Any        # off the wire, the BMS's SOC floor cut the discharge power or the auxiliaries
     grade: Any
     sin_t: Any
     cos_t: Any
@@ -179,14 +184,30 @@ def hold_values(p: BusParams, pl: Plant, s, x, grade_table, grade_dx) -> Held:
     grade = lookup(grade_table, grade_dx, pos_total)
     sin_t, cos_t = road.grade_trig(grade)
     u_max = p.motor.voltage_utilisation * s.u_b
+    soc = battery.clip_soc(soc)
     ocv_pack = p.battery.cells_series * battery.ocv_cell(p.battery.ocv_coefficients, soc)
-    u_derate = p.battery.cells_series * p.battery.derate_cell_voltage_v
-    p_batt_max = u_derate * jnp.maximum(ocv_pack - s.u_tau - u_derate, 0.0) / pl.r_ss
-    # on the wire: the line's maximum power E^2 / 4R (no BMS derating)
+    source = ocv_pack - s.u_tau
+    p_batt_max = battery.discharge_power_limit(p.battery, soc, source, pl.r_ss)
+    p_chg = jnp.where(on_wire, charging_power(p, pl, soc, ocv_pack, source), 0.0)
+    # on the wire: the line's maximum power E^2 / 4R (no BMS derating) less what the charger takes
     p_line_max = pl.line_v * pl.line_v / (4.0 * jnp.maximum(pl.line_r, 1e-6))
-    p_max = jnp.where(on_wire, p_line_max, p_batt_max)
-    return Held(v_cmd, a_cmd, aux_w, active, regen_blend, hold, s.u_b, u_max, p_max, ocv_pack, grade, sin_t,
-                cos_t, mass, m_eq, aero_k, on_wire)
+    p_max = jnp.where(on_wire, jnp.maximum(p_line_max - p_chg / p.supply.charger_efficiency, 0.0), p_batt_max)
+    # off the wire at the BMS's floor the auxiliaries get what the battery still gives (a real bus sheds them
+    # and stops): the battery is never asked for more than its limit
+    limited = ~on_wire & ((battery.discharge_taper(p.battery, soc) < 1.0) | (p_batt_max < aux_w)) & (active > 0)
+    aux_w = jnp.where(on_wire, aux_w, jnp.minimum(aux_w, p_batt_max))
+    return Held(v_cmd, a_cmd, aux_w, active, regen_blend, hold, s.u_b, u_max, p_max, ocv_pack, source, soc, p_chg,
+                limited, grade, sin_t, cos_t, mass, m_eq, aero_k, on_wire)
+
+
+def charging_power(p: BusParams, pl: Plant, soc, ocv_pack, source_v):
+    """In-motion charging power into the battery terminals on the wire (W, >= 0): ``supply.charge_power_w``,
+    ramped to zero over the last ``battery.SOC_TAPER`` below ``supply.charge_target_soc``, within the BMS's
+    charge-current limit (its overvoltage derating, SOC ceiling and maximum cell voltage) at the step's
+    RC state (``battery.steady_charge_current_limit``)."""
+    target = jnp.clip((p.supply.charge_target_soc - soc) / battery.SOC_TAPER, 0.0, 1.0)
+    i_max = battery.steady_charge_current_limit(p.battery, ocv_pack, source_v, pl.r_ss, soc)
+    return jnp.minimum(p.supply.charge_power_w * target, i_max * (source_v + pl.r_ss * i_max))
 
 
 class Drive(NamedTuple):
@@ -228,8 +249,10 @@ def driver(p: BusParams, pl: Plant, h: Held, speed, force_cmd, xi_speed, tau, le
     # regeneration: the motor's limits (regenerating phase-current cap) and the BMS charge-current limit,
     # derated by the last step's terminal overvoltage (or the line's regenerative power on the wire); the
     # auxiliaries take their share of the power
-    charge_power = battery.charge_current_limit(p.battery, h.ocv_pack, h.u_b) * jnp.maximum(h.u_b, 1.0)
-    regen_power = jnp.where(h.on_wire, pl.line_regen_w, charge_power) + h.aux_w
+    charge_power = battery.charge_current_limit(p.battery, h.ocv_pack, h.u_b, h.soc, h.source_v,
+                                                pl.r_ss) * jnp.maximum(h.u_b, 1.0)
+    # on the wire the line takes up to its regenerative power and the charger what it is drawing
+    regen_power = jnp.where(h.on_wire, pl.line_regen_w + h.p_chg / p.supply.charger_efficiency, charge_power) + h.aux_w
     t_regen = jnp.minimum(motor.torque_limit(p.motor, omega_r, regenerating=True),
                           regen_power / jnp.maximum(omega_r, 1e-3))
     force_applied = force_cmd + lead * dforce if lead else force_cmd  # lead is static: RK4 pays nothing
@@ -282,16 +305,26 @@ def battery_state(p: BusParams, pl: Plant, soc, u_tau, p_term, ocv_pack=None):
     return i_b, u_b, ocv_pack, feasible
 
 
-def supply_state(p: BusParams, pl: Plant, soc, u_tau, p_term, on_wire, ocv_pack=None):
+def supply_state(p: BusParams, pl: Plant, soc, u_tau, p_term, on_wire, ocv_pack=None, p_chg=0.0):
     """(battery current, line current, DC-link voltage, open-circuit voltage, feasible) delivering ``p_term``
-    at the DC link: from the overhead line (no-load voltage E behind resistance R, P = (E - R i) i) while
-    ``on_wire``, from the battery otherwise (then the line current is 0, and on the wire the battery's)."""
-    i_b, u_b, ocv_pack, feasible = battery_state(p, pl, soc, u_tau, p_term, ocv_pack)
+    at the DC link: while ``on_wire`` from the overhead line (no-load voltage E behind resistance R,
+    P = (E - R i) i), which also feeds the charger putting ``p_chg`` into the battery (the line delivers
+    p_term + p_chg / eta_charger; the battery takes -p_chg at its terminals); off the wire from the battery
+    (the line current is then 0)."""
+    i_b, u_b, ocv_pack, feasible = battery_state(p, pl, soc, u_tau, jnp.where(on_wire, -p_chg, p_term), ocv_pack)
     line_v = jnp.maximum(pl.line_v, 1.0)  # finite (and differentiable) for a bus without a line too
-    i_line, line_ok = battery.current_for_power(line_v, pl.line_r, p_term)
+    i_line, line_ok = battery.current_for_power(line_v, pl.line_r, p_term + p_chg / p.supply.charger_efficiency)
     zero = jnp.zeros_like(i_b)
-    return (jnp.where(on_wire, zero, i_b), jnp.where(on_wire, i_line, zero),
-            jnp.where(on_wire, line_v - pl.line_r * i_line, u_b), ocv_pack, jnp.where(on_wire, line_ok, feasible))
+    return (i_b, jnp.where(on_wire, i_line, zero), jnp.where(on_wire, line_v - pl.line_r * i_line, u_b), ocv_pack,
+            jnp.where(on_wire, line_ok & feasible, feasible))
+
+
+def bounded_current(h: Held, pl: Plant, i_b, dt):
+    """(battery current, in bounds): the current held so that no step takes the SOC out of [0, 1] (a last
+    guard behind the BMS's limits; a step where it binds is flagged infeasible)."""
+    lo, hi = -(1.0 - h.soc) * pl.capacity_c / dt, h.soc * pl.capacity_c / dt
+    bounded = jnp.clip(i_b, lo, hi)
+    return bounded, bounded == i_b
 
 
 class Instant(NamedTuple):
@@ -314,6 +347,7 @@ class Instant(NamedTuple):
     i_q: Any
     i_b: Any            # battery current (A)
     i_line: Any         # overhead-line current (A), 0 off the wire
+    p_chg: Any          # in-motion charging power into the battery terminals (W), 0 off the wire
     ocv_pack: Any       # open-circuit voltage (V)
     rc_loss_w: Any      # power dissipated in the battery's RC resistance (W)
     error: Any          # speed error (m/s)

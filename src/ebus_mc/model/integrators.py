@@ -47,7 +47,7 @@ import jax.numpy as jnp
 from ..physics import battery, control, motor
 from ..physics.mathops import safe_sqrt
 from .energy import CLAMP_TERM, ENERGY_NAMES, STEP_TERMS, Energies, term_powers
-from .instant import Held, Instant, Plant, driver, electrical_power, once, road_forces, supply_state
+from .instant import Held, Instant, Plant, bounded_current, driver, electrical_power, once, road_forces, supply_state
 from .state import Fast, Slow, State
 
 
@@ -73,7 +73,7 @@ def _energies(values: dict, like) -> Energies:
 # RK4
 # ----------------------------------------------------------------------------------------------
 
-def _rk4_derivative(p, pl: Plant, h: Held, y, tau, soc_of):
+def _rk4_derivative(p, pl: Plant, h: Held, y, tau, soc_of, dt):
     """Time derivatives of every state and the instantaneous quantities (for RK4)."""
     (speed, force_cmd, xi_speed, i_d, i_q, xi_d, xi_q, u_tau, dpos, dq) = y
     d = driver(p, pl, h, speed, force_cmd, xi_speed, tau)
@@ -90,11 +90,14 @@ def _rk4_derivative(p, pl: Plant, h: Held, y, tau, soc_of):
     torque = pl.kt * i_q
     f = road_forces(p, pl, h, speed, torque, d.brake_force)
     p_ac, p_dc, p_term = electrical_power(p, pl, torque, omega_r, u_d, u_q, i_d, i_q, h.aux_w)
-    i_b, i_line, u_b, ocv_pack, feasible = supply_state(p, pl, soc_of(dq), u_tau, p_term, h.on_wire)
+    i_b, i_line, u_b, ocv_pack, feasible = supply_state(p, pl, soc_of(dq), u_tau, p_term, h.on_wire, p_chg=h.p_chg)
+    # every stage within the step-start bounds: their weighted mean then keeps the SOC in [0, 1]
+    i_b, in_bounds = bounded_current(h, pl, i_b, dt)
+    feasible = feasible & in_bounds
     du_tau = battery.rc_derivative(u_tau, i_b, pl.r_tau, pl.c_tau)
     x = Instant(active=h.active, v=speed, omega_r=omega_r, torque=torque, f_motor=f.f_motor, f_roll=f.f_roll,
                 f_aero=f.f_aero, f_grade=f.f_grade, f_brake=f.f_brake, p_ac=p_ac, p_dc=p_dc, p_term=p_term,
-                aux_w=h.aux_w, i_d=i_d, i_q=i_q, i_b=i_b, i_line=i_line, ocv_pack=ocv_pack,
+                aux_w=h.aux_w, i_d=i_d, i_q=i_q, i_b=i_b, i_line=i_line, p_chg=h.p_chg, ocv_pack=ocv_pack,
                 rc_loss_w=u_tau * u_tau / pl.r_tau, error=d.error)
     dy = (f.accel, d.dforce, d.dxi_speed, did, diq, dxi_d, dxi_q, du_tau, speed, i_b)
     extra = dict(i_b=i_b, u_b=u_b, torque=torque, p_term=p_term, feasible=feasible)
@@ -110,7 +113,7 @@ _RK4_SUMMED = tuple(n for n in STEP_TERMS if n not in ("batt_out", "batt_in")) +
 def step_rk4(p, pl: Plant, s: State, h: Held, dt, soc_of) -> StepResult:
     """Classic RK4 over every state (see the module's stepper contract)."""
     y0 = (s.speed, s.force_cmd, s.xi_speed, s.i_d, s.i_q, s.xi_d, s.xi_q, s.u_tau, s.position, s.charge)
-    deriv = lambda y, tau: _rk4_derivative(p, pl, h, y, tau, soc_of)
+    deriv = lambda y, tau: _rk4_derivative(p, pl, h, y, tau, soc_of, dt)
     # The four stages run as a loop over the Butcher tableau, not unrolled: each stage's slopes are then
     # materialised once. Unrolled, XLA recomputed every stage's subexpressions inside each consumer
     # (measured ~6,000 fused ops a step against ~4 x 600 for the derivative; docs/model.md, speed notes).
@@ -206,13 +209,16 @@ def step_semi_implicit(p, pl: Plant, s: State, h: Held, dt, soc_of) -> StepResul
     v_mid = 0.5 * (s.speed + speed_unclamped)  # makes sum(F v_mid dt) = delta KE exactly
     omega_mid = v_mid * pl.gear
     p_ac, p_dc, p_term = electrical_power(p, pl, torque, omega_mid, u_ds, u_qs, i_d, i_q, h.aux_w)
-    i_b, i_line, u_b, ocv_pack, feasible = supply_state(p, pl, None, s.u_tau, p_term, h.on_wire, h.ocv_pack)
+    i_b, i_line, u_b, ocv_pack, feasible = supply_state(p, pl, None, s.u_tau, p_term, h.on_wire, h.ocv_pack,
+                                                        h.p_chg)
+    i_b, in_bounds = bounded_current(h, pl, i_b, dt)
+    feasible = feasible & in_bounds
     decay = pl.rc_decay
     u_tau = battery.rc_exact_step(s.u_tau, i_b, pl.r_tau, decay)
     rc_loss = battery.rc_exact_loss(s.u_tau, i_b, pl.r_tau, pl.tau, dt, decay)
     x = Instant(active=h.active, v=v_mid, omega_r=omega_mid, torque=torque, f_motor=f.f_motor, f_roll=f.f_roll,
                 f_aero=f.f_aero, f_grade=f.f_grade, f_brake=f.f_brake, p_ac=p_ac, p_dc=p_dc, p_term=p_term,
-                aux_w=h.aux_w, i_d=i_d, i_q=i_q, i_b=i_b, i_line=i_line, ocv_pack=ocv_pack,
+                aux_w=h.aux_w, i_d=i_d, i_q=i_q, i_b=i_b, i_line=i_line, p_chg=h.p_chg, ocv_pack=ocv_pack,
                 rc_loss_w=rc_loss / dt, error=d.error)
     energy = {n: pw * dt for n, pw in term_powers(p, pl, x, STEP_TERMS).items()}
     clamp = 0.5 * h.m_eq * (speed_unclamped**2 - speed**2)

@@ -19,12 +19,13 @@ J_PER_KWH = 3.6e6
 #: declared energy term with an output (``energy.ENERGY_TERMS``), then the extremes and checks.
 SCALAR_OUTPUTS = (["energy_per_km_kwh", "cell_energy_per_km_kwh", "pack_energy_used_kwh", "distance_km", "duration_s"]
                   + [t.output for t in ENERGY_TERMS if t.output is not None]
-                  + ["peak_power_kw", "peak_regen_power_kw", "min_soc", "final_soc", "min_voltage_v",
+                  + ["peak_power_kw", "peak_regen_power_kw", "min_soc", "max_soc", "final_soc", "min_voltage_v",
                      "speed_rmse_kmh", "energy_balance_residual"])
 
 TRACE_COLUMNS = [
     "time_s", "speed_kmh", "speed_cmd_kmh", "position_m", "elevation_m", "battery_power_kw",
     "battery_current_a", "battery_voltage_v", "soc", "motor_torque_nm", "motor_speed_rpm", "aux_power_kw",
+    "line_power_kw",
 ]
 
 
@@ -40,7 +41,9 @@ class Extremes(NamedTuple):
     p_min: object
     u_min: object       # terminal voltage (V)
     soc_min: object
+    soc_max: object
     infeasible: object  # count of steps the battery could not deliver
+    limited: object     # count of steps the BMS's SOC floor cut the discharge power (``instant.Held.limited``)
 
 
 def stored_energy(p, pl, s: State):
@@ -69,7 +72,7 @@ def pack_energy_used(p, pl, soc0, soc_end):
     return p.battery.cells_series * pl.capacity_c * battery.ocv_energy_cell(p.battery.ocv_coefficients, soc0, soc_end)
 
 
-def scalars(p, pl, tot, ext: Extremes, s0: State, s_end: State, soc0, cycle_distance_m) -> dict:
+def scalars(p, pl, tot, ext: Extremes, s0: State, s_end: State, soc0, cycle_distance_m, dt) -> dict:
     """The scalar outputs of a run from its energy totals (energy.Energies), extremes and end state."""
     kwh = lambda e: e / J_PER_KWH
     distance = s_end.position
@@ -82,10 +85,10 @@ def scalars(p, pl, tot, ext: Extremes, s0: State, s_end: State, soc0, cycle_dist
     out.update({t.output: kwh(getattr(tot, t.name)) for t in ENERGY_TERMS if t.output is not None})
     out.update(
         peak_power_kw=ext.p_max / 1000.0, peak_regen_power_kw=jnp.maximum(-ext.p_min, 0.0) / 1000.0,
-        min_soc=jnp.minimum(ext.soc_min, soc0), final_soc=soc_final,
+        min_soc=jnp.minimum(ext.soc_min, soc0), max_soc=jnp.maximum(ext.soc_max, soc0), final_soc=soc_final,
         min_voltage_v=ext.u_min, speed_rmse_kmh=3.6 * safe_sqrt(tot.sq_err / jnp.maximum(duration, 1e-9)),
         energy_balance_residual=balance_residual(tot, stored_energy(p, pl, s_end) - stored_energy(p, pl, s0)),
-        infeasible_steps=ext.infeasible, cycle_distance_km=cycle_distance_m / 1000.0,
+        infeasible_steps=ext.infeasible, bms_limited_s=ext.limited * dt, cycle_distance_km=cycle_distance_m / 1000.0,
         kinetic_energy_end_kwh=kwh(0.5 * pl.m_eq * s_end.speed**2),
     )
     return out
@@ -111,5 +114,6 @@ def traces_frame(traces: dict, config: SimConfig, inputs: ModelInputs) -> pd.Dat
         "motor_torque_nm": np.asarray(traces["torque"]),
         "motor_speed_rpm": np.asarray(traces["motor_speed"]) * 60.0 / (2.0 * np.pi),
         "aux_power_kw": np.asarray(traces["aux_power"]) / 1000.0,
+        "line_power_kw": np.asarray(traces["line_power"]) / 1000.0,
     })
     return df[active].reset_index(drop=True)

@@ -57,7 +57,7 @@ def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig) -> Outpu
 
     big = _f(3.0e38)
     acc0 = Energies(**{k: _f(0.0) for k in ENERGY_NAMES})
-    ext0 = Extremes(p_max=-big, p_min=big, u_min=big, soc_min=big, infeasible=_f(0.0))
+    ext0 = Extremes(p_max=-big, p_min=big, u_min=big, soc_min=big, soc_max=-big, infeasible=_f(0.0), limited=_f(0.0))
 
     def block(carry, xs_block):
         s_base, totals, ext = carry
@@ -82,8 +82,9 @@ def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig) -> Outpu
             ext = Extremes(p_max=jnp.where(on, jnp.maximum(ext.p_max, r.p_term), ext.p_max),
                            p_min=jnp.where(on, jnp.minimum(ext.p_min, r.p_term), ext.p_min),
                            u_min=jnp.where(on, jnp.minimum(ext.u_min, r.u_b), ext.u_min),
-                           soc_min=jnp.minimum(ext.soc_min, soc_new),
-                           infeasible=ext.infeasible + jnp.where(r.feasible, 0.0, active))
+                           soc_min=jnp.minimum(ext.soc_min, soc_new), soc_max=jnp.maximum(ext.soc_max, soc_new),
+                           infeasible=ext.infeasible + jnp.where(r.feasible, 0.0, active),
+                           limited=ext.limited + jnp.where(h.limited, active, 0.0))
             return (fast_state._replace(**r.fast._asdict()), delta, acc, ext), (r.i_b, r.u_b, r.torque, h.aux_w)
 
         v_cmd_b, a_cmd_b, aux_base_b, active_b, passengers_b, ambient_b, grid_b = xs_block
@@ -104,13 +105,14 @@ def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig) -> Outpu
                          elevation=lookup(inputs.elevation, inputs.grade_dx, s_out.position),
                          battery_power=blk.terminal / blk_time, battery_current=i_b, battery_voltage=u_b,
                          soc=soc0 - s_out.charge / pl.capacity_c, torque=torque,
-                         motor_speed=s_out.speed * pl.gear, aux_power=blk.aux / blk_time)
+                         motor_speed=s_out.speed * pl.gear, aux_power=blk.aux / blk_time,
+                         line_power=blk.line / blk_time)
         return (s_out, totals, ext), trace
 
     xs = (inputs.speed_cmd, inputs.accel_cmd, inputs.aux_base_w, inputs.active, inputs.passengers,
           inputs.ambient_c, inputs.grid)
     (s_end, tot, ext), traces = jax.lax.scan(block, (s0, acc0, ext0), xs)
-    return Outputs(scalars=scalars(p, pl, tot, ext, s0, s_end, soc0, inputs.cycle_distance_m), traces=traces)
+    return Outputs(scalars=scalars(p, pl, tot, ext, s0, s_end, soc0, inputs.cycle_distance_m, dt), traces=traces)
 
 
 def run(cycle: Cycle | str | os.PathLike, params: BusParams | None = None, config: SimConfig | None = None,

@@ -9,6 +9,12 @@ R_int(T_b) = R_ref exp(k (T_ref - T_b))                         (Fig 5b shape; a
 I_ch,max = x2 I_cell,max clip((f_0 - (u_b/u_oc - 1)) / (f_0 - f_1), 0, 1)
                                             (BMS charge derating by terminal overvoltage)
 
+The BMS's window (``discharge_taper``, ``charge_taper``): discharge power falls linearly to zero over the last SOC_TAPER above
+``min_soc``, charge current over the last SOC_TAPER below ``max_soc``; the charge current is also held to
+the terminal voltage x1 u_cell,max (``max_cell_voltage_v``), the discharge power to x1 u_cell,derate.
+Every function of the SOC clips its argument to [0, 1]: the polynomial of eq 7 is a fit inside that
+range only (outside it gives thousands of volts).
+
 Pack values: series cells add resistance and divide capacitance, parallel
 strings do the opposite, so tau = R_tau C_tau is the cell's.
 """
@@ -17,10 +23,20 @@ import jax.numpy as jnp
 
 from .mathops import safe_sqrt
 
+#: SOC span (fraction) over which the BMS ramps the discharge power to zero above ``min_soc`` and the
+#: charge current to zero below ``max_soc``. Assumption: a linear 2 % ramp (a hard cut would make the
+#: torque limit, and the calibration's derivatives, jump; a BMS's published curves taper over a few %).
+SOC_TAPER = 0.02
+
+
+def clip_soc(soc):
+    """SOC clipped to [0, 1], the range every SOC function (eq 7's fit) is defined on."""
+    return jnp.clip(soc, 0.0, 1.0)
+
 
 def ocv_cell(coefficients, soc):
-    """Eq 7 by Horner's rule in (1 - SOC) (V per cell)."""
-    z = 1.0 - soc
+    """Eq 7 by Horner's rule in (1 - SOC) (V per cell), SOC clipped to [0, 1]."""
+    z = 1.0 - clip_soc(soc)
     out = jnp.zeros_like(z)
     for k in range(coefficients.shape[-1] - 1, -1, -1):
         out = out * z + coefficients[..., k]
@@ -50,20 +66,63 @@ def pack_constants(battery):
     return r_ss, r_tau, c_tau, capacity_c
 
 
-def charge_current_limit(battery, ocv_pack_v, terminal_v):
+def discharge_taper(battery, soc):
+    """Share (0..1) of the discharge power the BMS allows at a SOC: 0 at ``min_soc``, 1 from
+    ``min_soc + SOC_TAPER`` up."""
+    return jnp.clip((clip_soc(soc) - battery.min_soc) / SOC_TAPER, 0.0, 1.0)
+
+
+def charge_taper(battery, soc):
+    """Share (0..1) of the charge current the BMS allows at a SOC: 1 up to ``max_soc - SOC_TAPER``, 0 at
+    ``max_soc``."""
+    return jnp.clip((battery.max_soc - clip_soc(soc)) / SOC_TAPER, 0.0, 1.0)
+
+
+def discharge_power_limit(battery, soc, source_v, r_ss):
+    """BMS discharge-power limit at the terminals (W, >= 0): the power at which the terminal voltage is
+    x1 ``derate_cell_voltage_v``, u_d (source - u_d) / R_ss with source = u_oc - u_tau, times the SOC taper."""
+    u_derate = battery.cells_series * battery.derate_cell_voltage_v
+    return u_derate * jnp.maximum(source_v - u_derate, 0.0) / r_ss * discharge_taper(battery, soc)
+
+
+def charge_current_limit(battery, ocv_pack_v, terminal_v, soc=None, source_v=None, r_ss=None):
     """BMS charge-current limit of the pack (A, >= 0): the per-string limit times the strings in
     parallel, derated linearly from full at an overvoltage u_b / u_oc - 1 = onset to zero at
-    ``charge_derate_zero_fraction``."""
+    ``charge_derate_zero_fraction``; with ``soc``, times the SOC taper below ``max_soc``; with ``source_v``
+    (u_oc - u_tau) and ``r_ss``, at most the current that brings the terminal voltage to x1
+    ``max_cell_voltage_v``."""
     over = terminal_v / jnp.maximum(ocv_pack_v, 1e-3) - 1.0
     onset, zero = battery.charge_derate_onset_fraction, battery.charge_derate_zero_fraction
     derate = jnp.clip((zero - over) / (zero - onset), 0.0, 1.0)
-    return battery.cells_parallel * battery.cell_max_charge_current_a * derate
+    limit = battery.cells_parallel * battery.cell_max_charge_current_a * derate
+    if soc is not None:
+        limit = limit * charge_taper(battery, soc)
+    if source_v is not None:
+        u_top = battery.cells_series * battery.max_cell_voltage_v
+        limit = jnp.minimum(limit, jnp.maximum(u_top - source_v, 0.0) / r_ss)
+    return limit
+
+
+def steady_charge_current_limit(battery, ocv_pack_v, source_v, r_ss, soc):
+    """The BMS charge-current limit (``charge_current_limit``) where the terminal voltage is the one the
+    current itself gives, u_b = source + R_ss i (source = u_oc - u_tau), solved in closed form: with
+    a = source / u_oc - 1, I0 the pack's limit and f_0, f_1 the derating's onset and zero,
+    i = I0 (f_1 - a) / (f_1 - f_0 + I0 R_ss / u_oc), clipped to [0, I0]; then the SOC taper and the
+    maximum-cell-voltage rule."""
+    i0 = battery.cells_parallel * battery.cell_max_charge_current_a
+    onset, zero = battery.charge_derate_onset_fraction, battery.charge_derate_zero_fraction
+    ocv = jnp.maximum(ocv_pack_v, 1e-3)
+    a = source_v / ocv - 1.0
+    i = jnp.clip(i0 * (zero - a) / (zero - onset + i0 * r_ss / ocv), 0.0, i0) * charge_taper(battery, soc)
+    u_top = battery.cells_series * battery.max_cell_voltage_v
+    return jnp.minimum(i, jnp.maximum(u_top - source_v, 0.0) / r_ss)
 
 
 def ocv_energy_cell(coefficients, soc_start, soc_end):
     """Integral of u_oc over SOC from soc_end to soc_start (V; times a cell's charge capacity it is the
-    energy the cell's open-circuit voltage delivers over that SOC window). Exact for eq 7's polynomial."""
-    z0, z1 = 1.0 - soc_start, 1.0 - soc_end
+    energy the cell's open-circuit voltage delivers over that SOC window). Exact for eq 7's polynomial;
+    SOC clipped to [0, 1]."""
+    z0, z1 = 1.0 - clip_soc(soc_start), 1.0 - clip_soc(soc_end)
     out = jnp.zeros_like(z0 + z1)
     for k in range(coefficients.shape[-1]):
         out = out + coefficients[..., k] * (z1 ** (k + 1) - z0 ** (k + 1)) / (k + 1)
