@@ -20,6 +20,11 @@ naming the fit; usable as ``--vehicle DIR/vehicle.toml``), ``noise_spec.toml`` (
 factor per fitted parameter: mean = fit, sigma = its standard error, cut at 3 sigma and at the
 parameter's range), ``calibration.json`` (fit, uncertainty, correlation, training and held-back
 figures) and the held-back part's validation plots.
+
+A fit needs runs that did the job: ``calibrate`` refuses a training part whose run with the starting values
+is not ``ok`` (``engine.run_status``: a bus that stops short, hits its BMS limits or cannot follow the
+speed would be fitted to a mission it did not drive), and ``write_calibration`` runs the fitted bus on the
+whole mission first and writes nothing unless that run is ``ok``.
 """
 
 from __future__ import annotations
@@ -58,6 +63,7 @@ class Calibration:
     correlation: np.ndarray      # (k, k) correlation of the fitted values
     params: BusParams            # the bus with the fitted values
     train_end_s: float
+    train_status: str            # status of the training part's run with the fitted values
     rmse_train_kw: float
     residual_lag1: float
     n_train: int
@@ -67,7 +73,8 @@ class Calibration:
         return {"free": list(self.free), "start": self.start.tolist(), "value": self.value.tolist(),
                 "std": self.std.tolist(), "std_white_residuals": self.std_white.tolist(),
                 "correlation": self.correlation.tolist(), "units": [FIELDS[f].unit for f in self.free],
-                "train_end_s": self.train_end_s, "power_rmse_train_kw": self.rmse_train_kw,
+                "train_end_s": self.train_end_s, "train_status": self.train_status,
+                "power_rmse_train_kw": self.rmse_train_kw,
                 "residual_lag1_autocorrelation": self.residual_lag1, "n_train": self.n_train,
                 "optimizer": self.optimizer}
 
@@ -156,6 +163,12 @@ def calibrate(mission: Cycle, params: BusParams, free: Sequence[str] = DEFAULT_F
         raise CalibrationError(f"--free: '{zero[0]}' starts at 0; the fit works in ratios to the start value "
                                f"(set a non-zero start with --set)")
     inputs = model.prepare_inputs(train, config)
+    status = _run_status(params, inputs, config)
+    if status != "ok":
+        raise CalibrationError(f"mission {mission.name!r}: the training part (t <= {end_s:g} s) with the starting "
+                               f"values runs with status {status}, not ok: the simulated bus does not do that part "
+                               f"of the mission, so its power cannot be fitted (check the vehicle, e.g. its battery "
+                               f"and charging, with 'ebus-mc validate')")
     n_blocks = int(np.asarray(inputs.active).shape[0])
     frame = {"time_s": np.arange(1, n_blocks + 1, dtype=float) * config.trace_dt,
              "battery_power_kw": np.zeros(n_blocks), "position_m": np.zeros(n_blocks)}
@@ -204,10 +217,19 @@ def calibrate(mission: Cycle, params: BusParams, free: Sequence[str] = DEFAULT_F
     for name, x in zip(free, value):
         fitted = replace_path(fitted, name, x)
     return Calibration(free=free, start=start, value=value, std=std, std_white=std_white, correlation=corr,
-                       params=fitted, train_end_s=end_s, rmse_train_kw=math.sqrt(rss / n), residual_lag1=rho,
+                       params=fitted, train_end_s=end_s, train_status=_run_status(fitted, inputs, config),
+                       rmse_train_kw=math.sqrt(rss / n), residual_lag1=rho,
                        n_train=n, optimizer={"method": "scipy.optimize.least_squares (trf) with jax.jacfwd",
                                              "status": int(fit.status), "message": str(fit.message),
                                              "evaluations": int(fit.nfev), "cost": float(fit.cost)})
+
+
+def _run_status(params: BusParams, inputs, config) -> str:
+    """The status (``engine.run_status``) of one run on prepared inputs."""
+    from . import engine, model  # lazy: JAX and the batch machinery load with the first calibration
+
+    out = model.simulate(params, inputs, config)
+    return engine.run_status({k: float(v) for k, v in out.scalars.items()}, params)
 
 
 def _num(x: float) -> str:
@@ -218,8 +240,17 @@ def write_calibration(cal: Calibration, mission: Cycle, base_sources: dict[str, 
                       vehicle_name: str, config=None) -> dict[str, Any]:
     """Write vehicle.toml, noise_spec.toml, calibration.json and the held-back validation; returns the JSON."""
     from .params import write_vehicle
-    from .validate import compare, simulate_mission, write_outputs
+    from .validate import compare, run_summary, simulate_mission, write_outputs
 
+    # the fitted bus on the whole mission first: nothing is written for a bus that does not do it
+    scalars, trace = simulate_mission(mission, cal.params, config)
+    whole = {**compare(mission, trace), **run_summary(scalars, cal.params)}
+    if not whole["comparable"]:
+        raise CalibrationError(
+            f"the fitted vehicle does not do the whole mission {mission.name!r}: status {whole['status']}, distance "
+            f"{whole['simulated_distance_km']:.2f} of {whole['measured_distance_km']:.2f} km, SOC "
+            f"{whole['min_soc']:.3f}-{whole['max_soc']:.3f}; nothing written (fitted values: "
+            + ", ".join(f"{n} = {_num(x)}" for n, x in zip(cal.free, cal.value)) + ")")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     what = f"mission {mission.name}"
@@ -237,16 +268,20 @@ def write_calibration(cal: Calibration, mission: Cycle, base_sources: dict[str, 
                   meta={"name": f"{vehicle_name}-calibrated", "description": f"{vehicle_name} fitted to {what}"},
                   header=header)
     _write_spec(cal, out / "noise_spec.toml", vehicle_name, what)
-    scalars, trace = simulate_mission(mission, cal.params, config)
     train = compare(mission, trace, end_s=cal.train_end_s)
     held = None
     if cal.train_end_s < mission.time_s[-1] - 2.0:
-        held = compare(mission, trace, start_s=cal.train_end_s)
+        # the run is one run of the whole mission: its status, SOC range and speed tracking hold for every window
+        held = {**compare(mission, trace, start_s=cal.train_end_s),
+                **{k: whole[k] for k in ("status", "comparable", "min_soc", "max_soc", "speed_rmse_kmh")}}
         write_outputs(mission, trace, {**held, "citation": citation}, out / "held_back")
     from .validate import road_load_check
 
-    result = {"vehicle": vehicle_name, "mission": mission.name, "calibration": cal.as_dict(), "train": train,
-              "held_back": held, "whole_mission": compare(mission, trace), "citation": citation,
+    result = {"vehicle": vehicle_name, "mission": mission.name,
+              **{k: whole[k] for k in ("status", "comparable", "simulated_distance_km", "measured_distance_km",
+                                       "distance_ratio", "speed_rmse_kmh")},
+              "calibration": cal.as_dict(), "train": train,
+              "held_back": held, "whole_mission": whole, "citation": citation,
               "vehicle_file": str(out / "vehicle.toml"), "noise_spec": str(out / "noise_spec.toml")}
     # with a traction-force channel: the road load on the training part, against the fitted bus
     check = road_load_check(mission, cal.params, end_s=cal.train_end_s)

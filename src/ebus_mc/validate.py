@@ -12,6 +12,12 @@ sum of the compared measured values exactly.
 ``compare(mission, trace, start_s, end_s)`` gives the figures on a time window (the held-back part of a
 calibration), ``validate(...)`` runs the model and writes ``validation.json``, ``power.png``,
 ``cumulative_energy.png``, ``scatter.png`` and ``trace.parquet`` to a folder.
+
+A run that did not do the mission is said so: ``run_summary`` gives the run's ``status`` by the rule every
+command uses (``engine.run_status``: ``ok``, or the flags such as ``voltage_limit``, ``incomplete``),
+``distance_ratio`` (simulated / measured distance) and ``comparable`` (status ``ok``); the energy figures of
+a run that is not ``ok`` are still given, but they are not a prediction of the mission (a bus that stopped
+half-way has a consumption per km over a shorter distance).
 """
 
 from __future__ import annotations
@@ -28,7 +34,8 @@ from .model.outputs import J_PER_KWH
 
 
 #: The keys ``validate --json`` always gives.
-VALIDATION_KEYS = ("measured_kwh_per_km", "simulated_kwh_per_km", "rel_error", "power_rmse_kw", "power_corr")
+VALIDATION_KEYS = ("measured_kwh_per_km", "simulated_kwh_per_km", "rel_error", "power_rmse_kw", "power_corr", "status",
+                   "comparable", "simulated_distance_km", "measured_distance_km", "distance_ratio", "speed_rmse_kmh")
 
 
 class ValidationError(ValueError):
@@ -80,7 +87,7 @@ def compare(mission: Cycle, trace, start_s: float | None = None, end_s: float | 
         "measured_positive_kwh": kwh(np.maximum(meas, 0.0)), "simulated_positive_kwh": kwh(np.maximum(sim, 0.0)),
         "measured_recuperated_kwh": -kwh(np.minimum(meas, 0.0)),
         "simulated_recuperated_kwh": -kwh(np.minimum(sim, 0.0)),
-        "measured_distance_km": d_meas, "simulated_distance_km": d_sim,
+        "measured_distance_km": d_meas, "simulated_distance_km": d_sim, "distance_ratio": d_sim / max(d_meas, 1e-9),
         "start_s": float(a["t_start_s"][sel][0]), "end_s": float(a["t_end_s"][sel][-1]),
         "samples": int(sel.sum()), "resolution_s": float(np.median(w)),
     }
@@ -97,12 +104,36 @@ def simulate_mission(mission: Cycle, params, config=None):
     return model.run(mission, params, config, trace=True)
 
 
+def run_summary(scalars: dict, params) -> dict[str, Any]:
+    """How the simulated run went, by the status rule of every command (``engine.run_status``): ``status``,
+    ``comparable`` (status ``ok``: the figures are a prediction of the mission), the run's ``speed_rmse_kmh``
+    and SOC range, and the time the BMS's SOC floor cut the power."""
+    from . import engine  # lazy: engine pulls in the batch machinery (JAX compile cache, sweeps)
+
+    status = engine.run_status(scalars, params)
+    return {"status": status, "comparable": status == "ok", "speed_rmse_kmh": float(scalars["speed_rmse_kmh"]),
+            "min_soc": float(scalars["min_soc"]), "max_soc": float(scalars["max_soc"]),
+            "final_soc": float(scalars["final_soc"]), "bms_limited_s": float(scalars["bms_limited_s"]),
+            "line_energy_kwh": float(scalars["line_energy_kwh"]), "charge_energy_kwh": float(scalars["charge_energy_kwh"])}
+
+
+def not_ok_line(result: dict) -> str | None:
+    """The line printed above a validation table when its run is not ``ok`` (None when it is)."""
+    if result.get("comparable", True):
+        return None
+    return (f"status {result['status']}: the simulated bus did not do the mission (distance "
+            f"{result['simulated_distance_km']:.2f} of {result['measured_distance_km']:.2f} km, ratio "
+            f"{result['distance_ratio']:.3f}; SOC {result['min_soc']:.3f}-{result['max_soc']:.3f}); the energy "
+            f"figures below are NOT comparable with the measurement")
+
+
 def validate(mission: Cycle, params, config=None, out_dir: str | Path | None = None,
              vehicle_name: str = "", start_s: float | None = None, end_s: float | None = None) -> dict[str, Any]:
     """Simulate the mission and compare; with ``out_dir``, write the JSON, the plots and the trace."""
     scalars, trace = simulate_mission(mission, params, config)
     result = compare(mission, trace, start_s, end_s)
-    result.update(mission=mission.name, vehicle=vehicle_name, speed_rmse_kmh=scalars["speed_rmse_kmh"],
+    result.update(run_summary(scalars, params))
+    result.update(mission=mission.name, vehicle=vehicle_name,
                   simulated_aux_kwh=scalars["aux_energy_kwh"], energy_balance_residual=scalars["energy_balance_residual"],
                   citation=mission.meta.get("citation", ""))
     check = road_load_check(mission, params, start_s, end_s)
@@ -209,5 +240,5 @@ def plot_power_scatter(aligned: dict, ax=None):
     return ax
 
 
-__all__ = ["compare", "validate", "simulate_mission", "aligned_power", "write_outputs", "plot_power",
+__all__ = ["compare", "validate", "run_summary", "not_ok_line", "simulate_mission", "aligned_power", "write_outputs", "plot_power",
            "plot_cumulative_energy", "plot_power_scatter", "ValidationError", "VALIDATION_KEYS"]

@@ -26,6 +26,8 @@ def validate(
     integrator: str = typer.Option("semi-implicit", "--integrator", help="semi-implicit (default) or rk4"),
     out: Optional[Path] = typer.Option(None, "--out", help="folder for validation.json, plots and the trace"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+    strict: bool = typer.Option(False, "--strict", help="exit with status 1 when the run is not ok (the bus did not "
+                                                        "do the mission: voltage_limit, incomplete, ...)"),
 ):
     """Simulate a measured mission and compare with its measured electric power: energy per km, positive and
     recuperated energy, power RMSE and correlation at 1 Hz (plots with --out)."""
@@ -39,15 +41,24 @@ def validate(
         result = run_validate(cyc, p, cfg, out_dir=out, vehicle_name=str(vehicle or "paper-2018"))
     if as_json:
         typer.echo(json.dumps(result))
-        return
-    _print(result, f"ebus-mc validate: {result['vehicle']} on {result['mission']}")
-    if out is not None:
-        typer.echo(f"results: {out}")
+    else:
+        _print(result, f"ebus-mc validate: {result['vehicle']} on {result['mission']}")
+        if out is not None:
+            typer.echo(f"results: {out}")
+    if strict and not result["comparable"]:  # exit 1: the run is the result (2 is a failed command)
+        typer.echo(f"validate --strict: the run's status is {result['status']}, not ok", err=True)
+        raise typer.Exit(1)
 
 
 def _print(r: dict, title: str) -> None:
     from rich.table import Table
 
+    from ..validate import not_ok_line
+
+    c = table_console()
+    warning = not_ok_line(r)
+    if warning:
+        c.print(warning)
     t = Table(title=title)
     for c in ("quantity", "measured", "simulated"):
         t.add_column(c, justify="right")
@@ -56,9 +67,11 @@ def _print(r: dict, title: str) -> None:
     t.add_row("positive (kWh)", f"{r['measured_positive_kwh']:.2f}", f"{r['simulated_positive_kwh']:.2f}")
     t.add_row("recuperated (kWh)", f"{r['measured_recuperated_kwh']:.2f}", f"{r['simulated_recuperated_kwh']:.2f}")
     t.add_row("distance (km)", f"{r['measured_distance_km']:.2f}", f"{r['simulated_distance_km']:.2f}")
-    c = table_console()
     c.print(t)
-    c.print(f"relative error {100 * r['rel_error']:+.1f} %, power RMSE {r['power_rmse_kw']:.1f} kW, "
+    comparable = "" if r.get("comparable", True) else " (NOT comparable: the run is not ok)"
+    c.print(f"status {r.get('status', '?')}, distance ratio {r['distance_ratio']:.4f}, speed RMSE "
+            f"{r.get('speed_rmse_kmh', float('nan')):.2f} km/h")
+    c.print(f"relative error {100 * r['rel_error']:+.1f} %{comparable}, power RMSE {r['power_rmse_kw']:.1f} kW, "
             f"correlation {r['power_corr']:.3f} (1 s)")
     rl = r.get("road_load")
     if rl:
@@ -128,6 +141,10 @@ def calibrate(
     for f, x0, x, s in zip(cal.free, cal.start, cal.value, cal.std):
         t.add_row(f, f"{x0:.5g}", f"{x:.5g}", f"{s:.2g}", result["calibration"]["units"][cal.free.index(f)])
     c.print(t)
+    c.print(f"the fitted bus on the whole mission: status {result['status']}, distance ratio "
+            f"{result['distance_ratio']:.4f}, {result['whole_mission']['simulated_kwh_per_km']:.3f} kWh/km against "
+            f"{result['whole_mission']['measured_kwh_per_km']:.3f} measured "
+            f"({100 * result['whole_mission']['rel_error']:+.1f} %)")
     held = result["held_back"]
     if held:
         _print(held, "held-back part, predicted with the fitted bus")
