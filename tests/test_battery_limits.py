@@ -18,16 +18,23 @@ KWH = 3.6e6
 ZTBUS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ztbus"
 MISSION = ZTBUS / "B183_2021-07-26_03-53-27_2021-07-26_07-18-47.csv"
 needs_mission = pytest.mark.skipif(not MISSION.is_file(), reason=f"shared ZTBus mission {MISSION} is absent")
-INTEGRATORS = [("semi-implicit", 0.04), ("rk4", 0.001)]
+#: rk4 at 2 ms, its stability limit (docs/model.md); every model run here is 100 s long with traces, so the
+#: tests share a few compilations
+INTEGRATORS = [("semi-implicit", 0.04), ("rk4", 0.002)]
+SECONDS = 100.0
 
 
 def pf(p, path):
     return float(np.asarray(get_path(p, path)))
 
 
-def trips(n=3, hold=10.0, v0=10.0, grid=None):
-    """n trips of accelerate to v0, cruise, stop, dwell (50 s each)."""
-    t = np.arange(0.0, 50.0 * n + 0.05, 0.1)
+def run(cyc, p, cfg=None):
+    return model.run(cyc, p, cfg or SimConfig(), trace=True)
+
+
+def trips(hold=10.0, v0=10.0, grid=None):
+    """Two trips of accelerate to v0, cruise, stop, dwell (50 s each)."""
+    t = np.arange(0.0, SECONDS + 0.05, 0.1)
     tt = np.mod(t, 50.0)
     v = np.interp(tt, [0.0, 8.0, 8.0 + hold + 20.0, 16.0 + hold + 20.0, 50.0], [0.0, v0, v0, 0.0, 0.0])
     gx, g = flat_grade()
@@ -45,7 +52,7 @@ def tiny_pack(soc0=0.12, **sets):
 def test_at_the_soc_floor_the_bus_stops_and_the_run_is_flagged(integrator, dt):
     p = tiny_pack()
     cfg = SimConfig(dt=dt, integrator=integrator)
-    s, tr = model.run(trips(), p, cfg, trace=True)
+    s, tr = run(trips(), p, cfg)
     floor = pf(p, "battery.min_soc")
     # the BMS's floor holds: the SOC never goes below it by more than the inverter's no-load draw in a step
     assert s["min_soc"] >= floor - 2e-3 and tr.soc.min() >= 0.0
@@ -65,11 +72,11 @@ def test_at_the_charge_ceiling_regeneration_stops(integrator, dt):
     top = 0.95
     p = load_params(overrides={"braking.regen_max_soc": 1.0, "battery.initial_soc": top, "battery.max_soc": top})
     cfg = SimConfig(dt=dt, integrator=integrator)
-    t = np.arange(0.0, 30.05, 0.1)
+    t = np.arange(0.0, SECONDS + 0.05, 0.1)
     gx, g = flat_grade()
     stop = Cycle("brake", t, np.interp(t, [0.0, 12.0], [12.0, 0.0]), gx, g)   # from 12 m/s to a stop, 1 m/s2
-    at_top, _ = model.run(stop, p, cfg)
-    below, _ = model.run(stop, replace_path(p, "battery.initial_soc", 0.6), cfg)
+    at_top, _ = run(stop, p, cfg)
+    below, _ = run(stop, replace_path(p, "battery.initial_soc", 0.6), cfg)
     assert at_top["max_soc"] <= top + 1e-6
     assert below["regen_energy_kwh"] > 0.05 and at_top["regen_energy_kwh"] < 0.02 * below["regen_energy_kwh"]
     assert at_top["loss_brake_kwh"] > below["loss_brake_kwh"] + 0.03
@@ -90,8 +97,7 @@ def test_on_the_wire_the_line_charges_the_battery(integrator, dt):
     nothing charges."""
     p = replace_path(load_vehicle("ztbus-19m"), "battery.initial_soc", 0.5)
     cfg = SimConfig(dt=dt, integrator=integrator)
-    cyc = trips(n=1, grid=1.0)
-    s, _ = model.run(cyc, p, cfg)
+    s, _ = run(trips(grid=1.0), p, cfg)
     power, eta = pf(p, "supply.charge_power_w"), pf(p, "supply.charger_efficiency")
     duration = s["duration_s"]
     assert s["charge_energy_kwh"] == pytest.approx(power * duration / KWH, rel=2e-3)
@@ -104,7 +110,7 @@ def test_on_the_wire_the_line_charges_the_battery(integrator, dt):
     rise = s["final_soc"] - 0.5
     assert rise == pytest.approx(power * duration / (ocv * float(capacity)), rel=0.02)
     assert abs(s["energy_balance_residual"]) < 1e-4 and engine.run_status(s, p) == "ok"
-    off, _ = model.run(trips(n=1, grid=0.0), p, cfg)
+    off, _ = run(trips(grid=0.0), p, cfg)
     assert off["charge_energy_kwh"] == 0.0 and off["final_soc"] < 0.5
 
 
@@ -114,7 +120,7 @@ def test_charging_tapers_to_its_target():
     target = pf(p, "supply.charge_target_soc")
     p = replace_path(p, "battery.initial_soc", target - 0.03)
     p = replace_path(p, "battery.cell_capacity_ah", 2.0)    # a 2.5 kWh pack charges across the ramp in minutes
-    s, tr = model.run(trips(n=4, grid=1.0), p, SimConfig(), trace=True)
+    s, tr = run(trips(grid=1.0), p)
     assert tr.soc.max() <= target + 1e-4 and s["final_soc"] > target - battery.SOC_TAPER
 
 
@@ -122,11 +128,11 @@ def test_rolling_resistance_on_a_steep_grade_against_the_closed_form():
     """Cruise at constant speed up a constant 15 % grade: rolling loss f_r m g cos(theta) x distance (cos 15 %
     = 0.9889, 1.1 % below 1) and grade work m g sin(theta) x distance."""
     grade = 0.15
-    t = np.arange(0.0, 200.05, 0.1)
+    t = np.arange(0.0, SECONDS + 0.05, 0.1)
     v = np.interp(t, [0.0, 20.0], [0.0, 8.0])
     cyc = Cycle("hill", t, v, np.array([0.0, 1e5]), np.array([grade, grade]))
     p = load_params(overrides={"battery.initial_soc": 0.9})
-    s, tr = model.run(cyc, p, SimConfig(), trace=True)
+    s, tr = run(cyc, p)
     m = pf(p, "vehicle.mass_kg") + pf(p, "vehicle.passengers") * pf(p, "vehicle.passenger_mass_kg")
     g, fr = pf(p, "vehicle.gravity_mps2"), pf(p, "vehicle.rolling_resistance")
     cos, sin = 1 / np.sqrt(1 + grade**2), grade / np.sqrt(1 + grade**2)
