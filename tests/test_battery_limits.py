@@ -223,3 +223,49 @@ def test_without_charging_the_mission_twice_over_is_flagged_not_cheaper():
     assert "voltage_limit" in r["status"] and "incomplete" in r["status"] and not r["comparable"]
     assert r["distance_ratio"] < 0.995 and r["min_soc"] >= pf(p, "battery.min_soc") - 1e-3
     assert "NOT comparable" in validate.not_ok_line(r)
+
+
+def test_a_pack_too_small_is_reported_by_simulate_sweep_and_validate(tmp_path):
+    """The same rule everywhere: simulate --json, a sweep's status column and validate --json (with --strict
+    exiting 1) all call a bus that ran its battery to the floor voltage_limit and incomplete; its SOC stays
+    >= 0."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from ebus_mc.cli import app
+    from ebus_mc.cycles.missions import save_mission
+    from ebus_mc.sweep import draw_table
+    from ebus_mc.noise.spec import load_spec
+
+    cyc = trips()
+    csv = tmp_path / "trips.csv"
+    pd.DataFrame({"time_s": cyc.time_s, "speed_mps": cyc.speed_mps}).to_csv(csv, index=False)
+    small = ["--set", "battery.cell_capacity_ah=0.2", "--set", "battery.initial_soc=0.12"]
+    runner = CliRunner()
+    res = runner.invoke(app, ["simulate", "--cycle", str(csv), "--json", *small])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    assert "voltage_limit" in out["status"] and "incomplete" in out["status"] and out["min_soc"] >= 0.0
+
+    spec = load_spec("paper-2018")
+    df = engine.evaluate(spec, draw_table(spec, 4, "mc", 0), cycle=cyc, params=tiny_pack())
+    assert all("voltage_limit" in s and "incomplete" in s for s in df["status"]) and (df["min_soc"] >= 0).all()
+
+    # a measured mission: the model's own demand as the measured power (the bus it measures does the job)
+    s, tr = run(cyc, load_params())
+    measured = np.interp(cyc.time_s, tr.time_s - 0.5, 1000.0 * tr.battery_power_kw)
+    mission = Cycle("self", cyc.time_s, cyc.speed_mps, cyc.grade_distance_m, cyc.grade,
+                    channels={"measured_power_w": measured, "grid_available": np.zeros_like(cyc.time_s),
+                              "elevation_m": np.zeros_like(cyc.time_s), "door_open": np.zeros_like(cyc.time_s),
+                              "passengers": np.zeros_like(cyc.time_s), "ambient_temperature_c":
+                              np.full_like(cyc.time_s, pf(load_params(), "environment.ambient_temperature_c"))})
+    path = save_mission(mission, tmp_path / "self.parquet")
+    res = runner.invoke(app, ["validate", "--mission", str(path), "--json", "--strict", *small])
+    assert res.exit_code == 1, res.output
+    r = json.loads(res.stdout)
+    assert not r["comparable"] and "incomplete" in r["status"] and r["distance_ratio"] < 0.995
+    res = runner.invoke(app, ["validate", "--mission", str(path), *small])
+    assert res.exit_code == 0 and "NOT comparable" in res.stdout
+    ok = runner.invoke(app, ["validate", "--mission", str(path), "--json", "--strict"])
+    assert ok.exit_code == 0 and json.loads(ok.stdout)["status"] == "ok"

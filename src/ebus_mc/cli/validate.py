@@ -55,10 +55,9 @@ def _print(r: dict, title: str) -> None:
 
     from ..validate import not_ok_line
 
-    c = table_console()
     warning = not_ok_line(r)
     if warning:
-        c.print(warning)
+        table_console().print(warning)
     t = Table(title=title)
     for c in ("quantity", "measured", "simulated"):
         t.add_column(c, justify="right")
@@ -67,6 +66,7 @@ def _print(r: dict, title: str) -> None:
     t.add_row("positive (kWh)", f"{r['measured_positive_kwh']:.2f}", f"{r['simulated_positive_kwh']:.2f}")
     t.add_row("recuperated (kWh)", f"{r['measured_recuperated_kwh']:.2f}", f"{r['simulated_recuperated_kwh']:.2f}")
     t.add_row("distance (km)", f"{r['measured_distance_km']:.2f}", f"{r['simulated_distance_km']:.2f}")
+    c = table_console()
     c.print(t)
     comparable = "" if r.get("comparable", True) else " (NOT comparable: the run is not ok)"
     c.print(f"status {r.get('status', '?')}, distance ratio {r['distance_ratio']:.4f}, speed RMSE "
