@@ -66,3 +66,22 @@ def test_bad_free_parameters_are_named():
         check_free(["motor.count"])
     with pytest.raises(CalibrationError, match="table"):
         check_free(["inverter.efficiency"])
+
+
+def test_a_training_part_that_is_not_ok_is_refused_and_a_fit_that_fails_the_mission_is_not_written(tmp_path):
+    """A bus that cannot drive the training part (off the wire with an almost empty pack: it stops at the BMS
+    floor) is not fitted; a fitted bus that does not do the whole mission writes no vehicle file."""
+    truth = load_vehicle("ztbus-19m")
+    mission = made_mission(truth, noise_kw=1.0)
+    off = {**mission.channels, "grid_available": np.zeros(mission.time_s.size)}
+    empty = replace_path(replace_path(truth, "battery.cell_capacity_ah", 0.2), "battery.initial_soc", 0.1)
+    with pytest.raises(CalibrationError, match="training part .* status .*incomplete.* not ok"):
+        calibrate(Cycle("made", mission.time_s, mission.speed_mps, mission.grade_distance_m, mission.grade,
+                        channels=off), empty, FREE, train_fraction=0.5)
+    cal = calibrate(mission, truth, FREE, train_fraction=0.5, max_evaluations=2)
+    assert cal.train_status == "ok"
+    broken = type(cal)(**{**cal.__dict__, "params": empty})
+    with pytest.raises(CalibrationError, match="does not do the whole mission.*nothing written"):
+        write_calibration(broken, Cycle("made", mission.time_s, mission.speed_mps, mission.grade_distance_m,
+                                        mission.grade, channels=off), {}, tmp_path / "out", "ztbus-19m")
+    assert not (tmp_path / "out" / "vehicle.toml").exists()

@@ -1,0 +1,28 @@
+"""Fit the net rise of the synthetic extremes to the paper's simulated energies (cycles.synth.extremes).
+
+    PYTHONPATH=src python benchmarks/fit_net_rise.py [best|worst ...]
+
+Prints, per preset, the fitted net rise (m), its energy per km and status, and the evaluations; record
+the values as BEST_NET_RISE_M / WORST_NET_RISE_M in src/ebus_mc/cycles/synth/presets.py and regenerate
+the built-in files with ``ebus-mc cycles synth --builtin``.
+"""
+
+import json
+import sys
+import time
+
+from ebus_mc.cycles.synth.extremes import TARGETS, fit_net_rise
+
+
+def main(names):
+    for name in names or list(TARGETS):
+        t0 = time.perf_counter()
+        r = fit_net_rise(name)
+        print(json.dumps({k: v for k, v in r.items() if k != "history"}))
+        for h in r["history"]:
+            print(f"  net rise {h['net_rise_m']:8.2f} m: {h['energy_per_km_kwh']:.4f} kWh/km ({h['status']})")
+        print(f"  {len(r['history']) + 1} runs, {time.perf_counter() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
