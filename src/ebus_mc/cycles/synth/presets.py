@@ -12,11 +12,13 @@ from .planner import synthesize
 
 #: Net elevation change of the synthetic extremes (m): the calibration knobs.
 #: Not published: the paper says only "extreme road-grade -15 % / +15 %" and
-#: that the best case turns the worst case's hills downhill (Sec. 4.2). Chosen
-#: against the model's energy with nominal parameters (targets: best 0.19,
-#: worst 1.34 kWh/km); see cycles/README.md for the numbers they gave.
-WORST_NET_RISE_M = 174.0
-BEST_NET_RISE_M = -125.0
+#: that the best case turns the worst case's hills downhill (Sec. 4.2). Fitted
+#: to the model's energy with nominal parameters (targets: the paper's simulated
+#: best 0.19, worst 1.34 kWh/km) by ``extremes.fit_net_rise``, recorded with
+#: ``python benchmarks/fit_net_rise.py`` (2026-12-19: 0.1905 / 1.3397 kWh/km;
+#: a test checks they still reproduce); see cycles/README.md.
+WORST_NET_RISE_M = 161.0
+BEST_NET_RISE_M = -156.0
 #: Seeds of the built-ins; best and worst share one so that their hills are mirror images.
 REFERENCE_SEED = 11
 EXTREMES_SEED = 2018
