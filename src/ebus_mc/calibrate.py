@@ -268,12 +268,13 @@ def write_calibration(cal: Calibration, mission: Cycle, base_sources: dict[str, 
                   meta={"name": f"{vehicle_name}-calibrated", "description": f"{vehicle_name} fitted to {what}"},
                   header=header)
     _write_spec(cal, out / "noise_spec.toml", vehicle_name, what)
-    train = compare(mission, trace, end_s=cal.train_end_s)
+    run_keys = ("status", "comparable", "min_soc", "max_soc", "speed_rmse_kmh")
+    train = {**compare(mission, trace, end_s=cal.train_end_s), **{k: whole[k] for k in run_keys}}
     held = None
     if cal.train_end_s < mission.time_s[-1] - 2.0:
         # the run is one run of the whole mission: its status, SOC range and speed tracking hold for every window
         held = {**compare(mission, trace, start_s=cal.train_end_s),
-                **{k: whole[k] for k in ("status", "comparable", "min_soc", "max_soc", "speed_rmse_kmh")}}
+                **{k: whole[k] for k in run_keys}}
         write_outputs(mission, trace, {**held, "citation": citation}, out / "held_back")
     from .validate import road_load_check
 
