@@ -111,3 +111,19 @@ def test_semi_implicit_invariants_over_the_parameter_space(p, cyc):
 @given(p=vehicles(), cyc=cycles(100.0))
 def test_rk4_invariants_over_the_parameter_space(p, cyc):
     check_run(p, cyc, SimConfig(dt=0.002, integrator="rk4"))
+
+
+@pytest.mark.parametrize("integrator,dt", [("semi-implicit", 0.04), ("rk4", 0.002)])
+def test_regression_creeping_up_a_steep_grade_keeps_the_gear_loss_positive(integrator, dt):
+    """Kept from a failing example of the property test (hypothesis, 2026-12-19: paper-2018 at gear efficiency
+    0.485, g doubled, creeping at a few cm/s up an 11 % grade): a step that stopped the bus took its powers at
+    the negative mid-step speed of the unclamped update, where a motoring torque made the gear loss negative
+    (-0.0074 kWh) and the balance 1.7 % off. Now the powers are taken at the speed the bus has."""
+    t = np.arange(0.0, 100.05, 0.1)
+    v = np.where((t > 5) & (t < 95), 0.03, 0.0)
+    cyc = Cycle("creep", t, v, np.array([0.0, 100.0, 200.0]), np.array([0.11, 0.0, 0.0]),
+                channels={"grid_available": np.zeros_like(t)})
+    p = load_vehicle("paper-2018")
+    p = replace_path(replace_path(p, "vehicle.gear_efficiency", 0.485), "vehicle.gravity_mps2", 19.62)
+    s, status = check_run(p, cyc, SimConfig(dt=dt, integrator=integrator))
+    assert s["loss_gear_kwh"] >= 0.0 and abs(s["energy_balance_residual"]) < 1e-3

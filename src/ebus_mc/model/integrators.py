@@ -75,7 +75,11 @@ def _energies(values: dict, like) -> Energies:
 
 def _rk4_derivative(p, pl: Plant, h: Held, y, tau, soc_of, dt):
     """Time derivatives of every state and the instantaneous quantities (for RK4)."""
-    (speed, force_cmd, xi_speed, i_d, i_q, xi_d, xi_q, u_tau, dpos, dq) = y
+    (speed_y, force_cmd, xi_speed, i_d, i_q, xi_d, xi_q, u_tau, dpos, dq) = y
+    # a stage of a step that stops the bus can see a negative speed the bus never has: the stage is evaluated
+    # at standstill instead (where a motoring torque would make the gear loss negative), and the work the net
+    # force does on that difference goes to the clamp (``clamp_fix``, as the semi-implicit step books it)
+    speed = jnp.maximum(speed_y, 0.0)
     d = driver(p, pl, h, speed, force_cmd, xi_speed, tau)
     omega_r = speed * pl.gear
     omega_e = p.motor.pole_pairs * omega_r
@@ -100,7 +104,8 @@ def _rk4_derivative(p, pl: Plant, h: Held, y, tau, soc_of, dt):
                 aux_w=h.aux_w, i_d=i_d, i_q=i_q, i_b=i_b, i_line=i_line, p_chg=h.p_chg, ocv_pack=ocv_pack,
                 rc_loss_w=u_tau * u_tau / pl.r_tau, error=d.error)
     dy = (f.accel, d.dforce, d.dxi_speed, did, diq, dxi_d, dxi_q, du_tau, speed, i_b)
-    extra = dict(i_b=i_b, u_b=u_b, torque=torque, p_term=p_term, feasible=feasible)
+    extra = dict(i_b=i_b, u_b=u_b, torque=torque, p_term=p_term, feasible=feasible,
+                 clamp_fix=h.m_eq * f.accel * (speed - speed_y) * h.active)
     return dy, x, extra
 
 
@@ -121,7 +126,7 @@ def step_rk4(p, pl: Plant, s: State, h: Held, dt, soc_of) -> StepResult:
     e_zero = dict(p_term=jnp.zeros_like(s.speed), feasible=jnp.ones_like(s.speed, dtype=bool))
     last_zero = dict(i_b=jnp.zeros_like(s.speed), u_b=jnp.zeros_like(s.speed), torque=jnp.zeros_like(s.speed),
                      feasible=jnp.ones_like(s.speed, dtype=bool))
-    p_zero = {k: jnp.zeros_like(s.speed) for k in _RK4_SUMMED}
+    p_zero = {k: jnp.zeros_like(s.speed) for k in _RK4_SUMMED + ("clamp_fix",)}
 
     def stage(c, x):
         # y: this stage's input state, formed at the end of the previous stage and carried, so it is
@@ -129,10 +134,10 @@ def step_rk4(p, pl: Plant, s: State, h: Held, dt, soc_of) -> StepResult:
         y, k_sum, p_sum, first, _ = c
         a, a_next, w, is_first = x
         k, inst, e = deriv(y, a * dt)
-        pw = term_powers(p, pl, inst, _RK4_SUMMED)
+        pw = {**term_powers(p, pl, inst, _RK4_SUMMED), "clamp_fix": e["clamp_fix"]}
         y_next = tuple(y0_i + a_next * dt * k_i for y0_i, k_i in zip(y0, k))
         k_sum = tuple(ks + w * ki for ks, ki in zip(k_sum, k))
-        p_sum = {n: p_sum[n] + w * pw[n] for n in _RK4_SUMMED}
+        p_sum = {n: p_sum[n] + w * pw[n] for n in p_sum}
         first = dict(p_term=jnp.where(is_first, e["p_term"], first["p_term"]),
                      feasible=jnp.where(is_first, e["feasible"], first["feasible"]))
         last = dict(i_b=e["i_b"], u_b=e["u_b"], torque=e["torque"], feasible=e["feasible"])
@@ -147,7 +152,8 @@ def step_rk4(p, pl: Plant, s: State, h: Held, dt, soc_of) -> StepResult:
     speed_unclamped = s.speed + dy[0]
     stop = h.hold | (speed_unclamped < 0.0)
     speed = jnp.where(stop, 0.0, speed_unclamped)
-    energy[CLAMP_TERM] = energy[CLAMP_TERM] + 0.5 * h.m_eq * (speed_unclamped**2 - speed**2) * h.active
+    energy[CLAMP_TERM] = (energy[CLAMP_TERM] + 0.5 * h.m_eq * (speed_unclamped**2 - speed**2) * h.active
+                          + dt / 6.0 * p_sum["clamp_fix"])
     energy["batt_out"] = jnp.maximum(energy["terminal"], 0.0)
     energy["batt_in"] = jnp.maximum(-energy["terminal"], 0.0)
     fast = Fast(i_d=s.i_d + dy[3], i_q=s.i_q + dy[4], u_tau=s.u_tau + dy[7], u_b=e4["u_b"],
@@ -206,7 +212,11 @@ def step_semi_implicit(p, pl: Plant, s: State, h: Held, dt, soc_of) -> StepResul
     f = road_forces(p, pl, h, s.speed, torque, d.brake_force)
     speed_unclamped = s.speed + dt * f.accel
     speed = jnp.where(h.hold, 0.0, jnp.maximum(speed_unclamped, 0.0))
-    v_mid = 0.5 * (s.speed + speed_unclamped)  # makes sum(F v_mid dt) = delta KE exactly
+    # the mid-step speed makes sum(F v_mid dt) = delta KE exactly; a step that stops the bus (the unclamped
+    # speed below -v0) takes its powers at 0, not at a negative speed the bus never has (where T > 0 the gear
+    # would return energy, a negative loss), and books the difference in the clamp below
+    v_raw = 0.5 * (s.speed + speed_unclamped)
+    v_mid = jnp.maximum(v_raw, 0.0)
     omega_mid = v_mid * pl.gear
     p_ac, p_dc, p_term = electrical_power(p, pl, torque, omega_mid, u_ds, u_qs, i_d, i_q, h.aux_w)
     i_b, i_line, u_b, ocv_pack, feasible = supply_state(p, pl, None, s.u_tau, p_term, h.on_wire, h.ocv_pack,
@@ -221,7 +231,7 @@ def step_semi_implicit(p, pl: Plant, s: State, h: Held, dt, soc_of) -> StepResul
                 aux_w=h.aux_w, i_d=i_d, i_q=i_q, i_b=i_b, i_line=i_line, p_chg=h.p_chg, ocv_pack=ocv_pack,
                 rc_loss_w=rc_loss / dt, error=d.error)
     energy = {n: pw * dt for n, pw in term_powers(p, pl, x, STEP_TERMS).items()}
-    clamp = 0.5 * h.m_eq * (speed_unclamped**2 - speed**2)
+    clamp = 0.5 * h.m_eq * (speed_unclamped**2 - speed**2) + h.m_eq * f.accel * dt * (v_mid - v_raw)
     energy[CLAMP_TERM] = energy[CLAMP_TERM] + clamp * h.active
     fast = Fast(i_d=i_d, i_q=i_q, u_tau=u_tau, u_b=u_b, accel=(speed - s.speed) / dt)
     incr = Slow(speed=dt * f.accel, force_cmd=dt * d.dforce, xi_speed=dt * d.dxi_speed, xi_d=xi_d - s.xi_d,

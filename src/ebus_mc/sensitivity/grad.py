@@ -237,6 +237,15 @@ def bus_elasticities(cycle, params: BusParams | None = None, config=None, *, pat
     params = load_params() if params is None else params
     fn, args = bus_model_fn(cycle, config)
     res = elasticities(fn, params, paths=paths, outputs=outputs, include_arrays=include_arrays, args=args)
+    # the run the derivatives are taken at, by the status rule of every command: elasticities of a bus that
+    # did not do the job (stopped at its battery's floor, fell short) describe that failure, not the bus
+    from .. import engine  # lazy: engine pulls in the batch machinery
+
+    nominal = {k: float(v) for k, v in fn(params, *args).items()}
+    res.meta["status"] = engine.run_status(nominal, params)
+    if res.meta["status"] != "ok":
+        res.meta["notes"].append(f"the run at these parameters has status {res.meta['status']}, not ok: its "
+                                 f"elasticities describe a run that did not do the job")
     res.meta["cycle"] = getattr(cycle, "name", str(cycle))
     res.meta["config"] = {k: getattr(config, k) for k in ("dt", "integrator")} if config is not None else "default"
     return res
