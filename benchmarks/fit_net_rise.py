@@ -12,15 +12,18 @@ import sys
 import time
 
 from ebus_mc.cycles.synth.extremes import TARGETS, fit_net_rise
+from ebus_mc.params import load_params
+from ebus_mc.runs.engine import run_status
 
 
 def main(names):
     for name in names or list(TARGETS):
         t0 = time.perf_counter()
         r = fit_net_rise(name)
-        print(json.dumps({k: v for k, v in r.items() if k != "history"}))
+        status = lambda run: run_status(run["scalars"], load_params())
+        print(json.dumps({**{k: v for k, v in r.items() if k not in ("history", "scalars")}, "status": status(r)}))
         for h in r["history"]:
-            print(f"  net rise {h['net_rise_m']:8.2f} m: {h['energy_per_km_kwh']:.4f} kWh/km ({h['status']})")
+            print(f"  net rise {h['net_rise_m']:8.2f} m: {h['energy_per_km_kwh']:.4f} kWh/km ({status(h)})")
         print(f"  {len(r['history']) + 1} runs, {time.perf_counter() - t0:.0f} s")
 
 

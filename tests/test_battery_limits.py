@@ -8,7 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ebus_mc import engine, model
+from ebus_mc import model
+from ebus_mc.runs import engine
 from ebus_mc.cycles.core import Cycle, flat_grade, repeat
 from ebus_mc.model import SimConfig
 from ebus_mc.params import get_path, load_params, load_vehicle, replace_path
@@ -197,7 +198,7 @@ def test_ztbus_charging_values_are_the_derivation_from_the_off_wire_demand():
 def test_the_mission_twice_over_is_driven_whole_inside_its_soc_window():
     """The shared mission concatenated with itself (6.8 h, 96.6 km): charging on the wire keeps the SOC inside
     its window, the bus covers the distance within 0.5 % and validate says ok."""
-    from ebus_mc import validate
+    from ebus_mc.measured import validate
     from ebus_mc.cycles.missions import load_mission
 
     two = repeat(load_mission(MISSION), 2)
@@ -214,7 +215,7 @@ def test_the_mission_twice_over_is_driven_whole_inside_its_soc_window():
 def test_without_charging_the_mission_twice_over_is_flagged_not_cheaper():
     """The same bus with its charger off runs its battery to the floor, stops short and says so: validate's
     status names voltage_limit and incomplete and marks the figures not comparable; --strict exits 1."""
-    from ebus_mc import validate
+    from ebus_mc.measured import validate
     from ebus_mc.cycles.missions import load_mission
 
     two = repeat(load_mission(MISSION), 2)
@@ -235,7 +236,7 @@ def test_a_pack_too_small_is_reported_by_simulate_sweep_and_validate(tmp_path):
 
     from ebus_mc.cli import app
     from ebus_mc.cycles.missions import save_mission
-    from ebus_mc.sweep import draw_table
+    from ebus_mc.runs.sweep import draw_table
     from ebus_mc.noise.spec import load_spec
 
     cyc = trips()

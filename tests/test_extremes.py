@@ -7,6 +7,8 @@ from ebus_mc import model
 from ebus_mc.cycles.io import load_cycle
 from ebus_mc.cycles.synth import BEST_NET_RISE_M, WORST_NET_RISE_M
 from ebus_mc.cycles.synth.extremes import TARGETS, preset_energy
+from ebus_mc.params import load_params
+from ebus_mc.runs.engine import run_status
 
 
 @pytest.mark.slow
@@ -16,7 +18,7 @@ def test_recorded_net_rise_gives_the_papers_energy(name, rise):
     energy lies on either side of the target; the built-in file is that preset."""
     target = TARGETS[name]
     at = preset_energy(name, rise)
-    assert at["status"] == "ok"
+    assert run_status(at["scalars"], load_params()) == "ok"
     assert at["energy_per_km_kwh"] == pytest.approx(target, abs=0.003)
     assert preset_energy(name, rise - 2.0)["energy_per_km_kwh"] < target < preset_energy(name, rise + 2.0)[
         "energy_per_km_kwh"]

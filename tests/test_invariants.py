@@ -9,7 +9,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ebus_mc import engine, model
+from ebus_mc import model
+from ebus_mc.runs import engine
 from ebus_mc.cycles.core import Cycle
 from ebus_mc.model import SimConfig
 from ebus_mc.params import FIELDS, get_path, load_vehicle, replace_path

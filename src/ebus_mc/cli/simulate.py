@@ -8,7 +8,7 @@ from typing import List, Optional
 
 import typer
 
-from .. import DEFAULT_DT
+from .._xla import DEFAULT_DT
 from ._common import (CELL_OPT, ELEVATION_OPT, MISSION_HELP, RESAMPLE_OPT, SMOOTH_OPT, VEHICLE_HELP, fail,
                       load_cycle_arg, load_mission_arg, load_params_arg, sim_config, table_console)
 
@@ -36,7 +36,8 @@ def simulate(
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ):
     """Simulate one bus on one cycle with the full dynamic model."""
-    from .. import engine, model
+    from .. import model
+    from ..runs import engine
 
     if mission is not None and cycle is not None:
         fail("give --cycle or --mission, not both")

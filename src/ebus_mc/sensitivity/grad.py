@@ -239,7 +239,7 @@ def bus_elasticities(cycle, params: BusParams | None = None, config=None, *, pat
     res = elasticities(fn, params, paths=paths, outputs=outputs, include_arrays=include_arrays, args=args)
     # the run the derivatives are taken at, by the status rule of every command: elasticities of a bus that
     # did not do the job (stopped at its battery's floor, fell short) describe that failure, not the bus
-    from .. import engine  # lazy: engine pulls in the batch machinery
+    from ..runs import engine  # lazy: engine pulls in the batch machinery
 
     nominal = {k: float(v) for k, v in fn(params, *args).items()}
     res.meta["status"] = engine.run_status(nominal, params)

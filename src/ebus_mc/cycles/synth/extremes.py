@@ -31,8 +31,9 @@ TOLERANCE_M = 0.5
 
 
 def preset_energy(name: str, net_rise_m: float, params=None, config=None) -> dict:
-    """Energy per km (and status) of preset ``name`` synthesized with ``net_rise_m``, nominal parameters."""
-    from ... import engine, model
+    """Energy per km of preset ``name`` synthesized with ``net_rise_m`` (nominal parameters), and the run's
+    scalar outputs (``scalars``: the caller judges the run's status with ``runs.engine.run_status``)."""
+    from ... import model  # lazy: JAX loads with the first fit
     from ...params import load_params
     from .planner import synthesize
     from .presets import preset
@@ -41,15 +42,14 @@ def preset_energy(name: str, net_rise_m: float, params=None, config=None) -> dic
     cyc = synthesize(dataclasses.replace(factors, net_rise_m=float(net_rise_m)), seed, name=name)
     p = load_params() if params is None else params
     s, _ = model.run(cyc, p, config)
-    return {"net_rise_m": float(net_rise_m), "energy_per_km_kwh": s["energy_per_km_kwh"],
-            "status": engine.run_status(s, p)}
+    return {"net_rise_m": float(net_rise_m), "energy_per_km_kwh": s["energy_per_km_kwh"], "scalars": s}
 
 
 def fit_net_rise(name: str, target: float | None = None, bracket: tuple[float, float] | None = None,
                  tol_m: float = TOLERANCE_M, params=None, config=None) -> dict:
     """The net rise (m, rounded to 1 m) at which preset ``name`` gives ``target`` kWh/km (default: the paper's).
 
-    Returns ``net_rise_m``, its energy and status, the target and every evaluation (``history``)."""
+    Returns ``net_rise_m``, its energy and run (``scalars``), the target and every evaluation (``history``)."""
     target = TARGETS[name] if target is None else float(target)
     lo, hi = BRACKETS[name] if bracket is None else bracket
     history = [preset_energy(name, lo, params, config), preset_energy(name, hi, params, config)]

@@ -28,9 +28,9 @@ from typing import Any
 
 import numpy as np
 
-from .cycles.core import Cycle
-from ._axes import axes_or_new
-from .model.outputs import J_PER_KWH
+from ..cycles.core import Cycle
+from .._axes import axes_or_new
+from ..model.outputs import J_PER_KWH
 
 
 #: The keys ``validate --json`` always gives.
@@ -97,7 +97,7 @@ def simulate_mission(mission: Cycle, params, config=None):
     """(scalar outputs, 1 s trace) of one bus on a mission."""
     import dataclasses
 
-    from . import model
+    from .. import model
 
     config = config or model.SimConfig(trace=True)
     config = dataclasses.replace(config, trace=True, trace_dt=1.0)
@@ -108,7 +108,7 @@ def run_summary(scalars: dict, params) -> dict[str, Any]:
     """How the simulated run went, by the status rule of every command (``engine.run_status``): ``status``,
     ``comparable`` (status ``ok``: the figures are a prediction of the mission), the run's ``speed_rmse_kmh``
     and SOC range, and the time the BMS's SOC floor cut the power."""
-    from . import engine  # lazy: engine pulls in the batch machinery (JAX compile cache, sweeps)
+    from ..runs import engine  # lazy: engine pulls in the batch machinery (JAX compile cache, sweeps)
 
     status = engine.run_status(scalars, params)
     return {"status": status, "comparable": status == "ok", "speed_rmse_kmh": float(scalars["speed_rmse_kmh"]),
