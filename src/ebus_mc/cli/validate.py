@@ -53,7 +53,7 @@ def validate(
 def _print(r: dict, title: str) -> None:
     from rich.table import Table
 
-    from ..validate import not_ok_line
+    from ..measured.validate import not_ok_line
 
     warning = not_ok_line(r)
     if warning:
