@@ -67,8 +67,9 @@ def test_rows_positive_and_finite(tiny):
 def test_rk4_at_10ms_is_flagged(tiny):
     result, _ = tiny
     r = next(r for r in result["rows"] if r["config"] == "rk4 10 ms")
-    assert r["status"] == "nan" and r["nan_samples"] == 1 and r["flagged_samples"] == 1
-    assert "diverged" in r["note"]
+    # NaN, or (with the bounded battery holding the diverged run finite) flagged not ok: never timed as ok
+    assert r["status"] in ("nan", "flagged") and r["flagged_samples"] == 1
+    assert r["nan_samples"] == (1 if r["status"] == "nan" else 0) and "diverged" in r["note"]
 
 
 def test_scaling_sweep_targets(tiny):

@@ -147,6 +147,8 @@ def to_markdown(result: dict) -> str:
         status = _row_status(r, short=False)
         if r.get("status") == "nan":
             status = f"**NaN: {r.get('nan_samples')}/{r['n']} samples flagged**"
+        elif r.get("status") == "flagged":
+            status = f"**not ok: {r.get('flagged_samples')}/{r['n']} samples flagged**"
         n_text = f"{r['n']}" + (f" ({r['lanes']})" if r.get("lanes") and r["lanes"] != r["n"] else "")
         lines.append(f"| {r['config']} | {r['kind']} | {n_text} | {_fmt(r.get('cycle_s'))} | "
                      f"{_device_text(d)} | {_fmt(r.get('compile_s'), '.2f')} | "

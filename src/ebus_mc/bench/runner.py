@@ -96,7 +96,7 @@ def run_worker(jobs: list[dict], timeout_s: float, progress: Callable[[str], Non
 
 
 def _row_line(r: dict) -> str:
-    if r.get("status") in ("ok", "nan"):
+    if r.get("status") in ("ok", "nan", "flagged"):
         return (f"  {r['config']:<20} {r['kind']:<10} N={r['n']:<6} {r.get('cycle_s', 0):>7.0f} s cycle  "
                 f"compile {r['compile_s']:6.2f} s  run {r['run_s']:8.3f} s  RTF {r['rtf']:>12,.0f}  "
                 f"peak {r['peak_rss_mib']:,.0f} MiB  {r['status']}")

@@ -222,11 +222,19 @@ class _Worker:
                 if job.get("expect_nan") else ""
             row["note"] = (row.get("note", "") + "; " if row.get("note") else "") + (
                 f"diverged: {nan_samples} of {n} samples NaN, flagged 'nan' per sample{expected}")
+        elif flagged:
+            # finite but not ok (the bounded battery keeps a diverged run finite): said so, never timed as ok
+            row["status"] = "flagged"
+            flags = sorted({f for st in status for f in str(st).split(";") if f != "ok"})
+            expected = " (expected: explicit RK4 is unstable at this step, the stiff current loop)" \
+                if job.get("expect_nan") else ""
+            row["note"] = (row.get("note", "") + "; " if row.get("note") else "") + (
+                f"diverged: {flagged} of {n} samples flagged {';'.join(flags)}, finite{expected}")
         else:
             row["status"] = "ok"
             if job.get("expect_nan"):
                 row["note"] = (row.get("note", "") + "; " if row.get("note") else "") + \
-                    "expected NaN (explicit RK4 at a large step) but every sample stayed finite"
+                    "expected NaN (explicit RK4 at a large step) but every sample stayed finite and ok"
         return row
 
 
