@@ -6,7 +6,7 @@ is ``ok`` or names a flag that explains a shortfall (a run short of its distance
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from ebus_mc import model
@@ -86,10 +86,15 @@ def run(cyc, p, cfg):
     return {k: float(v) for k, v in out.scalars.items()}, model.traces_frame(out.traces, cfg, inputs)
 
 
-def check_run(p, cyc, cfg):
+def check_run(p, cyc, cfg, may_break=False):
+    """The invariants of one run. ``may_break``: an explicit integrator, which some parameter vectors push past
+    its stability limit (a stiffer current loop or RC branch): such a run must be flagged as numerically
+    broken (``nan`` or ``energy_imbalance``, never averaged in), and its physics is not checked."""
     cfg = SimConfig(dt=cfg.dt, integrator=cfg.integrator, trace=True)
     s, tr = run(cyc, p, cfg)
     status = engine.run_status(s, p)
+    if may_break and {"nan", "energy_imbalance"} & set(status.split(";")):
+        return s, status
     assert all(np.isfinite(s[k]) for k in model.SCALAR_OUTPUTS), (status, s)
     assert "nan" not in status.split(";")
     assert 0.0 <= s["min_soc"] <= s["max_soc"] <= 1.0 and 0.0 <= tr.soc.min() and tr.soc.max() <= 1.0
@@ -101,17 +106,19 @@ def check_run(p, cyc, cfg):
     return s, status
 
 
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True,
+          database=None, phases=(Phase.explicit, Phase.generate))
 @given(p=vehicles(), cyc=cycles(100.0))
 def test_semi_implicit_invariants_over_the_parameter_space(p, cyc):
     check_run(p, cyc, SimConfig())
 
 
 @pytest.mark.slow
-@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True,
+          database=None, phases=(Phase.explicit, Phase.generate))   # no shrinking: a failure prints as drawn
 @given(p=vehicles(), cyc=cycles(100.0))
 def test_rk4_invariants_over_the_parameter_space(p, cyc):
-    check_run(p, cyc, SimConfig(dt=0.002, integrator="rk4"))
+    check_run(p, cyc, SimConfig(dt=0.002, integrator="rk4"), may_break=True)
 
 
 @pytest.mark.parametrize("integrator,dt", [("semi-implicit", 0.04), ("rk4", 0.002)])
