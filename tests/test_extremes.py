@@ -22,5 +22,5 @@ def test_recorded_net_rise_gives_the_papers_energy(name, rise):
     assert at["energy_per_km_kwh"] == pytest.approx(target, abs=0.003)
     assert preset_energy(name, rise - 2.0)["energy_per_km_kwh"] < target < preset_energy(name, rise + 2.0)[
         "energy_per_km_kwh"]
-    s, _ = model.run(load_cycle(name))
+    s, _ = model.run(load_cycle(name), load_params())
     assert s["energy_per_km_kwh"] == pytest.approx(at["energy_per_km_kwh"], rel=1e-4)

@@ -29,6 +29,8 @@ whole mission first and writes nothing unless that run is ``ok``.
 
 from __future__ import annotations
 
+# Lazy imports: start-up time: scipy.optimize and the model (JAX) load only when a fit runs
+
 import dataclasses
 import json
 import math
@@ -38,8 +40,10 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..cycles.core import Cycle
-from ..params import FIELDS, BusParams, ParameterError, get_path, replace_path, to_flat_dict
+from ..params import FIELDS, BusParams, ParameterError, get_path, replace_path, to_flat_dict, write_vehicle
 from .residuals import ar1_inflation, white_covariance
+from .validate import aligned_power, compare, road_load_check, run_summary, simulate_mission, write_outputs
+from ..noise.spec import load_spec
 
 #: Parameters fitted when none are named: the rolling resistance (tyres on the mission's streets), the
 #: auxiliary load without heating or cooling and the regenerative power the DC link returns on the wire (line
@@ -131,7 +135,6 @@ def calibrate(mission: Cycle, params: BusParams, free: Sequence[str] = DEFAULT_F
     from scipy.optimize import least_squares
 
     from .. import model
-    from .validate import aligned_power
 
     free = check_free(free)
     if not (0.0 < train_fraction <= 1.0):
@@ -230,9 +233,6 @@ def _num(x: float) -> str:
 def write_calibration(cal: Calibration, mission: Cycle, base_sources: dict[str, str], out_dir: str | Path,
                       vehicle_name: str, config=None) -> dict[str, Any]:
     """Write vehicle.toml, noise_spec.toml, calibration.json and the held-back validation; returns the JSON."""
-    from ..params import write_vehicle
-    from .validate import compare, run_summary, simulate_mission, write_outputs
-
     # the fitted bus on the whole mission first: nothing is written for a bus that does not do it
     scalars, trace = simulate_mission(mission, cal.params, config)
     whole = {**compare(mission, trace), **run_summary(scalars, cal.params)}
@@ -267,7 +267,6 @@ def write_calibration(cal: Calibration, mission: Cycle, base_sources: dict[str, 
         held = {**compare(mission, trace, start_s=cal.train_end_s),
                 **{k: whole[k] for k in run_keys}}
         write_outputs(mission, trace, {**held, "citation": citation}, out / "held_back")
-    from .validate import road_load_check
 
     result = {"vehicle": vehicle_name, "mission": mission.name,
               **{k: whole[k] for k in ("status", "comparable", "simulated_distance_km", "measured_distance_km",
@@ -302,7 +301,6 @@ def _write_spec(cal: Calibration, path: Path, vehicle_name: str, what: str) -> N
         lines += [f"lower = {lower!r}", f"upper = {upper!r}", f'unit = "{info.unit}"',
                   f'why = "fitted to {what}: {_num(x)} +- {_num(s)} {info.unit} (1 sigma); {info.doc}"']
     path.write_text("\n".join(lines) + "\n")
-    from ..noise.spec import load_spec
 
     try:
         load_spec(path)
