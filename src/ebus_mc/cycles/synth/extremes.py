@@ -20,7 +20,10 @@ from __future__ import annotations
 
 import dataclasses
 
+from ...params import load_params
 from ..core import CycleError
+from .planner import synthesize
+from .presets import preset
 
 #: The paper's simulated energies (kWh/km) the net rises are fitted to (Table 6 / Sec. 4.2).
 TARGETS = {"best": 0.19, "worst": 1.34}
@@ -34,9 +37,6 @@ def preset_energy(name: str, net_rise_m: float, params=None, config=None) -> dic
     """Energy per km of preset ``name`` synthesized with ``net_rise_m`` (nominal parameters), and the run's
     scalar outputs (``scalars``: the caller judges the run's status with ``runs.engine.run_status``)."""
     from ... import model  # lazy: JAX loads with the first fit
-    from ...params import load_params
-    from .planner import synthesize
-    from .presets import preset
 
     factors, seed = preset(name)
     cyc = synthesize(dataclasses.replace(factors, net_rise_m=float(net_rise_m)), seed, name=name)
