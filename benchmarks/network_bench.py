@@ -43,8 +43,8 @@ def main(argv=None) -> int:
     import pandas as pd
 
     from ebus_mc.runs import engine
-    from ebus_mc.network import import_feed, load_network, write_network
-    from ebus_mc.network.sweep import NetworkSettings, run_network
+    from ebus_mc.networks import import_feed, load_network, write_network
+    from ebus_mc.networks.sweep import NetworkSettings, run_network
     from ebus_mc.noise.spec import load_spec
     from ebus_mc.params import load_params
 

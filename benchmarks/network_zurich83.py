@@ -51,16 +51,16 @@ def main(argv=None) -> int:
         return 2
     import ebus_mc
     from ebus_mc.cycles.missions import load_mission
-    from ebus_mc.network import import_feed
-    from ebus_mc.network.missions import schedule_mission
-    from ebus_mc.network.sweep import network_spec
+    from ebus_mc.networks import import_feed
+    from ebus_mc.networks.missions import schedule_mission
+    from ebus_mc.networks.sweep import network_spec
     from ebus_mc.noise.spec import load_spec
     from ebus_mc.params import load_params
     from ebus_mc.measured.validate import validate
 
     net = import_feed(FEED, elevation_csv=FEED / "shape_elevation.csv")
     _, style, _ = network_spec(load_spec("ztbus-zurich"))
-    from ebus_mc.network.missions import ScheduleFactors
+    from ebus_mc.networks.missions import ScheduleFactors
 
     sch = ScheduleFactors(max_speed_kmh=float(dict(load_spec("ztbus-zurich").mission_base)["speed_limit_kmh"]))
     mission = load_mission(MISSION)

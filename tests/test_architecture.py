@@ -19,7 +19,7 @@ LAYERS = (
     ("model",),
     ("noise", "cycles"),
     ("runs",),
-    ("measured", "sizing", "sensitivity", "bench", "network"),
+    ("measured", "sizing", "sensitivity", "bench", "networks"),
     ("report",),
     ("api", ""),
     ("cli",),

@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ebus_mc.network import BlockRule, NetworkError, import_feed, load_network, write_network
+from ebus_mc.networks import BlockRule, NetworkError, import_feed, load_network, write_network
 from network_feeds import LAT0, lon_at, write_feed
 
 GTFS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "gtfs"

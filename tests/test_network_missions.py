@@ -10,8 +10,8 @@ import pytest
 
 from ebus_mc.cycles.core import cumulative_distance_m
 from ebus_mc.cycles.stats import cycle_stats
-from ebus_mc.network import import_feed
-from ebus_mc.network.missions import ScheduleFactors, catch_up_running_times, schedule_mission
+from ebus_mc.networks import import_feed
+from ebus_mc.networks.missions import ScheduleFactors, catch_up_running_times, schedule_mission
 from network_feeds import write_feed
 
 GTFS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "gtfs"

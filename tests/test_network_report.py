@@ -10,9 +10,9 @@ import pandas as pd
 import pytest
 
 from ebus_mc.model import SimConfig
-from ebus_mc.network import import_feed, load_network, write_network
+from ebus_mc.networks import import_feed, load_network, write_network
 from ebus_mc.report.network import blocks_ranked, build_network_report, route_distributions, route_map
-from ebus_mc.network.sweep import NetworkSettings, run_network
+from ebus_mc.networks.sweep import NetworkSettings, run_network
 from ebus_mc.noise.spec import load_spec
 
 CAIRNS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "gtfs" / "cairns" / "cairns_gtfs.zip"

@@ -9,9 +9,9 @@ import pandas as pd
 import pytest
 
 from ebus_mc.model import SimConfig
-from ebus_mc.network import import_feed
-from ebus_mc.network.missions import ScheduleFactors, schedule_mission
-from ebus_mc.network.sweep import NetworkSettings, bucket_of, evaluate_trip, run_network
+from ebus_mc.networks import import_feed
+from ebus_mc.networks.missions import ScheduleFactors, schedule_mission
+from ebus_mc.networks.sweep import NetworkSettings, bucket_of, evaluate_trip, run_network
 from ebus_mc.noise.spec import load_spec
 from network_feeds import write_feed
 
@@ -78,7 +78,7 @@ def test_block_soc_carried_through_layovers_and_charger_and_resumed(tiny, tmp_pa
 
 def test_a_trip_without_a_mission_is_counted_not_dropped(tiny, tmp_path, monkeypatch):
     from ebus_mc.cycles.synth.factors import MissionFactorError
-    from ebus_mc.network import missions
+    from ebus_mc.networks import missions
 
     real = missions.schedule_mission
 

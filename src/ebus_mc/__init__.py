@@ -16,7 +16,7 @@ __all__ = ["simulate", "sweep", "load_sweep", "network", "load_network_sweep", "
            "NetworkResult", "DEFAULT_DT", "loop_kernels_active", "__version__"]
 #: The names ``ebus_mc.api`` defines, loaded on first use so that ``import ebus_mc`` stays light (the CLI's
 #: start-up does not pay for JAX and pandas until a command simulates).
-_API = ("simulate", "sweep", "load_sweep", "load_network_sweep", "SimulationResult", "SweepResult", "NetworkResult")
+_API = ("simulate", "sweep", "load_sweep", "network", "load_network_sweep", "SimulationResult", "SweepResult", "NetworkResult")
 
 
 def __getattr__(name):
@@ -24,10 +24,6 @@ def __getattr__(name):
         from . import api  # lazy: start-up time (see _API)
 
         return getattr(api, name)
-    if name == "network":  # the package ebus_mc.network, callable as ebus_mc.network(...) (see its __init__)
-        import importlib  # lazy: start-up time (see _API)
-
-        return importlib.import_module(".network", __name__)
     raise AttributeError(f"module 'ebus_mc' has no attribute {name!r}")
 
 

@@ -183,6 +183,6 @@ def sweep(spec="paper-2018", cycle="reference", vehicle=None, overrides: Mapping
     return load_sweep(folder)
 
 
-# networks: the implementation lives in the network package (same layer as the sweeps it runs), so that the
-# package ``ebus_mc.network`` can be called as ``ebus_mc.network(...)`` without importing this module
-from .network.entry import NetworkResult, load_network_sweep, run as network  # noqa: E402
+# networks: the implementation lives in the networks package (same layer as the sweeps it runs); the root
+# function is ``ebus_mc.network``
+from .networks.entry import NetworkResult, load_network_sweep, run as network  # noqa: E402

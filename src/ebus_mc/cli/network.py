@@ -34,7 +34,7 @@ def import_(
     overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing network folder"),
 ):
     """Import one service day of a GTFS feed: trips, stop distances along the shapes, elevation, blocks."""
-    from ..network import BlockRule, NetworkError, import_feed, write_network
+    from ..networks import BlockRule, NetworkError, import_feed, write_network
 
     with user_errors(NetworkError):
         rule = BlockRule(min_layover_s=min_layover_s, max_deadhead_m=max_deadhead_m,
@@ -102,9 +102,9 @@ def sweep(
     """Every trip and block of a network, N samples each: trips.parquet, blocks.parquet, network_summary.json."""
     check_sampling(sampler, n, "network sweep")
     from ..runs.distributed import DistributedError
-    from ..network import NetworkError, load_network
-    from ..network.missions import ScheduleFactors
-    from ..network.sweep import NetworkSettings, run_network, with_battery_kwh
+    from ..networks import NetworkError, load_network
+    from ..networks.missions import ScheduleFactors
+    from ..networks.sweep import NetworkSettings, run_network, with_battery_kwh
     from ..noise.spec import SpecError
     from ..runs.store import FolderError
 
@@ -154,7 +154,7 @@ def report(
     dpi: int = typer.Option(110, "--dpi"),
 ):
     """Route map coloured by p95 kWh/km, per-route distributions, blocks ranked by P(finish), the infeasible."""
-    from ..network import NetworkError
+    from ..networks import NetworkError
     from ..report.network import build_network_report
 
     with user_errors(NetworkError):

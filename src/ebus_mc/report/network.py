@@ -90,8 +90,8 @@ def build_network_report(run_dir: str | Path, out_dir: str | Path | None = None,
     from .figures import _figure, _save
     from ..sizing.analysis import block_outcomes
     from ..sizing.folder import BlockSweep
-    from ..network.day import NetworkSettings, sizing_block, wide
-    from ..network.tables import NetworkError, load_network
+    from ..networks.day import NetworkSettings, sizing_block, wide
+    from ..networks.tables import NetworkError, load_network
 
     run = Path(run_dir)
     for f in ("trips.parquet", "network_summary.json", "manifest.json"):

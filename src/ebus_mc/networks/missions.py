@@ -279,5 +279,5 @@ def schedule_mission(net: Network, trip_id: str, factors: MissionFactors | None 
         "smoothing_window_s": round(width * f.dt_s, 6),
     }
     return Cycle(name=name or f"trip-{trip_id}", time_s=t, speed_mps=speed, grade_distance_m=gx, grade=gtab,
-                 aux_power_w=aux, stop=stop, source=f"ebus_mc.network.schedule_mission({trip_id!r}, seed={seed})",
+                 aux_power_w=aux, stop=stop, source=f"ebus_mc.networks.schedule_mission({trip_id!r}, seed={seed})",
                  synthesized=True, meta=meta)

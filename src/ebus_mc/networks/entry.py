@@ -1,7 +1,7 @@
 """``ebus_mc.network(...)``: a network sweep from Python, with names and paths as on the command line.
 
-The root API (``ebus_mc.api``) re-exports these; they live here so that the package ``ebus_mc.network`` is
-callable (``ebus_mc.network(...)`` is ``run(...)``) without an import up to the API layer.
+The root API (``ebus_mc.api``) re-exports these (``ebus_mc.network(...)`` is ``run(...)``); they live here,
+in the layer of the sweeps they run, so that the package needs no import up to the API layer.
 """
 
 from __future__ import annotations
