@@ -29,7 +29,7 @@ def validate(
     out: Optional[Path] = typer.Option(None, "--out", help="folder for validation.json, plots and the trace"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
     strict: bool = typer.Option(False, "--strict", help="exit with status 1 when the run is not ok (the bus did not "
-                                                        "do the mission: voltage_limit, incomplete, ...)"),
+                                                        "do the mission: voltage_limit, incomplete or another flag)"),
 ):
     """Simulate a measured mission and compare with its measured electric power: energy per km, positive and
     recuperated energy, power RMSE and correlation at 1 Hz (plots with --out)."""
