@@ -125,6 +125,7 @@ BAD_COMMANDS = [
     (["sweep", "--vehicle", "{bad}"], "did you mean 'vehicle.passenger_mass_kg'"),
     (["sweep", "--set", "vehicle.mas_kg=1"], "did you mean 'vehicle.mass_kg'"),
     (["simulate", "--cycle", "nope"], "not a built-in cycle"),
+    (["simulate", "--integrator", "rk5"], "--integrator 'rk5': expected one of semi-implicit, rk4 (did you mean 'rk4'?)"),
     (["block", "referance-day"], "did you mean 'reference-day'"),
     (["sensitivity", "--method", "oat", "--spec", "nope"], "not a built-in noise spec"),
     (["sensitivity", "--method", "corr"], "--method corr needs --sweep"),

@@ -38,6 +38,9 @@ import warnings
 #: and ADVISOR's Manhattan, Orange County and New York Bus; 0.1 % on all but New York Bus) and within 2 % in
 #: peak power, at half the cost of 20 ms (docs/model.md, "Step size").
 DEFAULT_DT = 0.04
+#: The integrators ``SimConfig.integrator`` accepts (``model.integrators.STEPPERS`` has one stepper each);
+#: declared here, beside the default step, so that the CLI checks ``--integrator`` without importing JAX.
+INTEGRATORS = ("semi-implicit", "rk4")
 
 
 #: Bytes a loop trip may touch and still be compiled as one kernel (XLA's default: 1024). Effectively

@@ -33,7 +33,8 @@ from typing import Any, Iterable, Iterator, NoReturn, Optional
 
 import typer
 
-from .._xla import DEFAULT_DT
+from .._names import did_you_mean
+from .._xla import DEFAULT_DT, INTEGRATORS
 
 #: Exit status of every failed command (bad input, impossible option, a library error).
 EXIT_FAILURE = 2
@@ -172,7 +173,15 @@ VEHICLE_OPT = typer.Option(None, "--vehicle", help=VEHICLE_HELP)
 PARAMS_OPT = typer.Option(None, "--params", help="TOML parameter file (entries to change)")
 SET_OPT = typer.Option(None, "--set", help="override a parameter: section.name=value (repeatable)")
 DT_OPT = typer.Option(DEFAULT_DT, "--dt", help="time step (s)")
-INTEGRATOR_OPT = typer.Option("semi-implicit", "--integrator", help="semi-implicit (default) or rk4")
+def _check_integrator(value: str) -> str:
+    """``--integrator`` checked when parsed, before any model (JAX) is imported."""
+    if value not in INTEGRATORS:
+        fail(f"--integrator {value!r}: expected one of {', '.join(INTEGRATORS)}{did_you_mean(value, INTEGRATORS)}")
+    return value
+
+
+INTEGRATOR_OPT = typer.Option("semi-implicit", "--integrator", help="semi-implicit (default) or rk4",
+                              callback=_check_integrator)
 SPEC_OPT = typer.Option("paper-2018", "--spec", help="noise spec name (noise_specs/) or TOML path")
 CYCLE_OPT = typer.Option("reference", "--cycle", help="built-in cycle name or a CSV/Parquet file")
 MISSION_OPT = typer.Option(..., "--mission", help=MISSION_HELP)

@@ -79,7 +79,7 @@ def _print_run(cyc, s: dict, cfg, status: str) -> None:
             ("distance / duration", f"{s['distance_km']:.2f} km / {s['duration_s']:.0f} s"),
             ("battery energy out / regenerated in", f"{s['battery_energy_out_kwh']:.2f} / {s['regen_energy_kwh']:.2f} kWh"),
             ("auxiliary energy", f"{s['aux_energy_kwh']:.2f} kWh"),
-            ("peak propulsion / regen battery power", f"{s['peak_power_kw']:.1f} / {s['peak_regen_power_kw']:.1f} kW"),
+            ("peak propulsion / regen DC-link power", f"{s['peak_power_kw']:.1f} / {s['peak_regen_power_kw']:.1f} kW"),
             ("SOC min / final", f"{s['min_soc']:.3f} / {s['final_soc']:.3f}"),
             ("min terminal voltage", f"{s['min_voltage_v']:.1f} V"),
             ("speed-tracking RMSE", f"{s['speed_rmse_kmh']:.3f} km/h"),

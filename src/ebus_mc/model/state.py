@@ -11,10 +11,7 @@ import dataclasses
 import math
 from typing import Any, NamedTuple
 
-from .._xla import DEFAULT_DT
-
-#: The integrators ``SimConfig.integrator`` accepts (``integrators.STEPPERS`` has one stepper each).
-INTEGRATORS = ("semi-implicit", "rk4")
+from .._xla import DEFAULT_DT, INTEGRATORS  # noqa: F401 (INTEGRATORS: re-exported, declared in _xla)
 
 
 @dataclasses.dataclass(frozen=True)
