@@ -106,13 +106,7 @@ def cycle_summary(path: str | os.PathLike) -> dict[str, Any]:
     try:
         with open(path, encoding="utf-8") as fh:
             for lineno, line in enumerate(fh, start=1):
-                if line.startswith("#"):
-                    body = line[1:].strip()
-                    if ":" in body:
-                        k, v = body.split(":", 1)
-                        header.setdefault(k.strip().lower(), v.strip())
-                    continue
-                if not line.strip():
+                if _preamble_line(line, header):
                     continue
                 row = [c.strip() for c in line.rstrip("\r\n").split(",")]
                 if cols is None:
@@ -202,6 +196,18 @@ class _Table:
         return num
 
 
+def _preamble_line(line: str, header: dict[str, str]) -> bool:
+    """True for a line before (or between) the data that is no data: a ``#`` comment, whose ``key: value`` goes
+    into ``header`` (the first of a key wins), or a blank line."""
+    if line.startswith("#"):
+        body = line[1:].strip()
+        if ":" in body:
+            k, v = body.split(":", 1)
+            header.setdefault(k.strip().lower(), v.strip())
+        return True
+    return not line.strip()
+
+
 def _read_csv(path: Path) -> _Table:
     import pandas as pd
 
@@ -210,14 +216,7 @@ def _read_csv(path: Path) -> _Table:
     try:
         with open(path, encoding="utf-8") as fh:
             for line in fh:
-                if line.startswith("#"):
-                    n_comment += 1
-                    body = line[1:].strip()
-                    if ":" in body:
-                        k, v = body.split(":", 1)
-                        header.setdefault(k.strip().lower(), v.strip())
-                    continue
-                if not line.strip():
+                if _preamble_line(line, header):
                     n_comment += 1
                     continue
                 names = [c.strip() for c in line.rstrip("\r\n").split(",")]
