@@ -105,3 +105,32 @@ def test_root_api_network(tiny, tmp_path):
     r = ebus_mc.network(tiny, spec="paper-2018", n=8, out=tmp_path / "api", variants=1, dt=0.1)
     assert isinstance(r, ebus_mc.NetworkResult) and len(r.trips) == 16 and len(r.blocks) == 8
     assert r.summary["network"]["trips"] == 2 and (r.folder / "network_summary.json").is_file()
+
+
+@pytest.mark.slow
+def test_results_do_not_depend_on_how_blocks_are_grouped(tmp_path):
+    # five trips, three vehicles (trips overlapping in time need their own bus), one trip in a longer bucket
+    trips = [("T1", 0, [("08:00:00", "08:00:00"), ("08:02:00", "08:02:30"), ("08:05:00", "08:05:00")]),
+             ("T2", 0, [("08:01:00", "08:01:00"), ("08:03:00", "08:03:00"), ("08:06:00", "08:06:00")]),
+             ("T3", 0, [("08:02:00", "08:02:00"), ("08:08:00", "08:08:00"), ("08:14:00", "08:14:00")]),
+             ("T4", 1, [("08:15:00", "08:15:00"), ("08:17:30", "08:17:30"), ("08:20:00", "08:20:00")]),
+             ("T5", 1, [("08:16:00", "08:16:00"), ("08:18:00", "08:18:30"), ("08:21:00", "08:21:00")])]
+    net = import_feed(write_feed(tmp_path / "f", trips=trips), date="20240102")
+    assert len(net.block_trips()) == 3
+    spec = load_spec("paper-2018")
+    st = NetworkSettings(variants=2, chargers=((net.trip("T1")["last_stop_id"], 100.0),))
+    runs = {g: run_network(net, spec, n=8, out_dir=tmp_path / f"g{g}", config=CFG, settings=st, progress=False,
+                           group_size=g) for g in (1, 3)}
+    assert json.loads((runs[3] / "timings.json").read_text())["groups_run"] == 1
+    assert sorted(json.loads((runs[3] / "timings.json").read_text())["buckets_s"]) == [600.0, 1200.0]
+    for name in ("trips.parquet", "blocks.parquet"):
+        a, b = (pd.read_parquet(runs[g] / name) for g in (1, 3))
+        pd.testing.assert_frame_equal(a, b, check_exact=True)
+    t = pd.read_parquet(runs[3] / "trips.parquet")
+    assert len(t) == 5 * 8 and t["energy_kwh"].notna().all()
+    # each block's own trips and samples: the SOC a trip starts at is where its block's layover left it
+    for _, g in t.groupby("block_id"):
+        g = g.sort_values(["position", "sample"])
+        for k in range(1, g["position"].max() + 1):
+            prev, cur = g[g["position"] == k - 1], g[g["position"] == k]
+            assert np.array_equal(cur["soc_start"].to_numpy(), prev["layover_soc_end"].to_numpy())

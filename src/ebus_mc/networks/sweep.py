@@ -41,6 +41,7 @@ import dataclasses
 import math
 import platform
 import time
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -101,6 +102,10 @@ def network_spec(spec):
     return params_only, factors, [f.name for f in spec.factors if f.is_mission]
 
 
+#: Blocks a task (one chunk file, one Dask task): their trips run side by side in the engine.
+GROUP_BLOCKS = 16
+
+
 class _Job(NamedTuple):
     net: Network
     spec: Any
@@ -113,12 +118,91 @@ class _Job(NamedTuple):
     seed: int
     settings: NetworkSettings
     trip_index: dict
+    block_trips: dict      # block_id -> its trip ids in order
+    slots: int             # trips an engine call holds (padded to it): the lanes are slots x variants x samples
+
+
+@lru_cache(maxsize=16)
+def _trips_fn(config, in_axes):
+    """The model vmapped over samples (inner axis) and over cycles (outer axis: one cycle a row of lanes):
+    (C, L) lanes on C cycles, the inputs not repeated per lane."""
+    import jax
+
+    from .. import model
+    from ..compile_cache import Executables
+
+    inner = jax.vmap(lambda p, inp: model.simulate(p, inp, config).scalars, in_axes=(in_axes, None))
+    fn = jax.jit(jax.vmap(inner, in_axes=(in_axes, 0)))
+    return Executables(fn, ("networks.trips", config, in_axes))
+
+
+def run_cycles(batch, inputs: list, lane_cycle: np.ndarray, config, rows: int | None = None,
+               max_lanes: int = 8192) -> dict:
+    """Scalar outputs of every lane of ``batch`` (m,), lane j on ``inputs[lane_cycle[j]]`` (every input of one
+    shape: one bucket).
+
+    The lanes are laid out as ``rows`` rows (cycles; ``len(inputs)`` when None, the rest padding) of L lanes,
+    L the largest count of lanes on one cycle rounded up to whole 16-lane shards for every worker thread
+    (``engine._round_chunk``); padding repeats a row's last lane, or row 0. The shape depends only on
+    ``rows`` and L, so one executable serves a bucket whatever trips fill it, and a lane's result does not
+    depend on the others in its call. Rows are split over the worker threads by lanes; calls of more than
+    ``max_lanes`` lanes run in parts.
+    """
+    import jax
+
+    from ..runs import engine
+
+    lane_cycle = np.asarray(lane_cycle, dtype=np.int64)
+    n_cyc = len(inputs)
+    rows = n_cyc if rows is None else int(rows)
+    if rows < n_cyc:
+        raise ValueError(f"run_cycles: {n_cyc} cycles do not fit {rows} rows")
+    members = [np.flatnonzero(lane_cycle == c) for c in range(n_cyc)]
+    nw = engine.n_workers()
+    width = engine._round_chunk(max(max(m.size for m in members), 1))
+    idx = np.empty((rows, width), dtype=np.int64)
+    for c in range(rows):
+        m = members[c] if c < n_cyc and members[c].size else members[0]
+        idx[c] = np.concatenate([m, np.full(width - m.size, m[-1])])
+    stacked = jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]),
+                                     *[inputs[min(c, n_cyc - 1)] if c < n_cyc else inputs[0] for c in range(rows)])
+    devices = jax.devices()
+    on_device = [jax.device_put(stacked, d) for d in devices]
+    fn = _trips_fn(config, batch.in_axes)
+    part = engine._round_chunk(max(1, min(width, max_lanes // rows)))
+    shard = part // nw
+    pool = engine._pool(nw)
+
+    def run_shard(k: int, cols: np.ndarray) -> dict:
+        sub = idx[:, cols]
+        p = batch.take(sub.ravel()).params
+        p = jax.tree_util.tree_map(lambda leaf, a: np.asarray(leaf).reshape(sub.shape + np.shape(leaf)[1:])
+                                   if a == 0 else leaf, p, batch.in_axes, is_leaf=lambda x: x is None)
+        out = fn(jax.device_put(p, devices[k % len(devices)]), on_device[k % len(devices)])
+        return {key: np.asarray(v) for key, v in out.items()}
+
+    grid: dict[str, np.ndarray] = {}
+    for start in range(0, width, part):
+        cols = np.arange(start, min(start + part, width))
+        cols = np.concatenate([cols, np.full(part - cols.size, cols[-1])])
+        futures = [pool.submit(run_shard, k, cols[k * shard:(k + 1) * shard]) for k in range(nw)]
+        shards = [f.result() for f in futures]
+        for key in shards[0]:
+            block = np.concatenate([sh[key] for sh in shards], axis=1)[:, :min(part, width - start)]
+            grid.setdefault(key, []).append(block)
+    grid = {k: np.concatenate(v, axis=1) for k, v in grid.items()}
+    out = {k: np.full(lane_cycle.size, np.nan) for k in grid}
+    for c in range(n_cyc):
+        m = members[c]
+        for k, v in grid.items():
+            out[k][m] = v[c, :m.size]
+    return out
 
 
 def evaluate_trip(spec, rows: pd.DataFrame, cycles: list, variant: np.ndarray, params, config,
                   set_paths: dict, chunk: int | None = None, bucket_s: float | None = None) -> pd.DataFrame:
     """The engine's outputs for each row, sample i on ``cycles[variant[i]]`` padded to its bucket (or to
-    ``bucket_s``)."""
+    ``bucket_s``): ``run_cycles`` on one trip, as a network sweep runs its trips."""
     from .. import model
     from ..runs import engine
     from ..noise.apply import apply_factors
@@ -129,13 +213,14 @@ def evaluate_trip(spec, rows: pd.DataFrame, cycles: list, variant: np.ndarray, p
     batch = apply_factors(params, rows, spec)
     for path, values in set_paths.items():
         batch = batch.replace(path, np.asarray(values, dtype=np.float64).reshape(n))
+    variant = np.asarray(variant)
     outputs: dict[str, np.ndarray] = {}
     for v, cyc in enumerate(cycles):
         idx = np.flatnonzero(variant == v)
         if idx.size == 0:
             continue
-        out = engine.run_batch(batch.take(idx), bucket_inputs(cyc, config, bucket_s), config,
-                               chunk_size=chunk)
+        out = run_cycles(batch.take(idx), [bucket_inputs(cyc, config, bucket_s)], np.zeros(idx.size, int), config,
+                         max_lanes=chunk or 8192)
         for k, x in out.items():
             outputs.setdefault(k, np.full(n, np.nan))[idx] = x
     df = rows[["sample"]].copy()
@@ -145,88 +230,197 @@ def evaluate_trip(spec, rows: pd.DataFrame, cycles: list, variant: np.ndarray, p
     return df
 
 
-def _run_block(job: _Job, item: tuple[int, str, tuple]) -> pd.DataFrame:
-    """Every trip of one block for all samples, SOC carried, layovers charged: one chunk file."""
-    from ..cycles.synth.factors import MissionFactorError
-    from ..runs.engine import _round_chunk
-    from ..sizing.charging import layover
-    from ..sizing.blocks import factor_scopes
-    from ..sizing.run import _pack, trip_tables
-    from .missions import schedule_mission
+class _Block:
+    """One block's state in a group: its tables, SOC, the next trip and the rows written so far."""
 
-    b_index, block_id, trip_ids = item
-    trip_ids = list(trip_ids)
-    st = job.settings
-    blk, powers = sizing_block(job.net, block_id, trip_ids, st)
-    bseed = block_seed(job.seed, b_index)
-    block_table, tables = trip_tables(job.spec, blk, job.n, job.sampler, bseed)
-    pack = _pack(blk, job.spec, job.params, block_table)
-    per_block, per_trip = factor_scopes(job.spec, blk)
-    n = job.n
+    def __init__(self, job: "_Job", b_index: int, block_id: str):
+        from ..sizing.blocks import factor_scopes
+        from ..sizing.run import _pack, trip_tables
+
+        st = job.settings
+        self.b_index, self.block_id = b_index, str(block_id)
+        self.trip_ids = list(job.block_trips[block_id])
+        self.blk, self.powers = sizing_block(job.net, block_id, self.trip_ids, st)
+        self.block_table, self.tables = trip_tables(job.spec, self.blk, job.n, job.sampler,
+                                                    block_seed(job.seed, b_index))
+        self.pack = _pack(self.blk, job.spec, job.params, self.block_table)
+        self.per_block, self.per_trip = factor_scopes(job.spec, self.blk)
+        dh = job.net.blocks.set_index("trip_id")["deadhead_m"]
+        self.deadhead_m = [float(dh.at[t]) if t in dh.index else 0.0 for t in self.trip_ids]
+        self.soc = np.full(job.n, st.depot_soc)
+        self.k = 0                  # the next trip (position)
+        self.recs: list[pd.DataFrame] = []
+        self.broken: str | None = None
+        self.pending: dict = {}     # variant -> engine outputs of the current trip
+        self.engine_s = 0.0
+
+    @property
+    def done(self) -> bool:
+        return self.k >= len(self.trip_ids)
+
+
+def _make_missions(job: "_Job", tid: str) -> tuple[list | None, str | None, float]:
+    """(the trip's variants' missions or None, the no_mission reason or None, seconds taken)."""
+    from ..cycles.synth.factors import MissionFactorError
+    from . import missions
+
+    t0 = time.perf_counter()
+    try:
+        cycles = [missions.schedule_mission(job.net, tid, job.style, mission_seed(job.seed, job.trip_index[tid], v),
+                                            job.schedule, params=job.params) for v in range(job.settings.variants)]
+        return cycles, None, time.perf_counter() - t0
+    except (MissionFactorError, NetworkError) as e:
+        return None, f"no_mission: trip {tid}: {str(e).splitlines()[0]}", time.perf_counter() - t0
+
+
+def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
+    """Every trip of a group of blocks for all samples, SOC carried, layovers charged: one chunk file.
+
+    The trips of different blocks run side by side: each engine call takes the blocks' next trips (each
+    variant's mission a row of lanes) of the length bucket most of them are in, up to ``job.slots`` trips,
+    padded to that; a block's layovers follow as its trips finish. Missions are made in a thread, in order of
+    position, while the engine runs. A lane's result depends only on its own block and sample, not on the
+    group or the call it ran in.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ..noise.apply import apply_factors
+
+    _, members = item
+    st, n, V = job.settings, job.n, job.settings.variants
+    blocks = [_Block(job, b_index, block_id) for b_index, block_id in members]
+    variant = np.arange(n) % V
+    lanes_of = [np.flatnonzero(variant == v) for v in range(V)]
+    made: dict = {}
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="ebus-mc-missions") as pool:
+        longest = max(len(b.trip_ids) for b in blocks)
+        for k in range(longest):
+            for b in blocks:
+                if k < len(b.trip_ids):
+                    made[(b.b_index, k)] = pool.submit(_make_missions, job, b.trip_ids[k])
+        while not all(b.done for b in blocks):
+            ready = []   # (block, variant, inputs)
+            for b in blocks:
+                if b.done:
+                    continue
+                cycles, why, _ = made[(b.b_index, b.k)].result()
+                if b.broken is None and why is not None:
+                    b.broken = why
+                if b.broken is not None:
+                    _finish_trip(job, b, None, 0.0)
+                    continue
+                for v in range(V):
+                    if v not in b.pending and lanes_of[v].size:
+                        ready.append((b, v, cycles[v]))
+            if not ready:
+                continue
+            by_bucket: dict[float, list] = {}
+            for r in ready:
+                by_bucket.setdefault(bucket_of(r[2].duration_s), []).append(r)
+            bucket = max(by_bucket, key=lambda key: (len(by_bucket[key]), -key))
+            chosen = by_bucket[bucket][:job.slots * V]
+            t0 = time.perf_counter()
+            rows = pd.concat([b.tables[b.k].iloc[lanes_of[v]] for b, v, _ in chosen], ignore_index=True)
+            soc0 = np.concatenate([b.soc[lanes_of[v]] for b, v, _ in chosen])
+            batch = apply_factors(job.params, rows, job.spec).replace("battery.initial_soc", soc0)
+            lane_cycle = np.concatenate([np.full(lanes_of[v].size, c) for c, (_, v, _) in enumerate(chosen)])
+            out = run_cycles(batch, [bucket_inputs(cyc, job.config, bucket) for _, _, cyc in chosen], lane_cycle,
+                             job.config, rows=job.slots * V)
+            from ..runs.engine import status_column
+
+            status = status_column(out, batch.params)
+            share = (time.perf_counter() - t0) / len(chosen)
+            for c, (b, v, _) in enumerate(chosen):
+                sel = lane_cycle == c
+                b.pending[v] = ({k: x[sel] for k, x in out.items()}, status[sel])
+                b.engine_s += share
+            finished = [b for b in {id(b): b for b, _, _ in chosen}.values()
+                        if all(v in b.pending for v in range(V) if lanes_of[v].size)]
+            for b in finished:
+                cycles = made[(b.b_index, b.k)].result()[0]
+                res = {k: np.full(n, np.nan) for k in out}
+                stat = np.empty(n, dtype=object)
+                for v, (o, s_) in b.pending.items():
+                    for k, x in o.items():
+                        res[k][lanes_of[v]] = x
+                    stat[lanes_of[v]] = s_
+                _finish_trip(job, b, (res, stat, cycles), made[(b.b_index, b.k)].result()[2])
+    return pd.concat([b_rec for b in blocks for b_rec in [_block_frame(job, b)]], ignore_index=True)
+
+
+def _finish_trip(job: _Job, b: _Block, result, mission_s: float) -> None:
+    """The current trip's rows of block ``b`` from its engine outputs (None: no mission), its layover, and on."""
+    from ..sizing.charging import layover
+
+    st, n, k = job.settings, job.n, b.k
+    tid = b.trip_ids[k]
     variant = np.arange(n) % st.variants
-    chunk = _round_chunk(-(-n // st.variants))
-    soc = np.full(n, st.depot_soc)
-    t = job.net.trips.set_index("trip_id")
-    blocks = job.net.blocks.set_index("trip_id")
-    recs, broken = [], None
-    for k, tid in enumerate(trip_ids):
-        rec = pd.DataFrame({"sample": np.arange(n), "variant": variant, "soc_start": soc})
-        tm0 = time.perf_counter()
-        if broken is None:
-            try:
-                cycles = [schedule_mission(job.net, tid, job.style, mission_seed(job.seed, job.trip_index[tid], v),
-                                           job.schedule, params=job.params) for v in range(st.variants)]
-            except (MissionFactorError, NetworkError) as e:
-                broken = f"no_mission: trip {tid}: {str(e).splitlines()[0]}"
-        tm1 = time.perf_counter()
-        if broken is None:
-            res = evaluate_trip(job.spec, tables[k], cycles, variant, job.params, job.config,
-                                {"battery.initial_soc": soc}, chunk)
-            rec["status"] = res["status"].to_numpy()
-            for name, col in (("energy_kwh", "net_battery_energy_kwh"), ("energy_per_km_kwh", "energy_per_km_kwh"),
-                              ("distance_km", "distance_km"), ("duration_s", "duration_s"), ("soc_end", "final_soc"),
-                              ("soc_min", "min_soc"), ("min_voltage_v", "min_voltage_v"),
-                              ("peak_power_kw", "peak_power_kw")):
-                rec[name] = res[col].to_numpy(dtype=np.float64)
-            rec["behind_schedule_s"] = np.asarray([c.meta["behind_schedule_s"][-1] for c in cycles])[variant]
-        else:
-            rec["status"] = "no_mission"
-            for name in TRIP_COLUMNS[2:]:
-                rec[name] = np.nan
-            rec["behind_schedule_s"] = np.nan
-        rec["mission_s"], rec["engine_s"] = tm1 - tm0, time.perf_counter() - tm1   # wall time of this trip's parts
-        soc_next = rec["soc_end"].to_numpy(dtype=np.float64)
-        if k < len(trip_ids) - 1:
-            dur = blk.layover_s[k]
-            lay = layover(np.nan_to_num(soc_next, nan=0.0), dur, powers[k] * 1e3, st.layover_aux_kw * 1e3, pack,
-                          soc_max=blk.soc_max)
-            ok_soc = np.isfinite(soc_next)
-            rec["layover_s"] = dur
-            rec["layover_charger_kw"] = powers[k]
-            rec["layover_soc_end"] = np.where(ok_soc, lay.soc, np.nan)
-            rec["layover_charged_kwh"] = np.where(ok_soc, lay.charged_kwh, np.nan)
-            rec["layover_max_current_a"] = np.where(ok_soc, lay.max_current_a, np.nan)
-            soc_next = rec["layover_soc_end"].to_numpy()
-        else:
-            for c in ("layover_s", "layover_charger_kw", "layover_soc_end", "layover_charged_kwh",
-                      "layover_max_current_a"):
-                rec[c] = np.nan
-        for f in per_trip:
-            rec[f"factor.{f}"] = tables[k][f].to_numpy()
-        for f in per_block:
-            rec[f"factor.{f}"] = block_table[f].to_numpy()
-        rec.insert(0, "trip_id", tid)
-        rec.insert(0, "position", k)
-        rec.insert(0, "block_id", str(block_id))
-        rec["deadhead_m"] = float(blocks.at[tid, "deadhead_m"]) if tid in blocks.index else 0.0
-        recs.append(rec)
-        soc = soc_next
-    out = pd.concat(recs, ignore_index=True)
-    for c, vals in pack.columns().items():
-        out[c] = np.tile(vals, len(trip_ids))
+    rec = pd.DataFrame({"sample": np.arange(n), "variant": variant, "soc_start": b.soc})
+    if result is not None:
+        res, status, cycles = result
+        rec["status"] = status.astype(str)
+        for name, col in (("energy_kwh", "net_battery_energy_kwh"), ("energy_per_km_kwh", "energy_per_km_kwh"),
+                          ("distance_km", "distance_km"), ("duration_s", "duration_s"), ("soc_end", "final_soc"),
+                          ("soc_min", "min_soc"), ("min_voltage_v", "min_voltage_v"),
+                          ("peak_power_kw", "peak_power_kw")):
+            rec[name] = np.asarray(res[col], dtype=np.float64)
+        rec["behind_schedule_s"] = np.asarray([c.meta["behind_schedule_s"][-1] for c in cycles])[variant]
+    else:
+        rec["status"] = "no_mission"
+        for name in TRIP_COLUMNS[2:]:
+            rec[name] = np.nan
+        rec["behind_schedule_s"] = np.nan
+    rec["mission_s"], rec["engine_s"] = mission_s, b.engine_s   # wall time of this trip's parts
+    soc_next = rec["soc_end"].to_numpy(dtype=np.float64)
+    if k < len(b.trip_ids) - 1:
+        dur = b.blk.layover_s[k]
+        lay = layover(np.nan_to_num(soc_next, nan=0.0), dur, b.powers[k] * 1e3, st.layover_aux_kw * 1e3, b.pack,
+                      soc_max=b.blk.soc_max)
+        ok_soc = np.isfinite(soc_next)
+        rec["layover_s"] = dur
+        rec["layover_charger_kw"] = b.powers[k]
+        rec["layover_soc_end"] = np.where(ok_soc, lay.soc, np.nan)
+        rec["layover_charged_kwh"] = np.where(ok_soc, lay.charged_kwh, np.nan)
+        rec["layover_max_current_a"] = np.where(ok_soc, lay.max_current_a, np.nan)
+        soc_next = rec["layover_soc_end"].to_numpy()
+    else:
+        for c in ("layover_s", "layover_charger_kw", "layover_soc_end", "layover_charged_kwh",
+                  "layover_max_current_a"):
+            rec[c] = np.nan
+    for f in b.per_trip:
+        rec[f"factor.{f}"] = b.tables[k][f].to_numpy()
+    for f in b.per_block:
+        rec[f"factor.{f}"] = b.block_table[f].to_numpy()
+    rec.insert(0, "trip_id", tid)
+    rec.insert(0, "position", k)
+    rec.insert(0, "block_id", b.block_id)
+    rec["deadhead_m"] = b.deadhead_m[k]
+    b.recs.append(rec)
+    b.soc = soc_next
+    b.k += 1
+    b.pending = {}
+    b.engine_s = 0.0
+
+
+def _block_frame(job: _Job, b: _Block) -> pd.DataFrame:
+    out = pd.concat(b.recs, ignore_index=True)
+    m = len(b.trip_ids)
+    for c, vals in b.pack.columns().items():
+        out[c] = np.tile(vals, m)
     nominal_v = float(np.asarray(job.params.battery.cell_nominal_voltage_v))
-    out["capacity_kwh"] = np.tile(pack.capacity_c / 3600.0 * pack.cells_series * nominal_v / 1e3, len(trip_ids))
+    out["capacity_kwh"] = np.tile(b.pack.capacity_c / 3600.0 * b.pack.cells_series * nominal_v / 1e3, m)
     return out
+
+
+def group_blocks(items: list[tuple[int, str, tuple]], size: int) -> list[tuple[int, tuple]]:
+    """Blocks in groups of ``size`` (a task and a chunk file each): ordered by their number of trips and then
+    their trips' scheduled time, so a group's blocks run about as many trips as long; group g is
+    ``(g, ((block index, block_id), ...))``."""
+    if size < 1:
+        raise NetworkError(f"group size {size!r}: expected >= 1 block a task")
+    order = sorted(items, key=lambda it: (-len(it[2]), it[0]))
+    return [(g, tuple((b_index, b) for b_index, b, _ in order[a:a + size]))
+            for g, a in enumerate(range(0, len(order), size))]
 
 
 def with_battery_kwh(params, kwh: float):
@@ -245,8 +439,10 @@ def with_battery_kwh(params, kwh: float):
 def run_network(net: Network, spec, *, n: int = 256, sampler: str = "sobol", seed: int = 0, out_dir,
                 params=None, config=None, settings: NetworkSettings | None = None, schedule=None,
                 block_ids: list[str] | None = None, overwrite: bool = False, progress: bool = True, log=None,
-                workers: int | None = None, scheduler: str | None = None) -> Path:
-    """Run every block of ``net`` (or ``block_ids``) ``n`` times into ``out_dir`` (see the module docstring)."""
+                workers: int | None = None, scheduler: str | None = None, group_size: int = GROUP_BLOCKS) -> Path:
+    """Run every block of ``net`` (or ``block_ids``) ``n`` times into ``out_dir`` (see the module docstring);
+    ``group_size`` blocks a task and chunk file (their trips share the engine calls; the results do not depend
+    on it)."""
     from ..model import SimConfig
     from ..params import load_params
     from ..runs.store import folder_lock, stderr_log
@@ -258,11 +454,12 @@ def run_network(net: Network, spec, *, n: int = 256, sampler: str = "sobol", see
     with folder_lock(out, log=log):
         return _run_locked(net, spec, n=n, sampler=sampler, seed=seed, out=out, params=params, config=config,
                            settings=settings or NetworkSettings(), schedule=schedule, block_ids=block_ids,
-                           overwrite=overwrite, progress=progress, workers=workers, scheduler=scheduler, log=log)
+                           overwrite=overwrite, progress=progress, workers=workers, scheduler=scheduler, log=log,
+                           group_size=group_size)
 
 
 def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, settings: NetworkSettings, schedule,
-                block_ids, overwrite, progress, workers, scheduler, log) -> Path:
+                block_ids, overwrite, progress, workers, scheduler, log, group_size: int = GROUP_BLOCKS) -> Path:
     from ..runs import engine
     from ..runs.distributed import open_runner
     from ..params import to_flat_dict
@@ -296,6 +493,9 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
         sch = dataclasses.replace(sch, max_speed_kmh=float(dict(spec.mission_base)["speed_limit_kmh"]))
     order = list(all_blocks)
     items = [(order.index(b), b, tuple(ids)) for b, ids in chosen.items()]
+    groups = group_blocks(items, group_size)
+    n_of = {b: len(ids) for _, b, ids in items}
+    group_trips = {g: sum(n_of[b] for _, b in mem) for g, mem in groups}
     trip_index = {tid: i for i, tid in enumerate(net.trips["trip_id"])}
     run_settings = {
         "kind": "network", "model_sha256": model_fingerprint(),
@@ -305,29 +505,35 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
         "spec": spec.to_dict(), "sampler": sampler, "seed": int(seed), "n": int(n),
         "params": to_flat_dict(params), "settings": dataclasses.asdict(settings), "schedule": sch.to_dict(),
         "style": dataclasses.asdict(style), "schedule_version": SCHEDULE_VERSION, "blocks": [b for _, b, _ in items],
+        "group_size": int(group_size),
         "config": {"dt": config.dt, "integrator": config.integrator, "trace_dt": config.trace_dt},
     }
-    # one chunk a block, all n samples of it: the chunk size is n
+    # one chunk a group of blocks, all n samples of each: the chunk size is n
     start = begin_run(out, what="network sweep", differs="network, spec, seed, n, parameters or settings",
                       chunk_size=n, plan_chunk=lambda c: int(n), settings_for=lambda c: {**run_settings, "chunk_size": c},
                       index_dirs=lambda d: [d / "blocks"], overwrite=overwrite, log=log)
     run_settings = start.settings
     store = ChunkStore(start.chunks_dir / "blocks", start.key, log=log)
-    todo = [it for it in items if not store.verified(it[0], rows=n * len(it[2]))]
+    todo = [g for g in groups if not store.verified(g[0], rows=n * group_trips[g[0]])]
     n_trips = sum(len(ids) for _, _, ids in items)
-    done_trips = n_trips - sum(len(ids) for _, _, ids in todo)
-    job = _Job(net, pspec, style, sch, params, config, n, sampler, seed, settings, trip_index)
+    done_trips = n_trips - sum(group_trips[g] for g, _ in todo)
+    job = _Job(net, pspec, style, sch, params, config, n, sampler, seed, settings, trip_index,
+               {b: tuple(ids) for _, b, ids in items}, group_size)
     t_run = time.perf_counter()
-    buckets = sorted({bucket_of(float(net.trip(t)["end_s"] - net.trip(t)["start_s"])) for _, _, ids in todo
-                      for t in ids})
+    todo_blocks = {b for _, mem in todo for _, b in mem}
+    buckets = sorted({bucket_of(float(net.trip(t)["end_s"] - net.trip(t)["start_s"])) for _, b, ids in items
+                      if b in todo_blocks for t in ids})
     with progress_bar(progress, n_trips * n, done_trips * n, label="network sweep") as advance, \
             open_runner(workers, scheduler, log=log) as runner:
-        for it, rec in runner.map(_run_block, todo, job):
+        for it, rec in runner.map(_run_group, todo, job):
             store.write(it[0], rec)
-            advance(n * len(it[2]))
+            advance(n * group_trips[it[0]])
     t_ran = time.perf_counter()
-    trips = pd.concat([store.read(i) for i, _, _ in items], ignore_index=True)
-    ran = trips[trips["block_id"].isin({b for _, b, _ in todo})].groupby(["block_id", "trip_id"])
+    trips = pd.concat([store.read(g) for g, _ in groups], ignore_index=True)
+    rank = {b: i for i, (_, b, _) in enumerate(items)}
+    trips = trips.sort_values(["block_id", "position", "sample"], key=lambda c: c.map(rank) if c.name == "block_id"
+                              else c, kind="stable", ignore_index=True)
+    ran = trips[trips["block_id"].isin(todo_blocks)].groupby(["block_id", "trip_id"])
     part_s = {"missions_s": float(ran["mission_s"].first().sum()), "engine_s": float(ran["engine_s"].first().sum())}
     info = net.trips.set_index("trip_id")
     for c in ("route_id", "route_short_name", "direction_id"):
@@ -354,7 +560,8 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
                                                         "no_mission": "the trip's schedule mission could not be made"}})
     t1 = time.perf_counter()
     write_json(out / "timings.json", {
-        "total_s": t1 - t0, "run_s": t_ran - t_run, "summary_s": t1 - t_ran, "blocks_run": len(todo),
-        "blocks_resumed": len(items) - len(todo), "trips": n_trips, "n": n, "buckets_s": buckets, **part_s,
+        "total_s": t1 - t0, "run_s": t_ran - t_run, "summary_s": t1 - t_ran, "blocks_run": len(todo_blocks),
+        "blocks_resumed": len(items) - len(todo_blocks), "groups_run": len(todo), "group_size": int(group_size),
+        "trips": n_trips, "n": n, "buckets_s": buckets, **part_s,
         "trip_samples_per_s": ((n_trips - done_trips) * n / (t_ran - t_run)) if todo else None})
     return out

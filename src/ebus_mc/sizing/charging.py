@@ -24,8 +24,6 @@ pack running on one string takes half.
 from __future__ import annotations
 
 import dataclasses
-import functools
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -90,31 +88,38 @@ class LayoverResult:
     max_current_a: np.ndarray    # largest charge current during the layover (A, >= 0)
 
 
-def layover(soc0, duration_s: float, charger_power_w, aux_power_w: float, pack: Pack, *, soc_max: float,
+def layover(soc0, duration_s, charger_power_w, aux_power_w: float, pack: Pack, *, soc_max: float,
             dt_s: float = DEFAULT_DT_S) -> LayoverResult:
-    """Integrate one layover of ``duration_s`` for every sample (``soc0`` and ``charger_power_w`` broadcast).
+    """Integrate one layover of ``duration_s`` for every sample (``soc0``, ``duration_s`` and
+    ``charger_power_w`` broadcast: a network's blocks each have their own layover).
 
-    One jitted loop over the sub-steps (float32, as the model), vectorised over every element.
+    One jitted loop over the sub-steps (float32, as the model), vectorised over every element: each element
+    takes ceil(duration / ``dt_s``) equal sub-steps, the loop runs to the longest and the others stand still
+    after their own. The number of sub-steps is an argument, not part of the program: one executable per
+    array shape, not one per duration.
     """
-    steps = int(np.ceil(duration_s / dt_s - 1e-9)) if duration_s > 0 else 0
     soc = np.asarray(soc0, dtype=np.float64)
     power = np.asarray(charger_power_w, dtype=np.float64)
-    shape = np.broadcast_shapes(soc.shape, power.shape, np.shape(pack.resistance_ohm))
-    if steps == 0:
+    dur = np.asarray(duration_s, dtype=np.float64)
+    shape = np.broadcast_shapes(soc.shape, power.shape, dur.shape, np.shape(pack.resistance_ohm))
+    steps = np.where(dur > 0, np.ceil(dur / dt_s - 1e-9), 0.0)
+    if not np.any(steps > 0):
         return LayoverResult(soc=np.broadcast_to(soc, shape).copy(), charged_kwh=np.zeros(shape),
                              max_current_a=np.zeros(shape))
     full = lambda x: np.broadcast_to(np.asarray(x, dtype=np.float64), shape).ravel()  # noqa: E731
+    h = np.where(steps > 0, dur / np.maximum(steps, 1.0), 0.0)
     args = [full(x) for x in (soc, power, pack.cells_series, pack.resistance_ohm, pack.capacity_c,
-                              pack.max_charge_current_a, pack.cv_voltage_v)]
+                              pack.max_charge_current_a, pack.cv_voltage_v, h, steps)]
     out = _layover_kernel(*args, np.asarray(pack.ocv_coefficients, dtype=np.float64), float(aux_power_w),
-                          float(soc_max), float(duration_s / steps), steps)
+                          float(soc_max), int(steps.max()))
     soc_end, energy_j, i_max = (np.asarray(x, dtype=np.float64).reshape(shape) for x in out)
     return LayoverResult(soc=soc_end, charged_kwh=energy_j / J_PER_KWH, max_current_a=i_max)
 
 
-@functools.partial(jax.jit, static_argnums=(11,))
-def _layover_kernel(soc, power_w, cells_series, r, q, i_bms, v_cv, coefficients, aux_w, soc_max, h, steps):
-    def step(_, carry):
+@jax.jit
+def _layover_kernel(soc, power_w, cells_series, r, q, i_bms, v_cv, h, steps, coefficients, aux_w, soc_max,
+                    max_steps):
+    def step(j, carry):
         soc, energy, i_max = carry
         e = cells_series * battery.ocv_cell(coefficients, soc)
         p_dis = aux_w - power_w                               # W, positive: the battery supplies it
@@ -124,8 +129,9 @@ def _layover_kernel(soc, power_w, cells_series, r, q, i_bms, v_cv, coefficients,
         i_full = jnp.maximum((soc_max - soc) * q / h, 0.0)
         i_charge = jnp.minimum(jnp.minimum(-current, i_bms), jnp.minimum(i_cv, i_full))
         i_in = jnp.where(charging, i_charge, -current)       # A, positive = into the battery
-        return (soc + i_in * h / q, energy + (e + r * i_in) * i_in * h,
-                jnp.maximum(i_max, jnp.where(charging, i_charge, 0.0)))
+        on = j < steps                                        # this element's layover still runs
+        return (jnp.where(on, soc + i_in * h / q, soc), jnp.where(on, energy + (e + r * i_in) * i_in * h, energy),
+                jnp.where(on, jnp.maximum(i_max, jnp.where(charging, i_charge, 0.0)), i_max))
 
     zero = jnp.zeros_like(soc)
-    return jax.lax.fori_loop(0, steps, step, (soc, zero, zero))
+    return jax.lax.fori_loop(0, max_steps, step, (soc, zero, zero))
