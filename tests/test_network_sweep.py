@@ -121,11 +121,15 @@ def test_results_do_not_depend_on_how_blocks_are_grouped(tmp_path):
     st = NetworkSettings(variants=2, chargers=((net.trip("T1")["last_stop_id"], 100.0),))
     runs = {g: run_network(net, spec, n=8, out_dir=tmp_path / f"g{g}", config=CFG, settings=st, progress=False,
                            group_size=g) for g in (1, 3)}
+    # and the engine calls one cycle each (lanes of one trip variant) instead of 16 rows, mostly padding
+    runs["one-row"] = run_network(net, spec, n=8, out_dir=tmp_path / "one-row", config=CFG, settings=st,
+                                  progress=False, group_size=3, call_lanes=1)
     assert json.loads((runs[3] / "timings.json").read_text())["groups_run"] == 1
     assert sorted(json.loads((runs[3] / "timings.json").read_text())["buckets_s"]) == [600.0, 1200.0]
     for name in ("trips.parquet", "blocks.parquet"):
-        a, b = (pd.read_parquet(runs[g] / name) for g in (1, 3))
+        a, b, c = (pd.read_parquet(runs[g] / name) for g in (1, 3, "one-row"))
         pd.testing.assert_frame_equal(a, b, check_exact=True)
+        pd.testing.assert_frame_equal(a, c, check_exact=True)
     t = pd.read_parquet(runs[3] / "trips.parquet")
     assert len(t) == 5 * 8 and t["energy_kwh"].notna().all()
     # each block's own trips and samples: the SOC a trip starts at is where its block's layover left it

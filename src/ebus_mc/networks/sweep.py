@@ -103,7 +103,10 @@ def network_spec(spec):
 
 
 #: Blocks a task (one chunk file, one Dask task): their trips run side by side in the engine.
-GROUP_BLOCKS = 16
+GROUP_BLOCKS = 32
+#: Lanes an engine call is filled to (cycles x samples on each): on the CPU, more lanes a call gain little
+#: (docs/network.md "Speed"), while every row a call is padded with is computed in vain.
+CALL_LANES = 512
 
 
 class _Job(NamedTuple):
@@ -119,7 +122,7 @@ class _Job(NamedTuple):
     settings: NetworkSettings
     trip_index: dict
     block_trips: dict      # block_id -> its trip ids in order
-    slots: int             # trips an engine call holds (padded to it): the lanes are slots x variants x samples
+    slots: int             # cycles (rows) an engine call holds, padded to it: its lanes are slots x row width
 
 
 @lru_cache(maxsize=16)
@@ -253,6 +256,7 @@ class _Block:
         self.broken: str | None = None
         self.pending: dict = {}     # variant -> engine outputs of the current trip
         self.engine_s = 0.0
+        self.fill: list[float] = []   # the share of real rows in the engine calls of the current trip
 
     @property
     def done(self) -> bool:
@@ -276,9 +280,9 @@ def _make_missions(job: "_Job", tid: str) -> tuple[list | None, str | None, floa
 def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
     """Every trip of a group of blocks for all samples, SOC carried, layovers charged: one chunk file.
 
-    The trips of different blocks run side by side: each engine call takes the blocks' next trips (each
-    variant's mission a row of lanes) of the length bucket most of them are in, up to ``job.slots`` trips,
-    padded to that; a block's layovers follow as its trips finish. Missions are made in a thread, in order of
+    The trips of different blocks run side by side: each engine call takes the blocks' next trips' missions
+    (each variant's mission a row of lanes) of the length bucket most of them are in, up to ``job.slots``
+    rows, padded to that; a block's layovers follow as its trips finish. Missions are made in a thread, in order of
     position, while the engine runs. A lane's result depends only on its own block and sample, not on the
     group or the call it ran in.
     """
@@ -318,14 +322,14 @@ def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
             for r in ready:
                 by_bucket.setdefault(bucket_of(r[2].duration_s), []).append(r)
             bucket = max(by_bucket, key=lambda key: (len(by_bucket[key]), -key))
-            chosen = by_bucket[bucket][:job.slots * V]
+            chosen = by_bucket[bucket][:job.slots]
             t0 = time.perf_counter()
             rows = pd.concat([b.tables[b.k].iloc[lanes_of[v]] for b, v, _ in chosen], ignore_index=True)
             soc0 = np.concatenate([b.soc[lanes_of[v]] for b, v, _ in chosen])
             batch = apply_factors(job.params, rows, job.spec).replace("battery.initial_soc", soc0)
             lane_cycle = np.concatenate([np.full(lanes_of[v].size, c) for c, (_, v, _) in enumerate(chosen)])
             out = run_cycles(batch, [bucket_inputs(cyc, job.config, bucket) for _, _, cyc in chosen], lane_cycle,
-                             job.config, rows=job.slots * V)
+                             job.config, rows=job.slots)
             from ..runs.engine import status_column
 
             status = status_column(out, batch.params)
@@ -334,6 +338,7 @@ def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
                 sel = lane_cycle == c
                 b.pending[v] = ({k: x[sel] for k, x in out.items()}, status[sel])
                 b.engine_s += share
+                b.fill.append(len(chosen) / job.slots)
             finished = [b for b in {id(b): b for b, _, _ in chosen}.values()
                         if all(v in b.pending for v in range(V) if lanes_of[v].size)]
             for b in finished:
@@ -371,6 +376,7 @@ def _finish_trip(job: _Job, b: _Block, result, mission_s: float) -> None:
             rec[name] = np.nan
         rec["behind_schedule_s"] = np.nan
     rec["mission_s"], rec["engine_s"] = mission_s, b.engine_s   # wall time of this trip's parts
+    rec["call_fill"] = float(np.mean(b.fill)) if b.fill else np.nan
     soc_next = rec["soc_end"].to_numpy(dtype=np.float64)
     if k < len(b.trip_ids) - 1:
         dur = b.blk.layover_s[k]
@@ -400,6 +406,7 @@ def _finish_trip(job: _Job, b: _Block, result, mission_s: float) -> None:
     b.k += 1
     b.pending = {}
     b.engine_s = 0.0
+    b.fill = []
 
 
 def _block_frame(job: _Job, b: _Block) -> pd.DataFrame:
@@ -412,13 +419,23 @@ def _block_frame(job: _Job, b: _Block) -> pd.DataFrame:
     return out
 
 
-def group_blocks(items: list[tuple[int, str, tuple]], size: int) -> list[tuple[int, tuple]]:
-    """Blocks in groups of ``size`` (a task and a chunk file each): ordered by their number of trips and then
-    their trips' scheduled time, so a group's blocks run about as many trips as long; group g is
-    ``(g, ((block index, block_id), ...))``."""
+def call_rows(n: int, variants: int, call_lanes: int = CALL_LANES) -> int:
+    """Rows (cycles) an engine call holds: enough rows of ``n / variants`` samples (whole shards) to fill
+    ``call_lanes`` lanes."""
+    from ..runs.engine import _round_chunk
+
+    return max(1, -(-int(call_lanes) // _round_chunk(-(-int(n) // int(variants)))))
+
+
+def group_blocks(items: list[tuple[int, str, tuple]], size: int, net: Network) -> list[tuple[int, tuple]]:
+    """Blocks in groups of ``size`` (a task and a chunk file each), ordered by their number of trips and then
+    their trips' length buckets (scheduled), so a group's blocks have trips of the same buckets to share the
+    engine calls; group g is ``(g, ((block index, block_id), ...))``."""
     if size < 1:
         raise NetworkError(f"group size {size!r}: expected >= 1 block a task")
-    order = sorted(items, key=lambda it: (-len(it[2]), it[0]))
+    t = net.trips.set_index("trip_id")
+    span = (t["end_s"] - t["start_s"]).astype(float)
+    order = sorted(items, key=lambda it: (-len(it[2]), tuple(bucket_of(span.at[x]) for x in it[2]), it[0]))
     return [(g, tuple((b_index, b) for b_index, b, _ in order[a:a + size]))
             for g, a in enumerate(range(0, len(order), size))]
 
@@ -439,10 +456,11 @@ def with_battery_kwh(params, kwh: float):
 def run_network(net: Network, spec, *, n: int = 256, sampler: str = "sobol", seed: int = 0, out_dir,
                 params=None, config=None, settings: NetworkSettings | None = None, schedule=None,
                 block_ids: list[str] | None = None, overwrite: bool = False, progress: bool = True, log=None,
-                workers: int | None = None, scheduler: str | None = None, group_size: int = GROUP_BLOCKS) -> Path:
+                workers: int | None = None, scheduler: str | None = None, group_size: int = GROUP_BLOCKS,
+                call_lanes: int = CALL_LANES) -> Path:
     """Run every block of ``net`` (or ``block_ids``) ``n`` times into ``out_dir`` (see the module docstring);
     ``group_size`` blocks a task and chunk file (their trips share the engine calls; the results do not depend
-    on it)."""
+    on it); ``call_lanes`` the lanes an engine call is filled to (neither changes a result)."""
     from ..model import SimConfig
     from ..params import load_params
     from ..runs.store import folder_lock, stderr_log
@@ -455,11 +473,12 @@ def run_network(net: Network, spec, *, n: int = 256, sampler: str = "sobol", see
         return _run_locked(net, spec, n=n, sampler=sampler, seed=seed, out=out, params=params, config=config,
                            settings=settings or NetworkSettings(), schedule=schedule, block_ids=block_ids,
                            overwrite=overwrite, progress=progress, workers=workers, scheduler=scheduler, log=log,
-                           group_size=group_size)
+                           group_size=group_size, call_lanes=call_lanes)
 
 
 def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, settings: NetworkSettings, schedule,
-                block_ids, overwrite, progress, workers, scheduler, log, group_size: int = GROUP_BLOCKS) -> Path:
+                block_ids, overwrite, progress, workers, scheduler, log, group_size: int = GROUP_BLOCKS,
+                call_lanes: int = CALL_LANES) -> Path:
     from ..runs import engine
     from ..runs.distributed import open_runner
     from ..params import to_flat_dict
@@ -493,7 +512,7 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
         sch = dataclasses.replace(sch, max_speed_kmh=float(dict(spec.mission_base)["speed_limit_kmh"]))
     order = list(all_blocks)
     items = [(order.index(b), b, tuple(ids)) for b, ids in chosen.items()]
-    groups = group_blocks(items, group_size)
+    groups = group_blocks(items, group_size, net)
     n_of = {b: len(ids) for _, b, ids in items}
     group_trips = {g: sum(n_of[b] for _, b in mem) for g, mem in groups}
     trip_index = {tid: i for i, tid in enumerate(net.trips["trip_id"])}
@@ -518,7 +537,7 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     n_trips = sum(len(ids) for _, _, ids in items)
     done_trips = n_trips - sum(group_trips[g] for g, _ in todo)
     job = _Job(net, pspec, style, sch, params, config, n, sampler, seed, settings, trip_index,
-               {b: tuple(ids) for _, b, ids in items}, group_size)
+               {b: tuple(ids) for _, b, ids in items}, call_rows(n, settings.variants, call_lanes))
     t_run = time.perf_counter()
     todo_blocks = {b for _, mem in todo for _, b in mem}
     buckets = sorted({bucket_of(float(net.trip(t)["end_s"] - net.trip(t)["start_s"])) for _, b, ids in items
@@ -534,7 +553,8 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     trips = trips.sort_values(["block_id", "position", "sample"], key=lambda c: c.map(rank) if c.name == "block_id"
                               else c, kind="stable", ignore_index=True)
     ran = trips[trips["block_id"].isin(todo_blocks)].groupby(["block_id", "trip_id"])
-    part_s = {"missions_s": float(ran["mission_s"].first().sum()), "engine_s": float(ran["engine_s"].first().sum())}
+    part_s = {"missions_s": float(ran["mission_s"].first().sum()), "engine_s": float(ran["engine_s"].first().sum()),
+              "engine_rows_a_call": job.slots, "engine_call_fill": float(ran["call_fill"].first().mean())}
     info = net.trips.set_index("trip_id")
     for c in ("route_id", "route_short_name", "direction_id"):
         trips[c] = info.loc[trips["trip_id"], c].to_numpy()
