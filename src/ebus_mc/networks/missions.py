@@ -115,9 +115,17 @@ def catch_up_running_times(target: np.ndarray, fastest: np.ndarray) -> tuple[np.
     return np.diff(np.concatenate([[0.0], actual])), actual - sched
 
 
-def _stretch_time(vlim, grade_l, i0, i1, accel, decel, power, force, road, approach) -> tuple[float, list[float]]:
-    v = planner.plan_stretch(vlim, grade_l, i0, i1, accel, decel, power, force, road, approach)
-    return float(planner.stretch_times(v)[-1]), v
+def _capped(v: np.ndarray, cap: float) -> np.ndarray:
+    """A stretch's planned speeds (``planner.plan_stretch``) with its speed limits capped at ``cap``, from the
+    uncapped plan ``v``: exactly ``min(v, cap)``.
+
+    Both passes of the planner are recursions v' = min(step(v), limit) with ``step`` increasing and
+    step(v) > v (the forward pass accelerates at least ``MIN_PLAN_ACCEL``, the backward one brakes from v
+    up): by induction, capping every limit at c gives min(v_uncapped, c) point by point (where the capped
+    speed is c, the next step from it exceeds c, so the cap binds again). One planner pass a stretch then
+    serves every cap of the search for the running time.
+    """
+    return np.minimum(v, cap)
 
 
 def schedule_mission(net: Network, trip_id: str, factors: MissionFactors | None = None, seed: int = 0,
@@ -206,25 +214,26 @@ def schedule_mission(net: Network, trip_id: str, factors: MissionFactors | None 
     hold = np.zeros(n_seg)
     planned = np.zeros(n_seg)
 
-    def run(j: int, cap: float):
-        """Motion time of segment j's stretches with the cruise speed capped at ``cap`` (and their speeds)."""
-        total, vs = 0.0, []
-        for k in subs_of[j]:
-            i0 = int(starts_all[k])
-            n_k = int(stops_all[k]) - i0
-            vl = np.minimum(lim.vlim[i0:i0 + n_k + 1], cap).tolist()
-            tm, v = _stretch_time(vl, grade_l[i0:i0 + n_k + 1], 0, n_k,
-                                  f.accel_mps2 * lim.accel_mult[k] * f.accel_scale,
-                                  f.decel_mps2 * lim.decel_mult[k] * f.decel_scale, power, force, road, approach)
-            total += tm
-            vs.append(v)
-        return total, vs
-
     subs_of = [np.flatnonzero(seg_of_sub == j) for j in range(n_seg)]
     fixed = np.array([float(sum(waits[k] for k in subs_of[j][:-1])) + 2.0 * pad * subs_of[j].size
                       for j in range(n_seg)])   # signal waits, and the 2 pad the smoothing adds to each stretch
+    # each stretch planned once at the limits; a cruise cap c gives min(v, c) (see _capped)
+    uncapped = []
+    for k in range(stops_all.size):
+        i0 = int(starts_all[k])
+        n_k = int(stops_all[k]) - i0
+        uncapped.append(np.asarray(planner.plan_stretch(
+            lim.vlim[i0:i0 + n_k + 1].tolist(), grade_l[i0:i0 + n_k + 1], 0, n_k,
+            f.accel_mps2 * lim.accel_mult[k] * f.accel_scale, f.decel_mps2 * lim.decel_mult[k] * f.decel_scale,
+            power, force, road, approach)))
+
+    def run(j: int, cap: float | None):
+        """Motion time of segment j's stretches with the cruise speed capped at ``cap`` (and their speeds)."""
+        vs = [uncapped[k] if cap is None else _capped(uncapped[k], cap) for k in subs_of[j]]
+        return sum(float(planner.stretch_times(v)[-1]) for v in vs), vs
+
     v_top = [float(lim.vlim[starts_all[subs_of[j][0]]:stops_all[subs_of[j][-1]] + 1].max()) for j in range(n_seg)]
-    fast = [run(j, v_top[j]) for j in range(n_seg)]
+    fast = [run(j, None) for j in range(n_seg)]
     fastest = np.array([t for t, _ in fast]) + fixed
     goal_total, behind = catch_up_running_times(target, fastest)
     for j in range(n_seg):
