@@ -103,3 +103,22 @@ def test_zurich_83_trips_follow_the_measured_times_and_climb(gtfs_ok=None):
     assert s["stops"] >= net.trip(tid)["n_stops"] - 2
     # direction 0 climbs from Altstetten to Milchbuck (about 40-80 m net in the shared profile)
     assert 40.0 < s["elevation_net_m"] < 90.0
+
+
+def test_capping_the_plan_is_planning_with_capped_limits():
+    # the running-time search caps one plan a stretch instead of replanning: it must be the same plan
+    from ebus_mc.cycles.synth import planner
+    from ebus_mc.networks.missions import _capped
+
+    rng = np.random.default_rng(3)
+    road = planner.road_load(None)
+    for trial in range(40):
+        n = int(rng.integers(30, 600))
+        vlim = (rng.uniform(4.0, 20.0) * (1 + 0.3 * np.sin(np.arange(n + 1) / rng.uniform(5, 50)))).tolist()
+        grade = rng.uniform(-0.08, 0.08, n + 1).tolist()
+        args = (0, n, rng.uniform(0.6, 1.5), rng.uniform(0.8, 1.6), [None, 8.0, 4.3][trial % 3],
+                None if trial % 4 else 2.0, road, None if trial % 2 else (4.0, 0.5))
+        v = np.asarray(planner.plan_stretch(vlim, grade, *args))
+        for cap in rng.uniform(1.0, 22.0, 5):
+            direct = np.asarray(planner.plan_stretch(np.minimum(vlim, cap).tolist(), grade, *args))
+            assert np.array_equal(_capped(v, cap), direct)
