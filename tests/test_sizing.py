@@ -215,6 +215,22 @@ def test_probabilities_and_quantiles_agree_with_a_brute_force_count():
     # required energy and feasibility say the same thing
     usable = (rows["trip1_soc_start"] - block.soc_min) * rows["capacity_kwh"]
     assert np.array_equal(rows["feasible"].to_numpy(), (req <= usable + 1e-9).to_numpy())
+    # the intervals: the same statistics on each bootstrap resample, one at a time
+    rng = np.random.default_rng(0)
+    grid = analysis.charger_grid(Pack.from_columns(rows, pack.ocv_coefficients), block)
+    feas_grid = analysis.replay(rows, block, Pack.from_columns(rows, pack.ocv_coefficients), grid)["feasible"]
+    boot = {"p": [], "req": [], "trips": [], "kw": []}
+    for _ in range(20):
+        i = rng.integers(0, len(rows), size=len(rows))
+        boot["p"].append(rows["feasible"].to_numpy()[i].mean())
+        boot["req"].append(analysis.quantile_needed(req[i], 0.8))
+        boot["trips"].append(analysis.max_trips(done[i], 0.8))
+        boot["kw"].append(analysis.min_power(grid, feas_grid[:, i].mean(axis=1), 0.8))
+    ci = res["ci"]
+    assert ci["p_feasible"] == analysis._ci(boot["p"])
+    assert ci["required_usable_kwh"]["0.8"]["new"] == analysis._ci(boot["req"])
+    assert ci["max_trips"]["0.8"] == analysis._ci(boot["trips"])
+    assert ci["min_charger_kw"]["0.8"] == analysis._ci(boot["kw"])
 
 
 def test_charger_power_curve_is_monotone_and_the_minimum_is_the_first_that_reaches_r():

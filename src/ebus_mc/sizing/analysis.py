@@ -186,12 +186,6 @@ def min_power(grid_kw: np.ndarray, p_feasible: np.ndarray, r: float) -> float:
     return float(grid_kw[hit[0]]) if hit.size else math.inf
 
 
-def _boot(n: int, n_boot: int, seed: int):
-    rng = np.random.default_rng(seed)
-    for _ in range(n_boot):
-        yield rng.integers(0, n, size=n)
-
-
 def _ci(values: list[float]) -> list[float | None]:
     v = np.asarray(values, dtype=float)
     if not v.size:
@@ -241,14 +235,27 @@ def size(samples: pd.DataFrame, block: Block, ocv_coefficients, *, reliabilities
         "min_charger_kw": {k: (_num(min_power(grid, p_grid, r)) if charging else None)
                            for k, r in zip(keys, reliabilities)},
     }
+    # bootstrap: n_boot resamples of the n blocks with replacement (default_rng(seed), one row of idx each),
+    # evaluated together: the same statistics as quantile_needed, max_trips and min_power, row by row
     boots = {"req": {k: [] for k in keys}, "p": [], "trips": {k: [] for k in keys}, "charger": {k: [] for k in keys}}
-    for idx in _boot(n, n_boot if n > 1 else 0, seed):
-        boots["p"].append(feasible[idx].mean())
+    nb = n_boot if n > 1 else 0
+    rng = np.random.default_rng(seed)
+    per = max(1, (1 << 22) // max(n * (feas_grid.shape[0] if charging else 1), 1))   # bounded memory
+    for a in range(0, nb, per):
+        idx = rng.integers(0, n, size=(min(per, nb - a), n))
+        boots["p"].extend(feasible[idx].mean(axis=1))
+        req_sorted = np.sort(req[idx], axis=1)
+        t_idx = trips[idx]
+        shares = (np.stack([(t_idx >= k).mean(axis=1) for k in range(1, int(trips.max(initial=0)) + 1)], axis=1)
+                  if trips.max(initial=0) > 0 else np.zeros((idx.shape[0], 0)))
+        p_boot = feas_grid[:, idx].mean(axis=2) if charging else None     # (G, replicates)
         for k, r in zip(keys, reliabilities):
-            boots["req"][k].append(quantile_needed(req[idx], r))
-            boots["trips"][k].append(max_trips(trips[idx], r))
-            if charging:
-                boots["charger"][k].append(min_power(grid, feas_grid[:, idx].mean(axis=1), r))
+            boots["req"][k].extend(req_sorted[:, max(math.ceil(r * n - 1e-12), 1) - 1])   # quantile_needed
+            ok = shares >= r                                                         # max_trips
+            boots["trips"][k].extend(np.where(ok.any(axis=1), ok.shape[1] - np.argmax(ok[:, ::-1], axis=1), 0))
+            if charging:                                                             # min_power
+                hit = p_boot >= r
+                boots["charger"][k].extend(np.where(hit.any(axis=0), grid[np.argmax(hit, axis=0)], math.inf))
     out["ci"] = {
         "level": 0.95, "n_boot": n_boot,
         "required_usable_kwh": {k: {"new": _ci(boots["req"][k]),
