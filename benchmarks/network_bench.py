@@ -1,6 +1,7 @@
 """Network benchmark: the Cairns feed's weekday (every trip, every block) x N samples.
 
     PYTHONPATH=src python benchmarks/network_bench.py [-n 256] [--variants 1] [--every K] [--out DIR] [--json FILE]
+                                                      [--workers N] [--group-size G] [--call-lanes L]
 
 Resumable: a rerun into the same --out continues the blocks not yet finished (their time is then not the
 wall time of the whole: ``resumed_blocks`` says how many were reused).
@@ -36,6 +37,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path)
     ap.add_argument("--every", type=int, default=1, help="run every k-th block only (k > 1: the full weekday's "
                                                          "figures are extrapolated from them, and say so)")
+    ap.add_argument("--workers", type=int, help="a local Dask cluster of N worker processes (the overhead)")
+    ap.add_argument("--group-size", type=int, help="blocks a task (default networks.sweep.GROUP_BLOCKS)")
+    ap.add_argument("--call-lanes", type=int, help="lanes an engine call is filled to (default CALL_LANES)")
     a = ap.parse_args(argv)
     if not FEED.is_file():
         print(f"needs {FEED}", file=sys.stderr)
@@ -44,6 +48,7 @@ def main(argv=None) -> int:
 
     from ebus_mc.runs import engine
     from ebus_mc.networks import import_feed, load_network, write_network
+    from ebus_mc.networks import sweep
     from ebus_mc.networks.sweep import NetworkSettings, run_network
     from ebus_mc.noise.spec import load_spec
     from ebus_mc.params import load_params
@@ -54,13 +59,21 @@ def main(argv=None) -> int:
     from ebus_mc.compile_cache import CompileClock
 
     clock = CompileClock()
+    from jax import monitoring
+
+    compiles = []   # XLA backend compiles in this process (a Dask worker's own are not seen here)
+    monitoring.register_event_duration_secs_listener(
+        lambda name, secs, **_: compiles.append(secs) if name == "/jax/core/compile/backend_compile_duration" else None)
+    load_start = os.getloadavg()
     t1 = time.perf_counter()
     all_blocks = list(net.block_trips())
     chosen = all_blocks[::a.every]
     run = run_network(net, load_spec("paper-2018"), n=a.n, out_dir=a.out / f"run-every{a.every}",
                       params=load_params(vehicle=a.vehicle), settings=NetworkSettings(variants=a.variants),
-                      block_ids=chosen, progress=False)
+                      block_ids=chosen, progress=False, workers=a.workers,
+                      group_size=a.group_size or sweep.GROUP_BLOCKS, call_lanes=a.call_lanes or sweep.CALL_LANES)
     t_sweep = time.perf_counter() - t1
+    load_end = os.getloadavg()
     timings = json.loads((run / "timings.json").read_text())
     trips = pd.read_parquet(run / "trips.parquet", columns=["duration_s", "status"])
     bus_s = float(trips["duration_s"].sum())
@@ -84,7 +97,11 @@ def main(argv=None) -> int:
         "summary_s": round(timings["summary_s"], 1), "missions_s": round(timings["missions_s"], 1),
         "engine_s": round(timings["engine_s"], 1), "compile_s": round(compile_s, 1), "trip_samples": ts,
         "trip_samples_per_s": round(ts / t_sweep, 1), "real_time_factor": round(bus_s / t_sweep, 0),
-        "buckets_s": timings["buckets_s"], "executables_compiled": len(timings["buckets_s"]),
+        "buckets_s": timings["buckets_s"], "backend_compiles": len(compiles),
+        "backend_compile_s": round(sum(compiles), 1), "workers": a.workers, "groups_run": timings["groups_run"],
+        "group_size": timings["group_size"], "engine_rows_a_call": timings.get("engine_rows_a_call"),
+        "engine_call_fill": timings.get("engine_call_fill"),
+        "load_average_start": [round(x, 2) for x in load_start], "load_average_end": [round(x, 2) for x in load_end],
         "status_counts": trips["status"].value_counts().to_dict(), "peak_rss_mb": round(rss_mb, 0),
         "cores": os.cpu_count(), "engine_threads": engine.n_workers(), "platform": platform.platform(),
         "projection_20000x1000": {
@@ -93,7 +110,7 @@ def main(argv=None) -> int:
             "wall_h_on_64_cores": round(core_h / 64, 2), "wall_h_on_256_cores": round(core_h / 256, 2),
             "assumes": "the measured warm per-core rate (missions + engine + summaries, compile time taken out) holds "
                        "per Dask worker process, plus one compile per bucket per worker (the executables cache); "
-                       "one block a task, so the task overhead (~10 ms) is small against a block's seconds"},
+                       "one group of blocks a task"},
     }
     print(json.dumps(res, indent=1))
     if a.json:
