@@ -1,6 +1,6 @@
 """Network sweeps: every block of a network, N Monte Carlo samples each, trip by trip with SOC carried over.
 
-For each block (one task: a local call or a Dask task), in order of its trips:
+For each block, in order of its trips:
 
 - factors as in ``ebus-mc block`` (``sizing.run.trip_tables``): the bus's own factors drawn once a block,
   weather, load and road once a trip, from the block's own seed (``block_seed``);
@@ -18,7 +18,11 @@ For each block (one task: a local call or a Dask task), in order of its trips:
 A trip whose mission cannot be made (the synthesizer refuses it) gets status ``no_mission`` for every
 sample, and so do the block's later trips: the block counts as infeasible, it is never dropped.
 
-Folder (resumable: a finished block is a checksummed chunk file, ``runs.store.ChunkStore``; the folder is locked
+The blocks run in groups (``group_blocks``, ``GROUP_BLOCKS`` a group): a group is one task (a local call or a
+Dask task) and one chunk file, and its blocks' trips share the engine calls (``_run_group``, ``run_cycles``);
+no result depends on the group or the call a trip ran in.
+
+Folder (resumable: a finished group is a checksummed chunk file, ``runs.store.ChunkStore``; the folder is locked
 while a run holds it, as sweeps are)::
 
     trips.parquet          per trip and sample: block_id, position, trip_id, route_id, route_short_name,
