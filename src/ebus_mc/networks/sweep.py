@@ -45,6 +45,7 @@ import dataclasses
 import math
 import platform
 import time
+from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -178,7 +179,6 @@ def run_cycles(batch, inputs: list, lane_cycle: np.ndarray, config, rows: int | 
     fn = _trips_fn(config, batch.in_axes)
     part = engine._round_chunk(max(1, min(width, max_lanes // rows)))
     shard = part // nw
-    pool = engine._pool(nw)
 
     def run_shard(k: int, cols: np.ndarray) -> dict:
         sub = idx[:, cols]
@@ -192,8 +192,8 @@ def run_cycles(batch, inputs: list, lane_cycle: np.ndarray, config, rows: int | 
     for start in range(0, width, part):
         cols = np.arange(start, min(start + part, width))
         cols = np.concatenate([cols, np.full(part - cols.size, cols[-1])])
-        futures = [pool.submit(run_shard, k, cols[k * shard:(k + 1) * shard]) for k in range(nw)]
-        shards = [f.result() for f in futures]
+        with ThreadPoolExecutor(max_workers=nw, thread_name_prefix="ebus-mc-trips") as pool:  # XLA frees the GIL
+            shards = list(pool.map(run_shard, range(nw), [cols[k * shard:(k + 1) * shard] for k in range(nw)]))
         for key in shards[0]:
             block = np.concatenate([sh[key] for sh in shards], axis=1)[:, :min(part, width - start)]
             grid.setdefault(key, []).append(block)
@@ -290,8 +290,6 @@ def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
     position, while the engine runs. A lane's result depends only on its own block and sample, not on the
     group or the call it ran in.
     """
-    from concurrent.futures import ThreadPoolExecutor
-
     from ..noise.apply import apply_factors
 
     _, members = item
