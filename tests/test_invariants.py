@@ -78,7 +78,7 @@ def run(cyc, p, cfg):
     import jax.numpy as jnp
 
     inputs = model.prepare_inputs(cyc, cfg)
-    grade, elevation, dx = model.grade_table(cyc, fixed_dx=1.0, n_points=3000)
+    grade, elevation, dx = model.grade_table(cyc, n_points=3000)
     like = inputs.grade.dtype
     inputs = inputs._replace(grade=jnp.asarray(grade, like), elevation=jnp.asarray(elevation, like),
                              grade_dx=jnp.asarray(dx, like))

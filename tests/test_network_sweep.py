@@ -29,7 +29,7 @@ def tiny(tmp_path_factory):
 def test_padding_to_a_bucket_does_not_change_a_trips_outputs(tiny):
     spec = load_spec("paper-2018")
     c = schedule_mission(tiny, "T1", seed=1, schedule=ScheduleFactors(signal_stops_per_km=0.0))
-    assert bucket_of(c.duration_s) == 600.0
+    assert bucket_of(c.duration_s) == 300.0
     from ebus_mc.runs.sweep import draw_table
 
     rows = draw_table(spec, 8, "sobol", 0)

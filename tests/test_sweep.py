@@ -279,7 +279,7 @@ def test_mission_batch_inputs_are_each_cycles_own_inputs():
 
     cfg = model.SimConfig()
     cycles = synth.synthesize_batch([{"route_length_km": 1.0}, {"route_length_km": 1.6}], base_seed=5)
-    n_steps = engine._round_steps(max(c.duration_s for c in cycles), cfg)
+    n_steps = model.bucket_steps(max(c.duration_s for c in cycles), cfg)
     batch = engine.prepare_batch_inputs(cycles, cfg, n_steps=n_steps)
     for i, c in enumerate(cycles):
         alone = model.prepare_inputs(c, cfg, n_steps=n_steps)

@@ -6,18 +6,19 @@ Layout (docs/INTERFACES.md, "Model"):
 * ``energy.py``       the energy integrals, declared once (ENERGY_TERMS)
 * ``instant.py``      the physics of one instant, shared by both integrators
 * ``integrators.py``  rk4 and semi_implicit, one stepper contract, StepResult
-* ``inputs.py``       prepare_inputs: a cycle onto the step grid
+* ``inputs.py``       prepare_inputs: a cycle onto the step grid; the length buckets every run pads to
 * ``outputs.py``      SCALAR_OUTPUTS, TRACE_COLUMNS, the scalars and traces of a run
 * ``simulation.py``   simulate (one sample, jitted) and run (one nominal run, for people)
 """
 
 from .energy import ENERGY_TERMS, EnergyTerm, Energies
-from .inputs import as_cycle, grade_table, prepare_inputs
+from .inputs import (BUCKET_BASE_S, GRADE_POINTS, active_blocks, as_cycle, bucket_inputs, bucket_s, bucket_steps,
+                     grade_table, prepare_inputs)
 from .integrators import STEPPERS, StepResult
 from .outputs import J_PER_KWH, SCALAR_OUTPUTS, TRACE_COLUMNS, Outputs, traces_frame
 from .simulation import initial_state, run, simulate
 from .state import INTEGRATORS, ModelInputs, SimConfig, State
 
-__all__ = ["ENERGY_TERMS", "EnergyTerm", "Energies", "INTEGRATORS", "J_PER_KWH", "ModelInputs", "Outputs",
-           "SCALAR_OUTPUTS", "STEPPERS", "SimConfig", "State", "StepResult", "TRACE_COLUMNS", "as_cycle",
-           "grade_table", "initial_state", "prepare_inputs", "run", "simulate", "traces_frame"]
+__all__ = ["BUCKET_BASE_S", "ENERGY_TERMS", "EnergyTerm", "Energies", "INTEGRATORS", "J_PER_KWH", "ModelInputs", "Outputs",
+           "GRADE_POINTS", "SCALAR_OUTPUTS", "STEPPERS", "SimConfig", "State", "StepResult", "TRACE_COLUMNS",
+           "active_blocks", "as_cycle", "bucket_inputs", "bucket_s", "bucket_steps", "grade_table", "initial_state", "prepare_inputs", "run", "simulate", "traces_frame"]

@@ -17,6 +17,50 @@ CYCLE_FIELDS = ("name", "time_s", "speed_mps", "grade_distance_m", "grade", "aux
                 "duration_s", "distance_m")
 
 
+#: Length buckets: every run pads its cycle (standstill, inactive) to the shortest bucket that holds it, so
+#: that cycles of similar length share one compiled executable (and the persistent compile cache): a new
+#: cycle compiles nothing when its bucket was compiled before. The ladder is ``BUCKET_BASE_S`` x 2^k x {1, 1.5}
+#: (75, 112.5, 150, 225, 300, 450, 600, 900, 1200, 1800, 2400, 3600, 4800, 7200 s, ...): two buckets an
+#: octave, at most 50 % padding. The padded blocks cost almost nothing: ``simulate`` skips the blocks after
+#: ``active_blocks`` (docs/network.md, "Length buckets", has the measurements).
+BUCKET_BASE_S = 75.0
+#: Points of every grade table (``grade_table``): a fixed shape, so the table does not make cycles of one
+#: bucket compile apart; the spacing (a runtime value) is 1 m up to 20 km of route (+20 % margin), coarser beyond.
+GRADE_POINTS = 20001
+
+
+def bucket_s(duration_s: float) -> float:
+    """The length (s) of the bucket a cycle of ``duration_s`` is padded to (``BUCKET_BASE_S`` x 2^k x {1, 1.5})."""
+    d = float(duration_s)
+    if not math.isfinite(d) or d < 0:
+        raise ValueError(f"duration_s={duration_s!r}: expected a finite duration >= 0")
+    k = max(0, math.ceil(math.log2(max(d, BUCKET_BASE_S) / BUCKET_BASE_S) - 1e-12))
+    octave = BUCKET_BASE_S * 2.0 ** k  # the smallest power-of-two bucket >= d
+    return octave * 0.75 if k > 0 and d <= octave * 0.75 * (1 + 1e-12) else octave
+
+
+def bucket_steps(duration_s: float, config: SimConfig) -> int:
+    """Steps of the bucket a cycle of ``duration_s`` is padded to (``prepare_inputs(n_steps=...)``)."""
+    return int(math.floor(bucket_s(duration_s) / config.dt + 1e-9))
+
+
+def bucket_inputs(cycle, config: SimConfig, bucket: float | None = None) -> ModelInputs:
+    """``prepare_inputs`` of ``cycle`` padded to its length bucket (``bucket_s``), or to ``bucket`` seconds."""
+    cycle = as_cycle(cycle)
+    steps = bucket_steps(cycle.duration_s, config) if bucket is None else int(math.floor(bucket / config.dt + 1e-9))
+    return prepare_inputs(cycle, config, n_steps=steps)
+
+
+def active_blocks(active) -> np.ndarray:
+    """Per sample, the number of blocks up to the last one with an active step: ``inputs.active`` of shape
+    (B, S) gives a scalar, (n, B, S) an array (n,). ``simulate(active_blocks=...)`` skips the blocks after."""
+    a = np.asarray(active) > 0
+    any_active = a.any(axis=-1)  # (..., B)
+    n_blocks = any_active.shape[-1]
+    last = n_blocks - np.argmax(any_active[..., ::-1], axis=-1)
+    return np.where(any_active.any(axis=-1), last, 0).astype(np.int32)
+
+
 def as_cycle(cycle):
     """The cycle, checked to be a Cycle (``TypeError`` for a name, a path or anything else)."""
     if isinstance(cycle, (str, os.PathLike)):
@@ -89,19 +133,14 @@ def _channel_inputs(cycle, t_steps: np.ndarray) -> dict:
             "grid": held(ch["grid_available"]) if "grid_available" in ch else None}
 
 
-def grade_table(cycle, max_points: int = 20000, fixed_dx: float | None = None, n_points: int | None = None):
-    """Grade and elevation on a uniform distance grid covering the route plus 20 % margin.
-
-    ``fixed_dx``/``n_points`` force a grid, so the cycles of a batch share one shape.
-    """
+def grade_table(cycle, n_points: int = GRADE_POINTS):
+    """Grade and elevation on a uniform distance grid of ``n_points`` (a fixed shape) covering the route plus
+    20 % margin: spacing 1 m, or (route x 1.2 + 10 m) / (n_points - 1) for a longer route; past the route the
+    last grade holds."""
     x, g = np.asarray(cycle.grade_distance_m, float), np.asarray(cycle.grade, float)
-    if fixed_dx is None:
-        length = max(float(x[-1]), cycle.distance_m, 1.0) * 1.2 + 10.0
-        dx = max(1.0, length / max_points)
-        grid = np.arange(0.0, length + dx, dx)
-    else:
-        dx = float(fixed_dx)
-        grid = dx * np.arange(int(n_points))
+    length = max(float(x[-1]), cycle.distance_m, 1.0) * 1.2 + 10.0
+    dx = max(1.0, length / (int(n_points) - 1))
+    grid = dx * np.arange(int(n_points))
     gg = np.interp(grid, x, g)
     elev = np.concatenate([[0.0], np.cumsum(0.5 * (gg[1:] + gg[:-1]) * dx)])
     return gg, elev, dx

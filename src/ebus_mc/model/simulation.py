@@ -15,12 +15,13 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .._xla import warn_if_slow_loops
 from ..params import BusParams, float_dtype
 from ..physics import battery
 from .energy import ENERGY_NAMES, ENERGY_TERMS, STEP_TERMS, Energies
-from .inputs import prepare_inputs
+from .inputs import active_blocks, bucket_inputs
 from .instant import Plant, block_inputs, equivalent_drive, hold_values, lookup, make_plant
 from .integrators import STEPPERS
 from .outputs import Extremes, Outputs, scalars, traces_frame
@@ -43,8 +44,15 @@ def _with_slow(s: State, base: State, delta: Slow) -> State:
 
 
 @partial(jax.jit, static_argnames=("config",))
-def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig) -> Outputs:
-    """Run one sample over a prepared cycle. Pure; vmap it for batches."""
+def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig, active_blocks=None) -> Outputs:
+    """Run one sample over a prepared cycle. Pure; vmap it for batches.
+
+    ``active_blocks`` (int32 scalar): the blocks from this one on are padding and are not run: the block loop
+    stops there (their trace rows are zero). Under ``vmap`` with ``in_axes=None`` (one cycle for the batch)
+    the loop simply ends; batched (a cycle per sample) it runs to the longest and each sample's state stays
+    as it was after its own last block. Either way a sample's outputs are those of its cycle run unpadded,
+    bit for bit. None: every block is run (stepped through, inactive, where padded).
+    """
     p = equivalent_drive(params)
     dt = config.dt
     pl = make_plant(p)
@@ -109,7 +117,22 @@ def simulate(params: BusParams, inputs: ModelInputs, config: SimConfig) -> Outpu
 
     xs = (inputs.speed_cmd, inputs.accel_cmd, inputs.aux_base_w, inputs.active, inputs.passengers,
           inputs.ambient_c, inputs.grid)
-    (s_end, tot, ext), traces = jax.lax.scan(block, (s0, acc0, ext0), xs)
+    carry0 = (s0, acc0, ext0)
+    if active_blocks is None:
+        (s_end, tot, ext), traces = jax.lax.scan(block, carry0, xs)
+    else:  # a while loop that stops after the active blocks: the padding after them is never stepped through
+        n_blocks = inputs.speed_cmd.shape[0]
+        first = jax.tree_util.tree_map(lambda x: x[0], xs)
+        rows = jax.eval_shape(block, carry0, first)[1]
+        ys0 = jax.tree_util.tree_map(lambda r: jnp.zeros((n_blocks,) + r.shape, r.dtype), rows)
+
+        def body(i, c):
+            carry, ys = c
+            carry, y = block(carry, jax.tree_util.tree_map(lambda x: jax.lax.dynamic_index_in_dim(x, i, 0, False), xs))
+            ys = jax.tree_util.tree_map(lambda buf, v: jax.lax.dynamic_update_index_in_dim(buf, v, i, 0), ys, y)
+            return carry, ys
+
+        (s_end, tot, ext), traces = jax.lax.fori_loop(0, jnp.minimum(active_blocks, n_blocks), body, (carry0, ys0))
     return Outputs(scalars=scalars(p, pl, tot, ext, s0, s_end, soc0, inputs.cycle_distance_m, dt), traces=traces)
 
 
@@ -120,8 +143,8 @@ def run(cycle, params: BusParams, config: SimConfig | None = None, trace: bool =
     warn_if_slow_loops()
     if trace and not config.trace:
         config = dataclasses.replace(config, trace=True)
-    inputs = prepare_inputs(cycle, config)
-    out = simulate(params, inputs, config)
+    inputs = bucket_inputs(cycle, config)  # the cycle's length bucket: one executable for cycles of similar length
+    out = simulate(params, inputs, config, np.int32(active_blocks(inputs.active)))
     values = {k: float(v) for k, v in out.scalars.items()}
     df = traces_frame(out.traces, config, inputs) if config.trace else None
     return values, df

@@ -8,9 +8,10 @@ For each block (one task: a local call or a Dask task), in order of its trips:
   (seeds ``mission_seed``), sample i driving variant i mod ``variants``. The spec's ``[mission]`` table
   sets the driving style (its route fields do not apply: the trip gives them); the spec's per-sample
   mission factors (stops per km, dwell, traffic) are not used: the timetable gives them;
-- the engine runs the trip on inputs padded to its length bucket (``bucket_inputs``: ``BUCKET_S`` of
-  duration, a grade table of fixed spacing), so a network compiles one executable per bucket, not per trip;
-  the padding is standstill and inactive (no auxiliaries, no losses): it does not change a trip's outputs;
+- the engine runs the trip on inputs padded to its length bucket (``bucket_inputs``: the length buckets of
+  every run, ``model.bucket_s``), so a network compiles one executable per bucket, not per trip; the padding
+  is inactive and never stepped through (``model.simulate``'s active blocks): it does not change a trip's
+  outputs;
 - the layover to the next trip (its scheduled departure minus this arrival; a deadhead's time counts as
   standstill) draws the auxiliaries (``layover_aux_kw``) and, at a stop with a charger (``chargers``:
   stop_id -> kW), charges by ``sizing.charging.layover`` (the rules of ``ebus-mc block``).
@@ -50,33 +51,19 @@ import pandas as pd
 from .day import TRIP_COLUMNS, NetworkSettings, sizing_block
 from .tables import Network, NetworkError
 
-BUCKET_S = 600.0            # trip-duration buckets of the compiled executables
-GRADE_DX_M = 2.0            # grade table spacing of every bucket
-BUCKET_MEAN_SPEED_MPS = 30.0  # a bucket's grade table covers this mean speed over its duration
-
-
-
 def bucket_of(duration_s: float) -> float:
-    """The duration (s) of the bucket a trip of ``duration_s`` is padded to."""
-    return max(1, math.ceil(duration_s / BUCKET_S - 1e-9)) * BUCKET_S
+    """The duration (s) of the length bucket a trip of ``duration_s`` is padded to (``model.bucket_s``)."""
+    from .. import model
+
+    return model.bucket_s(duration_s)
 
 
 def bucket_inputs(cycle, config, bucket_s: float | None = None):
-    """``model.prepare_inputs`` of ``cycle`` padded to its bucket: steps and grade table of the bucket's shape."""
+    """``model.bucket_inputs``: the trip's inputs padded to its length bucket (or to ``bucket_s``), the rule
+    of every run."""
     from .. import model
 
-    b = bucket_of(cycle.duration_s) if bucket_s is None else float(bucket_s)
-    n_steps = int(math.floor(b / config.dt + 1e-9))
-    inp = model.prepare_inputs(cycle, config, n_steps=n_steps)
-    n_pts = int(math.ceil(max(b * BUCKET_MEAN_SPEED_MPS, 1.2 * cycle.distance_m + 10.0) / GRADE_DX_M)) + 1
-    n_pts = int(math.ceil(n_pts / 1000.0) * 1000)   # rounded, so trips of a bucket share the shape
-    grade, elevation, dx = model.grade_table(cycle, fixed_dx=GRADE_DX_M, n_points=n_pts)
-    dtype = inp.speed_cmd.dtype
-    import jax.numpy as jnp
-
-    return inp._replace(grade=jnp.asarray(np.asarray(grade, dtype=dtype)),
-                        elevation=jnp.asarray(np.asarray(elevation, dtype=dtype)),
-                        grade_dx=jnp.asarray(np.asarray(dx, dtype=dtype)))
+    return model.bucket_inputs(cycle, config, bucket_s)
 
 
 def block_seed(seed: int, block_index: int) -> int:

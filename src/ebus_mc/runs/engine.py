@@ -28,7 +28,6 @@ tests/test_sweep.py checks it.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -86,8 +85,9 @@ def n_workers() -> int:
 
 def per_sample_bytes(config: SimConfig, mission_duration_s: float | None = None) -> int:
     """Memory one sample takes in a chunk: about 4 kB of state and outputs on a shared cycle; with a cycle
-    of its own (mission factors, up to ``mission_duration_s`` long) also its per-step inputs (four float32
-    arrays) and about 200 kB of grade table."""
+    of its own (mission factors, up to ``mission_duration_s`` long, its length bucket included) also its
+    per-step inputs (four float32 arrays) and its grade table (two float32 arrays of ``model.GRADE_POINTS``,
+    160 kB) with some headroom."""
     if mission_duration_s is None:
         return 4096
     return int(mission_duration_s / config.dt) * 4 * 4 + 200_000
@@ -133,8 +133,12 @@ def _batched_fn(config: SimConfig, in_axes: BusParams, inputs_batched: bool):
 
     ``in_axes`` comes with the batch (``noise.apply.Batch``) and keys this cache (it is hashable)."""
     inputs_axes = 0 if inputs_batched else None
-    fn = jax.jit(jax.vmap(lambda p, inp: model.simulate(p, inp, config), in_axes=(in_axes, inputs_axes)))
-    return compile_cache.Executables(fn, ("engine.batched", config, in_axes, inputs_batched))
+    # the active blocks: on a shared cycle one scalar (in_axes None), so the block loop just ends there; with
+    # per-sample cycles one count a sample: the loop runs to the shard's longest, each sample's state frozen
+    # after its own last block (as if it ran alone, unpadded)
+    fn = jax.jit(jax.vmap(lambda p, inp, n_active: model.simulate(p, inp, config, n_active),
+                          in_axes=(in_axes, inputs_axes, inputs_axes)))
+    return compile_cache.Executables(fn, ("engine.batched", config, in_axes, inputs_batched, "active_blocks"))
 
 
 _POOL: tuple[int, ThreadPoolExecutor] | None = None  # (threads, pool)
@@ -167,13 +171,14 @@ def run_batch(batch: Batch, inputs: ModelInputs, config: SimConfig, *, inputs_ba
     shard = chunk // nw  # a multiple of LANES (see _round_chunk)
     fn = _batched_fn(config, batch.in_axes, inputs_batched)
     shared_inputs = None if inputs_batched else [jax.device_put(inputs, d) for d in devices]
+    blocks = model.active_blocks(inputs.active)  # (n,) per-sample cycles, () a shared one
 
     def run_shard(k: int, idx: np.ndarray) -> dict:
         dev = devices[k % len(devices)]
         p = jax.device_put(batch.take(idx).params, dev)
         inp = jax.device_put(jax.tree_util.tree_map(lambda x: x[idx], inputs), dev) if inputs_batched \
             else shared_inputs[k % len(devices)]
-        out = fn(p, inp)
+        out = fn(p, inp, blocks[idx] if inputs_batched else blocks)
         return {key: np.asarray(v) for key, v in out.scalars.items()}
 
     pool = _pool(nw)
@@ -219,22 +224,18 @@ def status_column(outputs: dict, params_batched: BusParams) -> np.ndarray:
 
 def prepare_batch_inputs(cycles: list[Cycle], config: SimConfig, n_steps: int | None = None) -> ModelInputs:
     """Per-sample cycles on one grid, stacked: padded with standstill (``cycles.core.pad_cycles``) to
-    ``n_steps`` steps (default: the longest), the padding inactive (``model.prepare_inputs(active_s=...)``).
+    ``n_steps`` steps (default: the length bucket of the longest, ``model.bucket_steps``), the padding
+    inactive (``model.prepare_inputs(active_s=...)``).
 
-    The grade tables (by position) are put on one distance grid covering the longest route.
+    Each sample keeps its own grade table (``model.grade_table``: one shape for every cycle, its own spacing),
+    so a sample's inputs do not depend on the other cycles of its batch.
     """
-    steps = [int(math.floor(c.duration_s / config.dt + 1e-9)) for c in cycles]
-    n_steps = max(steps) if n_steps is None else n_steps
-    padded, _ = pad_cycles(cycles, duration_s=max(n_steps * config.dt, max(c.duration_s for c in cycles)))
+    longest_s = max(c.duration_s for c in cycles)
+    n_steps = model.bucket_steps(longest_s, config) if n_steps is None else n_steps
+    padded, _ = pad_cycles(cycles, duration_s=max(n_steps * config.dt, longest_s))
     prepared = [model.prepare_inputs(p, config, n_steps=n_steps, active_s=c.duration_s)
                 for p, c in zip(padded, cycles)]
-    own = [model.grade_table(c) for c in cycles]
-    m = max(g.shape[0] for g, _, _ in own)
-    dx = max(float(d) for _, _, d in own)
-    tables = []
-    for c in cycles:
-        g, e, _ = model.grade_table(c, fixed_dx=dx, n_points=m)
-        tables.append((g, e))
+    tables = [model.grade_table(c) for c in cycles]
     dtype = prepared[0].speed_cmd.dtype
     stack = lambda xs: jnp.asarray(np.stack([np.asarray(x) for x in xs]), dtype=dtype)
     return ModelInputs(speed_cmd=stack([p.speed_cmd for p in prepared]),
@@ -242,7 +243,7 @@ def prepare_batch_inputs(cycles: list[Cycle], config: SimConfig, n_steps: int | 
                        aux_base_w=stack([p.aux_base_w for p in prepared]),
                        active=stack([p.active for p in prepared]),
                        grade=stack([t[0] for t in tables]), elevation=stack([t[1] for t in tables]),
-                       grade_dx=jnp.full((len(cycles),), dx, dtype=dtype),
+                       grade_dx=jnp.asarray(np.array([t[2] for t in tables]), dtype=dtype),
                        initial_speed=stack([p.initial_speed for p in prepared]),
                        cycle_distance_m=stack([p.cycle_distance_m for p in prepared]))
 
@@ -266,12 +267,12 @@ def evaluate(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | Non
         batch = batch.replace(path, np.asarray(values, dtype=np.float64).reshape(n))
     cycles = mission_cycles(table, spec, base_seed=seed)
     if cycles is None:
-        inputs = model.prepare_inputs(cycle, config)
+        inputs = model.bucket_inputs(cycle, config)
         outputs = run_batch(batch, inputs, config, chunk_size=chunk_size, on_chunk=on_chunk)
     else:
         longest_s = max(c.duration_s for c in cycles)
-        chunk = chunk_size or default_chunk_size(n, per_sample_bytes=per_sample_bytes(config, longest_s))
-        n_steps = _round_steps(longest_s, config)
+        n_steps = model.bucket_steps(longest_s, config)  # every chunk of the run on the bucket of its longest
+        chunk = chunk_size or default_chunk_size(n, per_sample_bytes=per_sample_bytes(config, n_steps * config.dt))
         parts = []
         for start in range(0, n, chunk):
             idx = np.arange(start, min(start + chunk, n))
@@ -330,12 +331,6 @@ def evaluate_on(runner, spec, table: pd.DataFrame, *, cycle: Cycle, params: BusP
     return out if numbered else out.drop(columns="sample")
 
 
-def _round_steps(duration_s: float, config: SimConfig, quantum_s: float = 300.0) -> int:
-    """Pad mission batches to a multiple of 5 min so chunks share a compiled shape."""
-    padded = math.ceil(duration_s / quantum_s) * quantum_s
-    return int(math.floor(padded / config.dt + 1e-9))
-
-
 def start_trace_compile(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | None = None,
                         config: SimConfig | None = None, n_traced: int = 5) -> threading.Thread | None:
     """Compile the executable ``trace_samples`` will use for ``n_traced`` samples, in a background thread.
@@ -350,12 +345,13 @@ def start_trace_compile(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusP
     config = dataclasses.replace(config or SimConfig(), trace=True)
     sub = table.iloc[[0] * n_traced]
     batch = apply_factors(params, sub, spec, check=False)
-    inputs = model.prepare_inputs(cycle, config)
+    inputs = model.bucket_inputs(cycle, config)
     fn = _batched_fn(config, batch.in_axes, False)
+    n_active = np.int32(model.active_blocks(inputs.active))
 
     def compile_only():
         try:
-            fn.compiled(batch.params, inputs)
+            fn.compiled(batch.params, inputs, n_active)
         except Exception:  # noqa: BLE001  (trace_samples compiles again and reports any error itself)
             pass
 
@@ -382,8 +378,9 @@ def trace_samples(spec, table: pd.DataFrame, rows: dict[str, int], *, cycle: Cyc
     batch = apply_factors(params, sub, spec, check=False)
     out = {}
     if cycles is None:
-        inputs = model.prepare_inputs(cycle, config)
-        traces = _batched_fn(config, batch.in_axes, False)(batch.params, inputs).traces
+        inputs = model.bucket_inputs(cycle, config)
+        n_active = np.int32(model.active_blocks(inputs.active))
+        traces = _batched_fn(config, batch.in_axes, False)(batch.params, inputs, n_active).traces
         for i, label in enumerate(labels):
             df = model.traces_frame({k: np.asarray(v)[i] for k, v in traces.items()}, config, inputs)
             df.insert(0, "sample", int(ids[i]))
