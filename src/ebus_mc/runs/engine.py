@@ -155,11 +155,14 @@ def _pool(threads: int) -> ThreadPoolExecutor:
 
 
 def run_batch(batch: Batch, inputs: ModelInputs, config: SimConfig, *, inputs_batched: bool = False,
-              chunk_size: int | None = None, on_chunk: Callable[[int, int], None] | None = None) -> dict:
+              chunk_size: int | None = None, on_chunk: Callable[[int, int], None] | None = None,
+              skip_padding: bool = True) -> dict:
     """Scalar outputs of every sample, as NumPy arrays (n,), computed chunk by chunk.
 
     ``batch`` is ``(params, in_axes)`` from ``noise.apply.apply_factors``; with ``inputs_batched`` the
-    inputs carry a leading sample axis too (per-sample cycles, ``prepare_batch_inputs``)."""
+    inputs carry a leading sample axis too (per-sample cycles, ``prepare_batch_inputs``). The blocks after a
+    cycle's last active one (its length bucket's padding) are not run; ``skip_padding=False`` steps through
+    them (inactive: what a run cost before, for benchmarks/buckets_bench.py)."""
     n = batch.n if batch.n is not None else (int(np.shape(inputs.speed_cmd)[0]) if inputs_batched else None)
     if n is None:
         raise ValueError("run_batch needs a batch: parameters with a batched leaf (noise.apply.apply_factors) "
@@ -172,6 +175,8 @@ def run_batch(batch: Batch, inputs: ModelInputs, config: SimConfig, *, inputs_ba
     fn = _batched_fn(config, batch.in_axes, inputs_batched)
     shared_inputs = None if inputs_batched else [jax.device_put(inputs, d) for d in devices]
     blocks = model.active_blocks(inputs.active)  # (n,) per-sample cycles, () a shared one
+    if not skip_padding:
+        blocks = np.full_like(blocks, np.shape(inputs.active)[-2])
 
     def run_shard(k: int, idx: np.ndarray) -> dict:
         dev = devices[k % len(devices)]
