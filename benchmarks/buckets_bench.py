@@ -48,7 +48,10 @@ def warm_rtf(n: int, reps: int) -> dict:
     batch = apply_factors(load_params(), draw_table(spec, n, "sobol", 0), spec)
     out = {}
     for name in ("CYC_OCC", "reference"):
-        cyc = load_cycle(name)
+        if not _cycle_arg(name):
+            out[name] = f"skipped: needs {SHARED / 'cycles' / name}.csv"
+            continue
+        cyc = load_cycle(_cycle_arg(name))
         variants = {"unpadded": (model.prepare_inputs(cyc, cfg), True),
                     "bucket, padding skipped": (model.bucket_inputs(cyc, cfg), True),
                     "bucket, padding stepped": (model.bucket_inputs(cyc, cfg), False)}
@@ -78,6 +81,12 @@ def warm_rtf(n: int, reps: int) -> dict:
     return out
 
 
+def _cycle_arg(name: str) -> str | None:
+    """A built-in cycle's name, or the path of a shared one (None when ../shared is absent)."""
+    path = SHARED / "cycles" / f"{name}.csv"
+    return str(path) if path.is_file() else (name if (ROOT / "cycles" / f"{name}.csv").is_file() else None)
+
+
 def _equal(a, b) -> bool:
     import numpy as np
 
@@ -90,8 +99,10 @@ def first_sweep_compiles(n: int) -> dict:
                "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")])}
         rows = []
         for cycle in ("CYC_OCC", "worst", "CYC_NewYorkBus"):
-            path = SHARED / "cycles" / f"{cycle}.csv"
-            arg = str(path) if path.is_file() else cycle
+            arg = _cycle_arg(cycle)
+            if arg is None:
+                rows.append({"cycle": cycle, "skipped": "needs ../shared/cycles"})
+                continue
             out = Path(tmp) / cycle
             cmd = [sys.executable, "-m", "ebus_mc.cli", "sweep", "-n", str(n), "--cycle", arg, "--out", str(out),
                    "--no-progress"]
