@@ -19,6 +19,7 @@ from .outputs import J_PER_KWH, SCALAR_OUTPUTS, TRACE_COLUMNS, Outputs, traces_f
 from .simulation import initial_state, run, simulate
 from .state import INTEGRATORS, ModelInputs, SimConfig, State
 
-__all__ = ["BUCKET_BASE_S", "ENERGY_TERMS", "EnergyTerm", "Energies", "INTEGRATORS", "J_PER_KWH", "ModelInputs", "Outputs",
-           "GRADE_POINTS", "SCALAR_OUTPUTS", "STEPPERS", "SimConfig", "State", "StepResult", "TRACE_COLUMNS",
-           "active_blocks", "as_cycle", "bucket_inputs", "bucket_s", "bucket_steps", "grade_table", "initial_state", "prepare_inputs", "run", "simulate", "traces_frame"]
+__all__ = ["BUCKET_BASE_S", "ENERGY_TERMS", "EnergyTerm", "Energies", "GRADE_POINTS", "INTEGRATORS", "J_PER_KWH",
+           "ModelInputs", "Outputs", "SCALAR_OUTPUTS", "STEPPERS", "SimConfig", "State", "StepResult",
+           "TRACE_COLUMNS", "active_blocks", "as_cycle", "bucket_inputs", "bucket_s", "bucket_steps", "grade_table",
+           "initial_state", "prepare_inputs", "run", "simulate", "traces_frame"]

@@ -1,8 +1,10 @@
 """One sample over a prepared cycle: the block scan around a stepper, and ``run`` for people.
 
 ``simulate(params, inputs, config)`` runs ONE sample (vmap it for batches). The cycle is resampled
-to the time step outside jit (``inputs.prepare_inputs``) and cut into blocks of ``trace_dt``; an
-outer ``lax.scan`` runs over blocks, an inner one over the steps of a block. Energy integrals,
+to the time step outside jit (``inputs.prepare_inputs``, padded to its length bucket by
+``inputs.bucket_inputs``) and cut into blocks of ``trace_dt``; an outer loop runs over the blocks (a
+``lax.scan``, or a while loop that stops after the cycle's active blocks), an inner ``lax.scan`` over the
+steps of a block. Energy integrals,
 distance and charge are summed per block and only then added to the run totals, which keeps
 float32 accumulation accurate over millions of steps (shared/PERFORMANCE.md). Traces, when asked
 for, are one row per block.

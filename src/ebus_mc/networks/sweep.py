@@ -51,6 +51,7 @@ import pandas as pd
 from .day import TRIP_COLUMNS, NetworkSettings, sizing_block
 from .tables import Network, NetworkError
 
+
 def bucket_of(duration_s: float) -> float:
     """The duration (s) of the length bucket a trip of ``duration_s`` is padded to (``model.bucket_s``)."""
     from .. import model
