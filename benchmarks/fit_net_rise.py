@@ -17,10 +17,11 @@ from ebus_mc.runs.engine import run_status
 
 
 def main(names):
+    params = load_params()
     for name in names or list(TARGETS):
         t0 = time.perf_counter()
-        r = fit_net_rise(name)
-        status = lambda run: run_status(run["scalars"], load_params())
+        r = fit_net_rise(name, params=params)
+        status = lambda run: run_status(run["scalars"], params)
         print(json.dumps({**{k: v for k, v in r.items() if k not in ("history", "scalars")}, "status": status(r)}))
         for h in r["history"]:
             print(f"  net rise {h['net_rise_m']:8.2f} m: {h['energy_per_km_kwh']:.4f} kWh/km ({status(h)})")

@@ -166,3 +166,141 @@ def test_every_lazy_import_says_why():
     missing = lazy_imports_without_reason()
     assert not missing, ("imports inside functions without their reason (a comment on the line or above it, "
                          f"or a '{LAZY_DECLARATION} <reason>' line in the module):\n" + "\n".join(missing))
+
+
+# --- only the faces read files ----------------------------------------------------------------------------
+
+#: The functions that turn a name or a path into an object by reading a file (the named-input readers).
+FILE_READERS = frozenset({"load_params", "load_vehicle", "load_cycle", "load_spec", "resolve_spec", "load_block",
+                          "resolve_block", "ebus_mc.registry.resolve"})
+
+#: The modules that may call them: the faces (the CLI, the root API), the resolver and the readers themselves,
+#: and the few consumers whose own entry must read an input, each with its reason (a module, or ``package.*``
+#: for the package and every module in it). Everything else takes the objects (a BusParams, a Cycle, a Spec).
+MAY_READ_FILES = {
+    "ebus_mc": "the face",
+    "ebus_mc.api": "the face",
+    "ebus_mc.cli.*": "the face (every command module)",
+    "ebus_mc.registry": "the resolver",
+    "ebus_mc.params.vehicles": "the vehicle reader",
+    "ebus_mc.cycles.io": "the cycle reader",
+    "ebus_mc.noise.spec": "the spec reader (a spec extends another)",
+    "ebus_mc.sizing.blocks": "the block reader (checks the cycles a block names; block_cycles reads them)",
+    "ebus_mc.networks.gtfs": "the feed reader",
+    "ebus_mc.report": "the report's face (build_report): it re-reads the cycles and the vehicle a sweep ran, "
+                      "from the folder's manifest",
+    "ebus_mc.bench.plan": "the benchmark's fixed inputs (the reference cycle, the paper bus and spec), read once "
+                          "for the parent and its timed child processes, each a process entry point",
+    "ebus_mc.sizing.folder": "the block-sweep folder reader: a plain sweep folder read as one trip re-reads the "
+                             "spec and the vehicle its manifest recorded (each sample's pack)",
+    "ebus_mc.measured.calibrate": "a spec writer: the written spec is read back to check that it loads",
+    "ebus_mc.measured.fleet_calibration": "a spec writer: the written spec is read back to check that it loads, "
+                                          "and its 'extends' is a name only when that name resolves to it",
+    "ebus_mc.cycles.synth.planner": "a synthesis given no bus plans its speeds with the nominal bus's road load "
+                                    "(the built-in cycles are defined so); given a bus it reads nothing",
+}
+
+
+def _reader_calls(path: Path, module: str, is_package: bool) -> list[tuple[int, str]]:
+    """(line, qualified name) of every call in the module of a function named in ``FILE_READERS``."""
+    package = module if is_package else module.rpartition(".")[0]
+    names: dict[str, str] = {}  # local name -> ebus_mc.module.name (or the module)
+    tree = ast.parse(path.read_text(), str(path))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                full = ".".join(base + ([node.module] if node.module else []))
+            else:
+                full = node.module or ""
+            if full.split(".")[0] == PACKAGE:
+                names.update({a.asname or a.name: f"{full}.{a.name}" for a in node.names})
+        elif isinstance(node, ast.Import):
+            names.update({a.asname or a.name: a.name for a in node.names if a.name.split(".")[0] == PACKAGE})
+    out = []
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Call):
+            continue
+        f = node.func
+        if isinstance(f, ast.Name) and f.id in names:
+            qualified = names[f.id]
+        elif isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) and f.value.id in names:
+            qualified = f"{names[f.value.id]}.{f.attr}"
+        else:
+            continue
+        if qualified in FILE_READERS or qualified.rpartition(".")[2] in FILE_READERS:
+            out.append((node.lineno, qualified))
+    return out
+
+
+def _may_read(module: str) -> bool:
+    return any(module == m or (m.endswith(".*") and (module == m[:-2] or module.startswith(m[:-1])))
+               for m in MAY_READ_FILES)
+
+
+def test_only_the_faces_read_files():
+    found = [f"{path.relative_to(SRC)}:{line}: {name}"
+             for module, (path, is_package) in sorted(_modules().items()) if not _may_read(module)
+             for line, name in _reader_calls(path, module, is_package)]
+    assert not found, ("file readers called below the faces (take the object instead, and read it in the CLI "
+                       "or ebus_mc.api; or declare the module in MAY_READ_FILES with its reason):\n"
+                       + "\n".join(found))
+
+
+def test_the_reader_check_sees_a_call():
+    modules = _modules()
+    calls = {m: _reader_calls(p, m, pk) for m, (p, pk) in modules.items()}
+    assert any(name.endswith("load_cycle") for _, name in calls["ebus_mc.api"])
+    assert any(name == "ebus_mc.registry.resolve" for _, name in calls["ebus_mc.cycles.io"])
+    assert _may_read("ebus_mc.cli.sweep") and _may_read("ebus_mc.report") and not _may_read("ebus_mc.report.data")
+    assert not _may_read("ebus_mc.runs.engine") and not _may_read("ebus_mc.runs")
+
+
+# --- private names stay inside their package ----------------------------------------------------------------
+
+#: ``from X import _name`` or ``module._name`` across packages, allowed with a reason (none at present). A
+#: package is the first name below ``ebus_mc`` (``runs``, ``cycles``, ...); the root's private modules
+#: (``_xla``, ``_progress``, ``_names``, ``_axes``, ``_version``) are shared foundations, imported as modules.
+PRIVATE_ACROSS_ALLOWED: dict[str, str] = {}
+
+
+def _top(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else ""
+
+
+def private_names_across_packages() -> list[str]:
+    modules = _modules()
+    out = []
+    for mod, (path, is_package) in sorted(modules.items()):
+        package = mod if is_package else mod.rpartition(".")[0]
+        tree = ast.parse(path.read_text(), str(path))
+        aliases: dict[str, str] = {}  # local name -> an ebus_mc module
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                    full = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    full = node.module or ""
+                if full.split(".")[0] != PACKAGE:
+                    continue
+                for a in node.names:
+                    if f"{full}.{a.name}" in modules:
+                        aliases[a.asname or a.name] = f"{full}.{a.name}"
+                    elif a.name.startswith("_") and not a.name.startswith("__") and _top(full) != _top(mod):
+                        out.append(f"{path.relative_to(SRC)}:{node.lineno}: from {full} import {a.name}")
+            elif isinstance(node, ast.Import):
+                aliases.update({a.asname or a.name: a.name for a in node.names if a.name.split(".")[0] == PACKAGE})
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in aliases
+                    and node.attr.startswith("_") and not node.attr.startswith("__")
+                    and _top(aliases[node.value.id]) != _top(mod)):
+                out.append(f"{path.relative_to(SRC)}:{node.lineno}: {aliases[node.value.id]}.{node.attr}")
+    return [o for o in out if o.split(": ", 1)[1] not in PRIVATE_ACROSS_ALLOWED]
+
+
+def test_no_private_name_is_used_across_packages():
+    found = private_names_across_packages()
+    assert not found, ("private names used from another package (give them a public name in their module, "
+                       "documented as used by both):\n" + "\n".join(found))

@@ -17,10 +17,11 @@ def test_recorded_net_rise_gives_the_papers_energy(name, rise):
     """The recorded value is the fit: its energy is the target to the 1 m rounding, and 2 m either side the
     energy lies on either side of the target; the built-in file is that preset."""
     target = TARGETS[name]
-    at = preset_energy(name, rise)
-    assert run_status(at["scalars"], load_params()) == "ok"
+    params = load_params()
+    at = preset_energy(name, rise, params)
+    assert run_status(at["scalars"], params) == "ok"
     assert at["energy_per_km_kwh"] == pytest.approx(target, abs=0.003)
-    assert preset_energy(name, rise - 2.0)["energy_per_km_kwh"] < target < preset_energy(name, rise + 2.0)[
-        "energy_per_km_kwh"]
-    s, _ = model.run(load_cycle(name), load_params())
+    assert preset_energy(name, rise - 2.0, params)["energy_per_km_kwh"] < target < preset_energy(
+        name, rise + 2.0, params)["energy_per_km_kwh"]
+    s, _ = model.run(load_cycle(name), params)
     assert s["energy_per_km_kwh"] == pytest.approx(at["energy_per_km_kwh"], rel=1e-4)

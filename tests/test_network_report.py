@@ -14,6 +14,7 @@ from ebus_mc.networks import import_feed, load_network, write_network
 from ebus_mc.report.network import blocks_ranked, build_network_report, route_distributions, route_map
 from ebus_mc.networks.sweep import NetworkSettings, run_network
 from ebus_mc.noise.spec import load_spec
+from ebus_mc.params import load_params
 
 CAIRNS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "gtfs" / "cairns" / "cairns_gtfs.zip"
 
@@ -29,7 +30,7 @@ def cairns_run(tmp_path_factory):
     span = {b: float((t.loc[ids, "end_s"] - t.loc[ids, "start_s"]).sum()) for b, ids in net.block_trips().items()}
     chosen = sorted(span, key=span.get)[:2]
     out = run_network(net, load_spec("paper-2018"), n=8, out_dir=tmp / "run", config=SimConfig(dt=0.1),
-                      settings=NetworkSettings(variants=1), block_ids=chosen, progress=False)
+                      settings=NetworkSettings(variants=1), block_ids=chosen, progress=False, params=load_params())
     return net, out, chosen
 
 

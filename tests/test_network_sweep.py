@@ -13,6 +13,7 @@ from ebus_mc.networks import import_feed
 from ebus_mc.networks.missions import ScheduleFactors, schedule_mission
 from ebus_mc.networks.sweep import NetworkSettings, bucket_of, evaluate_trip, run_network
 from ebus_mc.noise.spec import load_spec
+from ebus_mc.params import load_params
 from network_feeds import write_feed
 
 CFG = SimConfig(dt=0.1)
@@ -34,8 +35,8 @@ def test_padding_to_a_bucket_does_not_change_a_trips_outputs(tiny):
 
     rows = draw_table(spec, 8, "sobol", 0)
     variant = np.zeros(8, dtype=int)
-    a = evaluate_trip(spec, rows, [c], variant, None, CFG, {})
-    b = evaluate_trip(spec, rows, [c], variant, None, CFG, {}, bucket_s=1800.0)   # padded 3x as long
+    a = evaluate_trip(spec, rows, [c], variant, load_params(), CFG, {})
+    b = evaluate_trip(spec, rows, [c], variant, load_params(), CFG, {}, bucket_s=1800.0)   # padded 3x as long
     for k in ("net_battery_energy_kwh", "energy_per_km_kwh", "distance_km", "peak_power_kw", "final_soc",
               "aux_energy_kwh", "duration_s"):
         assert np.allclose(a[k], b[k], rtol=1e-6, atol=1e-9), k
@@ -45,7 +46,7 @@ def test_padding_to_a_bucket_does_not_change_a_trips_outputs(tiny):
 def test_block_soc_carried_through_layovers_and_charger_and_resumed(tiny, tmp_path):
     spec = load_spec("paper-2018")
     st = NetworkSettings(variants=2, layover_aux_kw=5.0)
-    out = run_network(tiny, spec, n=8, out_dir=tmp_path / "run", config=CFG, settings=st, progress=False)
+    out = run_network(tiny, spec, n=8, out_dir=tmp_path / "run", config=CFG, settings=st, progress=False, params=load_params())
     trips = pd.read_parquet(out / "trips.parquet")
     assert len(trips) == 2 * 8 and set(trips["status"]) == {"ok"}
     t1, t2 = (trips[trips["position"] == k].sort_values("sample") for k in (0, 1))
@@ -66,12 +67,12 @@ def test_block_soc_carried_through_layovers_and_charger_and_resumed(tiny, tmp_pa
     # a charger at the terminus where T1 ends: the layover charges instead
     last = tiny.trip("T1")["last_stop_id"]
     out2 = run_network(tiny, spec, n=8, out_dir=tmp_path / "charged", config=CFG, progress=False,
-                       settings=NetworkSettings(variants=2, chargers=((last, 150.0),)))
+                       settings=NetworkSettings(variants=2, chargers=((last, 150.0),)), params=load_params())
     c1 = pd.read_parquet(out2 / "trips.parquet").query("position == 0").sort_values("sample")
     assert np.all(c1["layover_soc_end"].to_numpy() > c1["soc_end"].to_numpy())
     assert np.all(c1["layover_charged_kwh"] > 0)
     # rerun: the block's chunk is reused, the tables are the same
-    again = run_network(tiny, spec, n=8, out_dir=tmp_path / "run", config=CFG, settings=st, progress=False)
+    again = run_network(tiny, spec, n=8, out_dir=tmp_path / "run", config=CFG, settings=st, progress=False, params=load_params())
     assert json.loads((again / "timings.json").read_text())["blocks_resumed"] == 1
     pd.testing.assert_frame_equal(pd.read_parquet(again / "trips.parquet"), trips)
 
@@ -89,7 +90,7 @@ def test_a_trip_without_a_mission_is_counted_not_dropped(tiny, tmp_path, monkeyp
 
     monkeypatch.setattr(missions, "schedule_mission", refuse_t2)
     out = run_network(tiny, load_spec("paper-2018"), n=8, out_dir=tmp_path / "run", config=CFG,
-                      settings=NetworkSettings(variants=1), progress=False)
+                      settings=NetworkSettings(variants=1), progress=False, params=load_params())
     trips = pd.read_parquet(out / "trips.parquet")
     assert len(trips) == 16 and (trips.loc[trips["trip_id"] == "T2", "status"] == "no_mission").all()
     blocks = pd.read_parquet(out / "blocks.parquet")

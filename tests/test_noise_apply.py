@@ -14,6 +14,7 @@ from ebus_mc import params as P
 from ebus_mc.noise.apply import apply_factors, mission_cycles, parameter_values
 from ebus_mc.noise.samplers import sample_unit
 from ebus_mc.noise.spec import SpecError, load_spec
+from ebus_mc.params import load_params
 
 
 @pytest.fixture(scope="module")
@@ -256,7 +257,7 @@ why = "test: short routes"
     batch = apply_factors(P.load_params(), table, spec)
     assert batch.n is None and batch.batched_paths == ()
     dummy = Cycle("unused", np.array([0.0, 1.0]), np.zeros(2), np.array([0.0, 1.0]), np.zeros(2))
-    out = engine.evaluate(spec, table, cycle=dummy, seed=3)
+    out = engine.evaluate(spec, table, cycle=dummy, seed=3, params=load_params())
     cycles = mission_cycles(table, spec, base_seed=3)
     for i, c in enumerate(cycles):
         assert out.distance_km.iloc[i] == pytest.approx(c.distance_m / 1000.0, rel=0.02)

@@ -347,11 +347,12 @@ def real_report(tmp_path_factory):
     sweep_mod = pytest.importorskip("ebus_mc.runs.sweep", reason="the sweep is not there yet")
     from ebus_mc import sensitivity as sens
     from ebus_mc.noise.spec import load_spec
+    from ebus_mc.params import load_params
 
     root = tmp_path_factory.mktemp("real")
     cycles = short_cycles(150.0)
     folder = sweep_mod.sweep(load_spec("paper-2018"), cycles["reference"], n=32, sampler="lhs", seed=0,
-                             out_dir=root / "small-lhs-32", progress=False)
+                             out_dir=root / "small-lhs-32", progress=False, params=load_params())
     sens_dir = sens.save_results(sens.run_methods(["corr"], sweep=folder), root / "sens-corr")
     return report.build_report(folder, root / "report", sens_dir, nominal_cycles=list(cycles.values()),
                                strict=True, dpi=60)

@@ -18,6 +18,7 @@ import pytest
 from ebus_mc.cycles.core import Cycle
 from ebus_mc.cycles.io import load_cycle
 from ebus_mc.noise.spec import load_spec
+from ebus_mc.params import load_params
 from ebus_mc.runs.store import LOCK_NAME
 from ebus_mc.runs.sweep import SweepError, sweep
 
@@ -40,6 +41,7 @@ def spec():
 
 def _run(spec, cycle, out, **kw):
     kw.setdefault("progress", False)
+    kw.setdefault("params", load_params())
     return sweep(spec, cycle, n=N, sampler="sobol", seed=4, out_dir=out, chunk_size=CHUNK, traces=False, **kw)
 
 
@@ -98,7 +100,7 @@ def test_damaged_settings_are_rewritten_or_the_folder_refused(spec, cycle, local
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     with pytest.raises(SweepError, match="damaged and the chunks .* other settings") as info:
         sweep(spec, cycle, n=N, sampler="sobol", seed=5, out_dir=out, chunk_size=CHUNK, traces=False,
-              progress=False, log=notes.append)
+              progress=False, log=notes.append, params=load_params())
     assert "\n" not in str(info.value)
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
 
@@ -228,15 +230,15 @@ def test_sensitivity_rows_on_the_cluster_match_local(spec, cycle, cluster):
     from ebus_mc.runs.sweep import draw_table
 
     table = draw_table(spec, 64, "lhs", 2).drop(columns="sample")
-    local = bus_evaluator(spec, cycle)(table)
+    local = bus_evaluator(spec, cycle, params=load_params())(table)
     with distributed.Client(cluster) as client:
         runner = DaskRunner(client)
         from ebus_mc.runs import engine
 
-        remote = engine.evaluate_on(runner, spec, table, cycle=cycle, chunk_size=32)
+        remote = engine.evaluate_on(runner, spec, table, cycle=cycle, chunk_size=32, params=load_params())
         assert len(runner.timings) == 2
-        via_evaluator = bus_evaluator(spec, cycle, runner=runner)(table)
-    pd.testing.assert_frame_equal(remote, engine.evaluate(spec, table, cycle=cycle), check_exact=True)
+        via_evaluator = bus_evaluator(spec, cycle, runner=runner, params=load_params())(table)
+    pd.testing.assert_frame_equal(remote, engine.evaluate(spec, table, cycle=cycle, params=load_params()), check_exact=True)
     pd.testing.assert_frame_equal(via_evaluator, local, check_exact=True)
 
 

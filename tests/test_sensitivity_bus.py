@@ -26,7 +26,7 @@ def short_cycle() -> Cycle:
 @pytest.fixture(scope="module")
 def grad_result(short_cycle):
     from ebus_mc.sensitivity import bus_elasticities
-    return bus_elasticities(short_cycle)
+    return bus_elasticities(short_cycle, params=load_params())
 
 
 @pytest.mark.slow
@@ -68,7 +68,8 @@ def test_bus_rankings_agree_across_methods(short_cycle, grad_result):
     from ebus_mc.sensitivity import compare_rankings, run_methods
 
     spec = noise.load_spec("paper-2018")
-    results = run_methods(["sobol", "morris", "oat"], problem=spec, cycle=short_cycle, n=128, trajectories=16,
+    results = run_methods(["sobol", "morris", "oat"], problem=spec, cycle=short_cycle, params=load_params(),
+                          n=128, trajectories=16,
                           accept=("voltage_limit", "tracking", "incomplete"), max_failed_fraction=0.25)
     results["grad"] = grad_result
     table, summary = compare_rankings(results, "energy_per_km_kwh", problem=spec, top=3)

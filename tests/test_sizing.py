@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ebus_mc.sizing.blocks import Block, BlockError, factor_scopes, load_block
+from ebus_mc.sizing.blocks import Block, BlockError, block_cycles, factor_scopes, load_block
 from ebus_mc.cycles.core import Cycle
 from ebus_mc.cycles.io import load_cycle, save_cycle
 from ebus_mc.noise.spec import load_spec
@@ -280,7 +280,7 @@ def fixed_run(folder, fixed_spec):
     from ebus_mc.sizing import run_blocks
 
     block = load_block(write_block(folder, name="fixed", trips=3, layover=60.0, power=40.0, where="[2]"))
-    out = run_blocks(block, fixed_spec, n=32, sampler="mc", seed=0, out_dir=folder / "fixed-run", progress=False)
+    out = run_blocks(block, fixed_spec, n=32, sampler="mc", seed=0, out_dir=folder / "fixed-run", progress=False, cycles=block_cycles(block), params=load_params())
     return block, out
 
 
@@ -334,10 +334,10 @@ def test_block_sweep_resumes_without_recomputing(fixed_run, fixed_spec, folder):
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        run_blocks(block, fixed_spec, n=32, sampler="mc", seed=0, out_dir=d, progress=False, on_trip=stop_after_two)
+        run_blocks(block, fixed_spec, n=32, sampler="mc", seed=0, out_dir=d, progress=False, on_trip=stop_after_two, cycles=block_cycles(block), params=load_params())
     again = []
     run_blocks(block, fixed_spec, n=32, sampler="mc", seed=0, out_dir=d, progress=False,
-               on_trip=lambda s, k, m: again.append(k))
+               on_trip=lambda s, k, m: again.append(k), cycles=block_cycles(block), params=load_params())
     assert calls == [0, 1] and again == [2]
     pd.testing.assert_frame_equal(pd.read_parquet(d / "samples.parquet"), full)
 
@@ -356,13 +356,13 @@ def test_damaged_block_settings_are_rewritten_only_when_the_chunks_index_agrees(
     settings.write_text(settings.read_text()[:50])  # cut mid-file
     notes, ran = [], []
     run_blocks(block, fixed_spec, n=32, sampler="mc", seed=0, out_dir=d, progress=False, log=notes.append,
-               on_trip=lambda s, k, m: ran.append(k))
+               on_trip=lambda s, k, m: ran.append(k), cycles=block_cycles(block), params=load_params())
     assert ran == [] and len(notes) == 2 and "damaged" in notes[0] and "rewritten" in notes[1]
     pd.testing.assert_frame_equal(pd.read_parquet(d / "samples.parquet"), pd.read_parquet(done / "samples.parquet"))
     settings.write_text("{not json")
     before = {p: p.read_bytes() for p in d.rglob("*") if p.is_file()}
     with pytest.raises(FolderDamaged, match="damaged and the chunks .* other settings") as info:
-        run_blocks(block, fixed_spec, n=32, sampler="mc", seed=5, out_dir=d, progress=False, log=notes.append)
+        run_blocks(block, fixed_spec, n=32, sampler="mc", seed=5, out_dir=d, progress=False, log=notes.append, cycles=block_cycles(block), params=load_params())
     assert "\n" not in str(info.value) and "block sweep afresh" in str(info.value)
     assert {p: p.read_bytes() for p in d.rglob("*") if p.is_file()} == before
 
@@ -373,7 +373,7 @@ def test_charger_that_covers_each_trip_never_runs_down(folder):
 
     block = load_block(write_block(folder, name="covered", trips=4, layover=300.0, power=300.0))
     out = run_blocks(block, load_spec("paper-2018"), n=32, sampler="mc", seed=2, out_dir=folder / "covered-run",
-                     progress=False)
+                     progress=False, cycles=block_cycles(block), params=load_params())
     rows = pd.read_parquet(out / "samples.parquet")
     ok = rows["status"] == "ok"
     for k in range(1, block.n_trips):
@@ -423,7 +423,7 @@ def test_a_plain_sweep_sizes_as_one_trip(folder, fixed_spec):
 
     cycle = load_cycle(folder / "short.csv")
     out = sweep(fixed_spec, cycle, n=32, sampler="mc", seed=0, out_dir=folder / "plain", progress=False,
-                traces=False)
+                traces=False, params=load_params())
     params = load_params()
     s, _ = model.run(cycle, params)
     b = params.battery
@@ -492,8 +492,8 @@ def test_block_sweep_on_a_dask_cluster_gives_the_local_files(fixed_run, fixed_sp
 
     block, out = fixed_run
     d = run_blocks(block, fixed_spec, n=32, sampler="mc", seed=0, out_dir=folder / "dask-run", progress=False,
-                   chunk_size=16, workers=2, log=lambda msg: None)
+                   chunk_size=16, workers=2, log=lambda msg: None, cycles=block_cycles(block), params=load_params())
     local = run_blocks(block, fixed_spec, n=32, sampler="mc", seed=0, out_dir=folder / "local-16", progress=False,
-                       chunk_size=16)
+                       chunk_size=16, cycles=block_cycles(block), params=load_params())
     for name in ("samples.parquet", "summary.json"):
         assert (d / name).read_bytes() == (local / name).read_bytes(), name

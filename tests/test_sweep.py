@@ -35,8 +35,8 @@ def spec():
 
 def test_chunk_size_does_not_change_results(spec, short_cycle):
     table = draw_table(spec, 40, "lhs", 3)
-    a = engine.evaluate(spec, table, cycle=short_cycle, chunk_size=8)
-    b = engine.evaluate(spec, table, cycle=short_cycle, chunk_size=40)
+    a = engine.evaluate(spec, table, cycle=short_cycle, chunk_size=8, params=load_params())
+    b = engine.evaluate(spec, table, cycle=short_cycle, chunk_size=40, params=load_params())
     for k in model.SCALAR_OUTPUTS:
         np.testing.assert_allclose(a[k], b[k], rtol=1e-6, atol=1e-9, err_msg=k)
         assert np.array_equal(a[k].to_numpy(), b[k].to_numpy(), equal_nan=True), k  # bit for bit (engine.py)
@@ -50,6 +50,7 @@ DEVICE_SCRIPT = textwrap.dedent('''
     from ebus_mc.cycles.core import Cycle
     from ebus_mc.cycles.io import load_cycle
     from ebus_mc.noise.spec import load_spec
+    from ebus_mc.params import load_params
     from ebus_mc.runs.sweep import draw_table
     import jax
     ref = load_cycle("reference"); keep = ref.time_s <= 120.0
@@ -57,7 +58,7 @@ DEVICE_SCRIPT = textwrap.dedent('''
                 aux_power_w=ref.aux_power_w[keep])
     spec = load_spec("paper-2018")
     chunk = int(sys.argv[1])
-    df = engine.evaluate(spec, draw_table(spec, 40, "lhs", 5), cycle=cyc, chunk_size=chunk)
+    df = engine.evaluate(spec, draw_table(spec, 40, "lhs", 5), cycle=cyc, params=load_params(), chunk_size=chunk)
     import ebus_mc
     print(json.dumps({"devices": len(jax.devices()), "loop_kernels": ebus_mc.loop_kernels_active(),
                       "out": {k: df[k].tolist() for k in engine.model.SCALAR_OUTPUTS}}))
@@ -145,7 +146,7 @@ def test_large_shards_give_the_same_numbers(spec, short_cycle, monkeypatch):
     out = {}
     for threads in ("2", "1"):
         monkeypatch.setenv("EBUS_MC_THREADS", threads)
-        out[threads] = engine.evaluate(spec, table, cycle=cyc, chunk_size=4096)
+        out[threads] = engine.evaluate(spec, table, cycle=cyc, chunk_size=4096, params=load_params())
     for k in model.SCALAR_OUTPUTS:
         assert np.array_equal(out["1"][k].to_numpy(), out["2"][k].to_numpy(), equal_nan=True), k
 
@@ -155,7 +156,7 @@ def test_thread_count_setting(monkeypatch):
     a bad value is refused by name."""
     monkeypatch.setenv("EBUS_MC_THREADS", "3")
     assert engine.n_workers() == 3
-    assert engine._round_chunk(50) == 96 and engine._round_chunk(1) == 48
+    assert engine.round_chunk(50) == 96 and engine.round_chunk(1) == 48
     for bad in ("0", "two", "-1"):
         monkeypatch.setenv("EBUS_MC_THREADS", bad)
         with pytest.raises(ValueError, match="EBUS_MC_THREADS"):
@@ -166,7 +167,7 @@ def test_thread_count_setting(monkeypatch):
 
 def test_kill_and_resume_gives_identical_files(spec, short_cycle, tmp_path):
     full = sweep(spec, short_cycle, n=80, sampler="lhs", seed=1, out_dir=tmp_path / "full", chunk_size=32,
-                 progress=False, traces=False)
+                 progress=False, traces=False, params=load_params())
 
     class Killed(Exception):
         pass
@@ -176,13 +177,13 @@ def test_kill_and_resume_gives_identical_files(spec, short_cycle, tmp_path):
 
     with pytest.raises(Killed):
         sweep(spec, short_cycle, n=80, sampler="lhs", seed=1, out_dir=tmp_path / "cut", chunk_size=32,
-              progress=False, traces=False, on_chunk=die_after_first)
+              progress=False, traces=False, on_chunk=die_after_first, params=load_params())
     chunks = sorted((tmp_path / "cut" / "chunks").glob("chunk_*.parquet"))
     assert len(chunks) == 1
     assert not (tmp_path / "cut" / "samples.parquet").exists()
     calls = []
     resumed = sweep(spec, short_cycle, n=80, sampler="lhs", seed=1, out_dir=tmp_path / "cut", chunk_size=32,
-                    progress=False, traces=False, on_chunk=lambda s, k: calls.append(s))
+                    progress=False, traces=False, on_chunk=lambda s, k: calls.append(s), params=load_params())
     assert calls == [32, 64]  # only the missing chunks ran
     assert _read(full) == _read(resumed)
     df = pd.read_parquet(resumed / "samples.parquet")
@@ -192,17 +193,17 @@ def test_kill_and_resume_gives_identical_files(spec, short_cycle, tmp_path):
 def test_resume_refuses_a_different_sweep(spec, short_cycle, tmp_path):
     from ebus_mc.runs.sweep import SweepError
 
-    sweep(spec, short_cycle, n=8, seed=1, out_dir=tmp_path / "s", chunk_size=8, progress=False, traces=False)
+    sweep(spec, short_cycle, n=8, seed=1, out_dir=tmp_path / "s", chunk_size=8, progress=False, traces=False, params=load_params())
     with pytest.raises(SweepError, match="different sweep"):
-        sweep(spec, short_cycle, n=8, seed=2, out_dir=tmp_path / "s", chunk_size=8, progress=False, traces=False)
+        sweep(spec, short_cycle, n=8, seed=2, out_dir=tmp_path / "s", chunk_size=8, progress=False, traces=False, params=load_params())
 
 
 def test_nan_sample_is_flagged_and_others_unaffected(spec, short_cycle):
     table = draw_table(spec, 8, "mc", 0)
-    clean = engine.evaluate(spec, table, cycle=short_cycle, chunk_size=8)
+    clean = engine.evaluate(spec, table, cycle=short_cycle, chunk_size=8, params=load_params())
     bad = table.copy()
     bad.loc[3, "motor_resistance"] = np.nan  # an absurd (NaN) stator resistance for one sample
-    out = engine.evaluate(spec, bad, cycle=short_cycle, chunk_size=8, check=False)
+    out = engine.evaluate(spec, bad, cycle=short_cycle, chunk_size=8, check=False, params=load_params())
     assert "nan" in out.loc[3, "status"]
     others = out.index != 3
     assert (out.loc[others, "status"] == clean.loc[others, "status"]).all()
@@ -220,7 +221,7 @@ def test_divergent_integrator_is_flagged(spec, short_cycle):
     """RK4 at 10 ms is unstable on the stiff current loop: every sample must be flagged, none averaged."""
     table = draw_table(spec, 4, "mc", 0)
     out = engine.evaluate(spec, table, cycle=short_cycle, config=model.SimConfig(dt=0.01, integrator="rk4"),
-                          chunk_size=4)
+                          chunk_size=4, params=load_params())
     assert (out.status != "ok").all()
 
 
@@ -234,7 +235,7 @@ def test_sweep_folder_and_median_near_nominal(spec, tmp_path):
     which curtails regeneration through the BMS charge derating, +1.8 %; payload +0.9 %).
     """
     cyc = load_cycle("reference")
-    folder = sweep(spec, cyc, n=128, sampler="sobol", seed=0, out_dir=tmp_path / "sw", progress=False)
+    folder = sweep(spec, cyc, n=128, sampler="sobol", seed=0, out_dir=tmp_path / "sw", progress=False, params=load_params())
     nominal, _ = model.run(cyc, load_params())
     summary = json.loads((folder / "summary.json").read_text())
     e = summary["outputs"]["energy_per_km_kwh"]
@@ -244,7 +245,7 @@ def test_sweep_folder_and_median_near_nominal(spec, tmp_path):
         assert key in e
     assert e["mean_ci"][0] <= e["mean"] <= e["mean_ci"][1]
     medians = pd.DataFrame([{f.name: float(f.ppf(np.array([0.5]))[0]) for f in spec.factors}])
-    med = engine.evaluate(spec, medians, cycle=cyc)
+    med = engine.evaluate(spec, medians, cycle=cyc, params=load_params())
     from ebus_mc.noise.apply import parameter_values
     at_medians = {k: np.asarray(v)[0].tolist() for k, v in parameter_values(load_params(), medians, spec).items()}
     direct, _ = model.run(cyc, load_params(overrides=at_medians))
@@ -265,9 +266,9 @@ def test_sweep_folder_and_median_near_nominal(spec, tmp_path):
 def test_mission_spec_runs_per_sample_cycles(short_cycle):
     spec = load_spec("paper-2018-missions")
     table = draw_table(spec, 4, "lhs", 0)
-    out = engine.evaluate(spec, table, cycle=short_cycle, seed=7, chunk_size=4)
+    out = engine.evaluate(spec, table, cycle=short_cycle, seed=7, chunk_size=4, params=load_params())
     assert out.distance_km.nunique() == 4  # each sample drove its own synthesized mission
-    again = engine.evaluate(spec, table, cycle=short_cycle, seed=7, chunk_size=2)
+    again = engine.evaluate(spec, table, cycle=short_cycle, seed=7, chunk_size=2, params=load_params())
     np.testing.assert_allclose(out.energy_per_km_kwh, again.energy_per_km_kwh, rtol=1e-6)
 
 

@@ -183,6 +183,39 @@ def sweep(spec="paper-2018", cycle="reference", vehicle=None, overrides: Mapping
     return load_sweep(folder)
 
 
-# networks: the implementation lives in the networks package (same layer as the sweeps it runs); the root
-# function is ``ebus_mc.network``
-from .networks.entry import NetworkResult, load_network_sweep, run as network  # noqa: E402
+# networks: the folder's result type and reader live in the networks package (same layer as the sweeps that
+# write it); the face function that reads names and files is here
+from .networks.entry import NetworkResult, load_network_sweep  # noqa: E402
+
+
+def network(net, vehicle=None, spec="paper-2018", overrides: Mapping[str, Any] | None = None, *, n: int = 256,
+            out: str | os.PathLike = "runs/network", sampler: str = "sobol", seed: int = 0,
+            chargers: Mapping[str, float] | None = None, battery_kwh: float | None = None,
+            variants: int = 4, blocks: list[str] | None = None, date: str | None = None,
+            elevation: str | os.PathLike | None = None, dem: str | os.PathLike | None = None,
+            dt: float | None = None, progress: bool = False, overwrite: bool = False,
+            workers: int | None = None, scheduler: str | None = None) -> NetworkResult:
+    """Every trip and block of a network, ``n`` samples each, as ``ebus-mc network sweep``; returns it read back.
+
+    ``net``: a network folder (``ebus-mc network import``), a ``Network``, or a GTFS feed (imported for
+    ``date`` with ``elevation``/``dem``, not written). ``chargers``: {stop_id: kW}. docs/network.md.
+    """
+    from .networks.gtfs import import_feed
+    from .networks.sweep import NetworkSettings, run_network, with_battery_kwh
+    from .networks.tables import Network, load_network
+    from .noise.spec import Spec, load_spec
+
+    if not isinstance(net, Network):
+        p = Path(net)
+        net = load_network(p) if (p / "network.json").is_file() else import_feed(p, date=date, elevation_csv=elevation,
+                                                                                  dem=dem)
+    s = spec if isinstance(spec, Spec) else load_spec(spec)
+    params = _params(vehicle, None, overrides)
+    if battery_kwh is not None:
+        params = with_battery_kwh(params, battery_kwh)
+    settings = NetworkSettings(chargers=tuple((str(k), float(v)) for k, v in (chargers or {}).items()),
+                               variants=variants)
+    folder = run_network(net, s, n=n, sampler=sampler, seed=seed, out_dir=out, params=params,
+                         config=_config(dt, "semi-implicit"), settings=settings, block_ids=blocks,
+                         overwrite=overwrite, progress=progress, workers=workers, scheduler=scheduler)
+    return load_network_sweep(folder)

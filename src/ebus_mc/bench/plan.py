@@ -214,9 +214,26 @@ def _repeat_cycle(cycle, k: int):
                                coast=tile(cycle.coast))
 
 
+# The benchmark's fixed inputs, read here once for the parent process and its timed children (each a
+# process entry point of its own): the built-in reference cycle and the paper bus.
+
 def reference_cycle():
     """The built-in reference cycle every point starts from."""
     return load_cycle("reference")
+
+
+def nominal_params():
+    """The bus every point runs: the paper bus's nominal parameters (``params.load_params()``)."""
+    from ..params import load_params  # lazy: JAX loads with the parameters, in the timed children only
+
+    return load_params()
+
+
+def nominal_spec():
+    """The noise spec of the sweep points: the paper's (``paper-2018``)."""
+    from ..noise.spec import load_spec  # lazy: pandas and scipy load with the spec, in the timed children only
+
+    return load_spec("paper-2018")
 
 
 _reference_cycle = reference_cycle

@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from .._xla import loop_kernels_active
-from ..runs.results import _json_default
+from ..runs.results import json_default
 from .plan import REFERENCE_POINTS, TARGETS
 from .._axes import axes_or_new
 
@@ -55,8 +55,8 @@ def write_outputs(result: dict, out_dir: Path) -> dict:
     md = to_markdown(result)
     Path(files["md"]).write_text(md)
     Path(files["latest_md"]).write_text(md)
-    text = json.dumps(result, indent=2, default=_json_default, allow_nan=False) + "\n" if _finite_json(result) else \
-        json.dumps(_nan_to_none(result), indent=2, default=_json_default) + "\n"
+    text = json.dumps(result, indent=2, default=json_default, allow_nan=False) + "\n" if _finite_json(result) else \
+        json.dumps(_nan_to_none(result), indent=2, default=json_default) + "\n"
     Path(files["json"]).write_text(text)
     Path(files["latest_json"]).write_text(text)
     return files
@@ -64,7 +64,7 @@ def write_outputs(result: dict, out_dir: Path) -> dict:
 
 def _finite_json(obj) -> bool:
     try:
-        json.dumps(obj, default=_json_default, allow_nan=False)
+        json.dumps(obj, default=json_default, allow_nan=False)
         return True
     except ValueError:
         return False

@@ -20,10 +20,10 @@ from importlib import metadata
 from pathlib import Path
 from typing import Callable
 
-from ..runs.results import _json_default
+from ..runs.results import json_default
 from .analysis import estimate_sweep, evaluate_targets, scaling_with_length, scaling_with_n
 from .plan import (DEFAULT_OUT, FULL, QUICK, REFERENCE_POINTS, SCHEMA, _jobs_for, _scaling_jobs, config_label,
-                   cycle_of_duration, parse_configs, parse_n_values, peer_cycle, reference_cycle)
+                   cycle_of_duration, nominal_params, parse_configs, parse_n_values, peer_cycle, reference_cycle)
 from .proc import MARK, MIB, _loadavg, run_child
 from .render import _device_text, _nan_to_none, print_tables, write_outputs
 from ..cycles.io import save_cycle
@@ -199,8 +199,6 @@ def run_peer_comparison(n: int, workdir: Path, progress: Callable[[str], None], 
                         timeout_s: float = 900.0) -> dict:
     """``ebus-mc sweep -n N`` end to end (a cold and then a warm compile cache) against FASTSim on the same
     cycle, on one core and on a pool of every core, all in this run."""
-    from ..params import load_params
-
     if fastsim_python()[0] is None:
         return {"status": "not installed", "message": "FASTSim is not installed (`pip install 'ebus-mc[peers]'`)"}
     cyc, origin = peer_cycle()
@@ -220,7 +218,7 @@ def run_peer_comparison(n: int, workdir: Path, progress: Callable[[str], None], 
         progress(f"  {row['wall_s']:.2f} s wall, {row['status']}")
         sweeps.append(row)
     ours = _ours_on(path)
-    fs = run_fastsim(cyc, load_params(), ours, progress, pool_processes=cores)
+    fs = run_fastsim(cyc, nominal_params(), ours, progress, pool_processes=cores)
     versions = {}
     for pkg in ("ebus-mc", "jax", "jaxlib", "fastsim"):
         try:
@@ -362,12 +360,10 @@ def run_benchmark(*, quick: bool = False, out_dir: str | Path | None = DEFAULT_O
 
     # peers
     if peers:
-        from ..params import load_params
-
         one = next((r for r in result["rows"] if r.get("default") and r["kind"] == "one-sample"
                     and r.get("status") == "ok"), None)
         cyc = cycle_of_duration(ref, one["cycle_s"]) if one else cycle_of_duration(ref, ref_s * mode.cycle_scale)
-        result["peers"] = run_fastsim(cyc, load_params(), (one or {}).get("scalars"), progress)
+        result["peers"] = run_fastsim(cyc, nominal_params(), (one or {}).get("scalars"), progress)
         for run in result["peers"].get("runs", []):
             progress(f"  FASTSim {run['label']}: {run['build_and_walk_s'] * 1000:.1f} ms a run, RTF {run['rtf']:,.0f}, "
                      f"{run['energy_per_km_kwh']:.3f} kWh/km")
@@ -404,7 +400,7 @@ def main(*, quick=False, as_json=False, out_dir=DEFAULT_OUT, peers=False, big=Fa
                            n_values=parse_n_values(n_values) if isinstance(n_values, str) else n_values,
                            cycle_seconds=cycle_seconds)
     if as_json:
-        sys.stdout.write(json.dumps(_nan_to_none(result), default=_json_default) + "\n")
+        sys.stdout.write(json.dumps(_nan_to_none(result), default=json_default) + "\n")
     else:
         print_tables(result)
     return result

@@ -23,12 +23,12 @@ from typing import Any, Callable
 import numpy as np
 
 from ..compile_cache import covered_seconds
-from ..runs.results import _json_default
-from .plan import config_label, cycle_of_duration, reference_cycle
+from ..runs.results import json_default
+from .plan import config_label, cycle_of_duration, nominal_params, nominal_spec, reference_cycle
 from .proc import MARK, MIB, _loadavg
 
 def _emit(obj: dict) -> None:
-    sys.stdout.write(MARK + json.dumps(obj, default=_json_default) + "\n")
+    sys.stdout.write(MARK + json.dumps(obj, default=json_default) + "\n")
     sys.stdout.flush()
 
 
@@ -72,10 +72,9 @@ class _Worker:
         monitoring.register_event_duration_secs_listener(listen)
         from .. import model
         from ..runs import engine
-        from ..params import load_params
 
         self.engine, self.model = engine, model
-        self.params = load_params()
+        self.params = nominal_params()
         self.reference = reference_cycle()
         self.payload = payload
         self.cost: dict[tuple, float] = {}   # (kind, config) -> wall seconds per lane-step of the last point
@@ -92,9 +91,7 @@ class _Worker:
 
     def spec(self):
         if self._spec is None:
-            from ..noise.spec import load_spec
-
-            self._spec = load_spec("paper-2018")
+            self._spec = nominal_spec()
         return self._spec
 
     def batched_params(self, n: int):

@@ -46,10 +46,12 @@ def block(
 ):
     """Run N Monte Carlo blocks (a day's trips with layovers and charging); resumable: rerun to continue."""
     check_sampling(sampler, n, "block")
-    from ..sizing.blocks import BlockError, load_block
+    from ..cycles.core import CycleError
+    from ..sizing.blocks import BlockError, block_cycles, load_block
 
-    with user_errors(BlockError):
+    with user_errors(BlockError, CycleError):
         blk = load_block(file)
+        cycles = block_cycles(blk)
     sp = load_spec_arg(spec)
     p = load_params_arg(params, set_, vehicle)
     cfg = sim_config(dt, integrator)
@@ -61,7 +63,7 @@ def block(
     from ..runs.distributed import DistributedError
 
     with user_errors(FolderError, SpecError, BlockError, DistributedError):
-        folder = run_blocks(blk, sp, n=n, sampler=sampler, seed=seed, out_dir=out, params=p, config=cfg,
+        folder = run_blocks(blk, sp, n=n, sampler=sampler, seed=seed, out_dir=out, cycles=cycles, params=p, config=cfg,
                             chunk_size=chunk_size, progress=not (no_progress or as_json), overwrite=overwrite,
                             workers=workers, scheduler=scheduler, log=note)
     if as_json:

@@ -4,7 +4,7 @@
     Network trip + MissionFactors + seed --missions.schedule_mission--> Cycle (stop to stop, on the timetable)
     Network blocks + spec + vehicle --sweep.run_network--> DIR/ trips.parquet, blocks.parquet, network_summary.json
 
-The root API calls it as ``ebus_mc.network(...)`` (``entry.run``); the package is named ``networks`` so that
+The root API calls ``sweep.run_network`` as ``ebus_mc.network(...)`` (``ebus_mc.api``); the package is named ``networks`` so that
 no module shares a name with a public function. See docs/network.md.
 """
 

@@ -14,7 +14,7 @@ with the trip's own stops, dwells, grade and running times instead of drawn ones
    A bus behind its timetable (a segment shorter than it can be driven in: minute-rounded times give one
    segment 0 s and the next 2 min) drives at its limits until it is on time again
    (``catch_up_running_times``); ``meta["behind_schedule_s"]`` is its lateness at each stop.
-4. Speed: the synthesizer's speed limits for the factors (``planner._speed_limits``: cruise fraction,
+4. Speed: the synthesizer's speed limits for the factors (``planner.speed_limits``: cruise fraction,
    style spreads, wobble, traffic caps, slowdowns, the bus's power on hills; the road's limit, which no
    timetable gives, is ``max_speed_kmh``), capped per segment at the
    cruise speed that makes the planned motion (``planner.plan_stretch``) take the running time (Brent's
@@ -194,7 +194,7 @@ def schedule_mission(net: Network, trip_id: str, factors: MissionFactors | None 
     grade = np.interp(xg, gx, gtab)
     # the road's limit is not in a timetable: the driver may go up to max_speed_kmh where the schedule needs it
     f_lim = dataclasses.replace(f, speed_limit_kmh=sch.max_speed_kmh, zone_length_km=0.0)
-    lim = planner._speed_limits(f_lim, seed, xg, stops_all, starts_all, grade, road)
+    lim = planner.speed_limits(f_lim, seed, xg, stops_all, starts_all, grade, road)
     grade_l = grade.tolist()
     power, force = f.power_to_mass_w_per_kg, f.force_to_mass_n_per_kg
     if power is not None:
@@ -252,7 +252,7 @@ def schedule_mission(net: Network, trip_id: str, factors: MissionFactors | None 
     for j in range(1, n_seg):
         waits_arr[end_of_seg[j - 1]] += hold[j]
     f_t = dataclasses.replace(f, initial_standstill_s=float(hold[0]))
-    t, speed, width = planner._timeline(f_t, motions, waits_arr, length_m)
+    t, speed, width = planner.timeline(f_t, motions, waits_arr, length_m)
 
     from ..cycles.stats import stop_episodes
 

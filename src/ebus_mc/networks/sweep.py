@@ -122,9 +122,9 @@ def evaluate_trip(spec, rows: pd.DataFrame, cycles: list, variant: np.ndarray, p
     from .. import model
     from ..runs import engine
     from ..noise.apply import apply_factors
-    from ..params import load_params
+    from ..params import as_params
 
-    params = load_params() if params is None else params
+    params = as_params(params)
     n = len(rows)
     batch = apply_factors(params, rows, spec)
     for path, values in set_paths.items():
@@ -148,10 +148,10 @@ def evaluate_trip(spec, rows: pd.DataFrame, cycles: list, variant: np.ndarray, p
 def _run_block(job: _Job, item: tuple[int, str, tuple]) -> pd.DataFrame:
     """Every trip of one block for all samples, SOC carried, layovers charged: one chunk file."""
     from ..cycles.synth.factors import MissionFactorError
-    from ..runs.engine import _round_chunk
+    from ..runs.engine import round_chunk
     from ..sizing.charging import layover
     from ..sizing.blocks import factor_scopes
-    from ..sizing.run import _pack, trip_tables
+    from ..sizing.run import block_pack, trip_tables
     from .missions import schedule_mission
 
     b_index, block_id, trip_ids = item
@@ -160,11 +160,11 @@ def _run_block(job: _Job, item: tuple[int, str, tuple]) -> pd.DataFrame:
     blk, powers = sizing_block(job.net, block_id, trip_ids, st)
     bseed = block_seed(job.seed, b_index)
     block_table, tables = trip_tables(job.spec, blk, job.n, job.sampler, bseed)
-    pack = _pack(blk, job.spec, job.params, block_table)
+    pack = block_pack(blk, job.spec, job.params, block_table)
     per_block, per_trip = factor_scopes(job.spec, blk)
     n = job.n
     variant = np.arange(n) % st.variants
-    chunk = _round_chunk(-(-n // st.variants))
+    chunk = round_chunk(-(-n // st.variants))
     soc = np.full(n, st.depot_soc)
     t = job.net.trips.set_index("trip_id")
     blocks = job.net.blocks.set_index("trip_id")
@@ -243,15 +243,15 @@ def with_battery_kwh(params, kwh: float):
 
 
 def run_network(net: Network, spec, *, n: int = 256, sampler: str = "sobol", seed: int = 0, out_dir,
-                params=None, config=None, settings: NetworkSettings | None = None, schedule=None,
+                params, config=None, settings: NetworkSettings | None = None, schedule=None,
                 block_ids: list[str] | None = None, overwrite: bool = False, progress: bool = True, log=None,
                 workers: int | None = None, scheduler: str | None = None) -> Path:
     """Run every block of ``net`` (or ``block_ids``) ``n`` times into ``out_dir`` (see the module docstring)."""
     from ..model import SimConfig
-    from ..params import load_params
+    from ..params import as_params
     from ..runs.store import folder_lock, stderr_log
 
-    params = load_params() if params is None else params
+    params = as_params(params)
     config = config or SimConfig()
     log = log or stderr_log
     out = Path(out_dir)

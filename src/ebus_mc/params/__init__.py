@@ -4,8 +4,8 @@ the vehicle files (``vehicles``). ``from ebus_mc.params import load_params, FIEL
 
 from .core import (ARRAY_FIELDS, COUNT_FIELDS, FIELDS, KINDS, PHYSICAL_CONSTANTS, POSITIVE_FIELDS, RANGES, SECTIONS,
                    TEMPERATURE_FIELDS, Auxiliary, Battery, Braking, BusParams, Control, Environment, FieldInfo,
-                   Inverter, Motor, ParameterError, Supply, Vehicle, check_values, field_paths, float_dtype, get_path,
-                   replace_path, to_flat_dict)
+                   Inverter, Motor, ParameterError, Supply, Vehicle, as_params, check_values, field_paths, float_dtype,
+                   get_path, replace_path, to_flat_dict)
 from .vehicles import (DEFAULT_VEHICLE, builtin_vehicles, identify_vehicle, load_params, load_vehicle,
                        parameter_table, parse_value, vehicle_meta, vehicle_values, write_vehicle)
 
@@ -14,4 +14,4 @@ __all__ = ["BusParams", "ParameterError", "load_params", "load_vehicle", "vehicl
            "TEMPERATURE_FIELDS", "get_path", "replace_path", "field_paths", "parameter_table", "to_flat_dict",
            "ARRAY_FIELDS", "POSITIVE_FIELDS", "RANGES", "SECTIONS", "float_dtype", "parse_value", "Vehicle",
            "Environment", "Battery", "Motor", "Inverter", "Control", "Braking", "Auxiliary", "Supply",
-           "PHYSICAL_CONSTANTS", "check_values", "identify_vehicle"]
+           "PHYSICAL_CONSTANTS", "check_values", "identify_vehicle", "as_params"]

@@ -17,6 +17,7 @@ that table; a field's declaration and its documentation stay in one file. Readin
 from __future__ import annotations
 
 import dataclasses
+from os import PathLike
 from typing import Any, Mapping
 
 import numpy as np
@@ -186,6 +187,18 @@ class BusParams:
     braking: Braking
     auxiliary: Auxiliary
     supply: Supply
+
+
+def as_params(params) -> BusParams:
+    """The parameters, checked to be a BusParams (``TypeError`` for None, a vehicle name, a path or anything
+    else). Below the faces every function takes the object; the CLI and ``ebus_mc.simulate``/``sweep`` read
+    vehicles (``params.load_params``)."""
+    if not isinstance(params, BusParams):
+        what = "None" if params is None else (repr(str(params)) if isinstance(params, (str, PathLike))
+                                             else type(params).__name__)
+        raise TypeError(f"params: expected a BusParams, got {what}; read a vehicle with "
+                        f"ebus_mc.params.load_params (the CLI and ebus_mc.simulate take vehicle names)")
+    return params
 
 
 SECTIONS: dict[str, type] = {

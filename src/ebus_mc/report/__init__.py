@@ -27,6 +27,7 @@ from __future__ import annotations
 
 # Lazy imports: start-up time: the block report, the fleet section and their readers load only for such a folder
 
+import dataclasses
 import datetime as _dt
 import html
 import shutil
@@ -40,9 +41,8 @@ from .._version import __version__
 from ..cycles.core import Cycle
 from ._format import _fmt, _numbers
 from .data import (NOMINAL_CYCLES, PAPER_AUX_POWER_KW, PAPER_CYCLE_INPUTS, PAPER_ENERGY_BY_CYCLE, TRACE_NAMES,
-                   ReportError, SweepData, _nominal_params_config, _read_json, cycle_inputs_table,
-                   default_out_dir, load_cycles, load_sweep, mission_inputs_table, nominal_runs, nominal_table,
-                   summary_table)
+                   ReportError, SweepData, _read_json, cycle_inputs_table, default_out_dir, load_sweep,
+                   mission_inputs_table, nominal_runs, nominal_table, summary_table)
 from .figures import FigureEntry, copy_sensitivity, paper_figures, sample_figures, sweep_figures
 from .page import (_CSS, _drive_note, _figure_html, _html_table, _manifest_html, _spec_name, _status_html, _url,
                    figures_in)
@@ -52,6 +52,56 @@ __all__ = ["NOMINAL_CYCLES", "PAPER_AUX_POWER_KW", "PAPER_CYCLE_INPUTS", "PAPER_
            "TRACE_NAMES", "FigureEntry", "ReportError", "Subject", "SweepData", "build_report", "cycle_inputs_table",
            "default_out_dir", "figures_in", "load_cycles", "load_sweep", "mission_inputs_table", "nominal_runs",
            "nominal_table", "subject_of", "summary_table"]
+
+
+# What a report re-reads of the inputs a run used (the built-in cycles, the vehicle of the manifest) is read
+# here, in the report's face, through the registry; report.data takes the objects.
+
+def load_cycles(names: Sequence[str], fallbacks: Mapping[str, str] | None = None) -> dict[str, Cycle]:
+    """Built-in or file cycles by name (or by ``fallbacks[name]``, e.g. a file path); others are left out."""
+    from ..cycles.io import load_cycle  # lazy: only a report with an inputs table or nominal runs reads cycles
+
+    out = {}
+    for name in names:
+        tries = [name] + ([fallbacks[name]] if fallbacks and fallbacks.get(name) else [])
+        errors = []
+        for t in tries:
+            try:
+                out[name] = load_cycle(t)
+                break
+            except Exception as e:  # noqa: BLE001 - a sweep may name a cycle that is not on this machine
+                errors.append(f"{t}: {e}")
+        else:
+            warnings.warn(f"report: cycle '{name}' not loaded for the inputs table: {'; '.join(errors)}",
+                          stacklevel=2)
+    return out
+
+
+def _named_cycles(cycles: Sequence[str | Path | Cycle]) -> dict[str, Cycle]:
+    """name -> Cycle of the nominal runs: a built-in name keys its cycle, a file or a Cycle its ``name``."""
+    from ..cycles.io import load_cycle  # lazy: as in load_cycles
+
+    out = {}
+    for c in cycles:
+        cycle = load_cycle(c) if isinstance(c, (str, Path)) else c
+        out[c if isinstance(c, str) else cycle.name] = cycle
+    return out
+
+
+def _nominal_params_config(manifest: Mapping, params, config):
+    """The vehicle and settings of the nominal runs: those given, else the sweep manifest's (its parameters
+    over the nominal vehicle, its ``config``), else the nominal vehicle and the model's default."""
+    from ..params import load_params  # lazy: only a report with nominal runs reads a vehicle
+
+    if params is None:
+        recorded = manifest.get("params")
+        params = load_params(overrides=recorded) if isinstance(recorded, Mapping) else load_params()
+    if config is None and isinstance(manifest.get("config"), Mapping):
+        from ..model import SimConfig  # lazy: the model (JAX) loads only when the nominal runs are drawn
+
+        fields = {f.name for f in dataclasses.fields(SimConfig)}
+        config = SimConfig(**{k: v for k, v in manifest["config"].items() if k in fields})
+    return params, config
 
 
 def _note(missing: list[str], strict: bool, msg: str) -> None:
@@ -139,7 +189,7 @@ def build_report(sweep_dir: str | Path, out_dir: str | Path | None = None,
     elif nominal is None:
         def _run():
             p, c = _nominal_params_config(sweep.manifest, params, config)
-            return nominal_runs(p, c, nominal_cycles)
+            return nominal_runs(p, c, _named_cycles(nominal_cycles))
         nominal = _attempt("nominal runs (paper figures 7-13)", _run)
     if cycles is None:
         given = {c.name: c for c in nominal_cycles if isinstance(c, Cycle)}

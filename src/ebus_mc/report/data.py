@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -126,48 +125,24 @@ def load_sweep(sweep_dir: str | Path) -> SweepData:
 
 # --- the model runs behind the paper's figures -----------------------------------------------
 
-def nominal_runs(params=None, config=None, cycles: Sequence[str | Cycle] = NOMINAL_CYCLES
+def nominal_runs(params, config, cycles: Mapping[str, Cycle] | Sequence[Cycle]
                  ) -> dict[str, tuple[dict, pd.DataFrame]]:
     """Run the model once per cycle with traces: ``{name: (scalars, traces)}``.
 
-    ``cycles`` are built-in names (``load_cycle``) or ``Cycle`` objects (keyed
-    by ``Cycle.name``). ``params=None`` is the nominal vehicle, ``config=None`` the model's default.
+    ``cycles`` are ``Cycle`` objects, by name (a mapping) or keyed by ``Cycle.name`` (a sequence);
+    ``params`` a ``BusParams``, ``config=None`` the model's default. ``build_report`` reads them (the
+    built-in cycles, the vehicle of the sweep's manifest).
     """
     from ..model import run
-    from ..params import load_params
+    from ..model.inputs import as_cycle
+    from ..params import as_params
 
-    params = load_params() if params is None else params
+    params = as_params(params)
+    named = cycles.items() if isinstance(cycles, Mapping) else ((as_cycle(c).name, c) for c in cycles)
     out = {}
-    for c in cycles:
-        if isinstance(c, (str, Path)):
-            from ..cycles.io import load_cycle
-
-            cycle = load_cycle(c)
-        else:
-            cycle = c
-        key = c if isinstance(c, str) else cycle.name
-        scalars, traces = run(cycle, params, config, trace=True)
+    for key, cycle in named:
+        scalars, traces = run(as_cycle(cycle), params, config, trace=True)
         out[key] = ({k: float(np.asarray(v)) for k, v in scalars.items()}, traces)
-    return out
-
-
-def load_cycles(names: Sequence[str], fallbacks: Mapping[str, str] | None = None) -> dict[str, Cycle]:
-    """Built-in or file cycles by name (or by ``fallbacks[name]``, e.g. a file path); others are left out."""
-    from ..cycles.io import load_cycle
-
-    out = {}
-    for name in names:
-        tries = [name] + ([fallbacks[name]] if fallbacks and fallbacks.get(name) else [])
-        errors = []
-        for t in tries:
-            try:
-                out[name] = load_cycle(t)
-                break
-            except Exception as e:  # noqa: BLE001 - a sweep may name a cycle that is not on this machine
-                errors.append(f"{t}: {e}")
-        else:
-            warnings.warn(f"report: cycle '{name}' not loaded for the inputs table: {'; '.join(errors)}",
-                          stacklevel=2)
     return out
 
 
@@ -255,16 +230,3 @@ def nominal_table(nominal: Mapping[str, tuple[dict, pd.DataFrame]]) -> pd.DataFr
 def default_out_dir(sweep_dir: str | Path) -> Path:
     """``reports/<sweep folder name>`` under the current directory."""
     return Path("reports") / Path(sweep_dir).resolve().name
-
-
-def _nominal_params_config(manifest: Mapping[str, Any], params, config):
-    if params is None and isinstance(manifest.get("params"), Mapping):
-        from ..params import load_params
-
-        params = load_params(overrides=manifest["params"])
-    if config is None and isinstance(manifest.get("config"), Mapping):
-        from ..model import SimConfig
-
-        fields = {f.name for f in dataclasses.fields(SimConfig)}
-        config = SimConfig(**{k: v for k, v in manifest["config"].items() if k in fields})
-    return params, config

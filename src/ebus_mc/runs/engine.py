@@ -45,7 +45,7 @@ from .._xla import warn_if_slow_loops
 from ..cycles.core import Cycle, pad_cycles
 from ..model import ModelInputs, SimConfig
 from ..noise.apply import Batch, apply_factors, mission_cycles
-from ..params import BusParams, load_params
+from ..params import BusParams, as_params
 
 compile_cache.enable()  # a no-op when ebus_mc was imported before JAX (it set the cache up then)
 
@@ -96,7 +96,7 @@ def per_sample_bytes(config: SimConfig, mission_duration_s: float | None = None)
 def default_chunk_size(n: int, per_sample_bytes: int = 4096, budget_bytes: int | None = None) -> int:
     """Samples per call: bounded by a memory budget (a quarter of free RAM, at most 2 GiB) for
     ``per_sample_bytes`` (see ``per_sample_bytes``), whole 16-lane shards for every worker thread
-    (``_round_chunk``), and no larger than needed."""
+    (``round_chunk``), and no larger than needed."""
     if budget_bytes is None:
         try:
             free = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
@@ -107,7 +107,7 @@ def default_chunk_size(n: int, per_sample_bytes: int = 4096, budget_bytes: int |
     largest = int(min(by_memory, 4096, max(n, 1)))
     # equal chunks rather than full ones plus a padded remainder: 10000 samples run as 3 x 3360, not 3 x 4096
     n_chunks = -(-max(n, 1) // largest)
-    return _round_chunk(-(-max(n, 1) // n_chunks))
+    return round_chunk(-(-max(n, 1) // n_chunks))
 
 
 #: Samples per shard are padded to a multiple of this (the widest SIMD width in float32 lanes), so
@@ -116,7 +116,9 @@ def default_chunk_size(n: int, per_sample_bytes: int = 4096, budget_bytes: int |
 LANES = 16
 
 
-def _round_chunk(chunk: int) -> int:
+def round_chunk(chunk: int) -> int:
+    """``chunk`` rounded up to a whole number of lanes on every worker (at least one of each): the chunk
+    sizes of this module and of the network sweeps (``networks.sweep``)."""
     quantum = LANES * n_workers()
     return max(quantum, -(-int(chunk) // quantum) * quantum)
 
@@ -124,7 +126,7 @@ def _round_chunk(chunk: int) -> int:
 def plan_chunk(n: int, chunk_size: int | None = None, per_sample_bytes: int = 4096) -> int:
     """The chunk size a resumable run of ``n`` samples writes its chunks with: ``chunk_size`` (None:
     ``default_chunk_size``) rounded up to whole shards."""
-    return _round_chunk(chunk_size or default_chunk_size(n, per_sample_bytes=per_sample_bytes))
+    return round_chunk(chunk_size or default_chunk_size(n, per_sample_bytes=per_sample_bytes))
 
 
 @lru_cache(maxsize=32)
@@ -163,8 +165,8 @@ def run_batch(batch: Batch, inputs: ModelInputs, config: SimConfig, *, inputs_ba
     warn_if_slow_loops()
     devices = jax.devices()
     nw = n_workers()
-    chunk = _round_chunk(chunk_size or default_chunk_size(n))
-    shard = chunk // nw  # a multiple of LANES (see _round_chunk)
+    chunk = round_chunk(chunk_size or default_chunk_size(n))
+    shard = chunk // nw  # a multiple of LANES (see round_chunk)
     fn = _batched_fn(config, batch.in_axes, inputs_batched)
     shared_inputs = None if inputs_batched else [jax.device_put(inputs, d) for d in devices]
 
@@ -247,7 +249,7 @@ def prepare_batch_inputs(cycles: list[Cycle], config: SimConfig, n_steps: int | 
                        cycle_distance_m=stack([p.cycle_distance_m for p in prepared]))
 
 
-def evaluate(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | None = None,
+def evaluate(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams,
              config: SimConfig | None = None, seed: int = 0, chunk_size: int | None = None,
              check: bool = True, on_chunk=None, set_paths: dict | None = None) -> pd.DataFrame:
     """Run the bus model for each row of a factor table; returns the table + outputs + ``status``.
@@ -257,7 +259,7 @@ def evaluate(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | Non
     ``set_paths`` ({parameter path: (n,) values}) sets per-sample parameters
     after the factors (a block sets each trip's initial SOC this way).
     """
-    params = load_params() if params is None else params
+    params = as_params(params)
     config = config or SimConfig()
     table = table.reset_index(drop=True) if "sample" not in table.columns else table
     n = len(table)
@@ -293,7 +295,7 @@ class EvaluateJob(NamedTuple):
     spec: object
     table: pd.DataFrame
     cycle: Cycle
-    params: BusParams | None
+    params: BusParams
     config: SimConfig | None
     seed: int
     check: bool
@@ -306,12 +308,13 @@ def evaluate_rows(job: EvaluateJob, bounds: tuple[int, int]) -> pd.DataFrame:
                     seed=job.seed, check=job.check)
 
 
-def evaluate_on(runner, spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | None = None,
+def evaluate_on(runner, spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams,
                 config: SimConfig | None = None, seed: int = 0, chunk_size: int | None = None,
                 check: bool = True, on_chunk: Callable[[int, int], None] | None = None) -> pd.DataFrame:
     """``evaluate`` with the rows cut into chunk tasks on ``runner`` (``ebus_mc.distributed.open_runner``);
     the same DataFrame, bit for bit (results do not depend on the chunking). A local runner (or None)
     runs ``evaluate`` directly. ``on_chunk(start, rows)`` is called as each chunk of rows is done."""
+    params = as_params(params)  # here, not on a worker
     if runner is None or runner.kind == "local":
         return evaluate(spec, table, cycle=cycle, params=params, config=config, seed=seed, chunk_size=chunk_size,
                         check=check, on_chunk=on_chunk)
@@ -319,7 +322,7 @@ def evaluate_on(runner, spec, table: pd.DataFrame, *, cycle: Cycle, params: BusP
     numbered = "sample" in table.columns
     # rows keep their sample numbers across chunks (mission cycles are seeded by them)
     full = table if numbered else table.reset_index(drop=True).assign(sample=np.arange(n, dtype=np.int64))
-    chunk = chunk_size or min(default_chunk_size(n), _round_chunk(-(-n // max(runner.workers, 1))))
+    chunk = chunk_size or min(default_chunk_size(n), round_chunk(-(-n // max(runner.workers, 1))))
     bounds = [(s, min(s + chunk, n)) for s in range(0, n, chunk)]
     parts = {}
     for b, part in runner.map(evaluate_rows, bounds, EvaluateJob(spec, full, cycle, params, config, seed, check)):
@@ -336,7 +339,7 @@ def _round_steps(duration_s: float, config: SimConfig, quantum_s: float = 300.0)
     return int(math.floor(padded / config.dt + 1e-9))
 
 
-def start_trace_compile(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | None = None,
+def start_trace_compile(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams,
                         config: SimConfig | None = None, n_traced: int = 5) -> threading.Thread | None:
     """Compile the executable ``trace_samples`` will use for ``n_traced`` samples, in a background thread.
 
@@ -346,7 +349,7 @@ def start_trace_compile(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusP
     Mission specs (one cycle per sample) are traced one by one and are not compiled ahead."""
     if len(table) == 0 or spec.has_mission:
         return None
-    params = load_params() if params is None else params
+    params = as_params(params)
     config = dataclasses.replace(config or SimConfig(), trace=True)
     sub = table.iloc[[0] * n_traced]
     batch = apply_factors(params, sub, spec, check=False)
@@ -364,14 +367,14 @@ def start_trace_compile(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusP
     return thread
 
 
-def trace_samples(spec, table: pd.DataFrame, rows: dict[str, int], *, cycle: Cycle, params: BusParams | None = None,
+def trace_samples(spec, table: pd.DataFrame, rows: dict[str, int], *, cycle: Cycle, params: BusParams,
                   config: SimConfig | None = None, seed: int = 0) -> dict[str, pd.DataFrame]:
     """Re-run chosen samples (label -> row position in ``table``) with traces at ``trace_dt``.
 
     On a shared cycle the chosen samples run as one vmapped call; mission
     samples (each its own cycle) run one by one.
     """
-    params = load_params() if params is None else params
+    params = as_params(params)
     config = dataclasses.replace(config or SimConfig(), trace=True)
     if not rows:
         return {}

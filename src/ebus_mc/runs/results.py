@@ -70,7 +70,7 @@ def summarize(samples: pd.DataFrame, seed: int = 0, outputs=SUMMARY_OUTPUTS) -> 
 def write_json(path: Path, obj) -> None:
     """Atomic JSON write (a reader never sees half a file)."""
     tmp = Path(str(path) + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=False, default=json_default) + "\n")
     os.replace(tmp, path)
 
 
@@ -80,7 +80,9 @@ def write_parquet(path: Path, df: pd.DataFrame) -> None:
     os.replace(tmp, path)
 
 
-def _json_default(o):
+def json_default(o):
+    """``json.dumps``'s ``default`` for NumPy scalars and arrays (anything else as its ``str``): the run
+    folders' JSON files (``write_json``) and the benchmark's output (``bench``) both write with it."""
     if isinstance(o, (np.integer,)):
         return int(o)
     if isinstance(o, (np.floating,)):

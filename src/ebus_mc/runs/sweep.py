@@ -30,7 +30,7 @@ from .. import compile_cache
 from . import engine
 from ..cycles.core import Cycle
 from ..model import SimConfig
-from ..params import BusParams, load_params, to_flat_dict
+from ..params import BusParams, as_params, to_flat_dict
 from .distributed import open_runner
 from .results import cycle_hash, model_fingerprint, summarize, versions, write_json, write_parquet
 from .store import (ChunkStore, FolderError, FolderMismatch, begin_run, folder_lock, progress_bar,
@@ -100,7 +100,7 @@ def run_chunk(job: SweepJob, start: int) -> pd.DataFrame:
 
 
 def sweep(spec, cycle: Cycle, *, n: int = 4096, sampler: str = "sobol", seed: int = 0, out_dir: str | Path,
-          params: BusParams | None = None, config: SimConfig | None = None, chunk_size: int | None = None,
+          params: BusParams, config: SimConfig | None = None, chunk_size: int | None = None,
           progress: bool = True, traces: bool = True, overwrite: bool = False, on_chunk=None,
           workers: int | None = None, scheduler: str | None = None, log=None) -> Path:
     """Run a sweep into ``out_dir`` (resuming finished chunks); returns the folder.
@@ -111,7 +111,7 @@ def sweep(spec, cycle: Cycle, *, n: int = 4096, sampler: str = "sobol", seed: in
     Raises ``SweepError`` (one line) for a folder holding another sweep, locked by another run, or damaged
     beyond repair.
     """
-    params = load_params() if params is None else params
+    params = as_params(params)
     config = config or SimConfig()
     log = log or stderr_log
     out = Path(out_dir)

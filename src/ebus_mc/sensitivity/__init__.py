@@ -9,7 +9,7 @@ tests check the same code on functions with known indices. See
 docs/sensitivity.md for what each index means and how to read it.
 
 >>> from ebus_mc.sensitivity import sobol_indices, bus_evaluator
->>> res = sobol_indices(spec, bus_evaluator(spec, cycle), n=512)      # doctest: +SKIP
+>>> res = sobol_indices(spec, bus_evaluator(spec, cycle, params), n=512)  # doctest: +SKIP
 >>> res.tables["energy_per_km_kwh"]                                    # doctest: +SKIP
 """
 

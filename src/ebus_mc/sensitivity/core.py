@@ -271,7 +271,7 @@ def check_failed_blocks(method: str, n_bad: int, n_blocks: int, n_failed_rows: i
 # the default evaluator: the bus model through the engine
 # ---------------------------------------------------------------------------------------------
 
-def bus_evaluator(spec, cycle, params=None, config=None, seed: int = 0, *,
+def bus_evaluator(spec, cycle, params, config=None, seed: int = 0, *,
                   fixed_mission_seed: bool = True, runner=None, on_chunk=None) -> Evaluator:
     """``evaluate(table)`` running the bus model via ``ebus_mc.engine.evaluate``.
 
@@ -286,7 +286,10 @@ def bus_evaluator(spec, cycle, params=None, config=None, seed: int = 0, *,
     table's rows as chunk tasks on a Dask cluster (same results). ``on_chunk(start, rows)`` is called as
     each chunk of rows is done (a progress bar).
     """
+    from ..params import as_params  # imported here with the engine: the parameters import JAX
     from ..runs import engine  # imported here: the model is heavy and only this evaluator needs it
+
+    params = as_params(params)  # here, not at the first table
 
     def evaluate(table: pd.DataFrame) -> pd.DataFrame:
         table = table.reset_index(drop=True)

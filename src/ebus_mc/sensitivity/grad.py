@@ -49,7 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from ..params import COUNT_FIELDS, PHYSICAL_CONSTANTS, BusParams, field_paths, get_path, load_params, replace_path
+from ..params import COUNT_FIELDS, PHYSICAL_CONSTANTS, BusParams, as_params, field_paths, get_path, replace_path
 from .core import DEFAULT_OUTPUTS, SensitivityError, SensitivityResult, rank_table
 import dataclasses
 
@@ -129,7 +129,7 @@ def jvp_elasticities(fn: Callable[..., Mapping[str, Any]], params: BusParams, pa
     return np.asarray(jax.block_until_ready(y), float), np.asarray(dy, float)
 
 
-def elasticities(fn: Callable[..., Mapping[str, Any]], params: BusParams | None = None, *,
+def elasticities(fn: Callable[..., Mapping[str, Any]], params: BusParams, *,
                  paths: Sequence[str] | None = None, outputs: Sequence[str] = DEFAULT_OUTPUTS,
                  include_arrays: bool = False, args: tuple = ()) -> SensitivityResult:
     """Elasticities of ``fn(params, *args) -> {output: scalar}`` at ``params`` (ranked by |value|).
@@ -140,7 +140,7 @@ def elasticities(fn: Callable[..., Mapping[str, Any]], params: BusParams | None 
     ``derivative`` (dy/dtheta in the parameter's units, per K for
     temperatures), ``parameter_value``, ``output_value``.
     """
-    params = load_params() if params is None else params
+    params = as_params(params)
     paths, skipped = _resolve_paths(params, paths, include_arrays)
     t0 = time.perf_counter()
     y, dy = jvp_elasticities(fn, params, paths, outputs, args)
@@ -238,10 +238,10 @@ def bus_model_fn(cycle, config=None):
     return fn, (inputs,)
 
 
-def bus_elasticities(cycle, params: BusParams | None = None, config=None, *, paths: Sequence[str] | None = None,
+def bus_elasticities(cycle, params: BusParams, config=None, *, paths: Sequence[str] | None = None,
                      outputs: Sequence[str] = DEFAULT_OUTPUTS, include_arrays: bool = False) -> SensitivityResult:
-    """Elasticities of the bus model's outputs on ``cycle`` at ``params`` (nominal by default)."""
-    params = load_params() if params is None else params
+    """Elasticities of the bus model's outputs on ``cycle`` at ``params``."""
+    params = as_params(params)
     fn, args = bus_model_fn(cycle, config)
     res = elasticities(fn, params, paths=paths, outputs=outputs, include_arrays=include_arrays, args=args)
     # the run the derivatives are taken at, by the status rule of every command: elasticities of a bus that

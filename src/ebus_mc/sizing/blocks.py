@@ -40,7 +40,7 @@ from .. import registry
 from ..cycles.core import CycleError
 from ..cycles.io import load_cycle
 
-__all__ = ["Block", "BlockError", "available_blocks", "load_block", "factor_scopes", "PER_TRIP_TARGETS"]
+__all__ = ["Block", "BlockError", "available_blocks", "load_block", "block_cycles", "factor_scopes", "PER_TRIP_TARGETS"]
 
 
 class BlockError(ValueError):
@@ -259,6 +259,12 @@ def load_block(name_or_path: str | Path, *, check_cycles: bool = True) -> Block:
                  cycles=tuple(resolved), layover_s=layover_s, charging=charging, charger_power_kw=power_kw,
                  cv_cell_voltage_v=cv, layover_aux_kw=aux_kw, depot_soc=depot, soc_min=lo, soc_max=hi,
                  reserve=reserve, ambient_c=ambient, per_trip=scopes["per_trip"], per_block=scopes["per_block"])
+
+
+def block_cycles(block: Block) -> dict:
+    """The block's cycles read (``load_cycle``), keyed by the references in ``block.cycles``, each once: what
+    ``sizing.run_blocks`` takes (the faces read them; the run takes the objects)."""
+    return {c: load_cycle(c) for c in dict.fromkeys(block.cycles)}
 
 
 def _check_cycle(r: _Reader, field: str, name: str, ref: str) -> None:

@@ -36,7 +36,7 @@ import dataclasses
 import platform
 import time
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -45,12 +45,13 @@ from ..runs import engine
 from ..runs.distributed import open_runner
 from .blocks import BLOCK_SET_PATHS, Block, factor_scopes
 from ..model import SimConfig
-from ..params import BusParams, load_params, to_flat_dict
+from ..params import BusParams, as_params, to_flat_dict
 from ..runs.results import cycle_hash, model_fingerprint, versions, write_json, write_parquet
 from ..runs.store import ChunkStore, FolderDamaged, begin_run, folder_lock, progress_bar, stderr_log
 from ..runs.sweep import MISSION_BOUND_S, draw_table
 from .charging import Pack, layover, pack_from_params
-from ..cycles.io import load_cycle
+from ..cycles.core import Cycle
+from ..model.inputs import as_cycle
 from .analysis import block_outcomes, size as size_rows
 from ..noise.apply import apply_factors
 
@@ -92,7 +93,8 @@ def _settings(block: Block, spec, n, sampler, seed, params: BusParams, config: S
 
 
 def run_blocks(block: Block, spec, *, n: int = 4096, sampler: str = "sobol", seed: int = 0, out_dir: str | Path,
-               params: BusParams | None = None, config: SimConfig | None = None, chunk_size: int | None = None,
+               cycles: Mapping[str, Cycle], params: BusParams, config: SimConfig | None = None,
+               chunk_size: int | None = None,
                progress: bool = True, overwrite: bool = False, on_trip=None, log=None,
                workers: int | None = None, scheduler: str | None = None) -> Path:
     """Run ``n`` Monte Carlo blocks into ``out_dir`` (resuming finished trips); returns the folder.
@@ -101,25 +103,30 @@ def run_blocks(block: Block, spec, *, n: int = 4096, sampler: str = "sobol", see
     (``runs.distributed``, as sweeps do); the client writes every chunk file, so the folder is the same,
     byte for byte, as a local run's.
 
+    ``cycles`` maps each reference of ``block.cycles`` to its Cycle (``blocks.block_cycles`` reads them).
     ``on_trip(start, k, rows)`` is called after trip ``k`` (0-based) of the chunk at ``start`` is written.
     The folder is locked while the run holds it, and every chunk file is checksummed before reuse
     (``runs.store``, the protocol sweeps follow). Raises a ``store.FolderError`` (one line) for a folder locked
     by another run, holding another run, or damaged beyond repair.
     """
-    params = load_params() if params is None else params
+    params = as_params(params)
+    missing = [c for c in dict.fromkeys(block.cycles) if c not in cycles]
+    if missing:
+        raise TypeError(f"cycles: no Cycle for {', '.join(map(repr, missing))} of block '{block.name}' "
+                        f"(read them with sizing.blocks.block_cycles)")
+    loaded = {c: as_cycle(cycles[c]) for c in dict.fromkeys(block.cycles)}
     config = config or SimConfig()
     log = log or stderr_log
     out = Path(out_dir)
     with folder_lock(out, log=log):
-        return _run_locked(block, spec, n=n, sampler=sampler, seed=seed, out=out, params=params, config=config,
-                           chunk_size=chunk_size, progress=progress, overwrite=overwrite, on_trip=on_trip, log=log,
+        return _run_locked(block, spec, loaded, n=n, sampler=sampler, seed=seed, out=out, params=params,
+                           config=config, chunk_size=chunk_size, progress=progress, overwrite=overwrite, on_trip=on_trip, log=log,
                            workers=workers, scheduler=scheduler)
 
 
-def _run_locked(block: Block, spec, *, n, sampler, seed, out: Path, params, config, chunk_size, progress, overwrite,
-                on_trip, log, workers=None, scheduler=None) -> Path:
+def _run_locked(block: Block, spec, loaded: dict[str, Cycle], *, n, sampler, seed, out: Path, params, config,
+                chunk_size, progress, overwrite, on_trip, log, workers=None, scheduler=None) -> Path:
     t_start = time.perf_counter()
-    loaded = {c: load_cycle(c) for c in dict.fromkeys(block.cycles)}
     cycles = [loaded[c] for c in block.cycles]
     per_block, per_trip = factor_scopes(spec, block)
     block_table, tables = trip_tables(spec, block, n, sampler, seed)
@@ -209,7 +216,7 @@ def _run_chunk(job: _BlockJob, s: int) -> list[pd.DataFrame]:
     """The remaining trips of the chunk at ``s``, SOC carried from trip to trip: one record a trip."""
     k0, soc = job.todo[s]
     idx = slice(s, s + job.size[s])
-    pack = _pack(job.block, job.spec, job.params, job.block_table.iloc[idx])
+    pack = block_pack(job.block, job.spec, job.params, job.block_table.iloc[idx])
     recs = []
     for k in range(k0, job.block.n_trips):
         rec = _run_trip(job.block, job.spec, k, job.tables[k].iloc[idx], soc, job.cycles[k], job.params, job.config,
@@ -252,7 +259,7 @@ def assemble(block: Block, spec, params: BusParams, block_table: pd.DataFrame, s
     for s in starts:
         idx = slice(s, min(s + chunk, n))
         rows = block_table.iloc[idx].reset_index(drop=True)
-        pack = _pack(block, spec, params, rows)
+        pack = block_pack(block, spec, params, rows)
         cols = {**{c: rows[c].to_numpy() for c in rows.columns}, **pack.columns()}
         nominal_v = float(np.asarray(params.battery.cell_nominal_voltage_v))
         cols["capacity_kwh"] = pack.capacity_c / 3600.0 * pack.cells_series * nominal_v / 1e3
@@ -271,11 +278,12 @@ def assemble(block: Block, spec, params: BusParams, block_table: pd.DataFrame, s
     return pd.concat(parts, ignore_index=True)
 
 
-def _pack(block: Block, spec, params: BusParams, block_rows: pd.DataFrame) -> Pack:
+def block_pack(block: Block, spec, params: BusParams, block_rows: pd.DataFrame) -> Pack:
     """The pack constants of each block in ``block_rows``, from the per-block factors only.
 
     The layover charging uses these for every layover of the day: a battery factor forced per trip
-    (``factors.per_trip``) acts on the trips but not on the charging.
+    (``factors.per_trip``) acts on the trips but not on the charging. Used by the block sweeps here and by
+    the network sweeps (``networks.sweep``).
     """
     names = [c for c in block_rows.columns if c != "sample"]
     only = dataclasses.replace(spec, factors=tuple(f for f in spec.factors if f.name in names))

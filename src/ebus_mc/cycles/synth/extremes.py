@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from ...params import load_params
+from ...params import as_params
 from ..core import CycleError
 from .planner import synthesize
 from .presets import preset
@@ -33,21 +33,22 @@ BRACKETS = {"best": (-400.0, 0.0), "worst": (0.0, 400.0)}
 TOLERANCE_M = 0.5
 
 
-def preset_energy(name: str, net_rise_m: float, params=None, config=None) -> dict:
-    """Energy per km of preset ``name`` synthesized with ``net_rise_m`` (nominal parameters), and the run's
+def preset_energy(name: str, net_rise_m: float, params, config=None) -> dict:
+    """Energy per km of preset ``name`` synthesized with ``net_rise_m`` (the bus ``params``), and the run's
     scalar outputs (``scalars``: the caller judges the run's status with ``runs.engine.run_status``)."""
     from ... import model  # lazy: JAX loads with the first fit
 
     factors, seed = preset(name)
     cyc = synthesize(dataclasses.replace(factors, net_rise_m=float(net_rise_m)), seed, name=name)
-    p = load_params() if params is None else params
+    p = as_params(params)
     s, _ = model.run(cyc, p, config)
     return {"net_rise_m": float(net_rise_m), "energy_per_km_kwh": s["energy_per_km_kwh"], "scalars": s}
 
 
 def fit_net_rise(name: str, target: float | None = None, bracket: tuple[float, float] | None = None,
-                 tol_m: float = TOLERANCE_M, params=None, config=None) -> dict:
-    """The net rise (m, rounded to 1 m) at which preset ``name`` gives ``target`` kWh/km (default: the paper's).
+                 tol_m: float = TOLERANCE_M, *, params, config=None) -> dict:
+    """The net rise (m, rounded to 1 m) at which preset ``name`` gives ``target`` kWh/km (default: the paper's)
+    with the bus ``params`` (the paper bus's nominal set: ``params.load_params()``).
 
     Returns ``net_rise_m``, its energy and run (``scalars``), the target and every evaluation (``history``)."""
     target = TARGETS[name] if target is None else float(target)

@@ -118,9 +118,10 @@ class _Limits:
     slowdowns: list[float]      # positions (m)
 
 
-def _speed_limits(f: MissionFactors, seed: int, xg: np.ndarray, stops: np.ndarray, starts: np.ndarray,
-                  grade: np.ndarray, road: RoadLoad) -> _Limits:
-    """Step 2 of the package docstring: the speed the driver aims for at each grid point."""
+def speed_limits(f: MissionFactors, seed: int, xg: np.ndarray, stops: np.ndarray, starts: np.ndarray,
+                 grade: np.ndarray, road: RoadLoad) -> _Limits:
+    """Step 2 of the package docstring: the speed the driver aims for at each grid point. Used by
+    ``synthesize`` and by the timetable missions of a network (``networks.missions``)."""
     length_m = int(xg[-1])
     n = stops.size
     zone = None
@@ -210,7 +211,7 @@ def synthesize(factors: MissionFactors | None = None, seed: int = 0, name: str |
     dwell_planned = profiles.dwells(f, n - 1, profiles.stream_rng(seed, "dwell"))
 
     # 2. speed limits by position
-    lim = _speed_limits(f, seed, xg, stops, starts, grade, road)
+    lim = speed_limits(f, seed, xg, stops, starts, grade, road)
 
     # 3. plan each stretch, then time
     vlim_l, grade_l = lim.vlim.tolist(), grade.tolist()
@@ -227,7 +228,7 @@ def synthesize(factors: MissionFactors | None = None, seed: int = 0, name: str |
         v = plan_stretch(vlim_l, grade_l, int(starts[j]), int(stops[j]), accel, decel, power, force, road,
                          approach)
         motions.append((stretch_times(v), np.asarray(v)))
-    t, speed, width = _timeline(f, motions, dwell_planned, length_m)
+    t, speed, width = timeline(f, motions, dwell_planned, length_m)
 
 
     stop = np.zeros(t.size, dtype=bool)
@@ -255,14 +256,15 @@ def synthesize(factors: MissionFactors | None = None, seed: int = 0, name: str |
 
 def smoothing_half_width(f: MissionFactors) -> int:
     """Half the width (samples) of the jerk-limiting moving average: each standstill loses this many samples
-    at each end to the motion beside it (``_timeline`` lengthens the dwells by as much)."""
+    at each end to the motion beside it (``timeline`` lengthens the dwells by as much)."""
     top = max(f.accel_mps2 * f.accel_scale, f.decel_mps2 * f.decel_scale)
     return int(round(top / f.jerk_mps3 / (2.0 * f.dt_s)))
 
 
-def _timeline(f: MissionFactors, motions: list[tuple[np.ndarray, np.ndarray]], dwell_planned: np.ndarray,
-              length_m: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """(time, speed, smoothing width in samples): the stretches and dwells on the dt_s grid, smoothed (step 3)."""
+def timeline(f: MissionFactors, motions: list[tuple[np.ndarray, np.ndarray]], dwell_planned: np.ndarray,
+             length_m: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """(time, speed, smoothing width in samples): the stretches and dwells on the dt_s grid, smoothed (step 3).
+    Used by ``synthesize`` and by the timetable missions of a network (``networks.missions``)."""
     n = len(motions)
     motion_s = float(sum(m[0][-1] for m in motions))
     # the moving average takes half its width off each side of every standstill and
