@@ -249,13 +249,11 @@ def run_network(net: Network, spec, *, n: int = 256, sampler: str = "sobol", see
     """Run every block of ``net`` (or ``block_ids``) ``n`` times into ``out_dir`` (see the module docstring)."""
     from ..model import SimConfig
     from ..params import as_params
-    from ..runs.store import folder_lock, stderr_log
+    from ..runs.store import run_folder
 
     params = as_params(params)
     config = config or SimConfig()
-    log = log or stderr_log
-    out = Path(out_dir)
-    with folder_lock(out, log=log):
+    with run_folder(out_dir, log) as (out, log):
         return _run_locked(net, spec, n=n, sampler=sampler, seed=seed, out=out, params=params, config=config,
                            settings=settings or NetworkSettings(), schedule=schedule, block_ids=block_ids,
                            overwrite=overwrite, progress=progress, workers=workers, scheduler=scheduler, log=log)

@@ -33,8 +33,7 @@ from ..model import SimConfig
 from ..params import BusParams, as_params, to_flat_dict
 from .distributed import open_runner
 from .results import cycle_hash, model_fingerprint, summarize, versions, write_json, write_parquet
-from .store import (ChunkStore, FolderError, FolderMismatch, begin_run, folder_lock, progress_bar,
-                    stderr_log)
+from .store import ChunkStore, FolderError, FolderMismatch, begin_run, progress_bar, run_folder
 from ..noise.samplers import sample_unit
 
 TRACE_QUANTILES = {"p05": 0.05, "p50": 0.50, "p95": 0.95}
@@ -113,9 +112,7 @@ def sweep(spec, cycle: Cycle, *, n: int = 4096, sampler: str = "sobol", seed: in
     """
     params = as_params(params)
     config = config or SimConfig()
-    log = log or stderr_log
-    out = Path(out_dir)
-    with folder_lock(out, log=log):
+    with run_folder(out_dir, log) as (out, log):
         return _sweep_locked(spec, cycle, n=n, sampler=sampler, seed=seed, out=out, params=params, config=config,
                              chunk_size=chunk_size, progress=progress, traces=traces, overwrite=overwrite,
                              on_chunk=on_chunk, workers=workers, scheduler=scheduler, log=log)

@@ -47,7 +47,7 @@ from .blocks import BLOCK_SET_PATHS, Block, factor_scopes
 from ..model import SimConfig
 from ..params import BusParams, as_params, to_flat_dict
 from ..runs.results import cycle_hash, model_fingerprint, versions, write_json, write_parquet
-from ..runs.store import ChunkStore, FolderDamaged, begin_run, folder_lock, progress_bar, stderr_log
+from ..runs.store import ChunkStore, FolderDamaged, begin_run, progress_bar, run_folder
 from ..runs.sweep import MISSION_BOUND_S, draw_table
 from .charging import Pack, layover, pack_from_params
 from ..cycles.core import Cycle
@@ -116,12 +116,10 @@ def run_blocks(block: Block, spec, *, n: int = 4096, sampler: str = "sobol", see
                         f"(read them with sizing.blocks.block_cycles)")
     loaded = {c: as_cycle(cycles[c]) for c in dict.fromkeys(block.cycles)}
     config = config or SimConfig()
-    log = log or stderr_log
-    out = Path(out_dir)
-    with folder_lock(out, log=log):
+    with run_folder(out_dir, log) as (out, log):
         return _run_locked(block, spec, loaded, n=n, sampler=sampler, seed=seed, out=out, params=params,
-                           config=config, chunk_size=chunk_size, progress=progress, overwrite=overwrite, on_trip=on_trip, log=log,
-                           workers=workers, scheduler=scheduler)
+                           config=config, chunk_size=chunk_size, progress=progress, overwrite=overwrite,
+                           on_trip=on_trip, log=log, workers=workers, scheduler=scheduler)
 
 
 def _run_locked(block: Block, spec, loaded: dict[str, Cycle], *, n, sampler, seed, out: Path, params, config,
