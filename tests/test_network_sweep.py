@@ -46,7 +46,8 @@ def test_padding_to_a_bucket_does_not_change_a_trips_outputs(tiny):
 def test_block_soc_carried_through_layovers_and_charger_and_resumed(tiny, tmp_path):
     spec = load_spec("paper-2018")
     st = NetworkSettings(variants=2, layover_aux_kw=5.0)
-    out = run_network(tiny, spec, n=8, out_dir=tmp_path / "run", config=CFG, settings=st, progress=False, params=load_params())
+    out = run_network(tiny, spec, n=8, out_dir=tmp_path / "run", config=CFG, settings=st, progress=False,
+                      params=load_params())
     trips = pd.read_parquet(out / "trips.parquet")
     assert len(trips) == 2 * 8 and set(trips["status"]) == {"ok"}
     t1, t2 = (trips[trips["position"] == k].sort_values("sample") for k in (0, 1))
@@ -72,7 +73,8 @@ def test_block_soc_carried_through_layovers_and_charger_and_resumed(tiny, tmp_pa
     assert np.all(c1["layover_soc_end"].to_numpy() > c1["soc_end"].to_numpy())
     assert np.all(c1["layover_charged_kwh"] > 0)
     # rerun: the block's chunk is reused, the tables are the same
-    again = run_network(tiny, spec, n=8, out_dir=tmp_path / "run", config=CFG, settings=st, progress=False, params=load_params())
+    again = run_network(tiny, spec, n=8, out_dir=tmp_path / "run", config=CFG, settings=st, progress=False,
+                        params=load_params())
     assert json.loads((again / "timings.json").read_text())["blocks_resumed"] == 1
     pd.testing.assert_frame_equal(pd.read_parquet(again / "trips.parquet"), trips)
 

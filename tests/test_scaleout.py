@@ -238,7 +238,8 @@ def test_sensitivity_rows_on_the_cluster_match_local(spec, cycle, cluster):
         remote = engine.evaluate_on(runner, spec, table, cycle=cycle, chunk_size=32, params=load_params())
         assert len(runner.timings) == 2
         via_evaluator = bus_evaluator(spec, cycle, runner=runner, params=load_params())(table)
-    pd.testing.assert_frame_equal(remote, engine.evaluate(spec, table, cycle=cycle, params=load_params()), check_exact=True)
+    pd.testing.assert_frame_equal(remote, engine.evaluate(spec, table, cycle=cycle,
+                                  params=load_params()), check_exact=True)
     pd.testing.assert_frame_equal(via_evaluator, local, check_exact=True)
 
 

@@ -280,7 +280,8 @@ def fixed_run(folder, fixed_spec):
     from ebus_mc.sizing import run_blocks
 
     block = load_block(write_block(folder, name="fixed", trips=3, layover=60.0, power=40.0, where="[2]"))
-    out = run_blocks(block, fixed_spec, n=32, sampler="mc", seed=0, out_dir=folder / "fixed-run", progress=False, cycles=block_cycles(block), params=load_params())
+    out = run_blocks(block, fixed_spec, n=32, sampler="mc", seed=0, out_dir=folder / "fixed-run", progress=False,
+                     cycles=block_cycles(block), params=load_params())
     return block, out
 
 
@@ -334,7 +335,8 @@ def test_block_sweep_resumes_without_recomputing(fixed_run, fixed_spec, folder):
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        run_blocks(block, fixed_spec, n=32, sampler="mc", seed=0, out_dir=d, progress=False, on_trip=stop_after_two, cycles=block_cycles(block), params=load_params())
+        run_blocks(block, fixed_spec, n=32, sampler="mc", seed=0, out_dir=d, progress=False, on_trip=stop_after_two,
+                   cycles=block_cycles(block), params=load_params())
     again = []
     run_blocks(block, fixed_spec, n=32, sampler="mc", seed=0, out_dir=d, progress=False,
                on_trip=lambda s, k, m: again.append(k), cycles=block_cycles(block), params=load_params())
@@ -362,7 +364,8 @@ def test_damaged_block_settings_are_rewritten_only_when_the_chunks_index_agrees(
     settings.write_text("{not json")
     before = {p: p.read_bytes() for p in d.rglob("*") if p.is_file()}
     with pytest.raises(FolderDamaged, match="damaged and the chunks .* other settings") as info:
-        run_blocks(block, fixed_spec, n=32, sampler="mc", seed=5, out_dir=d, progress=False, log=notes.append, cycles=block_cycles(block), params=load_params())
+        run_blocks(block, fixed_spec, n=32, sampler="mc", seed=5, out_dir=d, progress=False, log=notes.append,
+                   cycles=block_cycles(block), params=load_params())
     assert "\n" not in str(info.value) and "block sweep afresh" in str(info.value)
     assert {p: p.read_bytes() for p in d.rglob("*") if p.is_file()} == before
 

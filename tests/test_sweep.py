@@ -193,9 +193,11 @@ def test_kill_and_resume_gives_identical_files(spec, short_cycle, tmp_path):
 def test_resume_refuses_a_different_sweep(spec, short_cycle, tmp_path):
     from ebus_mc.runs.sweep import SweepError
 
-    sweep(spec, short_cycle, n=8, seed=1, out_dir=tmp_path / "s", chunk_size=8, progress=False, traces=False, params=load_params())
+    sweep(spec, short_cycle, n=8, seed=1, out_dir=tmp_path / "s", chunk_size=8, progress=False, traces=False,
+          params=load_params())
     with pytest.raises(SweepError, match="different sweep"):
-        sweep(spec, short_cycle, n=8, seed=2, out_dir=tmp_path / "s", chunk_size=8, progress=False, traces=False, params=load_params())
+        sweep(spec, short_cycle, n=8, seed=2, out_dir=tmp_path / "s", chunk_size=8, progress=False, traces=False,
+              params=load_params())
 
 
 def test_nan_sample_is_flagged_and_others_unaffected(spec, short_cycle):
@@ -235,7 +237,8 @@ def test_sweep_folder_and_median_near_nominal(spec, tmp_path):
     which curtails regeneration through the BMS charge derating, +1.8 %; payload +0.9 %).
     """
     cyc = load_cycle("reference")
-    folder = sweep(spec, cyc, n=128, sampler="sobol", seed=0, out_dir=tmp_path / "sw", progress=False, params=load_params())
+    folder = sweep(spec, cyc, n=128, sampler="sobol", seed=0, out_dir=tmp_path / "sw", progress=False,
+                   params=load_params())
     nominal, _ = model.run(cyc, load_params())
     summary = json.loads((folder / "summary.json").read_text())
     e = summary["outputs"]["energy_per_km_kwh"]
