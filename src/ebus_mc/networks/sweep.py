@@ -8,9 +8,10 @@ For each block, in order of its trips:
   (seeds ``mission_seed``), sample i driving variant i mod ``variants``. The spec's ``[mission]`` table
   sets the driving style (its route fields do not apply: the trip gives them); the spec's per-sample
   mission factors (stops per km, dwell, traffic) are not used: the timetable gives them;
-- the engine runs the trip on inputs padded to its length bucket (``bucket_inputs``: ``BUCKET_S`` of
-  duration, a grade table of fixed spacing), so a network compiles one executable per bucket, not per trip;
-  the padding is standstill and inactive (no auxiliaries, no losses): it does not change a trip's outputs;
+- the engine runs the trip on inputs padded to its length bucket (``bucket_inputs``: the length buckets of
+  every run, ``model.bucket_s``), so a network compiles one executable per bucket, not per trip; the padding
+  is inactive and never stepped through (``model.simulate``'s active blocks): it does not change a trip's
+  outputs;
 - the layover to the next trip (its scheduled departure minus this arrival; a deadhead's time counts as
   standstill) draws the auxiliaries (``layover_aux_kw``) and, at a stop with a charger (``chargers``:
   stop_id -> kW), charges by ``sizing.charging.layover`` (the rules of ``ebus-mc block``).
@@ -56,33 +57,20 @@ import pandas as pd
 from .day import TRIP_COLUMNS, NetworkSettings, sizing_block
 from .tables import Network, NetworkError
 
-BUCKET_S = 600.0            # trip-duration buckets of the compiled executables
-GRADE_DX_M = 2.0            # grade table spacing of every bucket
-BUCKET_MEAN_SPEED_MPS = 30.0  # a bucket's grade table covers this mean speed over its duration
-
-
 
 def bucket_of(duration_s: float) -> float:
-    """The duration (s) of the bucket a trip of ``duration_s`` is padded to."""
-    return max(1, math.ceil(duration_s / BUCKET_S - 1e-9)) * BUCKET_S
+    """The duration (s) of the length bucket a trip of ``duration_s`` is padded to (``model.bucket_s``)."""
+    from .. import model
+
+    return model.bucket_s(duration_s)
 
 
 def bucket_inputs(cycle, config, bucket_s: float | None = None):
-    """``model.prepare_inputs`` of ``cycle`` padded to its bucket: steps and grade table of the bucket's shape."""
+    """``model.bucket_inputs``: the trip's inputs padded to its length bucket (or to ``bucket_s``), the rule
+    of every run."""
     from .. import model
 
-    b = bucket_of(cycle.duration_s) if bucket_s is None else float(bucket_s)
-    n_steps = int(math.floor(b / config.dt + 1e-9))
-    inp = model.prepare_inputs(cycle, config, n_steps=n_steps)
-    n_pts = int(math.ceil(max(b * BUCKET_MEAN_SPEED_MPS, 1.2 * cycle.distance_m + 10.0) / GRADE_DX_M)) + 1
-    n_pts = int(math.ceil(n_pts / 1000.0) * 1000)   # rounded, so trips of a bucket share the shape
-    grade, elevation, dx = model.grade_table(cycle, fixed_dx=GRADE_DX_M, n_points=n_pts)
-    dtype = inp.speed_cmd.dtype
-    import jax.numpy as jnp
-
-    return inp._replace(grade=jnp.asarray(np.asarray(grade, dtype=dtype)),
-                        elevation=jnp.asarray(np.asarray(elevation, dtype=dtype)),
-                        grade_dx=jnp.asarray(np.asarray(dx, dtype=dtype)))
+    return model.bucket_inputs(cycle, config, bucket_s)
 
 
 def block_seed(seed: int, block_index: int) -> int:
@@ -139,9 +127,12 @@ def _trips_fn(config, in_axes):
     from .. import model
     from ..compile_cache import Executables
 
-    inner = jax.vmap(lambda p, inp: model.simulate(p, inp, config).scalars, in_axes=(in_axes, None))
-    fn = jax.jit(jax.vmap(inner, in_axes=(in_axes, 0)))
-    return Executables(fn, ("networks.trips", config, in_axes))
+    # each row's own active blocks (model.simulate): the block loop runs to the call's longest row, every row
+    # frozen after its own last block, as if it ran alone and unpadded
+    inner = jax.vmap(lambda p, inp, n_active: model.simulate(p, inp, config, n_active).scalars,
+                     in_axes=(in_axes, None, None))
+    fn = jax.jit(jax.vmap(inner, in_axes=(in_axes, 0, 0)))
+    return Executables(fn, ("networks.trips", config, in_axes, "active_blocks"))
 
 
 def run_cycles(batch, inputs: list, lane_cycle: np.ndarray, config, rows: int | None = None,
@@ -151,7 +142,7 @@ def run_cycles(batch, inputs: list, lane_cycle: np.ndarray, config, rows: int | 
 
     The lanes are laid out as ``rows`` rows (cycles; ``len(inputs)`` when None, the rest padding) of L lanes,
     L the largest count of lanes on one cycle rounded up to whole 16-lane shards for every worker thread
-    (``engine._round_chunk``); padding repeats a row's last lane, or row 0. The shape depends only on
+    (``engine.round_chunk``); padding repeats a row's last lane, or row 0. The shape depends only on
     ``rows`` and L, so one executable serves a bucket whatever trips fill it, and a lane's result does not
     depend on the others in its call. Rows are split over the worker threads by lanes; calls of more than
     ``max_lanes`` lanes run in parts.
@@ -167,17 +158,20 @@ def run_cycles(batch, inputs: list, lane_cycle: np.ndarray, config, rows: int | 
         raise ValueError(f"run_cycles: {n_cyc} cycles do not fit {rows} rows")
     members = [np.flatnonzero(lane_cycle == c) for c in range(n_cyc)]
     nw = engine.n_workers()
-    width = engine._round_chunk(max(max(m.size for m in members), 1))
+    width = engine.round_chunk(max(max(m.size for m in members), 1))
     idx = np.empty((rows, width), dtype=np.int64)
     for c in range(rows):
         m = members[c] if c < n_cyc and members[c].size else members[0]
         idx[c] = np.concatenate([m, np.full(width - m.size, m[-1])])
     stacked = jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]),
                                      *[inputs[min(c, n_cyc - 1)] if c < n_cyc else inputs[0] for c in range(rows)])
+    from .. import model
+
+    active = np.asarray(model.active_blocks(np.asarray(stacked.active)), dtype=np.int32).reshape(rows)
     devices = jax.devices()
-    on_device = [jax.device_put(stacked, d) for d in devices]
+    on_device = [jax.device_put((stacked, active), d) for d in devices]
     fn = _trips_fn(config, batch.in_axes)
-    part = engine._round_chunk(max(1, min(width, max_lanes // rows)))
+    part = engine.round_chunk(max(1, min(width, max_lanes // rows)))
     shard = part // nw
 
     def run_shard(k: int, cols: np.ndarray) -> dict:
@@ -185,7 +179,7 @@ def run_cycles(batch, inputs: list, lane_cycle: np.ndarray, config, rows: int | 
         p = batch.take(sub.ravel()).params
         p = jax.tree_util.tree_map(lambda leaf, a: np.asarray(leaf).reshape(sub.shape + np.shape(leaf)[1:])
                                    if a == 0 else leaf, p, batch.in_axes, is_leaf=lambda x: x is None)
-        out = fn(jax.device_put(p, devices[k % len(devices)]), on_device[k % len(devices)])
+        out = fn(jax.device_put(p, devices[k % len(devices)]), *on_device[k % len(devices)])
         return {key: np.asarray(v) for key, v in out.items()}
 
     grid: dict[str, np.ndarray] = {}
@@ -213,9 +207,9 @@ def evaluate_trip(spec, rows: pd.DataFrame, cycles: list, variant: np.ndarray, p
     from .. import model
     from ..runs import engine
     from ..noise.apply import apply_factors
-    from ..params import load_params
+    from ..params import as_params
 
-    params = load_params() if params is None else params
+    params = as_params(params)
     n = len(rows)
     batch = apply_factors(params, rows, spec)
     for path, values in set_paths.items():
@@ -242,7 +236,7 @@ class _Block:
 
     def __init__(self, job: "_Job", b_index: int, block_id: str):
         from ..sizing.blocks import factor_scopes
-        from ..sizing.run import _pack, trip_tables
+        from ..sizing.run import block_pack, trip_tables
 
         st = job.settings
         self.b_index, self.block_id = b_index, str(block_id)
@@ -250,7 +244,7 @@ class _Block:
         self.blk, self.powers = sizing_block(job.net, block_id, self.trip_ids, st)
         self.block_table, self.tables = trip_tables(job.spec, self.blk, job.n, job.sampler,
                                                     block_seed(job.seed, b_index))
-        self.pack = _pack(self.blk, job.spec, job.params, self.block_table)
+        self.pack = block_pack(self.blk, job.spec, job.params, self.block_table)
         self.per_block, self.per_trip = factor_scopes(job.spec, self.blk)
         dh = job.net.blocks.set_index("trip_id")["deadhead_m"]
         self.deadhead_m = [float(dh.at[t]) if t in dh.index else 0.0 for t in self.trip_ids]
@@ -424,9 +418,9 @@ def _block_frame(job: _Job, b: _Block) -> pd.DataFrame:
 def call_rows(n: int, variants: int, call_lanes: int = CALL_LANES) -> int:
     """Rows (cycles) an engine call holds: enough rows of ``n / variants`` samples (whole shards) to fill
     ``call_lanes`` lanes."""
-    from ..runs.engine import _round_chunk
+    from ..runs.engine import round_chunk
 
-    return max(1, -(-int(call_lanes) // _round_chunk(-(-int(n) // int(variants)))))
+    return max(1, -(-int(call_lanes) // round_chunk(-(-int(n) // int(variants)))))
 
 
 def group_blocks(items: list[tuple[int, str, tuple]], size: int, net: Network) -> list[tuple[int, tuple]]:
@@ -456,7 +450,7 @@ def with_battery_kwh(params, kwh: float):
 
 
 def run_network(net: Network, spec, *, n: int = 256, sampler: str = "sobol", seed: int = 0, out_dir,
-                params=None, config=None, settings: NetworkSettings | None = None, schedule=None,
+                params, config=None, settings: NetworkSettings | None = None, schedule=None,
                 block_ids: list[str] | None = None, overwrite: bool = False, progress: bool = True, log=None,
                 workers: int | None = None, scheduler: str | None = None, group_size: int = GROUP_BLOCKS,
                 call_lanes: int = CALL_LANES) -> Path:
@@ -464,14 +458,12 @@ def run_network(net: Network, spec, *, n: int = 256, sampler: str = "sobol", see
     ``group_size`` blocks a task and chunk file (their trips share the engine calls; the results do not depend
     on it); ``call_lanes`` the lanes an engine call is filled to (neither changes a result)."""
     from ..model import SimConfig
-    from ..params import load_params
-    from ..runs.store import folder_lock, stderr_log
+    from ..params import as_params
+    from ..runs.store import run_folder
 
-    params = load_params() if params is None else params
+    params = as_params(params)
     config = config or SimConfig()
-    log = log or stderr_log
-    out = Path(out_dir)
-    with folder_lock(out, log=log):
+    with run_folder(out_dir, log) as (out, log):
         return _run_locked(net, spec, n=n, sampler=sampler, seed=seed, out=out, params=params, config=config,
                            settings=settings or NetworkSettings(), schedule=schedule, block_ids=block_ids,
                            overwrite=overwrite, progress=progress, workers=workers, scheduler=scheduler, log=log,

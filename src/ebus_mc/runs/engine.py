@@ -28,7 +28,6 @@ tests/test_sweep.py checks it.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -45,7 +44,7 @@ from .._xla import warn_if_slow_loops
 from ..cycles.core import Cycle, pad_cycles
 from ..model import ModelInputs, SimConfig
 from ..noise.apply import Batch, apply_factors, mission_cycles
-from ..params import BusParams, load_params
+from ..params import BusParams, as_params
 
 compile_cache.enable()  # a no-op when ebus_mc was imported before JAX (it set the cache up then)
 
@@ -86,8 +85,9 @@ def n_workers() -> int:
 
 def per_sample_bytes(config: SimConfig, mission_duration_s: float | None = None) -> int:
     """Memory one sample takes in a chunk: about 4 kB of state and outputs on a shared cycle; with a cycle
-    of its own (mission factors, up to ``mission_duration_s`` long) also its per-step inputs (four float32
-    arrays) and about 200 kB of grade table."""
+    of its own (mission factors, up to ``mission_duration_s`` long, its length bucket included) also its
+    per-step inputs (four float32 arrays) and its grade table (two float32 arrays of ``model.GRADE_POINTS``,
+    160 kB) with some headroom."""
     if mission_duration_s is None:
         return 4096
     return int(mission_duration_s / config.dt) * 4 * 4 + 200_000
@@ -96,7 +96,7 @@ def per_sample_bytes(config: SimConfig, mission_duration_s: float | None = None)
 def default_chunk_size(n: int, per_sample_bytes: int = 4096, budget_bytes: int | None = None) -> int:
     """Samples per call: bounded by a memory budget (a quarter of free RAM, at most 2 GiB) for
     ``per_sample_bytes`` (see ``per_sample_bytes``), whole 16-lane shards for every worker thread
-    (``_round_chunk``), and no larger than needed."""
+    (``round_chunk``), and no larger than needed."""
     if budget_bytes is None:
         try:
             free = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
@@ -107,7 +107,7 @@ def default_chunk_size(n: int, per_sample_bytes: int = 4096, budget_bytes: int |
     largest = int(min(by_memory, 4096, max(n, 1)))
     # equal chunks rather than full ones plus a padded remainder: 10000 samples run as 3 x 3360, not 3 x 4096
     n_chunks = -(-max(n, 1) // largest)
-    return _round_chunk(-(-max(n, 1) // n_chunks))
+    return round_chunk(-(-max(n, 1) // n_chunks))
 
 
 #: Samples per shard are padded to a multiple of this (the widest SIMD width in float32 lanes), so
@@ -116,7 +116,9 @@ def default_chunk_size(n: int, per_sample_bytes: int = 4096, budget_bytes: int |
 LANES = 16
 
 
-def _round_chunk(chunk: int) -> int:
+def round_chunk(chunk: int) -> int:
+    """``chunk`` rounded up to a whole number of lanes on every worker (at least one of each): the chunk
+    sizes of this module and of the network sweeps (``networks.sweep``)."""
     quantum = LANES * n_workers()
     return max(quantum, -(-int(chunk) // quantum) * quantum)
 
@@ -124,7 +126,7 @@ def _round_chunk(chunk: int) -> int:
 def plan_chunk(n: int, chunk_size: int | None = None, per_sample_bytes: int = 4096) -> int:
     """The chunk size a resumable run of ``n`` samples writes its chunks with: ``chunk_size`` (None:
     ``default_chunk_size``) rounded up to whole shards."""
-    return _round_chunk(chunk_size or default_chunk_size(n, per_sample_bytes=per_sample_bytes))
+    return round_chunk(chunk_size or default_chunk_size(n, per_sample_bytes=per_sample_bytes))
 
 
 @lru_cache(maxsize=32)
@@ -133,8 +135,12 @@ def _batched_fn(config: SimConfig, in_axes: BusParams, inputs_batched: bool):
 
     ``in_axes`` comes with the batch (``noise.apply.Batch``) and keys this cache (it is hashable)."""
     inputs_axes = 0 if inputs_batched else None
-    fn = jax.jit(jax.vmap(lambda p, inp: model.simulate(p, inp, config), in_axes=(in_axes, inputs_axes)))
-    return compile_cache.Executables(fn, ("engine.batched", config, in_axes, inputs_batched))
+    # the active blocks: on a shared cycle one scalar (in_axes None), so the block loop just ends there; with
+    # per-sample cycles one count a sample: the loop runs to the shard's longest, each sample's state frozen
+    # after its own last block (as if it ran alone, unpadded)
+    fn = jax.jit(jax.vmap(lambda p, inp, n_active: model.simulate(p, inp, config, n_active),
+                          in_axes=(in_axes, inputs_axes, inputs_axes)))
+    return compile_cache.Executables(fn, ("engine.batched", config, in_axes, inputs_batched, "active_blocks"))
 
 
 _POOL: tuple[int, ThreadPoolExecutor] | None = None  # (threads, pool)
@@ -151,11 +157,14 @@ def _pool(threads: int) -> ThreadPoolExecutor:
 
 
 def run_batch(batch: Batch, inputs: ModelInputs, config: SimConfig, *, inputs_batched: bool = False,
-              chunk_size: int | None = None, on_chunk: Callable[[int, int], None] | None = None) -> dict:
+              chunk_size: int | None = None, on_chunk: Callable[[int, int], None] | None = None,
+              skip_padding: bool = True) -> dict:
     """Scalar outputs of every sample, as NumPy arrays (n,), computed chunk by chunk.
 
     ``batch`` is ``(params, in_axes)`` from ``noise.apply.apply_factors``; with ``inputs_batched`` the
-    inputs carry a leading sample axis too (per-sample cycles, ``prepare_batch_inputs``)."""
+    inputs carry a leading sample axis too (per-sample cycles, ``prepare_batch_inputs``). The blocks after a
+    cycle's last active one (its length bucket's padding) are not run; ``skip_padding=False`` steps through
+    them (inactive: what a run cost before, for benchmarks/buckets_bench.py)."""
     n = batch.n if batch.n is not None else (int(np.shape(inputs.speed_cmd)[0]) if inputs_batched else None)
     if n is None:
         raise ValueError("run_batch needs a batch: parameters with a batched leaf (noise.apply.apply_factors) "
@@ -163,17 +172,20 @@ def run_batch(batch: Batch, inputs: ModelInputs, config: SimConfig, *, inputs_ba
     warn_if_slow_loops()
     devices = jax.devices()
     nw = n_workers()
-    chunk = _round_chunk(chunk_size or default_chunk_size(n))
-    shard = chunk // nw  # a multiple of LANES (see _round_chunk)
+    chunk = round_chunk(chunk_size or default_chunk_size(n))
+    shard = chunk // nw  # a multiple of LANES (see round_chunk)
     fn = _batched_fn(config, batch.in_axes, inputs_batched)
     shared_inputs = None if inputs_batched else [jax.device_put(inputs, d) for d in devices]
+    blocks = model.active_blocks(inputs.active)  # (n,) per-sample cycles, () a shared one
+    if not skip_padding:
+        blocks = np.full_like(blocks, np.shape(inputs.active)[-2])
 
     def run_shard(k: int, idx: np.ndarray) -> dict:
         dev = devices[k % len(devices)]
         p = jax.device_put(batch.take(idx).params, dev)
         inp = jax.device_put(jax.tree_util.tree_map(lambda x: x[idx], inputs), dev) if inputs_batched \
             else shared_inputs[k % len(devices)]
-        out = fn(p, inp)
+        out = fn(p, inp, blocks[idx] if inputs_batched else blocks)
         return {key: np.asarray(v) for key, v in out.scalars.items()}
 
     pool = _pool(nw)
@@ -219,22 +231,18 @@ def status_column(outputs: dict, params_batched: BusParams) -> np.ndarray:
 
 def prepare_batch_inputs(cycles: list[Cycle], config: SimConfig, n_steps: int | None = None) -> ModelInputs:
     """Per-sample cycles on one grid, stacked: padded with standstill (``cycles.core.pad_cycles``) to
-    ``n_steps`` steps (default: the longest), the padding inactive (``model.prepare_inputs(active_s=...)``).
+    ``n_steps`` steps (default: the length bucket of the longest, ``model.bucket_steps``), the padding
+    inactive (``model.prepare_inputs(active_s=...)``).
 
-    The grade tables (by position) are put on one distance grid covering the longest route.
+    Each sample keeps its own grade table (``model.grade_table``: one shape for every cycle, its own spacing),
+    so a sample's inputs do not depend on the other cycles of its batch.
     """
-    steps = [int(math.floor(c.duration_s / config.dt + 1e-9)) for c in cycles]
-    n_steps = max(steps) if n_steps is None else n_steps
-    padded, _ = pad_cycles(cycles, duration_s=max(n_steps * config.dt, max(c.duration_s for c in cycles)))
+    longest_s = max(c.duration_s for c in cycles)
+    n_steps = model.bucket_steps(longest_s, config) if n_steps is None else n_steps
+    padded, _ = pad_cycles(cycles, duration_s=max(n_steps * config.dt, longest_s))
     prepared = [model.prepare_inputs(p, config, n_steps=n_steps, active_s=c.duration_s)
                 for p, c in zip(padded, cycles)]
-    own = [model.grade_table(c) for c in cycles]
-    m = max(g.shape[0] for g, _, _ in own)
-    dx = max(float(d) for _, _, d in own)
-    tables = []
-    for c in cycles:
-        g, e, _ = model.grade_table(c, fixed_dx=dx, n_points=m)
-        tables.append((g, e))
+    tables = [model.grade_table(c) for c in cycles]
     dtype = prepared[0].speed_cmd.dtype
     stack = lambda xs: jnp.asarray(np.stack([np.asarray(x) for x in xs]), dtype=dtype)
     return ModelInputs(speed_cmd=stack([p.speed_cmd for p in prepared]),
@@ -242,12 +250,12 @@ def prepare_batch_inputs(cycles: list[Cycle], config: SimConfig, n_steps: int | 
                        aux_base_w=stack([p.aux_base_w for p in prepared]),
                        active=stack([p.active for p in prepared]),
                        grade=stack([t[0] for t in tables]), elevation=stack([t[1] for t in tables]),
-                       grade_dx=jnp.full((len(cycles),), dx, dtype=dtype),
+                       grade_dx=jnp.asarray(np.array([t[2] for t in tables]), dtype=dtype),
                        initial_speed=stack([p.initial_speed for p in prepared]),
                        cycle_distance_m=stack([p.cycle_distance_m for p in prepared]))
 
 
-def evaluate(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | None = None,
+def evaluate(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams,
              config: SimConfig | None = None, seed: int = 0, chunk_size: int | None = None,
              check: bool = True, on_chunk=None, set_paths: dict | None = None) -> pd.DataFrame:
     """Run the bus model for each row of a factor table; returns the table + outputs + ``status``.
@@ -257,7 +265,7 @@ def evaluate(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | Non
     ``set_paths`` ({parameter path: (n,) values}) sets per-sample parameters
     after the factors (a block sets each trip's initial SOC this way).
     """
-    params = load_params() if params is None else params
+    params = as_params(params)
     config = config or SimConfig()
     table = table.reset_index(drop=True) if "sample" not in table.columns else table
     n = len(table)
@@ -266,12 +274,12 @@ def evaluate(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | Non
         batch = batch.replace(path, np.asarray(values, dtype=np.float64).reshape(n))
     cycles = mission_cycles(table, spec, base_seed=seed)
     if cycles is None:
-        inputs = model.prepare_inputs(cycle, config)
+        inputs = model.bucket_inputs(cycle, config)
         outputs = run_batch(batch, inputs, config, chunk_size=chunk_size, on_chunk=on_chunk)
     else:
         longest_s = max(c.duration_s for c in cycles)
-        chunk = chunk_size or default_chunk_size(n, per_sample_bytes=per_sample_bytes(config, longest_s))
-        n_steps = _round_steps(longest_s, config)
+        n_steps = model.bucket_steps(longest_s, config)  # every chunk of the run on the bucket of its longest
+        chunk = chunk_size or default_chunk_size(n, per_sample_bytes=per_sample_bytes(config, n_steps * config.dt))
         parts = []
         for start in range(0, n, chunk):
             idx = np.arange(start, min(start + chunk, n))
@@ -293,7 +301,7 @@ class EvaluateJob(NamedTuple):
     spec: object
     table: pd.DataFrame
     cycle: Cycle
-    params: BusParams | None
+    params: BusParams
     config: SimConfig | None
     seed: int
     check: bool
@@ -306,12 +314,13 @@ def evaluate_rows(job: EvaluateJob, bounds: tuple[int, int]) -> pd.DataFrame:
                     seed=job.seed, check=job.check)
 
 
-def evaluate_on(runner, spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | None = None,
+def evaluate_on(runner, spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams,
                 config: SimConfig | None = None, seed: int = 0, chunk_size: int | None = None,
                 check: bool = True, on_chunk: Callable[[int, int], None] | None = None) -> pd.DataFrame:
     """``evaluate`` with the rows cut into chunk tasks on ``runner`` (``ebus_mc.distributed.open_runner``);
     the same DataFrame, bit for bit (results do not depend on the chunking). A local runner (or None)
     runs ``evaluate`` directly. ``on_chunk(start, rows)`` is called as each chunk of rows is done."""
+    params = as_params(params)  # here, not on a worker
     if runner is None or runner.kind == "local":
         return evaluate(spec, table, cycle=cycle, params=params, config=config, seed=seed, chunk_size=chunk_size,
                         check=check, on_chunk=on_chunk)
@@ -319,7 +328,7 @@ def evaluate_on(runner, spec, table: pd.DataFrame, *, cycle: Cycle, params: BusP
     numbered = "sample" in table.columns
     # rows keep their sample numbers across chunks (mission cycles are seeded by them)
     full = table if numbered else table.reset_index(drop=True).assign(sample=np.arange(n, dtype=np.int64))
-    chunk = chunk_size or min(default_chunk_size(n), _round_chunk(-(-n // max(runner.workers, 1))))
+    chunk = chunk_size or min(default_chunk_size(n), round_chunk(-(-n // max(runner.workers, 1))))
     bounds = [(s, min(s + chunk, n)) for s in range(0, n, chunk)]
     parts = {}
     for b, part in runner.map(evaluate_rows, bounds, EvaluateJob(spec, full, cycle, params, config, seed, check)):
@@ -330,13 +339,7 @@ def evaluate_on(runner, spec, table: pd.DataFrame, *, cycle: Cycle, params: BusP
     return out if numbered else out.drop(columns="sample")
 
 
-def _round_steps(duration_s: float, config: SimConfig, quantum_s: float = 300.0) -> int:
-    """Pad mission batches to a multiple of 5 min so chunks share a compiled shape."""
-    padded = math.ceil(duration_s / quantum_s) * quantum_s
-    return int(math.floor(padded / config.dt + 1e-9))
-
-
-def start_trace_compile(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | None = None,
+def start_trace_compile(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams,
                         config: SimConfig | None = None, n_traced: int = 5) -> threading.Thread | None:
     """Compile the executable ``trace_samples`` will use for ``n_traced`` samples, in a background thread.
 
@@ -346,16 +349,17 @@ def start_trace_compile(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusP
     Mission specs (one cycle per sample) are traced one by one and are not compiled ahead."""
     if len(table) == 0 or spec.has_mission:
         return None
-    params = load_params() if params is None else params
+    params = as_params(params)
     config = dataclasses.replace(config or SimConfig(), trace=True)
     sub = table.iloc[[0] * n_traced]
     batch = apply_factors(params, sub, spec, check=False)
-    inputs = model.prepare_inputs(cycle, config)
+    inputs = model.bucket_inputs(cycle, config)
     fn = _batched_fn(config, batch.in_axes, False)
+    n_active = np.int32(model.active_blocks(inputs.active))
 
     def compile_only():
         try:
-            fn.compiled(batch.params, inputs)
+            fn.compiled(batch.params, inputs, n_active)
         except Exception:  # noqa: BLE001  (trace_samples compiles again and reports any error itself)
             pass
 
@@ -364,14 +368,14 @@ def start_trace_compile(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusP
     return thread
 
 
-def trace_samples(spec, table: pd.DataFrame, rows: dict[str, int], *, cycle: Cycle, params: BusParams | None = None,
+def trace_samples(spec, table: pd.DataFrame, rows: dict[str, int], *, cycle: Cycle, params: BusParams,
                   config: SimConfig | None = None, seed: int = 0) -> dict[str, pd.DataFrame]:
     """Re-run chosen samples (label -> row position in ``table``) with traces at ``trace_dt``.
 
     On a shared cycle the chosen samples run as one vmapped call; mission
     samples (each its own cycle) run one by one.
     """
-    params = load_params() if params is None else params
+    params = as_params(params)
     config = dataclasses.replace(config or SimConfig(), trace=True)
     if not rows:
         return {}
@@ -382,8 +386,9 @@ def trace_samples(spec, table: pd.DataFrame, rows: dict[str, int], *, cycle: Cyc
     batch = apply_factors(params, sub, spec, check=False)
     out = {}
     if cycles is None:
-        inputs = model.prepare_inputs(cycle, config)
-        traces = _batched_fn(config, batch.in_axes, False)(batch.params, inputs).traces
+        inputs = model.bucket_inputs(cycle, config)
+        n_active = np.int32(model.active_blocks(inputs.active))
+        traces = _batched_fn(config, batch.in_axes, False)(batch.params, inputs, n_active).traces
         for i, label in enumerate(labels):
             df = model.traces_frame({k: np.asarray(v)[i] for k, v in traces.items()}, config, inputs)
             df.insert(0, "sample", int(ids[i]))

@@ -30,11 +30,10 @@ from .. import compile_cache
 from . import engine
 from ..cycles.core import Cycle
 from ..model import SimConfig
-from ..params import BusParams, load_params, to_flat_dict
+from ..params import BusParams, as_params, to_flat_dict
 from .distributed import open_runner
 from .results import cycle_hash, model_fingerprint, summarize, versions, write_json, write_parquet
-from .store import (ChunkStore, FolderError, FolderMismatch, begin_run, folder_lock, progress_bar,
-                    stderr_log)
+from .store import ChunkStore, FolderError, FolderMismatch, begin_run, progress_bar, run_folder
 from ..noise.samplers import sample_unit
 
 TRACE_QUANTILES = {"p05": 0.05, "p50": 0.50, "p95": 0.95}
@@ -100,7 +99,7 @@ def run_chunk(job: SweepJob, start: int) -> pd.DataFrame:
 
 
 def sweep(spec, cycle: Cycle, *, n: int = 4096, sampler: str = "sobol", seed: int = 0, out_dir: str | Path,
-          params: BusParams | None = None, config: SimConfig | None = None, chunk_size: int | None = None,
+          params: BusParams, config: SimConfig | None = None, chunk_size: int | None = None,
           progress: bool = True, traces: bool = True, overwrite: bool = False, on_chunk=None,
           workers: int | None = None, scheduler: str | None = None, log=None) -> Path:
     """Run a sweep into ``out_dir`` (resuming finished chunks); returns the folder.
@@ -111,11 +110,9 @@ def sweep(spec, cycle: Cycle, *, n: int = 4096, sampler: str = "sobol", seed: in
     Raises ``SweepError`` (one line) for a folder holding another sweep, locked by another run, or damaged
     beyond repair.
     """
-    params = load_params() if params is None else params
+    params = as_params(params)
     config = config or SimConfig()
-    log = log or stderr_log
-    out = Path(out_dir)
-    with folder_lock(out, log=log):
+    with run_folder(out_dir, log) as (out, log):
         return _sweep_locked(spec, cycle, n=n, sampler=sampler, seed=seed, out=out, params=params, config=config,
                              chunk_size=chunk_size, progress=progress, traces=traces, overwrite=overwrite,
                              on_chunk=on_chunk, workers=workers, scheduler=scheduler, log=log)
