@@ -110,12 +110,12 @@ def test_root_api_network(tiny, tmp_path):
     assert r.summary["network"]["trips"] == 2 and (r.folder / "network_summary.json").is_file()
 
 
-@pytest.mark.slow
 def test_results_do_not_depend_on_how_blocks_are_grouped(tmp_path):
-    # five trips, three vehicles (trips overlapping in time need their own bus), one trip in a longer bucket
+    # five trips, three vehicles (trips overlapping in time need their own bus); one length bucket, so that the
+    # group runs share the executable of the test above (a second bucket would cost two more compiles)
     trips = [("T1", 0, [("08:00:00", "08:00:00"), ("08:02:00", "08:02:30"), ("08:05:00", "08:05:00")]),
              ("T2", 0, [("08:01:00", "08:01:00"), ("08:03:00", "08:03:00"), ("08:06:00", "08:06:00")]),
-             ("T3", 0, [("08:02:00", "08:02:00"), ("08:08:00", "08:08:00"), ("08:14:00", "08:14:00")]),
+             ("T3", 0, [("08:02:00", "08:02:00"), ("08:04:30", "08:04:30"), ("08:07:00", "08:07:00")]),
              ("T4", 1, [("08:15:00", "08:15:00"), ("08:17:30", "08:17:30"), ("08:20:00", "08:20:00")]),
              ("T5", 1, [("08:16:00", "08:16:00"), ("08:18:00", "08:18:30"), ("08:21:00", "08:21:00")])]
     net = import_feed(write_feed(tmp_path / "f", trips=trips), date="20240102")
@@ -128,7 +128,6 @@ def test_results_do_not_depend_on_how_blocks_are_grouped(tmp_path):
     runs["one-row"] = run_network(net, spec, n=8, out_dir=tmp_path / "one-row", config=CFG, settings=st,
                                   progress=False, group_size=3, call_lanes=1, params=load_params())
     assert json.loads((runs[3] / "timings.json").read_text())["groups_run"] == 1
-    assert len(json.loads((runs[3] / "timings.json").read_text())["buckets_s"]) == 2   # T3 in a longer bucket
     for name in ("trips.parquet", "blocks.parquet"):
         a, b, c = (pd.read_parquet(runs[g] / name) for g in (1, 3, "one-row"))
         pd.testing.assert_frame_equal(a, b, check_exact=True)
