@@ -132,6 +132,16 @@ def test_results_do_not_depend_on_how_blocks_are_grouped(tmp_path):
         a, b, c = (pd.read_parquet(runs[g] / name) for g in (1, 3, "one-row"))
         pd.testing.assert_frame_equal(a, b, check_exact=True)
         pd.testing.assert_frame_equal(a, c, check_exact=True)
+    # a rerun after one group's chunk is lost computes that group only, and writes the same tables
+    lost = sorted((runs[1] / "chunks" / "blocks").glob("chunk_*.parquet"))
+    assert len(lost) == 3
+    lost[1].unlink()
+    again = run_network(net, spec, n=8, out_dir=runs[1], config=CFG, settings=st, progress=False, group_size=1,
+                        params=load_params())
+    timing = json.loads((again / "timings.json").read_text())
+    assert timing["groups_run"] == 1 and timing["blocks_resumed"] == 2
+    pd.testing.assert_frame_equal(pd.read_parquet(again / "trips.parquet"),
+                                  pd.read_parquet(runs[3] / "trips.parquet"), check_exact=True)
     t = pd.read_parquet(runs[3] / "trips.parquet")
     assert len(t) == 5 * 8 and t["energy_kwh"].notna().all()
     # each block's own trips and samples: the SOC a trip starts at is where its block's layover left it
