@@ -285,6 +285,7 @@ def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
     group or the call it ran in.
     """
     from ..noise.apply import apply_factors
+    from ..runs.engine import status_column
 
     _, members = item
     st, n, V = job.settings, job.n, job.settings.variants
@@ -292,14 +293,15 @@ def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
     variant = np.arange(n) % V
     lanes_of = [np.flatnonzero(variant == v) for v in range(V)]
     made: dict = {}
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="ebus-mc-missions") as pool:
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ebus-mc-missions")
+    try:
         longest = max(len(b.trip_ids) for b in blocks)
         for k in range(longest):
             for b in blocks:
                 if k < len(b.trip_ids):
                     made[(b.b_index, k)] = pool.submit(_make_missions, job, b.trip_ids[k])
         while not all(b.done for b in blocks):
-            ready = []   # (block, variant, inputs)
+            ready = []   # (block, variant, its mission)
             for b in blocks:
                 if b.done:
                     continue
@@ -326,8 +328,6 @@ def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
             lane_cycle = np.concatenate([np.full(lanes_of[v].size, c) for c, (_, v, _) in enumerate(chosen)])
             out = run_cycles(batch, [bucket_inputs(cyc, job.config, bucket) for _, _, cyc in chosen], lane_cycle,
                              job.config, rows=job.slots)
-            from ..runs.engine import status_column
-
             status = status_column(out, batch.params)
             share = (time.perf_counter() - t0) / len(chosen)
             for c, (b, v, _) in enumerate(chosen):
@@ -346,7 +346,9 @@ def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
                         res[k][lanes_of[v]] = x
                     stat[lanes_of[v]] = s_
                 _finish_trip(job, b, (res, stat, cycles), made[(b.b_index, b.k)].result()[2])
-    return pd.concat([b_rec for b in blocks for b_rec in [_block_frame(job, b)]], ignore_index=True)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)   # an error: the missions not begun are not made
+    return pd.concat([_block_frame(job, b) for b in blocks], ignore_index=True)
 
 
 def _finish_trip(job: _Job, b: _Block, result, mission_s: float) -> None:
