@@ -32,6 +32,13 @@ def calibrate_fleet(
                                                 "with other column names (fields: docs/calibration.md)"),
     units: Optional[List[str]] = typer.Option(None, "--units", help="FIELD=UNIT pairs, comma-separated, e.g. distance=km,"
                                               "energy=kWh,temperature_mean=degC"),
+    network: Optional[Path] = typer.Option(None, "--network", help="network folder (ebus-mc network import): "
+                                           "records of its routes run on its schedule-made trips"),
+    temperature_range: bool = typer.Option(True, "--temperature-range/--mean-temperature",
+                                           help="HVAC law over each mission's min-max temperature range, or at "
+                                                "its mean only"),
+    design_cache: Optional[Path] = typer.Option(None, "--design-cache", help="folder of cached emulator design "
+                                                "runs, shared between fits [default: OUT/design-cache]"),
     params: Optional[Path] = PARAMS_OPT,
     set_: Optional[List[str]] = SET_OPT,
     chains: int = typer.Option(4, "--chains", help="NUTS chains"),
@@ -53,6 +60,7 @@ def calibrate_fleet(
     from ..measured.fleet_emulator import EmulatorError
     from ..measured.fleet_posterior import PosteriorError
     from ..measured.fleet_records import RecordsError, parse_mapping, read_records
+    from ..networks.tables import NetworkError
     from ..noise.spec import SpecError
     from ..params import ParameterError, parameter_table
 
@@ -75,9 +83,11 @@ def calibrate_fleet(
         sources = {row["name"]: row["source"] for row in parameter_table(vehicle)}
     settings = Settings(free=tuple(x for x in free.split(",") if x.strip()) if free else None, chains=chains,
                         warmup=warmup, samples=samples, n_design=design_points, n_test=test_points,
-                        n_routes=route_missions, degree=degree, seed=seed, holdout_after=holdout_after)
+                        n_routes=route_missions, degree=degree, seed=seed, holdout_after=holdout_after,
+                        temperature_range=temperature_range, network=None if network is None else str(network),
+                        design_cache=str(design_cache if design_cache is not None else Path(out) / "design-cache"))
     name = Path(vehicle).stem
-    with user_errors(PosteriorError, EmulatorError, SpecError, ParameterError, ValueError):
+    with user_errors(PosteriorError, EmulatorError, SpecError, ParameterError, NetworkError, ValueError):
         diag = run(log, s, p, out, settings, vehicle_name=name, base_sources=sources,
                    config=sim_config(dt, "semi-implicit"), log=None if as_json else note)
     if as_json:

@@ -57,6 +57,9 @@ class Settings:
     degree: int = 4
     seed: int = 0
     holdout_after: str | None = None
+    temperature_range: bool = True      # the HVAC law over each mission's min-max (fleet_posterior.mission_temperatures)
+    network: str | None = None          # a network folder (ebus-mc network import) whose routes give missions
+    design_cache: str | None = None     # folder of cached design runs (fleet_emulator.DesignCache); None: none
 
 
 def _load() -> tuple[float, float, float]:
@@ -83,16 +86,11 @@ def calibrate_fleet(records, spec, params, out_dir: str | Path, settings: Settin
     free = FP.check_free(settings.free, params)
     say(f"records: {records.n} missions used, {len(records.excluded)} left out; fitting on {train.n}"
         + (f", predicting {held.n} from {settings.holdout_after} on" if held is not None else ""))
-    say(f"emulator: {settings.n_design} + {settings.n_test} design points x {settings.n_routes} route missions "
-        "through the engine")
-    emu = FE.build_emulator(spec, params, n_design=settings.n_design, n_test=settings.n_test,
-                            n_routes=settings.n_routes, degree=settings.degree, seed=settings.seed, config=config)
+    emu = build_emulators(records, spec, params, settings, config=config, say=say)
     t_emu = time.perf_counter()
-    say(f"emulator: held-out error max {100 * emu.test['max_abs_rel_error']:.2f} %, rms "
-        f"{100 * emu.test['rms_rel_error']:.2f} %; NUTS {settings.chains} chains x ({settings.warmup} + "
-        f"{settings.samples})")
+    say(f"NUTS {settings.chains} chains x ({settings.warmup} + {settings.samples})")
     post = FP.fit(train, emu, params, free=free, chains=settings.chains, warmup=settings.warmup,
-                  samples=settings.samples, seed=settings.seed)
+                  samples=settings.samples, seed=settings.seed, temperature_range=settings.temperature_range)
     t_nuts = time.perf_counter()
     pred_train = FP.predictive(post, train.frame, emu, params, seed=settings.seed + 1)
     checks = {"fitted": FP.prediction_check(pred_train, train.frame, "fitted missions")}
@@ -108,19 +106,82 @@ def calibrate_fleet(records, spec, params, out_dir: str | Path, settings: Settin
             "holdout_missions": None if held is None else held.n, "holdout_after": settings.holdout_after,
             "free": list(free), "priors": {k: dataclasses.asdict(v) for k, v in post.priors.items()
                                            if k in free or k == SIGMA},
-            "settings": dataclasses.asdict(settings), "emulator": emu.to_dict(), "sampling": post.diagnostics,
-            "prediction": checks, "per_route": _per_route(train.frame, pred_train)}
+            "settings": dataclasses.asdict(settings), "emulator": emu.to_dict(),
+            "route_missions": _route_missions(records.frame, train.frame, held, emu),
+            "temperature": _temperature_summary(records.frame, settings.temperature_range),
+            "sampling": post.diagnostics, "prediction": checks, "per_route": _per_route(train.frame, pred_train)}
     write_folder(out, post, emu, params, diag, train, held, pred_train, pred_held, spec=spec,
                  vehicle_name=vehicle_name, base_sources=base_sources)
     t_write = time.perf_counter()
-    diag["seconds"] = {"emulator_engine_runs": emu.info["engine_seconds"],
-                       "emulator_other": (t_emu - t_start) - emu.info["engine_seconds"],
+    engine_s = emu.default.info["engine_seconds"] + sum(e.info["engine_seconds"] for e in emu.by_route.values())
+    diag["seconds"] = {"emulator_engine_runs": engine_s, "emulator_other": (t_emu - t_start) - engine_s,
                        "nuts": t_nuts - t_emu, "prediction": t_pred - t_nuts, "write_and_plots": t_write - t_pred,
                        "total": t_write - t_start}
     diag["machine"] = {"cpu_count": os.cpu_count(), "load_average_start": list(load_start),
                        "load_average_end": list(_load())}
     (out / "diagnostics.json").write_text(json.dumps(diag, indent=2, default=_json) + "\n")
     return diag
+
+
+def build_emulators(records, spec, params, settings: Settings, *, config=None, say=None):
+    """The spec's emulator and, with ``settings.network``, one for every route of the records the network has
+    (``fleet_emulator.network_route_missions``), each read from ``settings.design_cache`` where it is cached."""
+    from . import fleet_emulator as FE
+
+    say = say or (lambda msg: None)
+    cache = FE.DesignCache(settings.design_cache, log=say) if settings.design_cache else None
+    kw = dict(n_design=settings.n_design, n_test=settings.n_test, n_routes=settings.n_routes, degree=settings.degree,
+              seed=settings.seed, config=config, cache=cache)
+
+    def built(label, emu):
+        c = emu.info["cache"]
+        say(f"emulator ({label}): {emu.info['design_points']} + {emu.test['points']} design points x "
+            f"{emu.info['route_missions']} missions, "
+            + (f"read from the cache {c['folder']}" if c and c["hit"] else
+               f"{emu.info['engine_runs']} engine runs in {emu.info['engine_seconds']:.0f} s")
+            + f"; held-out error max {100 * emu.test['max_abs_rel_error']:.2f} %, rms "
+            f"{100 * emu.test['rms_rel_error']:.2f} %")
+        return emu
+
+    by_route = {}
+    if settings.network:
+        from ..networks.tables import load_network
+
+        net = load_network(settings.network)
+        names = set(net.trips["route_short_name"].astype(str)) | set(net.trips["route_id"].astype(str))
+        for route in sorted(set(records.frame["route"]) & names):
+            missions = FE.network_route_missions(net, route, spec, params, n_routes=settings.n_routes,
+                                                 seed=settings.seed)
+            by_route[route] = built(f"network route {route}", FE.build_emulator(spec, params, missions=missions, **kw))
+        if not by_route:
+            say(f"network {settings.network}: none of its routes is a route of the records; every mission runs on "
+                "the spec's missions")
+    default = built(f"spec {spec.name}", FE.build_emulator(spec, params, **kw))
+    return FE.RouteEmulators(default=default, by_route=by_route)
+
+
+def _route_missions(frame, train_frame, held, emu) -> dict[str, Any]:
+    """Which records ran on which missions, per route (all records, fitted, held out)."""
+    out = {"by_route": emu.sources(frame["route"]),
+           "network_routes": sorted(emu.by_route), "fitted": emu.sources(train_frame["route"])}
+    if held is not None:
+        out["holdout"] = emu.sources(held.frame["route"])
+    out["records_on_network_missions"] = int(sum(v["records"] for v in out["by_route"].values()
+                                                 if v["missions"] == "network"))
+    return out
+
+
+def _temperature_summary(frame, temperature_range: bool) -> dict[str, Any]:
+    has = (frame["ambient_min_c"].notna() & frame["ambient_max_c"].notna()
+           & (frame["ambient_max_c"] > frame["ambient_min_c"])).to_numpy()
+    width = (frame["ambient_max_c"] - frame["ambient_min_c"]).to_numpy(float)[has]
+    return {"range_used": bool(temperature_range), "records_with_range": int(has.sum()),
+            "records_at_mean": int(len(frame) - (has.sum() if temperature_range else 0)),
+            "median_range_k": float(np.median(width)) if width.size else None,
+            "assumption": ("over a mission the ambient temperature follows the maximum-entropy density on the "
+                           "record's [min, max] with the record's mean (proportional to exp(kappa T)); the HVAC "
+                           "law is averaged over its quantiles (fleet_posterior.mission_temperatures)")
+            if temperature_range else "the HVAC law at the mission-mean temperature"}
 
 
 def _json(x):

@@ -32,6 +32,7 @@ from __future__ import annotations
 # Lazy imports: start-up time: JAX, pandas, the noise specs and the engine load only when an emulator is used
 
 import dataclasses
+import hashlib
 import itertools
 import time
 from typing import Any
@@ -115,10 +116,17 @@ class Emulator:
 
         return _features(_scaled(jnp.asarray(x)), self.powers) @ jnp.asarray(self.coef)
 
-    def at_covariates(self, passengers, ambient_c) -> tuple[np.ndarray, np.ndarray]:
+    @property
+    def theta_powers(self) -> np.ndarray:
+        """(a, 2) powers of the two parameter inputs in ``at_covariates``' b (the same for every degree-d
+        emulator)."""
+        return np.unique(self.powers[:, :2], axis=0)
+
+    def at_covariates(self, passengers, ambient_c, routes=None) -> tuple[np.ndarray, np.ndarray]:
         """The polynomial with the covariates (passengers, ambient) of n missions put in: (powers (a, 2) of the
         two parameter inputs, b (a, n)) with traction_i = sum_a f_r'^p_a0 s'^p_a1 b[a, i] (primes: scaled).
-        A likelihood then costs a x n operations instead of the whole polynomial per mission."""
+        A likelihood then costs a x n operations instead of the whole polynomial per mission. ``routes`` is
+        not used (one emulator for every route; ``RouteEmulators`` picks one per route)."""
         x = np.stack([np.full(np.shape(passengers), BOX["rolling_resistance"][0]),
                       np.full(np.shape(passengers), 1.0), np.asarray(passengers, float),
                       np.asarray(ambient_c, float)], axis=-1)
@@ -157,55 +165,126 @@ def design_points(n: int, seed: int) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
-def design_spec(spec):
-    """The spec's route (its ``[mission]`` table and mission factors) with the four BOX inputs as factors."""
+def design_spec(spec, own_missions: bool = True):
+    """The spec's route (its ``[mission]`` table and mission factors) with the four BOX inputs as factors; with
+    ``own_missions`` False only the BOX inputs (a network route's missions are given to the engine)."""
     from ..noise import distributions as D
     from ..noise.spec import Factor, Spec
 
-    if not spec.has_mission:
+    if own_missions and not spec.has_mission:
         raise EmulatorError(f"spec '{spec.name}': has no stochastic missions ([mission] table or mission factors); "
                             "a fleet calibration runs the model on the spec's route missions")
     own = tuple(Factor(name=f"emulator_{k}", kind="tolerance", target=TARGETS[k], mode="absolute",
                        dist=D.Uniform(0.0, 1.0), unit="", why="emulator design input")
                 for k in BOX)
     return Spec(name=f"{spec.name} (emulator design)", description=spec.description,
-                factors=own + tuple(spec.mission_factors), path=spec.path, files=spec.files,
-                mission_base=spec.mission_base)
+                factors=own + (tuple(spec.mission_factors) if own_missions else ()), path=spec.path,
+                files=spec.files, mission_base=spec.mission_base if own_missions else ())
 
 
-def run_design(points: np.ndarray, spec, params, *, n_routes: int, seed: int, config=None):
-    """Run every design point on the same ``n_routes`` route missions: (per-run DataFrame, seconds)."""
+@dataclasses.dataclass(frozen=True)
+class RouteMissions:
+    """The missions a design runs on: the spec's (``cycles`` None: synthesized by the engine from the spec's
+    mission factors) or a network route's schedule-made trips (``cycles``)."""
+
+    source: str                       # "spec" or "network"
+    cycles: tuple | None = None
+    info: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def count(self) -> int | None:
+        return None if self.cycles is None else len(self.cycles)
+
+
+def network_route_missions(net, route: str, spec, params, *, n_routes: int, seed: int) -> RouteMissions:
+    """A network route's trips as schedule-made missions (``networks.missions.schedule_mission``), driven in the
+    spec's style as a network sweep drives them (``networks.sweep.network_spec``; the spec's
+    ``speed_limit_kmh`` is the road limit; mission seeds ``networks.sweep.mission_seed``).
+
+    ``route`` matches a trip's ``route_short_name`` or ``route_id``. Every trip of the route once, and again
+    with the next seed until there are at least ``n_routes`` missions; a route with more than ``n_routes``
+    trips gives ``n_routes`` of them spread evenly over its trips in order of direction and departure."""
+    from ..cycles.synth.factors import MissionFactorError
+    from ..networks.missions import ScheduleFactors, schedule_mission
+    from ..networks.sweep import mission_seed, network_spec
+    from ..networks.tables import NetworkError
+
+    trips = net.trips
+    mine = trips[(trips["route_short_name"].astype(str) == route) | (trips["route_id"].astype(str) == route)]
+    if mine.empty:
+        raise EmulatorError(f"network: no trip of route {route!r}")
+    mine = mine.sort_values(["direction_id", "start_s", "trip_id"])
+    ids = mine["trip_id"].tolist()
+    if len(ids) > n_routes:
+        ids = [ids[int(k)] for k in np.unique(np.rint(np.linspace(0, len(ids) - 1, n_routes)).astype(int))]
+    variants = max(1, -(-n_routes // len(ids)))
+    _, style, _ = network_spec(spec)
+    sch = ScheduleFactors()
+    if "speed_limit_kmh" in dict(spec.mission_base):  # as run_network: the spec's road limit
+        sch = dataclasses.replace(sch, max_speed_kmh=float(dict(spec.mission_base)["speed_limit_kmh"]))
+    index = {tid: k for k, tid in enumerate(trips["trip_id"])}
+    cycles = []
+    for v in range(variants):
+        for tid in ids:
+            try:
+                cycles.append(schedule_mission(net, tid, style, mission_seed(seed, index[tid], v), sch, params=params))
+            except (MissionFactorError, NetworkError) as e:
+                raise EmulatorError(f"network route {route!r}: trip {tid}: no mission can be made "
+                                    f"({str(e).splitlines()[0]})") from None
+    info = {"route": route, "trips": ids, "variants": variants, "missions": len(cycles),
+            "distance_km": float(sum(c.distance_m for c in cycles) / 1000.0),
+            "duration_s": float(sum(c.duration_s for c in cycles)), "network": net.meta.get("folder")}
+    return RouteMissions(source="network", cycles=tuple(cycles), info=info)
+
+
+def _route_table(spec, n_routes: int, seed: int):
+    """The spec's mission factors of the ``n_routes`` route missions (a Latin hypercube; the centre for one)."""
     import pandas as pd
 
-    from ..runs import engine
     from ..noise.samplers import sample_unit
 
-    dspec = design_spec(spec)
-    eta = float(np.asarray(params.vehicle.gear_efficiency))
     mf = spec.mission_factors
-    routes = (spec.ppf(np.full((n_routes, spec.d), 0.5)) if not mf else None)
-    if mf:
-        u = sample_unit(len(mf), n_routes, "lhs", seed=seed + 7919) if n_routes > 1 else np.full((1, len(mf)), 0.5)
-        routes = pd.DataFrame({f.name: f.ppf(u[:, j]) for j, f in enumerate(mf)})
+    if not mf:
+        return pd.DataFrame(index=range(n_routes))
+    u = sample_unit(len(mf), n_routes, "lhs", seed=seed + 7919) if n_routes > 1 else np.full((1, len(mf)), 0.5)
+    return pd.DataFrame({f.name: f.ppf(u[:, j]) for j, f in enumerate(mf)})
+
+
+def run_design(points: np.ndarray, spec, params, *, n_routes: int, seed: int, config=None,
+               missions: RouteMissions | None = None):
+    """Run every design point on the same route missions (the spec's ``n_routes``, or ``missions``' cycles):
+    (per-run DataFrame, seconds)."""
+    from ..runs import engine
+
+    given = missions is not None and missions.cycles is not None
+    dspec = design_spec(spec, own_missions=not given)
+    eta = float(np.asarray(params.vehicle.gear_efficiency))
+    m = len(missions.cycles) if given else n_routes
     n = len(points)
     rows = {}
     for j, k in enumerate(BOX):
-        v = np.repeat(points[:, j], n_routes)
+        v = np.repeat(points[:, j], m)
         rows[f"emulator_{k}"] = gear_efficiency(v, eta) if k == "drivetrain_loss_scale" else v
-    for f in mf:
-        rows[f.name] = np.tile(routes[f.name].to_numpy(float), n)
+    if not given:
+        routes = _route_table(spec, n_routes, seed)
+        for f in spec.mission_factors:
+            rows[f.name] = np.tile(routes[f.name].to_numpy(float), n)
+    import pandas as pd
+
     table = pd.DataFrame(rows)
-    table.insert(0, "sample", np.tile(np.arange(n_routes), n))  # route k has the same cycle seed at every point
+    table.insert(0, "sample", np.tile(np.arange(m), n))  # route k has the same cycle seed at every point
     t0 = time.perf_counter()
-    out = engine.evaluate(dspec, table, cycle=None, params=params, config=config, seed=seed)
+    out = engine.evaluate(dspec, table, cycle=None, params=params, config=config, seed=seed,
+                          cycles=[missions.cycles[k] for k in table["sample"]] if given else None)
     seconds = time.perf_counter() - t0
-    out["point"] = np.repeat(np.arange(n), n_routes)
+    out["point"] = np.repeat(np.arange(n), m)
     out["traction_kwh_per_km"] = out["energy_per_km_kwh"] - out["aux_energy_kwh"] / out["distance_km"]
     return out, seconds
 
 
 def _mean_response(runs, points: np.ndarray):
-    """Per design point: mean traction per km over its ok route runs; (x, y, n_ok, route_cv)."""
+    """Per design point: traction per km over its route runs, all ok (their traction energy over their
+    distance, as a mission's energy per km is its energy over its distance); (x, y, route_cv)."""
     ok = runs["status"].to_numpy() == "ok"
     y, keep, cv = [], [], []
     for i in range(len(points)):
@@ -213,23 +292,102 @@ def _mean_response(runs, points: np.ndarray):
         if not sel.any() or not ok[sel].all():
             continue
         v = runs.loc[sel, "traction_kwh_per_km"].to_numpy(float)
+        km = runs.loc[sel, "distance_km"].to_numpy(float)
         keep.append(i)
-        y.append(v.mean())
+        y.append(float(np.sum(v * km) / np.sum(km)))
         cv.append(v.std(ddof=1) / v.mean() if v.size > 1 else np.nan)
     return points[keep], np.array(y), np.array(cv)
 
 
+# ---------------------------------------------------------------------------
+# The cache of engine runs
+# ---------------------------------------------------------------------------
+
+#: Bumped when what a cached design holds changes.
+DESIGN_CACHE_VERSION = 1
+
+
+class DesignCache:
+    """The engine runs of emulator designs, in ``directory`` (one checksummed ``runs.store.ChunkStore`` folder
+    a design, named by the key's first 16 hex digits): a design whose key matches and whose file passes its
+    checksum and row count is read, not run; a damaged or missing one is run again (with a note) and
+    replaced. The key (``design_key``) hashes everything the runs depend on."""
+
+    def __init__(self, directory, log=None):
+        from pathlib import Path
+
+        self.dir = Path(directory)
+        self.log = log or (lambda msg: None)
+
+    def runs(self, key: str, rows: int, compute):
+        """(runs DataFrame, engine seconds, hit): the cached runs of ``key`` or ``compute()``'s, then stored."""
+        from ..runs.store import ChunkStore
+
+        store = ChunkStore(self.dir / f"design-{key[:16]}", key, log=self.log)
+        if store.verified(0, rows=rows):
+            try:
+                df = store.read(0)
+                if len(df) == rows and {"point", "status", "traction_kwh_per_km"} <= set(df.columns):
+                    return df, 0.0, True
+                self.log(f"{store.path(0)}: not a design's runs: recomputing it")
+            except Exception as e:  # a file that passes its checksum but does not read is damaged all the same
+                self.log(f"{store.path(0)}: unreadable ({str(e).splitlines()[0][:100]}): recomputing it")
+        df, seconds = compute()
+        store.write(0, df)
+        return df, seconds, False
+
+
+def design_key(points: np.ndarray, spec, params, *, n_routes: int, seed: int, config,
+               missions: RouteMissions | None) -> str:
+    """sha256 of what a design's engine runs depend on: the vehicle, the design spec (factors, files' sha256,
+    route), the route missions (each cycle's sha256: the spec's synthesized ones or the network's), the design
+    points (size, seed, box), the route-mission count and seed, the simulation settings and the model's code
+    (``runs.results.model_fingerprint``)."""
+    from ..noise.apply import mission_cycles
+    from ..params import to_flat_dict
+    from ..runs.results import cycle_hash, model_fingerprint
+    from ..runs.store import settings_hash
+
+    given = missions is not None and missions.cycles is not None
+    dspec = design_spec(spec, own_missions=not given)
+    if given:
+        cycles = missions.cycles
+    else:
+        table = _route_table(spec, n_routes, seed)
+        table.insert(0, "sample", np.arange(n_routes))
+        for k in BOX:
+            table[f"emulator_{k}"] = 0.5
+        cycles = mission_cycles(table, dspec, base_seed=seed)
+    cfg = {k: getattr(config, k, None) for k in ("dt", "integrator", "trace_dt")} if config is not None else None
+    return settings_hash({
+        "version": DESIGN_CACHE_VERSION, "model_sha256": model_fingerprint(), "params": to_flat_dict(params),
+        "spec": dspec.to_dict(), "missions": [cycle_hash(c) for c in cycles],
+        "points_sha256": hashlib.sha256(np.ascontiguousarray(points, dtype=np.float64).tobytes()).hexdigest(),
+        "n_routes": int(n_routes), "seed": int(seed), "config": cfg, "box": BOX})
+
+
 def build_emulator(spec, params, *, n_design: int = 64, n_test: int = 16, n_routes: int = 6, degree: int = 3,
-                   seed: int = 0, config=None) -> Emulator:
-    """Run the design and the held-out points through the engine and fit the surrogate (module docstring)."""
+                   seed: int = 0, config=None, missions: RouteMissions | None = None,
+                   cache: DesignCache | None = None) -> Emulator:
+    """Run the design and the held-out points through the engine (or read them from ``cache``) and fit the
+    surrogate (module docstring); ``missions`` a network route's (default: the spec's)."""
     import pandas as pd
 
     if n_design < 2 or n_test < 1 or n_routes < 1:
         raise EmulatorError(f"emulator: n_design = {n_design}, n_test = {n_test}, n_routes = {n_routes}: need "
                             ">= 2 design points, >= 1 test point and >= 1 route mission")
     train_x, test_x = design_points(n_design, seed), design_points(n_test, seed + 1)
-    runs, seconds = run_design(np.concatenate([train_x, test_x]), spec, params, n_routes=n_routes, seed=seed,
-                               config=config)
+    points = np.concatenate([train_x, test_x])
+    m = missions.count if missions is not None and missions.count is not None else n_routes
+
+    def compute():
+        return run_design(points, spec, params, n_routes=n_routes, seed=seed, config=config, missions=missions)
+
+    if cache is None:
+        (runs, seconds), hit, key = compute(), False, None
+    else:
+        key = design_key(points, spec, params, n_routes=n_routes, seed=seed, config=config, missions=missions)
+        runs, seconds, hit = cache.runs(key, len(points) * m, compute)
     flagged = int((runs["status"] != "ok").sum())
     if flagged > MAX_FLAGGED_SHARE * len(runs):
         counts = runs.loc[runs["status"] != "ok", "status"].value_counts().to_dict()
@@ -253,12 +411,64 @@ def build_emulator(spec, params, *, n_design: int = 64, n_test: int = 16, n_rout
     test = {"points": int(len(y_te)), "max_abs_rel_error": float(np.max(np.abs(rel_te))),
             "rms_rel_error": float(np.sqrt(np.mean(rel_te ** 2))),
             "train_rms_rel_error": float(np.sqrt(np.mean(rel_tr ** 2)))}
-    info = {"design_points": int(len(y_tr)), "route_missions": int(n_routes), "seed": int(seed),
+    info = {"design_points": int(len(y_tr)), "route_missions": int(m), "seed": int(seed),
             "engine_runs": int(len(runs)), "flagged_runs": flagged, "engine_seconds": float(seconds),
-            "route_cv_median": float(np.nanmedian(design["route_cv"])) if n_routes > 1 else None,
-            "spec": spec.name}
+            "route_cv_median": float(np.nanmedian(design["route_cv"])) if m > 1 else None,
+            "spec": spec.name, "missions": "spec" if missions is None else missions.source,
+            **({} if missions is None or not missions.info else {"network_missions": missions.info}),
+            "cache": None if cache is None else {"hit": bool(hit), "key": key, "folder": str(cache.dir)}}
     return dataclasses.replace(emu, design=design, test=test, info=info)
 
 
-__all__ = ["BOX", "TARGETS", "Emulator", "EmulatorError", "build_emulator", "design_points", "design_spec",
-           "exponents", "fit_polynomial", "gear_efficiency", "run_design", "theta_scaled"]
+@dataclasses.dataclass(frozen=True)
+class RouteEmulators:
+    """One emulator a route: ``by_route`` for the routes with their own missions (a network's), ``default``
+    (the spec's missions) for every other; the same interface as ``Emulator`` for the likelihood."""
+
+    default: Emulator
+    by_route: dict[str, Emulator]
+
+    @property
+    def theta_powers(self) -> np.ndarray:
+        return self.default.theta_powers
+
+    def emulator_of(self, route) -> Emulator:
+        return self.by_route.get(str(route), self.default)
+
+    def at_covariates(self, passengers, ambient_c, routes=None) -> tuple[np.ndarray, np.ndarray]:
+        """As ``Emulator.at_covariates``, each mission with its route's emulator (``routes`` (n,) text)."""
+        tp, b = self.default.at_covariates(passengers, ambient_c)
+        if routes is None or not self.by_route:
+            return tp, b
+        routes = np.asarray(routes).astype(str)
+        pax, temp = np.atleast_1d(np.asarray(passengers, float)), np.atleast_1d(np.asarray(ambient_c, float))
+        for route, emu in self.by_route.items():
+            sel = routes == route
+            if sel.any():
+                tpr, br = emu.at_covariates(pax[sel], temp[sel])
+                if not np.array_equal(tpr, tp):
+                    raise EmulatorError("route emulators of different degrees cannot share a likelihood")
+                b[:, sel] = br
+        return tp, b
+
+    def sources(self, routes) -> dict[str, dict[str, Any]]:
+        """Per route of ``routes``: its missions' source (network or spec) and how many records use them."""
+        names, counts = np.unique(np.asarray(routes).astype(str), return_counts=True)
+        return {str(r): {"records": int(c), "missions": "network" if str(r) in self.by_route else "spec"}
+                for r, c in sorted(zip(names, counts), key=lambda t: -t[1])}
+
+    @property
+    def test(self) -> dict[str, float]:
+        return self.default.test
+
+    @property
+    def info(self) -> dict[str, Any]:
+        return self.default.info
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**self.default.to_dict(), "network_routes": {r: e.to_dict() for r, e in self.by_route.items()}}
+
+
+__all__ = ["BOX", "DESIGN_CACHE_VERSION", "TARGETS", "DesignCache", "Emulator", "EmulatorError", "RouteEmulators",
+           "RouteMissions", "build_emulator", "design_key", "design_points", "design_spec", "exponents",
+           "fit_polynomial", "gear_efficiency", "network_route_missions", "run_design", "theta_scaled"]

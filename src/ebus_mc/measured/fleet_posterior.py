@@ -136,11 +136,60 @@ def check_free(names: Sequence[str] | None, params) -> tuple[str, ...]:
 # The model
 # ---------------------------------------------------------------------------
 
-def _covariates(frame, emulator: Emulator) -> dict[str, Any]:
-    """The missions' covariates, with the emulator's polynomial evaluated at them (``Emulator.at_covariates``)."""
+#: Equal-probability cells of a mission's temperature distribution whose midpoints carry the HVAC law.
+TEMPERATURE_NODES = 32
+
+
+def range_exponent(r) -> np.ndarray:
+    """kappa of the density proportional to exp(kappa x) on [0, 1] whose mean is ``r`` (0 < r < 1; kappa 0 at
+    r = 1/2): the mean 1 / (1 - exp(-kappa)) - 1 / kappa increases with kappa, solved by bisection."""
+    r = np.clip(np.asarray(r, float), 1e-3, 1.0 - 1e-3)
+    lo, hi = np.full(r.shape, -1000.0), np.full(r.shape, 1000.0)
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        for _ in range(80):
+            k = 0.5 * (lo + hi)
+            small = np.abs(k) < 1e-6
+            mean = np.where(small, 0.5 + k / 12.0, 1.0 / -np.expm1(-k) - 1.0 / np.where(small, 1.0, k))
+            lo, hi = np.where(mean < r, k, lo), np.where(mean < r, hi, k)
+    return 0.5 * (lo + hi)
+
+
+def mission_temperatures(mean_c, min_c, max_c, nodes: int = TEMPERATURE_NODES) -> np.ndarray:
+    """(nodes, n) ambient temperatures standing for each mission's time at temperature (equal weights).
+
+    The assumption: over a mission the ambient temperature is distributed between the record's minimum and
+    maximum with the density of most entropy (the least committal) that has the record's mean, proportional to
+    exp(kappa T) on [min, max] (uniform when the mean is midway; weighted towards the end where the mission
+    spends its hours, as a night-and-morning mission near its minimum). The nodes are its quantiles at the
+    cells' midpoints (k + 1/2) / nodes. A mission without a minimum and maximum (or with min = max) has every
+    node at its mean."""
+    mean = np.asarray(mean_c, float)
+    lo, hi = np.asarray(min_c, float), np.asarray(max_c, float)
+    width = hi - lo
+    has = np.isfinite(lo) & np.isfinite(hi) & (width > 0)
+    w = np.where(has, width, 1.0)
+    kappa = range_exponent(np.where(has, (mean - np.where(has, lo, 0.0)) / w, 0.5))
+    u = ((np.arange(nodes) + 0.5) / nodes)[:, None]
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        k = np.where(np.abs(kappa) < 1e-6, 1.0, kappa)
+        x = np.where(kappa > 0, 1.0 + np.log(u + (1.0 - u) * np.exp(-k)) / k, np.log1p(u * np.expm1(k)) / k)
+    x = np.where(np.abs(kappa) < 1e-6, u, np.clip(x, 0.0, 1.0))
+    return np.where(has, np.where(has, lo, 0.0) + w * x, mean)
+
+
+def _covariates(frame, emulator: Emulator, temperature_range: bool = True) -> dict[str, Any]:
+    """The missions' covariates, with the emulator's polynomial evaluated at them (``Emulator.at_covariates``;
+    a ``RouteEmulators`` picks each mission's route), and the temperature nodes of the HVAC law
+    (``mission_temperatures``; with ``temperature_range`` False, or a frame without min/max, the mean)."""
     pax, temp = frame["passengers"].to_numpy(float), frame["ambient_c"].to_numpy(float)
-    _, b = emulator.at_covariates(pax, temp)
-    return {"ambient_c": temp.astype(np.float32), "hours_per_km": frame["hours_per_km"].to_numpy(np.float32),
+    routes = frame["route"].to_numpy(str) if "route" in frame else None
+    _, b = emulator.at_covariates(pax, temp, routes)
+    if temperature_range and "ambient_min_c" in frame and "ambient_max_c" in frame:
+        nodes = mission_temperatures(temp, frame["ambient_min_c"].to_numpy(float),
+                                     frame["ambient_max_c"].to_numpy(float))
+    else:
+        nodes = temp[None, :]
+    return {"ambient_c": nodes.astype(np.float32), "hours_per_km": frame["hours_per_km"].to_numpy(np.float32),
             "b": b.astype(np.float32)}
 
 
@@ -162,9 +211,12 @@ def mean_energy(theta: dict, cov: dict, params, theta_powers):
     phi = jnp.stack([z0 ** int(e0) * z1 ** int(e1) for e0, e1 in theta_powers], axis=-2)  # (..., a, 1)
     traction = jnp.sum(phi * jnp.asarray(cov["b"]), axis=-2)
     temp = jnp.asarray(cov["ambient_c"])
-    aux_fit = dataclasses.replace(aux, constant_power_w=th["aux_base_w"], base_power_w=th["aux_base_w"],
-                                  heating_w_per_k=th["heating_w_per_k"], cooling_w_per_k=th["cooling_w_per_k"])
-    aux_kw = aux_power(aux_fit, aux_fit.constant_power_w, hvac_offset(aux_fit, temp)) / 1000.0
+    temp = temp[None, :] if temp.ndim == 1 else temp                 # (q, n): each mission's temperature nodes
+    ta = {k: th[k][..., None] for k in ("aux_base_w", "heating_w_per_k", "cooling_w_per_k")}  # (k, 1, 1)
+    aux_fit = dataclasses.replace(aux, constant_power_w=ta["aux_base_w"], base_power_w=ta["aux_base_w"],
+                                  heating_w_per_k=ta["heating_w_per_k"], cooling_w_per_k=ta["cooling_w_per_k"])
+    # the model's own law at every node, averaged over the nodes (equal weights): the mission's mean power
+    aux_kw = jnp.mean(aux_power(aux_fit, aux_fit.constant_power_w, hvac_offset(aux_fit, temp)), axis=-2) / 1000.0
     return traction + aux_kw * jnp.asarray(cov["hours_per_km"])
 
 
@@ -193,6 +245,7 @@ class Posterior:
     diagnostics: dict[str, Any]
     priors: dict[str, Prior]
     seconds: dict[str, float]
+    temperature_range: bool = True   # the HVAC law over each mission's min-max range (``mission_temperatures``)
 
 
 def sampler(emulator: Emulator, params, *, free: Sequence[str], chains: int, warmup: int, samples: int,
@@ -204,15 +257,17 @@ def sampler(emulator: Emulator, params, *, free: Sequence[str], chains: int, war
 
     from numpyro.infer import MCMC, NUTS
 
-    tp = emulator.at_covariates([0.0], [0.0])[0]
+    tp = emulator.theta_powers
     model = functools.partial(numpyro_model, free=tuple(free), prior=priors(params), params=params, theta_powers=tp)
     return MCMC(NUTS(model, target_accept_prob=target_accept), num_warmup=warmup, num_samples=samples,
                 num_chains=chains, chain_method="vectorized", progress_bar=False, jit_model_args=True)
 
 
 def fit(records, emulator: Emulator, params, *, free: Sequence[str] | None = None, chains: int = 4,
-        warmup: int = 1000, samples: int = 1000, seed: int = 0, target_accept: float = 0.9) -> Posterior:
-    """NUTS on the missions of ``records`` (a RecordsLog or its frame)."""
+        warmup: int = 1000, samples: int = 1000, seed: int = 0, target_accept: float = 0.9,
+        temperature_range: bool = True) -> Posterior:
+    """NUTS on the missions of ``records`` (a RecordsLog or its frame); ``temperature_range`` False drives the
+    HVAC law at the mission-mean temperature only."""
     import jax
     import pandas as pd
     from numpyro.diagnostics import effective_sample_size, split_gelman_rubin
@@ -222,7 +277,7 @@ def fit(records, emulator: Emulator, params, *, free: Sequence[str] | None = Non
         raise PosteriorError(f"records: {len(frame)} missions; a fleet calibration needs at least 10")
     free = check_free(free, params)
     prior = priors(params)
-    cov = _covariates(frame, emulator)
+    cov = _covariates(frame, emulator, temperature_range)
     log_y = np.log(frame["kwh_per_km"].to_numpy(np.float32))
     mcmc = sampler(emulator, params, free=free, chains=chains, warmup=warmup, samples=samples,
                    target_accept=target_accept)
@@ -234,6 +289,9 @@ def fit(records, emulator: Emulator, params, *, free: Sequence[str] | None = Non
     names = list(free) + [SIGMA]
     extra = mcmc.get_extra_fields(group_by_chain=True)
     diag = {"sampler": "numpyro NUTS", "numpyro_version": _version("numpyro"), "chains": chains,
+            "temperature": (f"HVAC law over each mission's min-max range ({TEMPERATURE_NODES} nodes of the "
+                            "maximum-entropy density with the record's mean)" if temperature_range else
+                            "HVAC law at the mission-mean temperature"),
             "warmup": warmup, "samples_per_chain": samples, "target_accept": target_accept,
             "divergences": int(np.asarray(extra["diverging"]).sum()),
             "mean_leapfrog_steps": float(np.asarray(extra["num_steps"]).mean()), "parameters": {}}
@@ -255,7 +313,8 @@ def fit(records, emulator: Emulator, params, *, free: Sequence[str] | None = Non
     draws = pd.DataFrame({"chain": np.repeat(np.arange(chains), samples), "draw": np.tile(np.arange(samples), chains),
                           **cols})
     diag["at_box_edge"] = _edge_share(draws, free)
-    return Posterior(free=free, draws=draws, diagnostics=diag, priors=prior, seconds={"nuts_s": seconds})
+    return Posterior(free=free, draws=draws, diagnostics=diag, priors=prior, seconds={"nuts_s": seconds},
+                     temperature_range=temperature_range)
 
 
 def _edge_share(draws, free) -> dict[str, float]:
@@ -290,8 +349,8 @@ def predictive(post: Posterior, frame, emulator: Emulator, params, *, max_draws:
     idx = np.linspace(0, len(d) - 1, min(max_draws, len(d))).astype(int)
     theta = {k: d[k].to_numpy()[idx] for k in post.free}
     sigma = d[SIGMA].to_numpy()[idx]
-    cov = _covariates(frame, emulator)
-    mu = np.asarray(mean_energy(theta, cov, params, emulator.at_covariates([0.0], [0.0])[0]))
+    cov = _covariates(frame, emulator, post.temperature_range)
+    mu = np.asarray(mean_energy(theta, cov, params, emulator.theta_powers))
     y = mu * np.exp(sigma[:, None] * rng.standard_normal(mu.shape))
     obs = frame["kwh_per_km"].to_numpy(float)
     return {"draws": y, "mean_draws": mu, "median": np.median(y, axis=0), "p5": np.quantile(y, 0.05, axis=0),
@@ -334,5 +393,6 @@ def prediction_check(pred: dict[str, np.ndarray], frame, label: str) -> dict[str
                        "coverage_90_in_85_95": bool(lo <= cover <= hi)}}
 
 
-__all__ = ["DEFAULT_FREE", "FREE", "PREDICTION_TARGETS", "SIGMA", "Posterior", "PosteriorError", "Prior",
-           "check_free", "fit", "mean_energy", "numpyro_model", "prediction_check", "predictive", "priors", "sampler"]
+__all__ = ["DEFAULT_FREE", "FREE", "PREDICTION_TARGETS", "SIGMA", "TEMPERATURE_NODES", "Posterior", "PosteriorError",
+           "Prior", "check_free", "fit", "mean_energy", "mission_temperatures", "numpyro_model", "prediction_check",
+           "predictive", "priors", "range_exponent", "sampler"]

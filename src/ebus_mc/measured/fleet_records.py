@@ -26,7 +26,7 @@ is an error (``RecordsError``, naming
 the file and the column). A row that cannot be used is left out and reported with its row number (1-based,
 the header is line 1, so row r is line r + 1) and the reason (``RecordsLog.excluded``): a missing or
 non-numeric value, a start or end time that does not parse, an end not after the start, a distance <= 0, a
-temperature outside ``TEMPERATURE_RANGE_C``, passengers < 0, a grid share outside [0, 1], or an energy per
+temperature outside ``TEMPERATURE_RANGE_C``, a minimum above the mean or a maximum below it, passengers < 0, a grid share outside [0, 1], or an energy per
 km outside ``KWH_PER_KM_RANGE`` (negative or tiny: a logging fault or a bus that mostly stood;
 beyond 6 kWh/km: more than twice the worst winter figure of a 19 m articulated electric bus).
 """
@@ -209,6 +209,13 @@ def read_records(path: str | Path, columns: Mapping[str, str] | None = None,
         bad(np.isfinite(t) & ((t < lo_t) | (t > hi_t)),
             lambda i, f=field, t=t: f"temperature out of range: column '{cols[f]}' = {t[i]:.2f} C (expected "
                                     f"{lo_t:g} to {hi_t:g} C)")
+    t_mean, t_min, t_max = temps["temperature_mean"], temps["temperature_min"], temps["temperature_max"]
+    bad(np.isfinite(t_min) & np.isfinite(t_mean) & (t_min > t_mean),
+        lambda i: f"temperature minimum above the mean: column '{cols['temperature_min']}' = {t_min[i]:.2f} C > "
+                  f"'{cols['temperature_mean']}' = {t_mean[i]:.2f} C")
+    bad(np.isfinite(t_max) & np.isfinite(t_mean) & (t_max < t_mean),
+        lambda i: f"temperature maximum below the mean: column '{cols['temperature_max']}' = {t_max[i]:.2f} C < "
+                  f"'{cols['temperature_mean']}' = {t_mean[i]:.2f} C")
     bad(np.isfinite(passengers) & (passengers < 0),
         lambda i: f"passengers < 0: column '{cols['passengers_mean']}' = {passengers[i]:g}")
     bad(np.isfinite(grid) & ((grid < 0) | (grid > 1)),

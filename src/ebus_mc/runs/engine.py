@@ -249,11 +249,13 @@ def prepare_batch_inputs(cycles: list[Cycle], config: SimConfig, n_steps: int | 
 
 def evaluate(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | None = None,
              config: SimConfig | None = None, seed: int = 0, chunk_size: int | None = None,
-             check: bool = True, on_chunk=None, set_paths: dict | None = None) -> pd.DataFrame:
+             check: bool = True, on_chunk=None, set_paths: dict | None = None,
+             cycles: list[Cycle] | None = None) -> pd.DataFrame:
     """Run the bus model for each row of a factor table; returns the table + outputs + ``status``.
 
     Mission factors (when the spec has them) synthesize one cycle per sample
-    (seeded by ``seed`` and the sample number) instead of ``cycle``.
+    (seeded by ``seed`` and the sample number) instead of ``cycle``; ``cycles``
+    (one per row, for a spec without mission factors) gives each row its own.
     ``set_paths`` ({parameter path: (n,) values}) sets per-sample parameters
     after the factors (a block sets each trip's initial SOC this way).
     """
@@ -264,7 +266,10 @@ def evaluate(spec, table: pd.DataFrame, *, cycle: Cycle, params: BusParams | Non
     batch = apply_factors(params, table, spec, check=check)
     for path, values in (set_paths or {}).items():
         batch = batch.replace(path, np.asarray(values, dtype=np.float64).reshape(n))
-    cycles = mission_cycles(table, spec, base_seed=seed)
+    if cycles is not None and (len(cycles) != n or spec.has_mission):
+        raise ValueError(f"evaluate: {len(cycles)} cycles for {n} rows" if len(cycles) != n else
+                         f"evaluate: spec '{spec.name}' synthesizes its own missions; cycles cannot be given too")
+    cycles = mission_cycles(table, spec, base_seed=seed) if cycles is None else list(cycles)
     if cycles is None:
         inputs = model.prepare_inputs(cycle, config)
         outputs = run_batch(batch, inputs, config, chunk_size=chunk_size, on_chunk=on_chunk)
