@@ -161,6 +161,9 @@ def test_calibrate_fleet_end_to_end_on_a_synthetic_log(tmp_path):
     assert set(d["sampling"]["parameters"]) == {"rolling_resistance", "aux_base_w", "heating_w_per_k",
                                                 FP.SIGMA}
     assert d["emulator"]["engine_runs"] == 20 * 2 and d["emulator"]["flagged_runs"] == 0
+    assert d["emulator"]["cache"]["hit"] is False and (out / "design-cache").is_dir()  # the default cache
+    assert d["route_missions"]["network_routes"] == [] and d["route_missions"]["by_route"]["83"]["missions"] == "spec"
+    assert d["temperature"]["range_used"] and d["temperature"]["records_with_range"] == 40
     assert set(d["prediction"]) == {"fitted", "holdout"} and d["seconds"]["total"] > 0
     draws = pd.read_parquet(out / "posterior.parquet")
     assert len(draws) == 200 and {"vehicle.rolling_resistance", "auxiliary.constant_power_w"} <= set(draws)

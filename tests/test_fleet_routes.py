@@ -91,6 +91,11 @@ def test_network_route_records_run_on_the_networks_trips_and_the_others_on_the_s
     again = FE.network_route_missions(net, "R1", short_spec, p, n_routes=2, seed=0)
     assert [c.meta["trip_id"] for c in again.cycles] == ["T1", "T2"]
     np.testing.assert_array_equal(again.cycles[1].speed_mps, cycles[1].speed_mps)
+    # the directions in equal numbers (a logged mission comes back to its depot): 3 asked, 2 a direction
+    more = FE.network_route_missions(net, "1", short_spec, p, n_routes=3, seed=0)
+    assert more.info["trips"] == ["T1", "T1", "T2", "T2"] and more.info["seed_variants"] == [0, 1, 0, 1]
+    assert not np.array_equal(more.cycles[0].time_s, more.cycles[1].time_s) or \
+        not np.array_equal(more.cycles[0].speed_mps, more.cycles[1].speed_mps)  # another seed, another mission
     # the likelihood takes each record's emulator: route 1 the network's, the others the spec's
     pax, temp = log.frame["passengers"].to_numpy(), log.frame["ambient_c"].to_numpy()
     _, b = emu.at_covariates(pax, temp, log.frame["route"].to_numpy())

@@ -115,6 +115,11 @@ def _print(d: dict) -> None:
     test = d["emulator"]["test"]
     c.print(f"divergences: {s['divergences']}; emulator held-out error: max "
             f"{100 * test['max_abs_rel_error']:.2f} %, rms {100 * test['rms_rel_error']:.2f} %")
+    for route, emu in d["emulator"].get("network_routes", {}).items():
+        c.print(f"network route {route}: {d['route_missions']['by_route'][route]['records']} records on its "
+                f"{emu['route_missions']} schedule-made trips; emulator held-out error max "
+                f"{100 * emu['test']['max_abs_rel_error']:.2f} %, rms {100 * emu['test']['rms_rel_error']:.2f} %")
+    c.print(f"temperature: {d['temperature']['assumption']}")
     for key, chk in d["prediction"].items():
         c.print(f"{chk['set']}: median {chk['predicted_median']:.3f} vs measured {chk['measured_median']:.3f} kWh/km "
                 f"({100 * chk['median_rel_diff']:+.1f} %), 90 % interval covers {100 * chk['coverage_90']:.1f} %; "

@@ -1,7 +1,8 @@
 """``ebus-mc calibrate-fleet``: a mission log -> a posterior for the bus, written as a calibration folder.
 
-``calibrate_fleet`` reads the log (``fleet_records``), builds the traction emulator on the engine
-(``fleet_emulator``), samples the posterior with NUTS (``fleet_posterior``), predicts every mission (the fitted
+``calibrate_fleet`` reads the log (``fleet_records``), builds the traction emulators on the engine
+(``fleet_emulator``; ``build_emulators``: the spec's, and one a network route where ``network`` is given; the
+engine runs read from ``design_cache`` where they are cached), samples the posterior with NUTS (``fleet_posterior``), predicts every mission (the fitted
 ones, and with ``holdout_after`` the later ones it did not see) and ``write_folder`` writes:
 
 - ``vehicle.toml``: the whole bus, the free parameters at their posterior medians (each source gives the

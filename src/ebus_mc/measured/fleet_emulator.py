@@ -15,12 +15,20 @@ traction depends on here (rolling resistance, the drivetrain loss scale ``s`` th
 on the same ``n_routes`` route missions synthesized from the spec's stochastic mission factors (a Latin
 hypercube over them; common random numbers: the design points differ only in the four inputs, so the
 emulated surface is smooth). The response
-is the mean traction per km over those missions. The surrogate is a polynomial of total degree ``degree``
+is the traction per km over those missions. The surrogate is a polynomial of total degree ``degree``
 (default 3) in the inputs scaled to [-1, 1] (``s`` on a log scale), fitted by least squares.
 
 Its error is measured, not assumed: ``n_test`` further points (another Sobol' seed) run through the engine and
 are compared with the surrogate (``Emulator.test``: max and RMS relative error). Runs whose status is not
 ``ok`` are counted and left out of the fit; more than 5 % of them is an error.
+
+A network route's records (``RouteEmulators``) get their own emulator, the same design run on the route's
+schedule-made trips (``network_route_missions``) instead of the spec's missions. The response of a design
+point is its route missions' traction energy over their distance.
+
+The engine runs of a design can be cached (``DesignCache``): a checksummed file keyed by the sha256 of
+everything they depend on (``design_key``: the vehicle, the design spec, each route mission's cycle, the design
+points, the settings and the model's code); a damaged file is run again, never read.
 
 The mission-to-mission spread of the model's routes (stops, dwell, traffic drawn by the spec) is not in the
 emulated mean; the design's spread between its route missions is reported (``route_cv``), and in the
@@ -201,9 +209,10 @@ def network_route_missions(net, route: str, spec, params, *, n_routes: int, seed
     spec's style as a network sweep drives them (``networks.sweep.network_spec``; the spec's
     ``speed_limit_kmh`` is the road limit; mission seeds ``networks.sweep.mission_seed``).
 
-    ``route`` matches a trip's ``route_short_name`` or ``route_id``. Every trip of the route once, and again
-    with the next seed until there are at least ``n_routes`` missions; a route with more than ``n_routes``
-    trips gives ``n_routes`` of them spread evenly over its trips in order of direction and departure."""
+    ``route`` matches a trip's ``route_short_name`` or ``route_id``. A logged mission leaves its depot and
+    comes back, so it drives the route's directions about equally often (uphill and downhill cancel): each
+    direction gets the same number of missions, ceil(``n_routes`` / directions), its trips in order of
+    departure, spread evenly where it has more, each again with the next seed where it has fewer."""
     from ..cycles.synth.factors import MissionFactorError
     from ..networks.missions import ScheduleFactors, schedule_mission
     from ..networks.sweep import mission_seed, network_spec
@@ -214,24 +223,31 @@ def network_route_missions(net, route: str, spec, params, *, n_routes: int, seed
     if mine.empty:
         raise EmulatorError(f"network: no trip of route {route!r}")
     mine = mine.sort_values(["direction_id", "start_s", "trip_id"])
-    ids = mine["trip_id"].tolist()
-    if len(ids) > n_routes:
-        ids = [ids[int(k)] for k in np.unique(np.rint(np.linspace(0, len(ids) - 1, n_routes)).astype(int))]
-    variants = max(1, -(-n_routes // len(ids)))
+    groups = [g["trip_id"].tolist() for _, g in mine.groupby("direction_id", sort=True)]
+    per = -(-n_routes // len(groups))
+    chosen: list[tuple[str, int]] = []          # (trip, variant)
+    for ids in groups:
+        if len(ids) >= per:
+            pick = np.rint(np.linspace(0, len(ids) - 1, per)).astype(int)
+            chosen += [(ids[int(k)], 0) for k in pick]
+        else:
+            chosen += [(ids[k % len(ids)], k // len(ids)) for k in range(per)]
     _, style, _ = network_spec(spec)
     sch = ScheduleFactors()
     if "speed_limit_kmh" in dict(spec.mission_base):  # as run_network: the spec's road limit
         sch = dataclasses.replace(sch, max_speed_kmh=float(dict(spec.mission_base)["speed_limit_kmh"]))
     index = {tid: k for k, tid in enumerate(trips["trip_id"])}
     cycles = []
-    for v in range(variants):
-        for tid in ids:
-            try:
-                cycles.append(schedule_mission(net, tid, style, mission_seed(seed, index[tid], v), sch, params=params))
-            except (MissionFactorError, NetworkError) as e:
-                raise EmulatorError(f"network route {route!r}: trip {tid}: no mission can be made "
-                                    f"({str(e).splitlines()[0]})") from None
-    info = {"route": route, "trips": ids, "variants": variants, "missions": len(cycles),
+    for tid, v in chosen:
+        try:
+            cycles.append(schedule_mission(net, tid, style, mission_seed(seed, index[tid], v), sch, params=params))
+        except (MissionFactorError, NetworkError) as e:
+            raise EmulatorError(f"network route {route!r}: trip {tid}: no mission can be made "
+                                f"({str(e).splitlines()[0]})") from None
+    ids = [t for t, _ in chosen]
+    variants = 1 + max(v for _, v in chosen)
+    info = {"route": route, "trips": ids, "seed_variants": [v for _, v in chosen], "directions": len(groups),
+            "variants": variants, "missions": len(cycles),
             "distance_km": float(sum(c.distance_m for c in cycles) / 1000.0),
             "duration_s": float(sum(c.duration_s for c in cycles)), "network": net.meta.get("folder")}
     return RouteMissions(source="network", cycles=tuple(cycles), info=info)

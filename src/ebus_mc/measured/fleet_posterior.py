@@ -6,10 +6,12 @@ The statistical model, for mission i of the log (``fleet_records``), with theta 
     mu_i = traction(f_r, s, passengers_i, T_i) + aux(P_aux, Q_heat, Q_cool, T_i) * hours_per_km_i
 
 y_i the measured energy per km, T_i the mission-mean ambient temperature, ``traction`` the emulated model
-(``fleet_emulator``: the engine run on a design over the spec's route missions, with a measured error),
-``aux`` the model's own auxiliary law (``physics.auxiliary``) at T_i in kW, times the mission's measured hours
-per km, and sigma the mission-to-mission residual spread (log scale: a multiplicative spread). What the
-covariates do not explain (another route, traffic, a driver, a depot run, the share off the wire) is in sigma.
+(``fleet_emulator``: the engine run on a design over the route's missions, the spec's or a network route's,
+with a measured error), ``aux`` the model's own auxiliary law (``physics.auxiliary``) in kW averaged over the
+mission's temperatures (``mission_temperatures``: the maximum-entropy density on the record's [min, max] with
+its mean; the mean alone where the record has no range), times the mission's measured hours per km, and sigma
+the mission-to-mission residual spread (log scale: a multiplicative spread). What the covariates do not explain
+(another route, traffic, a driver, a depot run, the share off the wire) is in sigma.
 
 Free parameters (``FREE``; ``--free`` names a subset, the others stay at the vehicle file's values):
 

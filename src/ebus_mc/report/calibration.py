@@ -47,7 +47,13 @@ def calibration_page(d: dict[str, Any]) -> str:
     parts = [f"<h1>Fleet calibration: {html.escape(d['vehicle'])} on {d['fitted_missions']} missions</h1>",
              f"<p>Records: {html.escape(d['records']['path'])}: {d['records']['rows']} rows, {d['records']['used']} "
              f"used, {d['records']['excluded']} left out {html.escape(json.dumps(d['records']['excluded_by_reason']))}. "
-             f"Route missions from spec <b>{html.escape(d['spec'])}</b>.</p>"]
+             f"Route missions from spec <b>{html.escape(d['spec'])}</b>"
+             + (f", and from the network for route(s) {html.escape(', '.join(d['route_missions']['network_routes']))} "
+                f"({d['route_missions']['records_on_network_missions']} records)"
+                if d.get("route_missions", {}).get("network_routes") else "") + ". "
+             + (f"Temperature: {html.escape(d['temperature']['assumption'])} "
+                f"({d['temperature']['records_with_range']} records with a range)." if d.get("temperature") else "")
+             + "</p>"]
     rows = []
     for name, p in s["parameters"].items():
         pr = d["priors"].get(name, {})
@@ -65,7 +71,14 @@ def calibration_page(d: dict[str, Any]) -> str:
                  f"energy per km, fitted to {e['design_points']} design points x {e['route_missions']} route missions "
                  f"run by the engine ({e['engine_runs']} runs, {e['flagged_runs']} flagged). Error on "
                  f"{e['test']['points']} held-out points: max {100 * e['test']['max_abs_rel_error']:.2f} %, rms "
-                 f"{100 * e['test']['rms_rel_error']:.2f} %.</p>")
+                 f"{100 * e['test']['rms_rel_error']:.2f} %."
+                 + "".join(f" Network route {html.escape(r)}: {n['design_points']} design points x "
+                           f"{n['route_missions']} schedule-made trips ({html.escape(', '.join(n['network_missions']['trips']))}), "
+                           f"held-out error max {100 * n['test']['max_abs_rel_error']:.2f} %, rms "
+                           f"{100 * n['test']['rms_rel_error']:.2f} %."
+                           for r, n in e.get("network_routes", {}).items())
+                 + (" Engine runs read from the design cache." if (e.get("cache") or {}).get("hit") else "")
+                 + "</p>")
     for key, chk in d["prediction"].items():
         ok = chk["checks"]
         rows = [[html.escape(b["band"]), str(b["missions"]), _f(b["measured_median"]), _f(b["predicted_median"]),
