@@ -38,15 +38,12 @@ def short_spec(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def tiny_net(tmp_path_factory):
-    """A network folder: route '1' (route_id R1), two 1.5 km trips, one each way."""
+    """A network: route '1' (route_id R1), two 1.5 km trips, one each way."""
     from ebus_mc.networks import import_feed
-    from ebus_mc.networks.tables import write_network
 
     trips = [("T1", 0, [("08:00:00", "08:00:00"), ("08:02:00", "08:02:30"), ("08:05:00", "08:05:00")]),
              ("T2", 1, [("08:12:00", "08:12:00"), ("08:14:30", "08:14:30"), ("08:17:00", "08:17:00")])]
-    d = tmp_path_factory.mktemp("net")
-    net = import_feed(write_feed(d / "feed", trips=trips), date="20240102")
-    return write_network(net, d / "net")
+    return import_feed(write_feed(tmp_path_factory.mktemp("feed") / "f", trips=trips), date="20240102")
 
 
 def _log(tmp_path, routes):
@@ -58,7 +55,6 @@ def _log(tmp_path, routes):
 
 def test_network_route_records_run_on_the_networks_trips_and_the_others_on_the_specs(tmp_path, short_spec, tiny_net,
                                                                                      monkeypatch):
-    from ebus_mc.networks import load_network
     from ebus_mc.runs import engine
 
     runs = []
@@ -66,9 +62,9 @@ def test_network_route_records_run_on_the_networks_trips_and_the_others_on_the_s
     monkeypatch.setattr(engine, "evaluate", lambda *a, **k: runs.append((k.get("cycles"), real(*a, **k))) or runs[-1][1])
     p = load_params(vehicle="ztbus-19m")
     log = _log(tmp_path, ["1", "1", "1", "33", "33", "-"])
-    emu = build_emulators(log, short_spec, p, Settings(network=str(tiny_net), **TINY), config=CFG)
+    net = tiny_net
+    emu = build_emulators(log, short_spec, p, Settings(**TINY), config=CFG, network=net)
     assert set(emu.by_route) == {"1"}
-    net = load_network(tiny_net)
     m = emu.by_route["1"].info["network_missions"]
     assert m["trips"] == ["T1", "T2"] and m["variants"] == 1 and m["missions"] == 2
     assert m["distance_km"] == pytest.approx(net.trips["distance_m"].sum() / 1000.0, abs=2e-3)

@@ -60,7 +60,7 @@ def calibrate_fleet(
     from ..measured.fleet_emulator import EmulatorError
     from ..measured.fleet_posterior import PosteriorError
     from ..measured.fleet_records import RecordsError, parse_mapping, read_records
-    from ..networks.tables import NetworkError
+    from ..networks.tables import NetworkError, load_network
     from ..noise.spec import SpecError
     from ..params import ParameterError, parameter_table
 
@@ -87,9 +87,11 @@ def calibrate_fleet(
                         temperature_range=temperature_range, network=None if network is None else str(network),
                         design_cache=str(design_cache if design_cache is not None else Path(out) / "design-cache"))
     name = Path(vehicle).stem
+    with user_errors(NetworkError):
+        net = None if network is None else load_network(network)
     with user_errors(PosteriorError, EmulatorError, SpecError, ParameterError, NetworkError, ValueError):
         diag = run(log, s, p, out, settings, vehicle_name=name, base_sources=sources,
-                   config=sim_config(dt, "semi-implicit"), log=None if as_json else note)
+                   config=sim_config(dt, "semi-implicit"), log=None if as_json else note, network=net)
     if as_json:
         typer.echo(json.dumps(diag, default=str))
         return

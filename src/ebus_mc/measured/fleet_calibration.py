@@ -71,8 +71,11 @@ def _load() -> tuple[float, float, float]:
 
 
 def calibrate_fleet(records, spec, params, out_dir: str | Path, settings: Settings = Settings(), *,
-                    vehicle_name: str, base_sources: Mapping[str, str], config=None, log=None) -> dict[str, Any]:
-    """Fit, predict and write the folder; returns diagnostics.json's content. ``records`` a RecordsLog."""
+                    vehicle_name: str, base_sources: Mapping[str, str], config=None, log=None,
+                    network=None) -> dict[str, Any]:
+    """Fit, predict and write the folder; returns diagnostics.json's content. ``records`` a RecordsLog,
+    ``network`` a ``networks.Network`` (read from ``settings.network``) whose routes give their records'
+    missions."""
     from . import fleet_emulator as FE
     from . import fleet_posterior as FP
 
@@ -87,7 +90,7 @@ def calibrate_fleet(records, spec, params, out_dir: str | Path, settings: Settin
     free = FP.check_free(settings.free, params)
     say(f"records: {records.n} missions used, {len(records.excluded)} left out; fitting on {train.n}"
         + (f", predicting {held.n} from {settings.holdout_after} on" if held is not None else ""))
-    emu = build_emulators(records, spec, params, settings, config=config, say=say)
+    emu = build_emulators(records, spec, params, settings, config=config, say=say, network=network)
     t_emu = time.perf_counter()
     say(f"NUTS {settings.chains} chains x ({settings.warmup} + {settings.samples})")
     post = FP.fit(train, emu, params, free=free, chains=settings.chains, warmup=settings.warmup,
@@ -124,8 +127,8 @@ def calibrate_fleet(records, spec, params, out_dir: str | Path, settings: Settin
     return diag
 
 
-def build_emulators(records, spec, params, settings: Settings, *, config=None, say=None):
-    """The spec's emulator and, with ``settings.network``, one for every route of the records the network has
+def build_emulators(records, spec, params, settings: Settings, *, config=None, say=None, network=None):
+    """The spec's emulator and, with a ``network``, one for every route of the records the network has
     (``fleet_emulator.network_route_missions``), each read from ``settings.design_cache`` where it is cached."""
     from . import fleet_emulator as FE
 
@@ -145,17 +148,15 @@ def build_emulators(records, spec, params, settings: Settings, *, config=None, s
         return emu
 
     by_route = {}
-    if settings.network:
-        from ..networks.tables import load_network
-
-        net = load_network(settings.network)
+    if network is not None:
+        net = network
         names = set(net.trips["route_short_name"].astype(str)) | set(net.trips["route_id"].astype(str))
         for route in sorted(set(records.frame["route"]) & names):
             missions = FE.network_route_missions(net, route, spec, params, n_routes=settings.n_routes,
                                                  seed=settings.seed)
             by_route[route] = built(f"network route {route}", FE.build_emulator(spec, params, missions=missions, **kw))
         if not by_route:
-            say(f"network {settings.network}: none of its routes is a route of the records; every mission runs on "
+            say(f"network {settings.network or net.meta.get('folder', '')}: none of its routes is a route of the records; every mission runs on "
                 "the spec's missions")
     default = built(f"spec {spec.name}", FE.build_emulator(spec, params, **kw))
     return FE.RouteEmulators(default=default, by_route=by_route)
