@@ -198,3 +198,16 @@ def test_a_cached_design_runs_no_engine_and_gives_the_same_posterior(tmp_path, s
     assert len(calls) == 2 and third.info["cache"]["hit"] is False
     assert any("checksum mismatch" in n for n in notes), notes
     np.testing.assert_array_equal(first.coef, third.coef)
+
+
+def test_cli_network_that_is_not_a_network_folder_is_one_clear_error(tmp_path):
+    from typer.testing import CliRunner
+
+    from ebus_mc.cli import app
+
+    _log(tmp_path, ["1"] * 12)
+    res = CliRunner().invoke(app, ["calibrate-fleet", "--vehicle", "ztbus-19m", "--records", str(tmp_path / "log.csv"),
+                                   "--spec", "ztbus-zurich", "--out", str(tmp_path / "cal"),
+                                   "--network", str(tmp_path / "nowhere")])
+    assert res.exit_code == 2, res.output
+    assert "nowhere: not a network folder" in res.output and not (tmp_path / "cal").exists()
