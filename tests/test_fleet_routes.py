@@ -59,7 +59,8 @@ def test_network_route_records_run_on_the_networks_trips_and_the_others_on_the_s
 
     runs = []
     real = engine.evaluate
-    monkeypatch.setattr(engine, "evaluate", lambda *a, **k: runs.append((k.get("cycles"), real(*a, **k))) or runs[-1][1])
+    monkeypatch.setattr(engine, "evaluate",
+                        lambda *a, **k: runs.append((k.get("cycles"), real(*a, **k))) or runs[-1][1])
     p = load_params(vehicle="ztbus-19m")
     log = _log(tmp_path, ["1", "1", "1", "33", "33", "-"])
     net = tiny_net

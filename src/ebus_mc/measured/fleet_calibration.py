@@ -2,8 +2,9 @@
 
 ``calibrate_fleet`` reads the log (``fleet_records``), builds the traction emulators on the engine
 (``fleet_emulator``; ``build_emulators``: the spec's, and one a network route where ``network`` is given; the
-engine runs read from ``design_cache`` where they are cached), samples the posterior with NUTS (``fleet_posterior``), predicts every mission (the fitted
-ones, and with ``holdout_after`` the later ones it did not see) and ``write_folder`` writes:
+engine runs read from ``design_cache`` where they are cached), samples the posterior with NUTS
+(``fleet_posterior``), predicts every mission (the fitted ones, and with ``holdout_after`` the later ones it
+did not see) and ``write_folder`` writes:
 
 - ``vehicle.toml``: the whole bus, the free parameters at their posterior medians (each source gives the
   median, the 90 % interval, the missions and the file it came from; every other value is the input file's);
@@ -58,7 +59,7 @@ class Settings:
     degree: int = 4
     seed: int = 0
     holdout_after: str | None = None
-    temperature_range: bool = True      # the HVAC law over each mission's min-max (fleet_posterior.mission_temperatures)
+    temperature_range: bool = True      # the HVAC law over each mission's range (fleet_posterior.mission_temperatures)
     network: str | None = None          # a network folder (ebus-mc network import) whose routes give missions
     design_cache: str | None = None     # folder of cached design runs (fleet_emulator.DesignCache); None: none
 
@@ -148,16 +149,20 @@ def build_emulators(records, spec, params, settings: Settings, *, config=None, s
         return emu
 
     by_route = {}
+    if settings.network and network is None:
+        raise PosteriorError(f"network {settings.network}: named in the settings but not given (read it with "
+                             "networks.load_network and pass it as network=)")
     if network is not None:
-        net = network
-        names = set(net.trips["route_short_name"].astype(str)) | set(net.trips["route_id"].astype(str))
+        trips = network.trips
+        names = set(trips["route_short_name"].astype(str)) | set(trips["route_id"].astype(str))
         for route in sorted(set(records.frame["route"]) & names):
-            missions = FE.network_route_missions(net, route, spec, params, n_routes=settings.n_routes,
+            missions = FE.network_route_missions(network, route, spec, params, n_routes=settings.n_routes,
                                                  seed=settings.seed)
-            by_route[route] = built(f"network route {route}", FE.build_emulator(spec, params, missions=missions, **kw))
+            by_route[route] = built(f"network route {route}", FE.build_emulator(spec, params, missions=missions,
+                                                                                **kw))
         if not by_route:
-            say(f"network {settings.network or net.meta.get('folder', '')}: none of its routes is a route of the records; every mission runs on "
-                "the spec's missions")
+            say(f"network {settings.network or network.meta.get('folder', '')}: none of its routes is a route of "
+                "the records; every mission runs on the spec's missions")
     default = built(f"spec {spec.name}", FE.build_emulator(spec, params, **kw))
     return FE.RouteEmulators(default=default, by_route=by_route)
 

@@ -26,9 +26,10 @@ is an error (``RecordsError``, naming
 the file and the column). A row that cannot be used is left out and reported with its row number (1-based,
 the header is line 1, so row r is line r + 1) and the reason (``RecordsLog.excluded``): a missing or
 non-numeric value, a start or end time that does not parse, an end not after the start, a distance <= 0, a
-temperature outside ``TEMPERATURE_RANGE_C``, a minimum above the mean or a maximum below it, passengers < 0, a grid share outside [0, 1], or an energy per
-km outside ``KWH_PER_KM_RANGE`` (negative or tiny: a logging fault or a bus that mostly stood;
-beyond 6 kWh/km: more than twice the worst winter figure of a 19 m articulated electric bus).
+temperature outside ``TEMPERATURE_RANGE_C``, a minimum above the mean or a maximum below it, passengers < 0,
+a grid share outside [0, 1], or an energy per km outside ``KWH_PER_KM_RANGE`` (negative or tiny: a logging
+fault or a bus that mostly stood; beyond 6 kWh/km: more than twice the worst winter figure of a 19 m
+articulated electric bus).
 """
 
 from __future__ import annotations

@@ -73,7 +73,8 @@ def calibration_page(d: dict[str, Any]) -> str:
                  f"{e['test']['points']} held-out points: max {100 * e['test']['max_abs_rel_error']:.2f} %, rms "
                  f"{100 * e['test']['rms_rel_error']:.2f} %."
                  + "".join(f" Network route {html.escape(r)}: {n['design_points']} design points x "
-                           f"{n['route_missions']} schedule-made trips ({html.escape(', '.join(n['network_missions']['trips']))}), "
+                           f"{n['route_missions']} schedule-made trips "
+                           f"({html.escape(', '.join(n['network_missions']['trips']))}), "
                            f"held-out error max {100 * n['test']['max_abs_rel_error']:.2f} %, rms "
                            f"{100 * n['test']['rms_rel_error']:.2f} %."
                            for r, n in e.get("network_routes", {}).items())
