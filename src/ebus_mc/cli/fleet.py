@@ -32,6 +32,13 @@ def calibrate_fleet(
                                                 "with other column names (fields: docs/calibration.md)"),
     units: Optional[List[str]] = typer.Option(None, "--units", help="FIELD=UNIT pairs, comma-separated, e.g. distance=km,"
                                               "energy=kWh,temperature_mean=degC"),
+    network: Optional[Path] = typer.Option(None, "--network", help="network folder (ebus-mc network import): "
+                                           "records of its routes run on its schedule-made trips"),
+    temperature_range: bool = typer.Option(True, "--temperature-range/--mean-temperature",
+                                           help="HVAC law over each mission's min-max temperature range, or at "
+                                                "its mean only"),
+    design_cache: Optional[Path] = typer.Option(None, "--design-cache", help="folder of cached emulator design "
+                                                "runs, shared between fits [default: OUT/design-cache]"),
     params: Optional[Path] = PARAMS_OPT,
     set_: Optional[List[str]] = SET_OPT,
     chains: int = typer.Option(4, "--chains", help="NUTS chains"),
@@ -53,6 +60,7 @@ def calibrate_fleet(
     from ..measured.fleet_emulator import EmulatorError
     from ..measured.fleet_posterior import PosteriorError
     from ..measured.fleet_records import RecordsError, parse_mapping, read_records
+    from ..networks.tables import NetworkError, load_network
     from ..noise.spec import SpecError
     from ..params import ParameterError, parameter_table
 
@@ -75,11 +83,15 @@ def calibrate_fleet(
         sources = {row["name"]: row["source"] for row in parameter_table(vehicle)}
     settings = Settings(free=tuple(x for x in free.split(",") if x.strip()) if free else None, chains=chains,
                         warmup=warmup, samples=samples, n_design=design_points, n_test=test_points,
-                        n_routes=route_missions, degree=degree, seed=seed, holdout_after=holdout_after)
+                        n_routes=route_missions, degree=degree, seed=seed, holdout_after=holdout_after,
+                        temperature_range=temperature_range, network=None if network is None else str(network),
+                        design_cache=str(design_cache if design_cache is not None else Path(out) / "design-cache"))
     name = Path(vehicle).stem
-    with user_errors(PosteriorError, EmulatorError, SpecError, ParameterError, ValueError):
+    with user_errors(NetworkError):
+        net = None if network is None else load_network(network)
+    with user_errors(PosteriorError, EmulatorError, SpecError, ParameterError, NetworkError, ValueError):
         diag = run(log, s, p, out, settings, vehicle_name=name, base_sources=sources,
-                   config=sim_config(dt, "semi-implicit"), log=None if as_json else note)
+                   config=sim_config(dt, "semi-implicit"), log=None if as_json else note, network=net)
     if as_json:
         typer.echo(json.dumps(diag, default=str))
         return
@@ -105,6 +117,11 @@ def _print(d: dict) -> None:
     test = d["emulator"]["test"]
     c.print(f"divergences: {s['divergences']}; emulator held-out error: max "
             f"{100 * test['max_abs_rel_error']:.2f} %, rms {100 * test['rms_rel_error']:.2f} %")
+    for route, emu in d["emulator"].get("network_routes", {}).items():
+        c.print(f"network route {route}: {d['route_missions']['by_route'][route]['records']} records on its "
+                f"{emu['route_missions']} schedule-made trips; emulator held-out error max "
+                f"{100 * emu['test']['max_abs_rel_error']:.2f} %, rms {100 * emu['test']['rms_rel_error']:.2f} %")
+    c.print(f"temperature: {d['temperature']['assumption']}")
     for key, chk in d["prediction"].items():
         c.print(f"{chk['set']}: median {chk['predicted_median']:.3f} vs measured {chk['measured_median']:.3f} kWh/km "
                 f"({100 * chk['median_rel_diff']:+.1f} %), 90 % interval covers {100 * chk['coverage_90']:.1f} %; "
