@@ -38,6 +38,14 @@ def _modules() -> dict[str, tuple[Path, bool]]:
     return out
 
 
+def imported_from(package: str, node: ast.ImportFrom) -> str:
+    """The absolute module a ``from ... import`` in ``package`` names (relative levels resolved)."""
+    if not node.level:
+        return node.module or ""
+    base = package.split(".")[: len(package.split(".")) - node.level + 1]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
 @functools.lru_cache(maxsize=1)
 def import_edges() -> tuple[tuple[str, str, str], ...]:
     """(importing module, imported module, 'file:line') for every import of an ebus_mc module; ``from X import
@@ -57,11 +65,7 @@ def import_edges() -> tuple[tuple[str, str, str], ...]:
             if isinstance(node, ast.Import):
                 targets = [a.name for a in node.names if a.name.split(".")[0] == PACKAGE]
             elif isinstance(node, ast.ImportFrom):
-                if node.level:
-                    base = package.split(".")[: len(package.split(".")) - node.level + 1]
-                    full = ".".join(base + ([node.module] if node.module else []))
-                else:
-                    full = node.module or ""
+                full = imported_from(package, node)
                 if full.split(".")[0] != PACKAGE:
                     continue
                 targets = [f"{full}.{a.name}" if f"{full}.{a.name}" in modules else full for a in node.names]
@@ -278,11 +282,7 @@ def private_names_across_packages() -> list[str]:
         aliases: dict[str, str] = {}  # local name -> an ebus_mc module
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom):
-                if node.level:
-                    base = package.split(".")[: len(package.split(".")) - node.level + 1]
-                    full = ".".join(base + ([node.module] if node.module else []))
-                else:
-                    full = node.module or ""
+                full = imported_from(package, node)
                 if full.split(".")[0] != PACKAGE:
                     continue
                 for a in node.names:
