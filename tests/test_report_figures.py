@@ -113,6 +113,20 @@ def test_paper_figures_show_the_nominal_runs(tmp_path):
     assert np.nanmax(axes[2].lines[0].get_ydata()) == pytest.approx(100 * ref["soc"].max())
 
 
+def trolleybus_figures(sweep, out, spec_name: str) -> list:
+    """The sweep and sample figures of a ztbus-19m mission sweep, each checked for what it shows: named for the
+    bus and its missions, and no DC-link quantity called the battery's."""
+    subject = subject_of(sweep.manifest)
+    entries = figures.sweep_figures(sweep, out, 50, subject) + figures.sample_figures(sweep, out, 50, subject)
+    for e in entries:
+        check_figure(e.figure, e.file)
+        words = texts(e.figure)
+        assert "ztbus-19m" in words and f"missions of spec {spec_name}" in words, e.file
+        for wrong in ("battery power", "battery voltage", "battery terminal"):
+            assert wrong not in words, f"{e.file} calls a DC-link quantity '{wrong}'"
+    return entries
+
+
 def test_a_trolleybus_report_names_it_and_its_missions_and_draws_no_paper_figure(tmp_path, monkeypatch):
     def no_model(*a, **k):
         raise AssertionError("the report of another bus runs no nominal run of the paper's bus")
@@ -135,14 +149,7 @@ def test_a_trolleybus_report_names_it_and_its_missions_and_draws_no_paper_figure
     assert (missions.loc["distance (km)"] > 0).all()
 
     sweep = report.load_sweep(folder)
-    subject = subject_of(sweep.manifest)
-    entries = figures.sweep_figures(sweep, out, 50, subject) + figures.sample_figures(sweep, out, 50, subject)
-    for e in entries:
-        check_figure(e.figure, e.file)
-        words = texts(e.figure)
-        assert "ztbus-19m" in words and "missions of spec zurich-test" in words, e.file
-        for wrong in ("battery power", "battery voltage", "battery terminal"):
-            assert wrong not in words, f"{e.file} calls a DC-link quantity '{wrong}'"
+    entries = trolleybus_figures(sweep, out, "zurich-test")
     elec = _by_file(entries)["sample_electrical.png"].figure.axes
     assert [a.get_ylabel() for a in elec] == ["DC-link voltage (V)", "battery current (A)", "battery SOC (%)"]
 
@@ -256,14 +263,7 @@ def test_ztbus_report_labels_line_quantities_and_draws_no_paper_figure(tmp_path)
     assert not list(out.glob("fig*.png")) and not (out / "nominal_runs.csv").exists()
     assert "paper simulated" not in text and "Tapiola" not in text
     sweep_data = report.load_sweep(folder)
-    subject = subject_of(sweep_data.manifest)
-    entries = figures.sweep_figures(sweep_data, out, 50, subject) + figures.sample_figures(sweep_data, out, 50, subject)
-    for e in entries:
-        check_figure(e.figure, e.file)
-        words = texts(e.figure)
-        assert "ztbus-19m" in words and "missions of spec ztbus-zurich" in words, e.file
-        for wrong in ("battery power", "battery voltage", "battery terminal"):
-            assert wrong not in words, f"{e.file} calls a DC-link quantity '{wrong}'"
+    entries = trolleybus_figures(sweep_data, out, "ztbus-zurich")
     # on the wire all the way: the DC-link voltage is the line's under load, the battery idle
     tr = sweep_data.traces["p50"]
     assert (tr["battery_current_a"] == 0).all() and tr["battery_voltage_v"].max() > 600.0

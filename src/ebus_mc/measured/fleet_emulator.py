@@ -215,7 +215,7 @@ def network_route_missions(net, route: str, spec, params, *, n_routes: int, seed
     departure, spread evenly where it has more, each again with the next seed where it has fewer."""
     from ..cycles.synth.factors import MissionFactorError
     from ..networks.missions import ScheduleFactors, schedule_mission
-    from ..networks.sweep import mission_seed, network_spec
+    from ..networks.sweep import mission_seed, network_spec, spec_schedule
     from ..networks.tables import NetworkError
 
     trips = net.trips
@@ -233,9 +233,7 @@ def network_route_missions(net, route: str, spec, params, *, n_routes: int, seed
         else:
             chosen += [(ids[k % len(ids)], k // len(ids)) for k in range(per)]
     _, style, _ = network_spec(spec)
-    sch = ScheduleFactors()
-    if "speed_limit_kmh" in dict(spec.mission_base):  # as run_network: the spec's road limit
-        sch = dataclasses.replace(sch, max_speed_kmh=float(dict(spec.mission_base)["speed_limit_kmh"]))
+    sch = spec_schedule(spec, ScheduleFactors())  # as run_network: the spec's road limit
     index = {tid: k for k, tid in enumerate(trips["trip_id"])}
     cycles = []
     for tid, v in chosen:

@@ -95,6 +95,16 @@ def network_spec(spec):
     return params_only, factors, [f.name for f in spec.factors if f.is_mission]
 
 
+def spec_schedule(spec, schedule):
+    """``schedule`` (``ScheduleFactors``) with the spec's road limit (``[mission] speed_limit_kmh``) as its
+    ``max_speed_kmh`` where the spec sets one: the schedule missions of network sweeps and of the fleet
+    calibration's network routes (``measured.fleet_emulator``)."""
+    base = dict(spec.mission_base)
+    if "speed_limit_kmh" not in base:
+        return schedule
+    return dataclasses.replace(schedule, max_speed_kmh=float(base["speed_limit_kmh"]))
+
+
 #: Blocks a task (one chunk file, one Dask task): their trips run side by side in the engine.
 GROUP_BLOCKS = 32
 #: Lanes an engine call is filled to (cycles x samples on each): on the CPU, more lanes a call gain little
@@ -149,6 +159,7 @@ def run_cycles(batch, inputs: list, lane_cycle: np.ndarray, config, rows: int | 
     """
     import jax
 
+    from .. import model
     from ..runs import engine
 
     lane_cycle = np.asarray(lane_cycle, dtype=np.int64)
@@ -164,9 +175,7 @@ def run_cycles(batch, inputs: list, lane_cycle: np.ndarray, config, rows: int | 
         m = members[c] if c < n_cyc and members[c].size else members[0]
         idx[c] = np.concatenate([m, np.full(width - m.size, m[-1])])
     stacked = jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]),
-                                     *[inputs[min(c, n_cyc - 1)] if c < n_cyc else inputs[0] for c in range(rows)])
-    from .. import model
-
+                                     *[inputs[c] if c < n_cyc else inputs[0] for c in range(rows)])
     active = np.asarray(model.active_blocks(np.asarray(stacked.active)), dtype=np.int32).reshape(rows)
     devices = jax.devices()
     on_device = [jax.device_put((stacked, active), d) for d in devices]
@@ -183,11 +192,11 @@ def run_cycles(batch, inputs: list, lane_cycle: np.ndarray, config, rows: int | 
         return {key: np.asarray(v) for key, v in out.items()}
 
     grid: dict[str, np.ndarray] = {}
+    pool = engine.shard_pool(nw)
     for start in range(0, width, part):
         cols = np.arange(start, min(start + part, width))
         cols = np.concatenate([cols, np.full(part - cols.size, cols[-1])])
-        with ThreadPoolExecutor(max_workers=nw, thread_name_prefix="ebus-mc-trips") as pool:  # XLA frees the GIL
-            shards = list(pool.map(run_shard, range(nw), [cols[k * shard:(k + 1) * shard] for k in range(nw)]))
+        shards = list(pool.map(run_shard, range(nw), [cols[k * shard:(k + 1) * shard] for k in range(nw)]))
         for key in shards[0]:
             block = np.concatenate([sh[key] for sh in shards], axis=1)[:, :min(part, width - start)]
             grid.setdefault(key, []).append(block)
@@ -503,9 +512,7 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     if dropped:
         log(f"spec '{spec.name}': mission factors {', '.join(dropped)} are not used (the timetable gives the "
             "stops, dwells and running times); its [mission] table sets the driving style")
-    sch = schedule or ScheduleFactors()
-    if "speed_limit_kmh" in dict(spec.mission_base):
-        sch = dataclasses.replace(sch, max_speed_kmh=float(dict(spec.mission_base)["speed_limit_kmh"]))
+    sch = spec_schedule(spec, schedule or ScheduleFactors())
     order = list(all_blocks)
     items = [(order.index(b), b, tuple(ids)) for b, ids in chosen.items()]
     groups = group_blocks(items, group_size, net)

@@ -71,14 +71,14 @@ class Subject:
         return "DC link" if self.line_supply else "battery"
 
     @property
-    def power_label(self) -> str:
-        """Axis label of the traced ``battery_power_kw``."""
-        return "DC-link power (kW)" if self.line_supply else "battery power (kW)"
-
-    @property
     def power_name(self) -> str:
         """The traced power in words (titles, captions)."""
         return "DC-link power" if self.line_supply else "battery power"
+
+    @property
+    def power_label(self) -> str:
+        """Axis label of the traced ``battery_power_kw``."""
+        return f"{self.power_name} (kW)"
 
     @property
     def voltage_label(self) -> str:

@@ -147,8 +147,9 @@ _POOL: tuple[int, ThreadPoolExecutor] | None = None  # (threads, pool)
 _POOL_LOCK = threading.Lock()
 
 
-def _pool(threads: int) -> ThreadPoolExecutor:
-    """One thread per concurrent shard (XLA releases the GIL while it runs)."""
+def shard_pool(threads: int) -> ThreadPoolExecutor:
+    """One thread per concurrent shard (XLA releases the GIL while it runs), kept for the process: the shards
+    of ``run_batch`` and of the network sweeps' trip calls (``networks.sweep.run_cycles``)."""
     global _POOL
     with _POOL_LOCK:
         if _POOL is None or _POOL[0] != threads:
@@ -188,7 +189,7 @@ def run_batch(batch: Batch, inputs: ModelInputs, config: SimConfig, *, inputs_ba
         out = fn(p, inp, blocks[idx] if inputs_batched else blocks)
         return {key: np.asarray(v) for key, v in out.scalars.items()}
 
-    pool = _pool(nw)
+    pool = shard_pool(nw)
     parts: list[dict] = []
     for start in range(0, n, chunk):
         idx = np.arange(start, min(start + chunk, n))
