@@ -123,27 +123,36 @@ def test_a_range_across_the_deadband_gets_the_hvac_energy_the_law_gives_over_it(
     assert (th, tc) == (18.0, 22.0)
     emu = _toy_emulator()
     tp = emu.theta_powers
-    ranged = _frame([17.0, 6.0], [10.0, 2.0], [24.0, 20.0])
-    flat = _frame([17.0, 6.0], [np.nan, np.nan], [np.nan, np.nan])
+    ranged = _frame([17.0, 12.0], [10.0, 2.0], [24.0, 20.0])
+    flat = _frame([17.0, 12.0], [np.nan, np.nan], [np.nan, np.nan])
     e_range = np.asarray(FP.mean_energy({}, FP._covariates(ranged, emu), p, tp), float)
     e_mean = np.asarray(FP.mean_energy({}, FP._covariates(flat, emu), p, tp), float)
     assert np.allclose(e_mean, np.asarray(FP.mean_energy({}, FP._covariates(ranged, emu, False), p, tp)))
     # mission 1: uniform on [10, 24], closed form; the midpoint rule's error on a hinge is <= slope x w / (8 q^2)
+    q = FP.TEMPERATURE_NODES
     want_w = qh * (th - 10.0) ** 2 / 28.0 + qc * (24.0 - tc) ** 2 / 28.0 - qh * (th - 17.0)
-    tol_w = (qh + qc) * 14.0 / (8.0 * FP.TEMPERATURE_NODES ** 2)
+    tol_w = (qh + qc) * 14.0 / (8.0 * q ** 2)
     got_w = (e_range[0] - e_mean[0]) * 1000.0 / 0.06
     assert got_w == pytest.approx(want_w, abs=tol_w) and want_w > 1.2 * qh
-    # mission 2: mean 6 C on [2, 20] (skewed to the cold end): the law integrated over exp(kappa T), kappa from
-    # the mean; the heating is all below 18 C, so only the 18-20 C tail changes it against the mean
-    kappa = float(FP.range_exponent((6.0 - 2.0) / 18.0)) / 18.0
-    dens = lambda t: np.exp(kappa * (t - 2.0))
+    # mission 2: mean 12 C on [2, 20] (skewed to the warm end): the law integrated over exp(kappa T), kappa from
+    # the mean; the heating hinge at 18 C lies inside the range, so the range adds qh x E[max(T - 18, 0)]
+    k = float(FP.range_exponent((12.0 - 2.0) / 18.0))  # per unit of the range
+    dens = lambda t: np.exp(k / 18.0 * (t - 2.0))
     z = integrate.quad(dens, 2.0, 20.0)[0]
-    assert integrate.quad(lambda t: t * dens(t), 2.0, 20.0)[0] / z == pytest.approx(6.0, abs=1e-6)
+    assert integrate.quad(lambda t: t * dens(t), 2.0, 20.0)[0] / z == pytest.approx(12.0, abs=1e-6)
     law = integrate.quad(lambda t: qh * max(th - t, 0.0) * dens(t), 2.0, 20.0, points=[th])[0] / z
-    got2 = (e_range[1] - e_mean[1]) * 1000.0 / 0.06
-    assert got2 == pytest.approx(law - qh * (th - 6.0), abs=0.02 * qh) and got2 > 0
     nodes = FP.mission_temperatures(ranged["ambient_c"], ranged["ambient_min_c"], ranged["ambient_max_c"])
-    assert np.allclose(nodes.mean(axis=0), [17.0, 6.0], atol=0.02)
+    # the nodes are the quantile function T(u) = 2 + 18 log1p(u expm1(k)) / k at the cells' midpoints: the
+    # midpoint rule's error on T is <= 18 max|x''| / (24 q^2), x'' = -(expm1 k)^2 / (k (1 + u expm1 k)^2)
+    e1 = np.expm1(k)
+    tol_mean = 18.0 * e1 ** 2 / abs(k) / min(1.0, 1.0 + e1) ** 2 / (24.0 * q ** 2)
+    assert abs(nodes[:, 1].mean() - 12.0) <= tol_mean and abs(nodes[:, 0].mean() - 17.0) <= 1e-9
+    # on the hinge, the rule's error is that on T (the linear part) plus slope x the kink cell's width / (8 q)
+    cell = np.diff(nodes[:, 1])[np.searchsorted(nodes[:, 1], th) - 1]
+    got2 = (e_range[1] - e_mean[1]) * 1000.0 / 0.06
+    want2 = law - qh * (th - 12.0)
+    assert want2 > 0.1 * qh  # the range matters here (E[max(T - 18, 0)] = 0.15 K)
+    assert got2 == pytest.approx(want2, abs=qh * (tol_mean + cell / (8.0 * q)))
     assert (nodes >= [10.0, 2.0]).all() and (nodes <= [24.0, 20.0]).all()
 
 
