@@ -81,12 +81,17 @@ def sweep(
     variants: int = typer.Option(4, "--variants", help="schedule missions drawn per trip (sample i drives i mod M)"),
     per_block: Optional[List[str]] = typer.Option(None, "--per-block", help="a spec factor drawn once a block "
                                                                              "(e.g. ambient_temperature); repeatable"),
-    running_time_cv: float = typer.Option(0.10, "--running-time-cv", help="spread of each segment's running time "
-                                                                           "(traffic factor, lognormal mean 1)"),
-    signal_stops_per_km: float = typer.Option(0.5, "--signal-stops-per-km", help="stops between bus stops "
-                                                                                  "(signals, traffic) per km"),
-    elevation_window_m: float = typer.Option(200.0, "--elevation-window-m", help="smoothing of the shapes' "
-                                                                                  "elevation (m)"),
+    running_time_cv: Optional[float] = typer.Option(None, "--running-time-cv", help="spread of each segment's "
+                                                    "running time (traffic factor, lognormal mean 1; default: the "
+                                                    "spec's [schedule], else 0.10)"),
+    signal_stops_per_km: Optional[float] = typer.Option(None, "--signal-stops-per-km", help="stops between bus "
+                                                        "stops (signals, traffic) per km (default: the spec's "
+                                                        "[schedule], else 0.5)"),
+    signal_wait_s: Optional[float] = typer.Option(None, "--signal-wait-s", help="mean wait at such a stop, s "
+                                                  "(exponential; default: the spec's [schedule], else 20)"),
+    elevation_window_m: Optional[float] = typer.Option(None, "--elevation-window-m", help="smoothing of the "
+                                                       "shapes' elevation, m (default: the spec's [schedule], "
+                                                       "else 200)"),
     block: Optional[List[str]] = typer.Option(None, "--block", help="run only this block (repeatable)"),
     route: Optional[List[str]] = typer.Option(None, "--route", help="run only the blocks with a trip of this "
                                                                      "route_short_name or route_id (repeatable)"),
@@ -103,7 +108,7 @@ def sweep(
     check_sampling(sampler, n, "network sweep")
     from ..runs.distributed import DistributedError
     from ..networks import NetworkError, load_network
-    from ..networks.missions import ScheduleFactors
+    from ..cycles.synth.schedule import ScheduleFactorError, schedule_from_mapping
     from ..networks.sweep import NetworkSettings, run_network, with_battery_kwh
     from ..noise.spec import SpecError
     from ..runs.store import FolderError
@@ -127,8 +132,14 @@ def sweep(
             p = with_battery_kwh(p, battery_kwh)
         st = NetworkSettings(chargers=_chargers(charger), layover_aux_kw=layover_aux_kw, depot_soc=depot_soc,
                              variants=variants, per_block_factors=tuple(per_block or ()))
-        sch = ScheduleFactors(running_time_cv=running_time_cv, signal_stops_per_km=signal_stops_per_km,
-                              elevation_window_m=elevation_window_m).validate()
+        given = {"running_time_cv": running_time_cv, "signal_stops_per_km": signal_stops_per_km,
+                 "signal_wait_s": signal_wait_s, "elevation_window_m": elevation_window_m}
+        sch = {k: v for k, v in given.items() if v is not None}   # the flags given replace the spec's
+        for k, v in sch.items():
+            try:
+                schedule_from_mapping({k: v})
+            except ScheduleFactorError as e:
+                fail(f"--{k.replace('_', '-')} {v:g}: {e}")
         folder = run_network(network, sp, n=n, sampler=sampler, seed=seed, out_dir=out, params=p, config=cfg,
                              settings=st, schedule=sch, block_ids=ids, overwrite=overwrite, progress=not no_progress,
                              workers=workers, scheduler=scheduler, log=note)

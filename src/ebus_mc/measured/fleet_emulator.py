@@ -214,7 +214,7 @@ def network_route_missions(net, route: str, spec, params, *, n_routes: int, seed
     direction gets the same number of missions, ceil(``n_routes`` / directions), its trips in order of
     departure, spread evenly where it has more, each again with the next seed where it has fewer."""
     from ..cycles.synth.factors import MissionFactorError
-    from ..networks.missions import ScheduleFactors, schedule_mission
+    from ..networks.missions import schedule_mission
     from ..networks.sweep import mission_seed, network_spec, spec_schedule
     from ..networks.tables import NetworkError
 
@@ -233,7 +233,7 @@ def network_route_missions(net, route: str, spec, params, *, n_routes: int, seed
         else:
             chosen += [(ids[k % len(ids)], k // len(ids)) for k in range(per)]
     _, style, _ = network_spec(spec)
-    sch = spec_schedule(spec, ScheduleFactors())  # as run_network: the spec's road limit
+    sch = spec_schedule(spec)  # as run_network: the spec's road limit and [schedule] table
     index = {tid: k for k, tid in enumerate(trips["trip_id"])}
     cycles = []
     for tid, v in chosen:

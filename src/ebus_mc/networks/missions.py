@@ -38,6 +38,7 @@ import numpy as np
 from ..cycles.core import Cycle
 from ..cycles.synth import planner, profiles
 from ..cycles.synth.factors import MissionFactorError, MissionFactors
+from ..cycles.synth.schedule import ScheduleFactors   # declared there, below the specs that set it ([schedule])
 from .tables import Network, NetworkError
 
 SIGNAL_CLEARANCE_M = 40.0
@@ -45,28 +46,6 @@ MIN_CRUISE_KMH = 8.0
 MIN_SEGMENT_M = 10          # stops closer than this are one stop
 SCHEDULE_STREAMS = {"running_time": 101, "signals": 102, "schedule_dwell": 103}
 SCHEDULE_VERSION = 1
-
-
-@dataclasses.dataclass(frozen=True)
-class ScheduleFactors:
-    """What turns a timetable into a mission beyond the driving style (``MissionFactors``)."""
-    running_time_cv: float = 0.10       # assumption: stop-to-stop running times vary ~10 % with traffic
-    signal_stops_per_km: float = 0.5    # assumption: stops at signals / in traffic between the bus stops
-    signal_wait_s: float = 20.0         # assumption: mean wait at such a stop
-    elevation_window_m: float = 200.0   # as measured missions (cycles.missions.MissionOptions)
-    max_speed_kmh: float = 70.0         # assumption: the fastest a city bus is driven where a timetable needs it
-
-    def validate(self) -> "ScheduleFactors":
-        for f, lo, hi in (("running_time_cv", 0.0, 1.0), ("signal_stops_per_km", 0.0, 10.0),
-                          ("signal_wait_s", 0.0, 600.0), ("elevation_window_m", 0.0, 5000.0),
-                          ("max_speed_kmh", 10.0, 120.0)):
-            v = getattr(self, f)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
-                raise NetworkError(f"schedule factor '{f}' = {v!r}: expected {lo:g} to {hi:g}")
-        return self
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
 
 
 def network_factors(**changes) -> MissionFactors:

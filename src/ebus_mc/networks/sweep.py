@@ -49,7 +49,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -95,14 +95,21 @@ def network_spec(spec):
     return params_only, factors, [f.name for f in spec.factors if f.is_mission]
 
 
-def spec_schedule(spec, schedule):
-    """``schedule`` (``ScheduleFactors``) with the spec's road limit (``[mission] speed_limit_kmh``) as its
-    ``max_speed_kmh`` where the spec sets one: the schedule missions of network sweeps and of the fleet
-    calibration's network routes (``measured.fleet_emulator``)."""
+def spec_schedule(spec, overrides: Mapping[str, float] | None = None):
+    """The ``ScheduleFactors`` of a spec's schedule missions (network sweeps, and the fleet calibration's
+    network routes, ``measured.fleet_emulator``), later entries replacing earlier ones:
+
+    1. the defaults (``ScheduleFactors()``);
+    2. the spec's road limit (``[mission] speed_limit_kmh``) as ``max_speed_kmh``, where it sets one;
+    3. the spec's ``[schedule]`` table (inherited through ``extends``);
+    4. ``overrides`` (field -> value: the CLI flags that were given).
+
+    Validated: a bad override raises ``ScheduleFactorError`` naming the field and the value."""
+    from ..cycles.synth.schedule import ScheduleFactors, schedule_from_mapping
+
     base = dict(spec.mission_base)
-    if "speed_limit_kmh" not in base:
-        return schedule
-    return dataclasses.replace(schedule, max_speed_kmh=float(base["speed_limit_kmh"]))
+    road = {"max_speed_kmh": float(base["speed_limit_kmh"])} if "speed_limit_kmh" in base else {}
+    return schedule_from_mapping({**road, **dict(spec.schedule_base), **dict(overrides or {})}, ScheduleFactors())
 
 
 #: Blocks a task (one chunk file, one Dask task): their trips run side by side in the engine.
@@ -461,13 +468,15 @@ def with_battery_kwh(params, kwh: float):
 
 
 def run_network(net: Network, spec, *, n: int = 256, sampler: str = "sobol", seed: int = 0, out_dir,
-                params, config=None, settings: NetworkSettings | None = None, schedule=None,
-                block_ids: list[str] | None = None, overwrite: bool = False, progress: bool = True, log=None,
+                params, config=None, settings: NetworkSettings | None = None,
+                schedule: Mapping[str, float] | None = None, block_ids: list[str] | None = None, overwrite: bool = False, progress: bool = True, log=None,
                 workers: int | None = None, scheduler: str | None = None, group_size: int = GROUP_BLOCKS,
                 call_lanes: int = CALL_LANES) -> Path:
     """Run every block of ``net`` (or ``block_ids``) ``n`` times into ``out_dir`` (see the module docstring);
     ``group_size`` blocks a task and chunk file (their trips share the engine calls; the results do not depend
-    on it); ``call_lanes`` the lanes an engine call is filled to (neither changes a result)."""
+    on it); ``call_lanes`` the lanes an engine call is filled to (neither changes a result). ``schedule``: the
+    ``ScheduleFactors`` fields that replace the spec's (``spec_schedule``: defaults, the spec's road limit and
+    ``[schedule]`` table, then these)."""
     from ..model import SimConfig
     from ..params import as_params
     from ..runs.store import run_folder
@@ -489,7 +498,7 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     from ..params import to_flat_dict
     from ..runs.results import model_fingerprint, versions, write_json
     from ..runs.store import ChunkStore, begin_run, progress_bar, settings_hash
-    from .missions import SCHEDULE_VERSION, ScheduleFactors
+    from .missions import SCHEDULE_VERSION
 
     t0 = time.perf_counter()
     if settings.variants < 1:
@@ -512,7 +521,7 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     if dropped:
         log(f"spec '{spec.name}': mission factors {', '.join(dropped)} are not used (the timetable gives the "
             "stops, dwells and running times); its [mission] table sets the driving style")
-    sch = spec_schedule(spec, schedule or ScheduleFactors())
+    sch = spec_schedule(spec, schedule)
     order = list(all_blocks)
     items = [(order.index(b), b, tuple(ids)) for b, ids in chosen.items()]
     groups = group_blocks(items, group_size, net)

@@ -20,6 +20,9 @@ A spec file (format in ``noise_specs/README.md``)::
     unit = "-"
     why = "Table 4: +-10 % normal, read as sigma = 10 % of nominal, cut at +-3 sigma"
 
+    [mission]                       # optional: MissionFactors fields fixed for every synthesized mission
+    [schedule]                      # optional: ScheduleFactors of network sweeps' schedule missions
+
 Everything is checked when the file is read (never inside jit): unknown
 sections, fields, targets and distributions; bad distribution parameters; and
 whether every value the factor can take gives a physically allowed parameter
@@ -51,6 +54,7 @@ from . import distributions as D
 from .limits import (COUNT_FIELDS, PLAUSIBLE_RANGES, factor_violation, mission_defaults, nominal_table,
                      param_limits, to_parameter)
 from ..cycles import synth
+from ..cycles.synth.schedule import ScheduleFactorError, schedule_from_mapping
 from .._names import did_you_mean
 
 
@@ -129,6 +133,9 @@ class Spec:
     #: fixed MissionFactors fields of every sample's synthesized mission (the spec's ``[mission]`` table):
     #: the route the mission factors vary around, instead of the synthesizer's reference route
     mission_base: tuple[tuple[str, Any], ...] = ()
+    #: ``ScheduleFactors`` fields of the schedule missions of network sweeps (the spec's ``[schedule]`` table:
+    #: traffic spread, signal stops, their wait, ...); empty: the defaults
+    schedule_base: tuple[tuple[str, float], ...] = ()
 
     # -- lookup -----------------------------------------------------------
     @property
@@ -208,7 +215,8 @@ class Spec:
                 "files": [{"path": p, "sha256": h} for p, h in self.files],
                 "factors": {f.name: f.to_dict() for f in self.factors},
                 **({"mission": {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.mission_base}}
-                   if self.mission_base else {})}
+                   if self.mission_base else {}),
+                **({"schedule": dict(self.schedule_base)} if self.schedule_base else {})}
 
 
 # ---------------------------------------------------------------------------
@@ -255,8 +263,9 @@ def _load(path: Path, chain: tuple[Path, ...]) -> Spec:
     sha = hashlib.sha256(raw_bytes).hexdigest()
 
     for key in raw:
-        if key not in ("meta", "factors", "mission"):
-            raise SpecError(f"{origin}: unknown section [{key}]; expected [meta], [mission] and [factors.NAME]")
+        if key not in ("meta", "factors", "mission", "schedule"):
+            raise SpecError(f"{origin}: unknown section [{key}]; expected [meta], [mission], [schedule] and "
+                            "[factors.NAME]")
     meta = raw.get("meta", {})
     if not isinstance(meta, Mapping):
         raise SpecError(f"{origin}: [meta] must be a table")
@@ -272,6 +281,7 @@ def _load(path: Path, chain: tuple[Path, ...]) -> Spec:
     factors: dict[str, Factor] = {}
     files: list[tuple[str, str]] = []
     mission_base: dict[str, Any] = {}
+    schedule_base: dict[str, float] = {}
     if "extends" in meta:
         try:
             parent_path = resolve_spec(meta["extends"], relative_to=path.parent)
@@ -281,9 +291,11 @@ def _load(path: Path, chain: tuple[Path, ...]) -> Spec:
         factors.update({f.name: f for f in parent.factors})
         files += list(parent.files)
         mission_base.update(dict(parent.mission_base))
+        schedule_base.update(dict(parent.schedule_base))
     files.insert(0, (origin, sha))
 
     mission_base.update(_parse_mission_base(origin, raw.get("mission", {})))
+    schedule_base.update(_parse_schedule_base(origin, raw.get("schedule", {})))
     table = raw.get("factors", {})
     if not isinstance(table, Mapping):
         raise SpecError(f"{origin}: 'factors' must be tables [factors.NAME]")
@@ -317,7 +329,21 @@ def _load(path: Path, chain: tuple[Path, ...]) -> Spec:
 
     return Spec(name=meta.get("name", path.stem), description=meta.get("description", ""),
                 factors=tuple(factors.values()), path=origin, files=tuple(files), notes=meta.get("notes", ""),
-                mission_base=tuple(mission_base.items()))
+                mission_base=tuple(mission_base.items()), schedule_base=tuple(schedule_base.items()))
+
+
+def _parse_schedule_base(origin: str, table: Any) -> dict[str, float]:
+    """The ``[schedule]`` table: ``ScheduleFactors`` fields of the schedule missions (network sweeps), each a
+    number in its range (``cycles.synth.schedule.SCHEDULE_RANGES``)."""
+    if not isinstance(table, Mapping):
+        raise SpecError(f"{origin}: [schedule] must be a table of ScheduleFactors fields")
+    if not table:
+        return {}
+    try:
+        schedule_from_mapping(table)
+    except ScheduleFactorError as e:
+        raise SpecError(f"{origin}: [schedule]: {e}") from None
+    return {k: float(v) for k, v in table.items()}
 
 
 def _parse_mission_base(origin: str, table: Any) -> dict[str, Any]:
