@@ -76,4 +76,6 @@ def wide(block_rows: pd.DataFrame, blk) -> pd.DataFrame:
         if k < blk.n_trips - 1:
             for c in ("soc_end", "charged_kwh", "max_current_a"):
                 cols[f"layover{k + 1}_{c}"] = r[f"layover_{c}"].to_numpy()
+            # each sample's own layover (its late arrival shortens it): sizing's replay charges for this long
+            cols[f"layover{k + 1}_duration_s"] = r["layover_s"].to_numpy()
     return pd.DataFrame(cols)

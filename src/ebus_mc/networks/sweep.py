@@ -12,9 +12,14 @@ For each block, in order of its trips:
   every run, ``model.bucket_s``), so a network compiles one executable per bucket, not per trip; the padding
   is inactive and never stepped through (``model.simulate``'s active blocks): it does not change a trip's
   outputs;
-- the layover to the next trip (its scheduled departure minus this arrival; a deadhead's time counts as
-  standstill) draws the auxiliaries (``layover_aux_kw``) and, at a stop with a charger (``chargers``:
-  stop_id -> kW), charges by ``sizing.charging.layover`` (the rules of ``ebus-mc block``).
+- the layover to the next trip, per sample: the scheduled gap (the next departure minus this arrival; a
+  deadhead's time counts as standstill) less the sample's lateness at this arrival, at least 0; the lateness
+  is the trip's late start plus its own mission's lateness at its last stop (``behind_schedule_s``, clipped at
+  0), and what the gap cannot absorb is the next trip's late start (its mission keeps its running times: the
+  energy is the same, the lateness carries on). The layover draws the auxiliaries (``layover_aux_kw``) and,
+  at a stop with a charger (``chargers``: stop_id -> kW), charges by ``sizing.charging.layover`` (the rules
+  of ``ebus-mc block``) for its own length; sizing's replay (``sizing.analysis.replay``) uses the same
+  per-sample lengths.
 
 A trip whose mission cannot be made (the synthesizer refuses it) gets status ``no_mission`` for every
 sample, and so do the block's later trips: the block counts as infeasible, it is never dropped.
@@ -28,8 +33,10 @@ while a run holds it, as sweeps are)::
 
     trips.parquet          per trip and sample: block_id, position, trip_id, route_id, route_short_name,
                            direction_id, sample, variant, status, energy_kwh, energy_per_km_kwh, distance_km,
-                           duration_s, peak_power_kw, soc_start, soc_end, soc_min, min_voltage_v, layover_s,
-                           layover_soc_end, layover_charged_kwh
+                           duration_s, peak_power_kw, soc_start, soc_end, soc_min, min_voltage_v,
+                           behind_schedule_s (the mission's own lateness at its last stop), start_late_s,
+                           end_late_s (start_late_s + behind_schedule_s), layover_scheduled_s, layover_s (the
+                           sample's), layover_charger_kw, layover_soc_end, layover_charged_kwh, deadhead_m, ...
     blocks.parquet         per block and sample: block_id, sample, trips, soc_trip_end (SOC at every trip end),
                            min_soc, feasible, trips_completed, first_failing_trip, required_usable_kwh, status
     network_summary.json   per route and direction: p5/p50/p95 kWh/km and kWh per trip; per block: P(finish),
@@ -111,6 +118,10 @@ def spec_schedule(spec, overrides: Mapping[str, float] | None = None):
     road = {"max_speed_kmh": float(base["speed_limit_kmh"])} if "speed_limit_kmh" in base else {}
     return schedule_from_mapping({**road, **dict(spec.schedule_base), **dict(overrides or {})}, ScheduleFactors())
 
+
+#: The rules of a block's day (a resumed folder of another version is refused): 2, a late arrival shortens the
+#: layover after it and what the layover cannot absorb starts the next trip late.
+DAY_VERSION = 2
 
 #: Blocks a task (one chunk file, one Dask task): their trips run side by side in the engine.
 GROUP_BLOCKS = 32
@@ -265,6 +276,7 @@ class _Block:
         dh = job.net.blocks.set_index("trip_id")["deadhead_m"]
         self.deadhead_m = [float(dh.at[t]) if t in dh.index else 0.0 for t in self.trip_ids]
         self.soc = np.full(job.n, st.depot_soc)
+        self.start_late = np.zeros(job.n)   # the current trip's late start (s): lateness its layover could not take
         self.k = 0                  # the next trip (position)
         self.recs: list[pd.DataFrame] = []
         self.broken: str | None = None
@@ -391,12 +403,20 @@ def _finish_trip(job: _Job, b: _Block, result, mission_s: float) -> None:
         rec["behind_schedule_s"] = np.nan
     rec["mission_s"], rec["engine_s"] = mission_s, b.engine_s   # wall time of this trip's parts
     rec["call_fill"] = float(np.mean(b.fill)) if b.fill else np.nan
+    # lateness at the last stop: the late start carried in plus the trip's own (its mission keeps its running
+    # times, so a late start is not made up); no mission: none
+    rec["start_late_s"] = b.start_late
+    end_late = b.start_late + np.maximum(np.nan_to_num(rec["behind_schedule_s"].to_numpy(np.float64), nan=0.0), 0.0)
+    rec["end_late_s"] = end_late
     soc_next = rec["soc_end"].to_numpy(dtype=np.float64)
     if k < len(b.trip_ids) - 1:
-        dur = b.blk.layover_s[k]
+        gap = b.blk.layover_s[k]
+        dur = np.maximum(gap - end_late, 0.0)    # a late arrival shortens the layover ...
+        b.start_late = np.maximum(end_late - gap, 0.0)   # ... and what it cannot absorb starts the next trip late
         lay = layover(np.nan_to_num(soc_next, nan=0.0), dur, b.powers[k] * 1e3, st.layover_aux_kw * 1e3, b.pack,
                       soc_max=b.blk.soc_max)
         ok_soc = np.isfinite(soc_next)
+        rec["layover_scheduled_s"] = gap
         rec["layover_s"] = dur
         rec["layover_charger_kw"] = b.powers[k]
         rec["layover_soc_end"] = np.where(ok_soc, lay.soc, np.nan)
@@ -404,8 +424,8 @@ def _finish_trip(job: _Job, b: _Block, result, mission_s: float) -> None:
         rec["layover_max_current_a"] = np.where(ok_soc, lay.max_current_a, np.nan)
         soc_next = rec["layover_soc_end"].to_numpy()
     else:
-        for c in ("layover_s", "layover_charger_kw", "layover_soc_end", "layover_charged_kwh",
-                  "layover_max_current_a"):
+        for c in ("layover_scheduled_s", "layover_s", "layover_charger_kw", "layover_soc_end",
+                  "layover_charged_kwh", "layover_max_current_a"):
             rec[c] = np.nan
     for f in b.per_trip:
         rec[f"factor.{f}"] = b.tables[k][f].to_numpy()
@@ -535,7 +555,8 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
                                         for k in ("trips", "stop_times", "elevation", "blocks")}),
         "spec": spec.to_dict(), "sampler": sampler, "seed": int(seed), "n": int(n),
         "params": to_flat_dict(params), "settings": dataclasses.asdict(settings), "schedule": sch.to_dict(),
-        "style": dataclasses.asdict(style), "schedule_version": SCHEDULE_VERSION, "blocks": [b for _, b, _ in items],
+        "style": dataclasses.asdict(style), "schedule_version": SCHEDULE_VERSION,
+        "day_version": DAY_VERSION, "blocks": [b for _, b, _ in items],
         "group_size": int(group_size),
         "config": {"dt": config.dt, "integrator": config.integrator, "trace_dt": config.trace_dt},
     }
@@ -571,7 +592,8 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     for c in ("route_id", "route_short_name", "direction_id"):
         trips[c] = info.loc[trips["trip_id"], c].to_numpy()
     trips = trips[["block_id", "position", "trip_id", "route_id", "route_short_name", "direction_id", "sample",
-                   "variant", *TRIP_COLUMNS, "behind_schedule_s", "layover_s", "layover_charger_kw",
+                   "variant", *TRIP_COLUMNS, "behind_schedule_s", "start_late_s", "end_late_s",
+                   "layover_scheduled_s", "layover_s", "layover_charger_kw",
                    "layover_soc_end", "layover_charged_kwh", "deadhead_m"]
                   + [c for c in trips.columns if c.startswith("factor.")]
                   + [c for c in trips.columns if c.startswith("pack_") or c in ("capacity_kwh",

@@ -119,6 +119,10 @@ def replay(samples: pd.DataFrame, block: Block, pack: Pack, charger_kw, *, socs:
     d_min = trip_matrix(samples, block, "soc_min").astype(float) - start0
     ok = trip_matrix(samples, block, "status").astype(str) == "ok"
     n, k_all, floor = len(samples), block.n_trips, block.floor_soc
+    # a layover's duration: the block's, or each sample's own where the rows carry it (a network block's late
+    # arrivals shorten its layovers: layoverK_duration_s)
+    durations = [samples[f"layover{k + 1}_duration_s"].to_numpy(dtype=float) if f"layover{k + 1}_duration_s" in samples
+                 else None for k in range(k_all - 1)]
     parts: dict[str, list] = {}
     for a in range(0, max(n, 1), chunk):
         sl = slice(a, min(a + chunk, n))
@@ -139,7 +143,8 @@ def replay(samples: pd.DataFrame, block: Block, pack: Pack, charger_kw, *, socs:
                     rec[key].append(v)
             if k < k_all - 1:
                 power = p_w if block.charging[k] else np.zeros_like(p_w)
-                soc = layover(end, block.layover_s[k], power, block.layover_aux_kw * 1e3, sub,
+                dur = block.layover_s[k] if durations[k] is None else durations[k][sl]
+                soc = layover(end, dur, power, block.layover_aux_kw * 1e3, sub,
                               soc_max=block.soc_max).soc
                 low = np.fmin(low, soc)
         out = {"trips_completed": done, "feasible": done == k_all, "min_soc": low}
