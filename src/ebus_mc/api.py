@@ -194,11 +194,13 @@ def network(net, vehicle=None, spec="paper-2018", overrides: Mapping[str, Any] |
             variants: int = 4, blocks: list[str] | None = None, date: str | None = None,
             elevation: str | os.PathLike | None = None, dem: str | os.PathLike | None = None,
             dt: float | None = None, progress: bool = False, overwrite: bool = False,
-            workers: int | None = None, scheduler: str | None = None) -> NetworkResult:
+            workers: int | None = None, scheduler: str | None = None,
+            schedule: Mapping[str, float] | None = None) -> NetworkResult:
     """Every trip and block of a network, ``n`` samples each, as ``ebus-mc network sweep``; returns it read back.
 
     ``net``: a network folder (``ebus-mc network import``), a ``Network``, or a GTFS feed (imported for
-    ``date`` with ``elevation``/``dem``, not written). ``chargers``: {stop_id: kW}. docs/network.md.
+    ``date`` with ``elevation``/``dem``, not written). ``chargers``: {stop_id: kW}. ``schedule``: schedule
+    factors replacing the spec's ``[schedule]`` (as the sweep's flags). docs/network.md.
     """
     from .networks.gtfs import import_feed
     from .networks.sweep import NetworkSettings, run_network, with_battery_kwh
@@ -216,6 +218,7 @@ def network(net, vehicle=None, spec="paper-2018", overrides: Mapping[str, Any] |
     settings = NetworkSettings(chargers=tuple((str(k), float(v)) for k, v in (chargers or {}).items()),
                                variants=variants)
     folder = run_network(net, s, n=n, sampler=sampler, seed=seed, out_dir=out, params=params,
-                         config=_config(dt, "semi-implicit"), settings=settings, block_ids=blocks,
-                         overwrite=overwrite, progress=progress, workers=workers, scheduler=scheduler)
+                         config=_config(dt, "semi-implicit"), settings=settings, schedule=schedule,
+                         block_ids=blocks, overwrite=overwrite, progress=progress, workers=workers,
+                         scheduler=scheduler)
     return load_network_sweep(folder)

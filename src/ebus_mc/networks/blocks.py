@@ -9,8 +9,8 @@ The forming rule (``BlockRule``), for the trips without a block, in order of dep
    plus the minimum layover;
 3. else a new vehicle takes it.
 
-The deadhead's distance and time are kept (``deadhead_m``, ``deadhead_s``); the network sweep counts the
-deadhead time as standstill (its driving energy is not simulated).
+The deadhead's distance and time are kept (``deadhead_m``, ``deadhead_s``); the network sweep drives it
+(``missions.deadhead_mission``, ``sweep``). Given blocks (the feed's, a CSV) have no deadhead distance.
 A planner's ``blocks.csv`` (``block_id, trip_id``, in order) replaces the feed's and the formed blocks.
 """
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pandas as pd
 
 from .tables import Network
@@ -60,8 +61,13 @@ def sizing_block(net: Network, block_id: str, trip_ids: list[str], st: NetworkSe
                  per_block=tuple(st.per_block_factors)), powers
 
 
-def wide(block_rows: pd.DataFrame, blk) -> pd.DataFrame:
-    """A block's long rows (one a trip and sample) as ``ebus-mc block``'s samples (one row a sample)."""
+def wide(block_rows: pd.DataFrame, blk, deadhead_rows: pd.DataFrame | None = None) -> pd.DataFrame:
+    """A block's long rows (one a trip and sample) as ``ebus-mc block``'s samples (one row a sample).
+
+    A deadhead driven before trip k + 1 (``deadhead_rows``, deadheads.parquet's rows of the block) belongs to
+    layover k: ``layoverK_deadhead_kwh`` / ``_km`` (its battery energy and distance) and ``_dsoc`` (its SOC
+    change, which sizing's replay adds after the layover's standstill); a sample whose deadhead did not run
+    cleanly gets the next trip's status ``deadhead_<status>`` (its block is not feasible)."""
     from ..sizing.charging import Pack
 
     rows = block_rows.sort_values(["position", "sample"])
@@ -78,4 +84,14 @@ def wide(block_rows: pd.DataFrame, blk) -> pd.DataFrame:
                 cols[f"layover{k + 1}_{c}"] = r[f"layover_{c}"].to_numpy()
             # each sample's own layover (its late arrival shortens it): sizing's replay charges for this long
             cols[f"layover{k + 1}_duration_s"] = r["layover_s"].to_numpy()
+    if deadhead_rows is not None and len(deadhead_rows):
+        for pos, d in deadhead_rows.groupby("position"):
+            d = d.sort_values("sample")
+            k = int(pos) - 1   # the layover after trip pos - 1 (1-based: layover pos)
+            cols[f"layover{k + 1}_deadhead_kwh"] = d["energy_kwh"].to_numpy(dtype=float)
+            cols[f"layover{k + 1}_deadhead_km"] = d["distance_km"].to_numpy(dtype=float)
+            cols[f"layover{k + 1}_deadhead_dsoc"] = (d["soc_end"] - d["soc_start"]).to_numpy(dtype=float)
+            status = d["status"].to_numpy().astype(str)
+            nxt = cols[f"trip{k + 2}_status"].astype(str)
+            cols[f"trip{k + 2}_status"] = np.where(status == "ok", nxt, np.char.add("deadhead_", status))
     return pd.DataFrame(cols)

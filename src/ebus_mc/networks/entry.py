@@ -19,12 +19,14 @@ from typing import Any
 @dataclasses.dataclass(frozen=True)
 class NetworkResult:
     """A network sweep read back: ``summary`` (network_summary.json), ``trips`` (trips.parquet, one row a trip
-    and sample), ``blocks`` (blocks.parquet, one row a block and sample) and the folder."""
+    and sample), ``blocks`` (blocks.parquet, one row a block and sample), the folder, and ``deadheads``
+    (deadheads.parquet, one row a driven deadhead and sample; None for a folder written without it)."""
 
     summary: dict
     trips: Any
     blocks: Any
     folder: Path
+    deadheads: Any = None
 
 
 def load_network_sweep(folder: str | os.PathLike) -> NetworkResult:
@@ -33,5 +35,6 @@ def load_network_sweep(folder: str | os.PathLike) -> NetworkResult:
     f = Path(folder)
     return NetworkResult(summary=json.loads((f / "network_summary.json").read_text()),
                          trips=pd.read_parquet(f / "trips.parquet"), blocks=pd.read_parquet(f / "blocks.parquet"),
-                         folder=f)
+                         folder=f, deadheads=pd.read_parquet(f / "deadheads.parquet")
+                         if (f / "deadheads.parquet").is_file() else None)
 

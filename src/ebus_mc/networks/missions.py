@@ -110,8 +110,6 @@ def _capped(v: np.ndarray, cap: float) -> np.ndarray:
 def schedule_mission(net: Network, trip_id: str, factors: MissionFactors | None = None, seed: int = 0,
                      schedule: ScheduleFactors | None = None, params=None, name: str | None = None) -> Cycle:
     """The trip as a mission on its timetable (module docstring), deterministic for ``seed``."""
-    from scipy.optimize import brentq
-
     f = dataclasses.replace(factors or network_factors(), initial_standstill_s=0.0, final_standstill_s=0.0,
                             target_mean_speed_kmh=None).validate()
     sch = (schedule or ScheduleFactors()).validate()
@@ -138,6 +136,64 @@ def schedule_mission(net: Network, trip_id: str, factors: MissionFactors | None 
                       for j in range(len(keep))])
     pos = pos[keep]
     pos[0] = 0
+    grade = trip_grade(net, trip, d0, float(pos[-1]), sch.elevation_window_m)
+    head = {"trip_id": trip_id, "route_id": trip["route_id"], "direction_id": int(trip["direction_id"])}
+    return timetable_mission(pos, arr_k, dep_k, grade, f, sch, seed, road, head, name or f"trip-{trip_id}",
+                             f"ebus_mc.networks.schedule_mission({trip_id!r}, seed={seed})")
+
+
+def terminus_elevation(net: Network, trip_id: str, end: bool, window_m: float) -> float | None:
+    """The elevation (m) of a trip's first (``end`` False) or last stop on its shape's profile, smoothed as the
+    trips' grade is; None where the shape has no elevation."""
+    from ..cycles.missions.conditioning import elevation_profile
+
+    trip = net.trip(trip_id)
+    e = net.elevation_of(trip["shape_id"])
+    if e is None or len(e) < 2:
+        return None
+    x, h = elevation_profile(e["dist_m"].to_numpy(float), e["elevation_m"].to_numpy(float), window_m)
+    d = net.stops_of(trip_id)["dist_m"].to_numpy(float)
+    return float(np.interp(d[-1] if end else d[0], x, h))
+
+
+def deadhead_mission(net: Network, from_trip: str, to_trip: str, distance_m: float, duration_s: float,
+                     factors: MissionFactors | None = None, seed: int = 0, schedule: ScheduleFactors | None = None,
+                     params=None) -> Cycle:
+    """The empty run of a block from ``from_trip``'s last stop to ``to_trip``'s first: one stretch of
+    ``distance_m`` from standstill to standstill in ``duration_s`` (the block rule's distance and time), made
+    as a trip is (``timetable_mission``: the same style, planner and road limit) without signal stops and
+    without the traffic spread (its time is the rule's estimate, not a timetable's). Grade: constant, from the
+    elevation of the one terminus to the other's where both trips' shapes have elevations (``meta["grade"]``
+    "termini"), else flat ("flat"). Deterministic for ``seed``."""
+    f = dataclasses.replace(factors or network_factors(), initial_standstill_s=0.0, final_standstill_s=0.0,
+                            target_mean_speed_kmh=None).validate()
+    sch = dataclasses.replace(schedule or ScheduleFactors(), running_time_cv=0.0, signal_stops_per_km=0.0).validate()
+    length = int(round(float(distance_m)))
+    if length < MIN_SEGMENT_M or not (duration_s > 0 and math.isfinite(duration_s)):
+        raise NetworkError(f"deadhead {from_trip!r} -> {to_trip!r}: {distance_m!r} m in {duration_s!r} s cannot be "
+                           f"driven (expected at least {MIN_SEGMENT_M} m in a time > 0)")
+    h0 = terminus_elevation(net, from_trip, True, sch.elevation_window_m)
+    h1 = terminus_elevation(net, to_trip, False, sch.elevation_window_m)
+    rise = None if h0 is None or h1 is None else h1 - h0
+    g = 0.0 if rise is None else rise / length
+    grade = (np.array([0.0, float(length)]), np.array([g, g]))
+    a, b = net.trip(from_trip), net.trip(to_trip)
+    head = {"deadhead_from_trip": from_trip, "deadhead_to_trip": to_trip, "from_stop_id": str(a["last_stop_id"]),
+            "to_stop_id": str(b["first_stop_id"]), "grade": "flat" if rise is None else "termini",
+            "rise_m": None if rise is None else round(rise, 3)}
+    times = np.array([0.0, float(duration_s)])
+    return timetable_mission(np.array([0, length]), times, times, grade, f, sch, int(seed), planner.road_load(params),
+                             head, f"deadhead-{from_trip}-{to_trip}",
+                             f"ebus_mc.networks.deadhead_mission({from_trip!r}, {to_trip!r}, seed={seed})")
+
+
+def timetable_mission(pos: np.ndarray, arr_k: np.ndarray, dep_k: np.ndarray, grade_xy, f: MissionFactors,
+                      sch: ScheduleFactors, seed: int, road, head: dict, name: str, source: str) -> Cycle:
+    """A mission through stops at ``pos`` (m from the first, integers) with arrival and departure times
+    ``arr_k``, ``dep_k`` (s) and the grade ``grade_xy`` = (distance_m, grade), steps 1-5 of the module
+    docstring; ``f`` and ``sch`` validated; ``head`` goes into ``meta`` (the trip's ids)."""
+    from scipy.optimize import brentq
+
     length_m = int(pos[-1])
     n_seg = len(pos) - 1
 
@@ -177,7 +233,7 @@ def schedule_mission(net: Network, trip_id: str, factors: MissionFactors | None 
     seg_of_sub = np.asarray(seg_of_sub)
 
     xg = np.arange(length_m + 1, dtype=float) * planner.PLAN_DX_M
-    gx, gtab = trip_grade(net, trip, d0, float(length_m), sch.elevation_window_m)
+    gx, gtab = grade_xy
     grade = np.interp(xg, gx, gtab)
     # the road's limit is not in a timetable: the driver may go up to max_speed_kmh where the schedule needs it
     f_lim = dataclasses.replace(f, speed_limit_kmh=sch.max_speed_kmh, zone_length_km=0.0)
@@ -250,7 +306,7 @@ def schedule_mission(net: Network, trip_id: str, factors: MissionFactors | None 
     aux = profiles.aux_profile(f, t.size, f.dt_s, profiles.stream_rng(seed, "aux"))
     meta = {
         "schedule_version": SCHEDULE_VERSION, "synth_version": planner.SYNTH_VERSION, "seed": seed,
-        "trip_id": trip_id, "route_id": trip["route_id"], "direction_id": int(trip["direction_id"]),
+        **head,
         "factors": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(f).items()},
         "schedule": sch.to_dict(),
         "stop_positions_m": [int(p) for p in pos],
@@ -266,6 +322,6 @@ def schedule_mission(net: Network, trip_id: str, factors: MissionFactors | None 
         "scheduled_duration_s": float(arr_k[-1] - dep_k[0]),
         "smoothing_window_s": round(width * f.dt_s, 6),
     }
-    return Cycle(name=name or f"trip-{trip_id}", time_s=t, speed_mps=speed, grade_distance_m=gx, grade=gtab,
-                 aux_power_w=aux, stop=stop, source=f"ebus_mc.networks.schedule_mission({trip_id!r}, seed={seed})",
+    return Cycle(name=name, time_s=t, speed_mps=speed, grade_distance_m=gx, grade=gtab,
+                 aux_power_w=aux, stop=stop, source=source,
                  synthesized=True, meta=meta)

@@ -35,8 +35,9 @@ def route_summary(trips: pd.DataFrame) -> list[dict]:
 
 
 def summarize(net, trips: pd.DataFrame, settings, block_ids: list[str], params, seed: int = 0,
-              n_boot: int = 200) -> tuple[pd.DataFrame, dict]:
-    """(blocks.parquet rows, network_summary.json) of a network sweep's trip rows."""
+              n_boot: int = 200, deadheads: pd.DataFrame | None = None) -> tuple[pd.DataFrame, dict]:
+    """(blocks.parquet rows, network_summary.json) of a network sweep's trip rows and deadhead rows (counted in
+    their blocks' energy and feasibility, not in the routes')."""
     from ..sizing.analysis import block_outcomes, size
     from .day import sizing_block, wide
 
@@ -44,10 +45,11 @@ def summarize(net, trips: pd.DataFrame, settings, block_ids: list[str], params, 
     all_blocks = net.block_trips()
     rows, per_block = [], []
     by_block = {b: g for b, g in trips.groupby("block_id", sort=False)}
+    dh_of = {} if deadheads is None else {b: g for b, g in deadheads.groupby("block_id", sort=False)}
     for b in block_ids:
         ids = all_blocks[b]
         blk, powers = sizing_block(net, b, ids, settings)
-        samples = wide(by_block[b], blk)
+        samples = wide(by_block[b], blk, dh_of.get(b))
         outcomes = block_outcomes(samples, blk)
         full = pd.concat([samples, outcomes], axis=1)
         sized = size(full, blk, ocv, n_boot=n_boot, seed=seed)
@@ -60,6 +62,8 @@ def summarize(net, trips: pd.DataFrame, settings, block_ids: list[str], params, 
             "block_id": b, "trips": ids, "routes": sorted({str(t.at[i, "route_short_name"]) for i in ids}),
             "start_s": float(t.at[ids[0], "start_s"]), "end_s": float(t.at[ids[-1], "end_s"]),
             "distance_km": float(t.loc[ids, "distance_m"].sum() / 1000.0),
+            "deadheads": int(len(dh_of[b]["position"].unique())) if b in dh_of else 0,
+            "deadhead_km": float(dh_of[b].groupby("position")["distance_km"].median().sum()) if b in dh_of else 0.0,
             "chargers_kw": [p for p in powers], "p_finish": sized["p_feasible"],
             "infeasible_why": {str(k): int(v) for k, v in bad.value_counts().items()},
             "energy_per_km_kwh": _q(_block_per_km(samples, blk)),
@@ -76,11 +80,15 @@ def summarize(net, trips: pd.DataFrame, settings, block_ids: list[str], params, 
 
 
 def _block_per_km(samples: pd.DataFrame, blk) -> np.ndarray:
-    """A block's energy per km (trips' battery energy plus what its layovers drew, over its distance);
-    NaN for a sample with a trip not ok."""
+    """A block's energy per km (trips' and deadheads' battery energy plus what its layovers drew, over the
+    distance driven, deadheads included); NaN for a sample with a trip (or the deadhead before it) not ok."""
     k_all = blk.n_trips
     e = sum(samples[f"trip{k + 1}_energy_kwh"].to_numpy(float) for k in range(k_all))
     lay = sum((-samples[f"layover{k + 1}_charged_kwh"].to_numpy(float)) for k in range(k_all - 1)) if k_all > 1 else 0.0
     d = sum(samples[f"trip{k + 1}_distance_km"].to_numpy(float) for k in range(k_all))
+    for k in range(k_all - 1):
+        if f"layover{k + 1}_deadhead_kwh" in samples:
+            e = e + samples[f"layover{k + 1}_deadhead_kwh"].to_numpy(float)
+            d = d + samples[f"layover{k + 1}_deadhead_km"].to_numpy(float)
     ok = np.all([samples[f"trip{k + 1}_status"].to_numpy() == "ok" for k in range(k_all)], axis=0)
     return np.where(ok, (e + lay) / np.maximum(d, 1e-9), np.nan)

@@ -12,14 +12,19 @@ For each block, in order of its trips:
   every run, ``model.bucket_s``), so a network compiles one executable per bucket, not per trip; the padding
   is inactive and never stepped through (``model.simulate``'s active blocks): it does not change a trip's
   outputs;
-- the layover to the next trip, per sample: the scheduled gap (the next departure minus this arrival; a
-  deadhead's time counts as standstill) less the sample's lateness at this arrival, at least 0; the lateness
+- the layover to the next trip, per sample: the scheduled gap (the next departure minus this arrival, less
+  a deadhead's time) less the sample's lateness at this arrival, at least 0; the lateness
   is the trip's late start plus its own mission's lateness at its last stop (``behind_schedule_s``, clipped at
   0), and what the gap cannot absorb is the next trip's late start (its mission keeps its running times: the
   energy is the same, the lateness carries on). The layover draws the auxiliaries (``layover_aux_kw``) and,
   at a stop with a charger (``chargers``: stop_id -> kW), charges by ``sizing.charging.layover`` (the rules
   of ``ebus-mc block``) for its own length; sizing's replay (``sizing.analysis.replay``) uses the same
-  per-sample lengths.
+  per-sample lengths;
+- a deadhead to the next trip (a formed block's, ``deadhead_m`` > 0) is driven after the layover's
+  standstill: ``missions.deadhead_mission`` (its distance in its time; seeds ``deadhead_seed``), in the same
+  engine calls as the trips, with the next trip's factors; the next trip starts where it left the SOC and
+  as late as it arrived. Its rows are deadheads.parquet, counted in the block's energy and feasibility
+  (``summary``, ``day.wide``), not in the routes'.
 
 A trip whose mission cannot be made (the synthesizer refuses it) gets status ``no_mission`` for every
 sample, and so do the block's later trips: the block counts as infeasible, it is never dropped.
@@ -37,6 +42,9 @@ while a run holds it, as sweeps are)::
                            behind_schedule_s (the mission's own lateness at its last stop), start_late_s,
                            end_late_s (start_late_s + behind_schedule_s), layover_scheduled_s, layover_s (the
                            sample's), layover_charger_kw, layover_soc_end, layover_charged_kwh, deadhead_m, ...
+    deadheads.parquet      per driven deadhead and sample (``DEADHEAD_COLUMNS``): block_id, position (of the trip
+                           it leads to), from_trip_id, trip_id, stops, grade, status, energy_kwh, distance_km,
+                           duration_s, SOC at start/end/min, lateness
     blocks.parquet         per block and sample: block_id, sample, trips, soc_trip_end (SOC at every trip end),
                            min_soc, feasible, trips_completed, first_failing_trip, required_usable_kwh, status
     network_summary.json   per route and direction: p5/p50/p95 kWh/km and kWh per trip; per block: P(finish),
@@ -120,8 +128,8 @@ def spec_schedule(spec, overrides: Mapping[str, float] | None = None):
 
 
 #: The rules of a block's day (a resumed folder of another version is refused): 2, a late arrival shortens the
-#: layover after it and what the layover cannot absorb starts the next trip late.
-DAY_VERSION = 2
+#: layover after it and what the layover cannot absorb starts the next trip late; 3, deadheads are driven.
+DAY_VERSION = 3
 
 #: Blocks a task (one chunk file, one Dask task): their trips run side by side in the engine.
 GROUP_BLOCKS = 32
@@ -273,12 +281,15 @@ class _Block:
                                                     block_seed(job.seed, b_index))
         self.pack = block_pack(self.blk, job.spec, job.params, self.block_table)
         self.per_block, self.per_trip = factor_scopes(job.spec, self.blk)
-        dh = job.net.blocks.set_index("trip_id")["deadhead_m"]
-        self.deadhead_m = [float(dh.at[t]) if t in dh.index else 0.0 for t in self.trip_ids]
+        dh = job.net.blocks.set_index("trip_id")
+        self.deadhead_m = [float(dh.at[t, "deadhead_m"]) if t in dh.index else 0.0 for t in self.trip_ids]
+        self.deadhead_s = [float(dh.at[t, "deadhead_s"]) if t in dh.index else 0.0 for t in self.trip_ids]
         self.soc = np.full(job.n, st.depot_soc)
-        self.start_late = np.zeros(job.n)   # the current trip's late start (s): lateness its layover could not take
+        self.start_late = np.zeros(job.n)   # the current leg's late start (s): lateness the layover could not take
         self.k = 0                  # the next trip (position)
+        self.in_deadhead = False    # the next leg is the deadhead before trip k
         self.recs: list[pd.DataFrame] = []
+        self.deadhead_recs: list[pd.DataFrame] = []
         self.broken: str | None = None
         self.pending: dict = {}     # variant -> engine outputs of the current trip
         self.engine_s = 0.0
@@ -287,6 +298,15 @@ class _Block:
     @property
     def done(self) -> bool:
         return self.k >= len(self.trip_ids)
+
+    def drives_deadhead(self, k: int) -> bool:
+        """A deadhead before trip ``k`` that is driven (a distance; a planner's blocks have none: 0 m, unknown)."""
+        return k > 0 and self.deadhead_m[k] > 0.0
+
+    @property
+    def leg(self) -> tuple:
+        """The key of the next leg's missions: ("deadhead" or "trip", block index, trip position)."""
+        return ("deadhead" if self.in_deadhead else "trip", self.b_index, self.k)
 
 
 def _make_missions(job: "_Job", tid: str) -> tuple[list | None, str | None, float]:
@@ -301,6 +321,28 @@ def _make_missions(job: "_Job", tid: str) -> tuple[list | None, str | None, floa
         return cycles, None, time.perf_counter() - t0
     except (MissionFactorError, NetworkError) as e:
         return None, f"no_mission: trip {tid}: {str(e).splitlines()[0]}", time.perf_counter() - t0
+
+
+def deadhead_seed(seed: int, trip_index: int, variant: int) -> int:
+    """The seed of variant ``variant`` of the deadhead before trip ``trip_index`` (its own stream)."""
+    return int(np.random.SeedSequence([int(seed), 15485863, int(trip_index), int(variant)]).generate_state(1)[0]
+               % (2**31 - 1))
+
+
+def _make_deadheads(job: "_Job", b: "_Block", k: int) -> tuple[list | None, str | None, float]:
+    """(the variants' missions of the deadhead before trip ``k`` of block ``b``, the no_mission reason, seconds)."""
+    from ..cycles.synth.factors import MissionFactorError
+    from . import missions
+
+    t0 = time.perf_counter()
+    a, c = b.trip_ids[k - 1], b.trip_ids[k]
+    try:
+        cycles = [missions.deadhead_mission(job.net, a, c, b.deadhead_m[k], b.deadhead_s[k], job.style,
+                                            deadhead_seed(job.seed, job.trip_index[c], v), job.schedule,
+                                            params=job.params) for v in range(job.settings.variants)]
+        return cycles, None, time.perf_counter() - t0
+    except (MissionFactorError, NetworkError) as e:
+        return None, f"no_mission: deadhead to trip {c}: {str(e).splitlines()[0]}", time.perf_counter() - t0
 
 
 def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
@@ -327,17 +369,19 @@ def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
         for k in range(longest):
             for b in blocks:
                 if k < len(b.trip_ids):
-                    made[(b.b_index, k)] = pool.submit(_make_missions, job, b.trip_ids[k])
+                    if b.drives_deadhead(k):
+                        made[("deadhead", b.b_index, k)] = pool.submit(_make_deadheads, job, b, k)
+                    made[("trip", b.b_index, k)] = pool.submit(_make_missions, job, b.trip_ids[k])
         while not all(b.done for b in blocks):
             ready = []   # (block, variant, its mission)
             for b in blocks:
                 if b.done:
                     continue
-                cycles, why, _ = made[(b.b_index, b.k)].result()
+                cycles, why, _ = made[b.leg].result()
                 if b.broken is None and why is not None:
                     b.broken = why
                 if b.broken is not None:
-                    _finish_trip(job, b, None, 0.0)
+                    (_finish_deadhead if b.in_deadhead else _finish_trip)(job, b, None, 0.0)
                     continue
                 for v in range(V):
                     if v not in b.pending and lanes_of[v].size:
@@ -366,17 +410,20 @@ def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
             finished = [b for b in {id(b): b for b, _, _ in chosen}.values()
                         if all(v in b.pending for v in range(V) if lanes_of[v].size)]
             for b in finished:
-                cycles = made[(b.b_index, b.k)].result()[0]
+                cycles, _, mission_s = made[b.leg].result()
                 res = {k: np.full(n, np.nan) for k in out}
                 stat = np.empty(n, dtype=object)
                 for v, (o, s_) in b.pending.items():
                     for k, x in o.items():
                         res[k][lanes_of[v]] = x
                     stat[lanes_of[v]] = s_
-                _finish_trip(job, b, (res, stat, cycles), made[(b.b_index, b.k)].result()[2])
+                (_finish_deadhead if b.in_deadhead else _finish_trip)(job, b, (res, stat, cycles), mission_s)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)   # an error: the missions not begun are not made
-    return pd.concat([_block_frame(job, b) for b in blocks], ignore_index=True)
+    # one chunk: the trips' rows (kind "trip") and the deadheads' (kind "deadhead"), split when the run is read
+    frames = [_block_frame(job, b).assign(kind="trip") for b in blocks]
+    frames += [d.assign(kind="deadhead") for b in blocks for d in b.deadhead_recs]
+    return pd.concat(frames, ignore_index=True)
 
 
 def _finish_trip(job: _Job, b: _Block, result, mission_s: float) -> None:
@@ -410,7 +457,8 @@ def _finish_trip(job: _Job, b: _Block, result, mission_s: float) -> None:
     rec["end_late_s"] = end_late
     soc_next = rec["soc_end"].to_numpy(dtype=np.float64)
     if k < len(b.trip_ids) - 1:
-        gap = b.blk.layover_s[k]
+        # the standstill: the scheduled gap, less a deadhead's time to the next trip (driven after it)
+        gap = b.blk.layover_s[k] - (b.deadhead_s[k + 1] if b.drives_deadhead(k + 1) else 0.0)
         dur = np.maximum(gap - end_late, 0.0)    # a late arrival shortens the layover ...
         b.start_late = np.maximum(end_late - gap, 0.0)   # ... and what it cannot absorb starts the next trip late
         lay = layover(np.nan_to_num(soc_next, nan=0.0), dur, b.powers[k] * 1e3, st.layover_aux_kw * 1e3, b.pack,
@@ -435,9 +483,57 @@ def _finish_trip(job: _Job, b: _Block, result, mission_s: float) -> None:
     rec.insert(0, "position", k)
     rec.insert(0, "block_id", b.block_id)
     rec["deadhead_m"] = b.deadhead_m[k]
+    rec["deadhead_s"] = b.deadhead_s[k]
     b.recs.append(rec)
     b.soc = soc_next
     b.k += 1
+    b.in_deadhead = not b.done and b.drives_deadhead(b.k)
+    b.pending = {}
+    b.engine_s = 0.0
+    b.fill = []
+
+
+#: deadheads.parquet's columns (one row a deadhead and sample)
+DEADHEAD_COLUMNS = ("block_id", "position", "from_trip_id", "trip_id", "from_stop_id", "to_stop_id", "grade",
+                    "sample", "variant", "status", "energy_kwh", "distance_km", "duration_s", "scheduled_s",
+                    "peak_power_kw", "soc_start", "soc_end", "soc_min", "min_voltage_v", "start_late_s",
+                    "end_late_s", "mission_s", "engine_s")
+
+
+def _finish_deadhead(job: _Job, b: _Block, result, mission_s: float) -> None:
+    """The rows of the deadhead before trip ``b.k`` from its engine outputs (None: no mission); the SOC and the
+    lateness carry on to the trip (it departs as the deadhead arrives)."""
+    n, k = job.n, b.k
+    variant = np.arange(n) % job.settings.variants
+    rec = pd.DataFrame({"sample": np.arange(n), "variant": variant, "soc_start": b.soc})
+    if result is not None:
+        res, status, cycles = result
+        rec["status"] = status.astype(str)
+        for name, col in (("energy_kwh", "net_battery_energy_kwh"), ("distance_km", "distance_km"),
+                          ("duration_s", "duration_s"), ("soc_end", "final_soc"), ("soc_min", "min_soc"),
+                          ("min_voltage_v", "min_voltage_v"), ("peak_power_kw", "peak_power_kw")):
+            rec[name] = np.asarray(res[col], dtype=np.float64)
+        own = np.asarray([max(c.meta["behind_schedule_s"][-1], 0.0) for c in cycles])[variant]
+        grade = cycles[0].meta["grade"]
+    else:
+        rec["status"] = "no_mission"
+        for name in ("energy_kwh", "distance_km", "duration_s", "soc_end", "soc_min", "min_voltage_v",
+                     "peak_power_kw"):
+            rec[name] = np.nan
+        own, grade = np.zeros(n), ""
+    a, c = job.net.trip(b.trip_ids[k - 1]), job.net.trip(b.trip_ids[k])
+    rec["start_late_s"] = b.start_late
+    rec["end_late_s"] = b.start_late + own
+    rec["scheduled_s"] = b.deadhead_s[k]
+    rec["mission_s"], rec["engine_s"] = mission_s, b.engine_s
+    for name, value in (("block_id", b.block_id), ("position", k), ("from_trip_id", b.trip_ids[k - 1]),
+                        ("trip_id", b.trip_ids[k]), ("from_stop_id", str(a["last_stop_id"])),
+                        ("to_stop_id", str(c["first_stop_id"])), ("grade", grade)):
+        rec[name] = value
+    b.deadhead_recs.append(rec[list(DEADHEAD_COLUMNS)])
+    b.soc = rec["soc_end"].to_numpy(dtype=np.float64)
+    b.start_late = rec["end_late_s"].to_numpy(dtype=np.float64)
+    b.in_deadhead = False
     b.pending = {}
     b.engine_s = 0.0
     b.fill = []
@@ -547,6 +643,9 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     groups = group_blocks(items, group_size, net)
     n_of = {b: len(ids) for _, b, ids in items}
     group_trips = {g: sum(n_of[b] for _, b in mem) for g, mem in groups}
+    dh = net.blocks.set_index("trip_id")["deadhead_m"]
+    dh_of = {b: sum(1 for t in ids[1:] if float(dh.get(t, 0.0)) > 0.0) for _, b, ids in items}
+    group_legs = {g: group_trips[g] + sum(dh_of[b] for _, b in mem) for g, mem in groups}   # rows / n of a chunk
     trip_index = {tid: i for i, tid in enumerate(net.trips["trip_id"])}
     run_settings = {
         "kind": "network", "model_sha256": model_fingerprint(),
@@ -566,7 +665,7 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
                       index_dirs=lambda d: [d / "blocks"], overwrite=overwrite, log=log)
     run_settings = start.settings
     store = ChunkStore(start.chunks_dir / "blocks", start.key, log=log)
-    todo = [g for g in groups if not store.verified(g[0], rows=n * group_trips[g[0]])]
+    todo = [g for g in groups if not store.verified(g[0], rows=n * group_legs[g[0]])]
     n_trips = sum(len(ids) for _, _, ids in items)
     done_trips = n_trips - sum(group_trips[g] for g, _ in todo)
     job = _Job(net, pspec, style, sch, params, config, n, sampler, seed, settings, trip_index,
@@ -581,12 +680,21 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
             store.write(it[0], rec)
             advance(n * group_trips[it[0]])
     t_ran = time.perf_counter()
-    trips = pd.concat([store.read(g) for g, _ in groups], ignore_index=True)
+    legs = pd.concat([store.read(g) for g, _ in groups], ignore_index=True)
     rank = {b: i for i, (_, b, _) in enumerate(items)}
-    trips = trips.sort_values(["block_id", "position", "sample"], key=lambda c: c.map(rank) if c.name == "block_id"
+
+    def in_order(df: pd.DataFrame) -> pd.DataFrame:
+        return df.sort_values(["block_id", "position", "sample"], key=lambda c: c.map(rank) if c.name == "block_id"
                               else c, kind="stable", ignore_index=True)
+
+    is_dh = legs["kind"] == "deadhead"
+    deadheads = (in_order(legs.loc[is_dh, list(DEADHEAD_COLUMNS)]) if is_dh.any()
+                 else pd.DataFrame({c: pd.Series(dtype=object) for c in DEADHEAD_COLUMNS}))
+    trips = in_order(legs[legs["kind"] == "trip"])   # its columns are chosen below
     ran = trips[trips["block_id"].isin(todo_blocks)].groupby(["block_id", "trip_id"])
-    part_s = {"missions_s": float(ran["mission_s"].first().sum()), "engine_s": float(ran["engine_s"].first().sum()),
+    ran_dh = deadheads[deadheads["block_id"].isin(todo_blocks)].groupby(["block_id", "trip_id"])
+    part_s = {"missions_s": float(ran["mission_s"].first().sum() + ran_dh["mission_s"].first().sum()),
+              "engine_s": float(ran["engine_s"].first().sum() + ran_dh["engine_s"].first().sum()),
               "engine_rows_a_call": job.slots, "engine_call_fill": float(ran["call_fill"].first().mean())}
     info = net.trips.set_index("trip_id")
     for c in ("route_id", "route_short_name", "direction_id"):
@@ -594,14 +702,16 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     trips = trips[["block_id", "position", "trip_id", "route_id", "route_short_name", "direction_id", "sample",
                    "variant", *TRIP_COLUMNS, "behind_schedule_s", "start_late_s", "end_late_s",
                    "layover_scheduled_s", "layover_s", "layover_charger_kw",
-                   "layover_soc_end", "layover_charged_kwh", "deadhead_m"]
+                   "layover_soc_end", "layover_charged_kwh", "deadhead_m", "deadhead_s"]
                   + [c for c in trips.columns if c.startswith("factor.")]
                   + [c for c in trips.columns if c.startswith("pack_") or c in ("capacity_kwh",
                                                                                "layover_max_current_a")]]
     trips.to_parquet(out / "trips.parquet", index=False)
+    deadheads.to_parquet(out / "deadheads.parquet", index=False)
     from .summary import summarize
 
-    blocks_df, summary = summarize(net, trips, settings, [b for _, b, _ in items], params, seed=seed)
+    blocks_df, summary = summarize(net, trips, settings, [b for _, b, _ in items], params, seed=seed,
+                                   deadheads=deadheads)
     blocks_df.to_parquet(out / "blocks.parquet", index=False)
     summary["settings"] = {"n": n, "sampler": sampler, "seed": seed, "spec": spec.name,
                            "network_settings": dataclasses.asdict(settings), "schedule": sch.to_dict(),

@@ -123,6 +123,8 @@ def replay(samples: pd.DataFrame, block: Block, pack: Pack, charger_kw, *, socs:
     # arrivals shorten its layovers: layoverK_duration_s)
     durations = [samples[f"layover{k + 1}_duration_s"].to_numpy(dtype=float) if f"layover{k + 1}_duration_s" in samples
                  else None for k in range(k_all - 1)]
+    deadhead = [samples[f"layover{k + 1}_deadhead_dsoc"].to_numpy(dtype=float)
+                if f"layover{k + 1}_deadhead_dsoc" in samples else None for k in range(k_all - 1)]
     parts: dict[str, list] = {}
     for a in range(0, max(n, 1), chunk):
         sl = slice(a, min(a + chunk, n))
@@ -146,6 +148,8 @@ def replay(samples: pd.DataFrame, block: Block, pack: Pack, charger_kw, *, socs:
                 dur = block.layover_s[k] if durations[k] is None else durations[k][sl]
                 soc = layover(end, dur, power, block.layover_aux_kw * 1e3, sub,
                               soc_max=block.soc_max).soc
+                if deadhead[k] is not None:   # a network block's deadhead after the standstill: its SOC change
+                    soc = soc + deadhead[k][sl]
                 low = np.fmin(low, soc)
         out = {"trips_completed": done, "feasible": done == k_all, "min_soc": low}
         if socs:
