@@ -391,7 +391,10 @@ def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
             by_bucket: dict[float, list] = {}
             for r in ready:
                 by_bucket.setdefault(bucket_of(r[2].duration_s), []).append(r)
-            bucket = max(by_bucket, key=lambda key: (len(by_bucket[key]), -key))
+            # deadheads first (short: cheap calls), so that their blocks' next trips share the others' calls;
+            # then the bucket most blocks are in
+            bucket = max(by_bucket, key=lambda key: (any(r[0].in_deadhead for r in by_bucket[key]),
+                                                     len(by_bucket[key]), -key))
             chosen = by_bucket[bucket][:job.slots]
             t0 = time.perf_counter()
             rows = pd.concat([b.tables[b.k].iloc[lanes_of[v]] for b, v, _ in chosen], ignore_index=True)
@@ -585,7 +588,8 @@ def with_battery_kwh(params, kwh: float):
 
 def run_network(net: Network, spec, *, n: int = 256, sampler: str = "sobol", seed: int = 0, out_dir,
                 params, config=None, settings: NetworkSettings | None = None,
-                schedule: Mapping[str, float] | None = None, block_ids: list[str] | None = None, overwrite: bool = False, progress: bool = True, log=None,
+                schedule: Mapping[str, float] | None = None, block_ids: list[str] | None = None,
+                overwrite: bool = False, progress: bool = True, log=None,
                 workers: int | None = None, scheduler: str | None = None, group_size: int = GROUP_BLOCKS,
                 call_lanes: int = CALL_LANES) -> Path:
     """Run every block of ``net`` (or ``block_ids``) ``n`` times into ``out_dir`` (see the module docstring);

@@ -142,7 +142,10 @@ def build_network_report(run_dir: str | Path, out_dir: str | Path | None = None,
                                       "soc_window": tuple(st.get("soc_window", (0.1, 0.9))),
                                       "per_block_factors": tuple(st.get("per_block_factors", ()))})
         blk, _ = sizing_block(net, worst["block_id"], worst["trips"], settings)
-        rows = wide(trips[trips["block_id"] == worst["block_id"]], blk)
+        dh_file = run / "deadheads.parquet"
+        dh = pd.read_parquet(dh_file) if dh_file.is_file() else None
+        rows = wide(trips[trips["block_id"] == worst["block_id"]], blk,
+                    None if dh is None else dh[dh["block_id"] == worst["block_id"]])
         rows = pd.concat([rows, block_outcomes(rows, blk)], axis=1)
         bs = BlockSweep(path=run, samples=rows, block=blk, manifest={}, ocv_coefficients=[], one_trip=False)
         sub = out / "blocks" / _safe(worst["block_id"])
