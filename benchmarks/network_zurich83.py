@@ -60,9 +60,9 @@ def main(argv=None) -> int:
 
     net = import_feed(FEED, elevation_csv=FEED / "shape_elevation.csv")
     _, style, _ = network_spec(load_spec("ztbus-zurich"))
-    from ebus_mc.networks.missions import ScheduleFactors
+    from ebus_mc.networks.sweep import spec_schedule
 
-    sch = ScheduleFactors(max_speed_kmh=float(dict(load_spec("ztbus-zurich").mission_base)["speed_limit_kmh"]))
+    sch = spec_schedule(load_spec("ztbus-zurich"))   # as a sweep: the road limit, the [schedule] table
     mission = load_mission(MISSION)
     params = load_params(vehicle="ztbus-19m")
     t0_local = (mission.meta["time_unix_start"] + UTC_OFFSET_S) % 86400
