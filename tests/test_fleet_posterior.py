@@ -204,3 +204,48 @@ def test_ztbus_log_reads_whole():
     early, late = log.split("2021-01-01")
     assert (early.n, late.n) == (321, 543)
     assert math.isclose(float(np.median(log.frame["kwh_per_km"])), 1.592, abs_tol=5e-4)  # README of the data
+
+
+def test_route_levels_anchor_network_routes_and_give_the_others_an_effect():
+    emu = FE.RouteEmulators(default=_toy_emulator(), by_route={"83": _toy_emulator()})
+    lv = FP.route_levels(["83", "33", "-", "72", "33"], emu)
+    assert lv.effects == ("33", "72") and lv.anchored == ("83",)
+    # its effect, anchored (0), a new route's (no route, or one the fit has not seen)
+    assert lv.index(["33", "72", "83", "-", "N1"]).tolist() == [0, 1, 2, 3, 3]
+    assert FP.route_levels(["83", "83", "-"], emu) is None  # one named route: nothing to tell apart
+    assert FP.route_levels(["33", "72"], _toy_emulator()).anchored == ()
+
+
+@pytest.mark.slow
+def test_route_effects_are_recovered_and_keep_the_anchored_route_unbiased():
+    """Records of three routes: route A runs on its own (network) missions, simulated as driven; B and C on
+    the stand-in missions, which miss them by known factors (exp(+0.18), exp(-0.04)). With route effects the
+    known effects lie in their 90 % intervals and route A's predicted median is its own; without them the
+    stand-in routes pull the bus's parameters, and route A's prediction, away from its truth."""
+    p = load_params(vehicle="ztbus-19m")
+    emu = FE.RouteEmulators(default=_toy_emulator(), by_route={"A": _toy_emulator()})
+    rng = np.random.default_rng(7)
+    n = 180
+    route = np.array(["A", "B", "C"] * (n // 3))
+    frame = pd.DataFrame({"passengers": rng.uniform(2, 35, n), "ambient_c": rng.uniform(-3, 33, n),
+                          "hours_per_km": rng.uniform(0.055, 0.08, n), "route": route})
+    truth = {"rolling_resistance": 0.009, "aux_base_w": 5000.0, "heating_w_per_k": 700.0}
+    effect = {"A": 0.0, "B": 0.18, "C": -0.04}
+    cov = FP._covariates(frame, emu)
+    tp = emu.at_covariates([0.0], [0.0])[0]
+    mu = np.asarray(FP.mean_energy(truth, cov, p, tp))
+    log_y = np.log(mu) + np.array([effect[r] for r in route]) + 0.04 * rng.standard_normal(n)
+    frame["kwh_per_km"] = np.exp(log_y)
+    free = tuple(truth)
+    with_effects = FP.fit(frame, emu, p, free=free, chains=2, warmup=150, samples=150, seed=1)
+    without = FP.fit(frame, emu, p, free=free, chains=2, warmup=150, samples=150, seed=1, route_effects=False)
+    assert with_effects.routes.effects == ("B", "C") and without.routes is None
+    for r in ("B", "C"):
+        lo, hi = np.quantile(with_effects.draws[FP.route_effect_name(r)], [0.05, 0.95])
+        assert lo <= effect[r] <= hi, (r, lo, hi)
+    a = frame[frame["route"] == "A"]
+    true_a = float(np.median(mu[route == "A"]))
+    med = {k: float(np.median(FP.predictive(post, a, emu, p)["mean_draws"]))
+           for k, post in (("with", with_effects), ("without", without))}
+    assert abs(med["with"] / true_a - 1) < 0.012, med
+    assert med["without"] / true_a - 1 > 0.03, med  # the stand-in routes' mean effect (+0.07) leaks into A

@@ -35,7 +35,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .fleet_posterior import FREE, SIGMA, PosteriorError, Prior
+from .fleet_posterior import FREE, ROUTE_SPREAD, SIGMA, PosteriorError, Prior, route_effect_name
 
 #: Files a calibration folder holds (``is_calibration_folder`` looks for the first two).
 FOLDER_FILES = ("diagnostics.json", "posterior.parquet", "vehicle.toml", "noise_spec.toml", "predictive.parquet",
@@ -61,6 +61,7 @@ class Settings:
     holdout_after: str | None = None
     temperature_range: bool = True      # the HVAC law over each mission's range (fleet_posterior.mission_temperatures)
     network: str | None = None          # a network folder (ebus-mc network import) whose routes give missions
+    route_effects: bool = True          # one effect a route on stand-in missions (fleet_posterior.RouteLevels)
     design_cache: str | None = None     # folder of cached design runs (fleet_emulator.DesignCache); None: none
 
 
@@ -95,7 +96,8 @@ def calibrate_fleet(records, spec, params, out_dir: str | Path, settings: Settin
     t_emu = time.perf_counter()
     say(f"NUTS {settings.chains} chains x ({settings.warmup} + {settings.samples})")
     post = FP.fit(train, emu, params, free=free, chains=settings.chains, warmup=settings.warmup,
-                  samples=settings.samples, seed=settings.seed, temperature_range=settings.temperature_range)
+                  samples=settings.samples, seed=settings.seed, temperature_range=settings.temperature_range,
+                  route_effects=settings.route_effects)
     t_nuts = time.perf_counter()
     pred_train = FP.predictive(post, train.frame, emu, params, seed=settings.seed + 1)
     checks = {"fitted": FP.prediction_check(pred_train, train.frame, "fitted missions")}
@@ -110,11 +112,12 @@ def calibrate_fleet(records, spec, params, out_dir: str | Path, settings: Settin
             "records": records.summary(), "fitted_missions": train.n,
             "holdout_missions": None if held is None else held.n, "holdout_after": settings.holdout_after,
             "free": list(free), "priors": {k: dataclasses.asdict(v) for k, v in post.priors.items()
-                                           if k in free or k == SIGMA},
+                                           if k in free or k == SIGMA
+                                           or (k == ROUTE_SPREAD and post.routes is not None)},
             "settings": dataclasses.asdict(settings), "emulator": emu.to_dict(),
             "route_missions": _route_missions(records.frame, train.frame, held, emu),
             "temperature": _temperature_summary(records.frame, settings.temperature_range),
-            "sampling": post.diagnostics, "prediction": checks, "per_route": _per_route(train.frame, pred_train)}
+            "sampling": post.diagnostics, "prediction": checks, "per_route": _per_route(train.frame, pred_train, post)}
     write_folder(out, post, emu, params, diag, train, held, pred_train, pred_held, spec=spec,
                  vehicle_name=vehicle_name, base_sources=base_sources)
     t_write = time.perf_counter()
@@ -199,13 +202,22 @@ def _json(x):
     return str(x)
 
 
-def _per_route(frame, pred) -> list[dict[str, Any]]:
+def _per_route(frame, pred, post=None) -> list[dict[str, Any]]:
+    """Per route of the fitted missions: measured and predicted median, coverage, and the route's effect
+    (``route_effect``: its posterior median on the log scale; ``anchored`` a route on its own network trips,
+    ``new`` one without an effect of its own)."""
     rows = []
+    levels = getattr(post, "routes", None)
     for route, idx in frame.groupby("route").indices.items():
         obs = pred["observed"][idx]
-        rows.append({"route": str(route), "missions": int(len(idx)), "measured_median": float(np.median(obs)),
-                     "predicted_median": float(np.median(pred["draws"][:, idx])),
-                     "coverage_90": float(np.mean((obs >= pred["p5"][idx]) & (obs <= pred["p95"][idx])))})
+        row = {"route": str(route), "missions": int(len(idx)), "measured_median": float(np.median(obs)),
+               "predicted_median": float(np.median(pred["draws"][:, idx])),
+               "coverage_90": float(np.mean((obs >= pred["p5"][idx]) & (obs <= pred["p95"][idx])))}
+        if levels is not None:
+            col = route_effect_name(str(route))
+            row["route_effect"] = (float(np.median(post.draws[col])) if col in post.draws else
+                                   "anchored" if str(route) in levels.anchored else "new")
+        rows.append(row)
     return sorted(rows, key=lambda r: -r["missions"])
 
 
@@ -385,7 +397,7 @@ def _figures(out: Path, post, draws, diag, train_frame, pred_train, held_frame, 
         fig = Figure(figsize=figsize)
         return fig, fig.subplots(rows, cols, **kw)
 
-    names = list(post.free) + [SIGMA]
+    names = list(post.free) + [SIGMA] + ([ROUTE_SPREAD] if post.routes is not None else [])
     units = {n: (FIELDS[FREE[n]].unit if n != "drivetrain_loss_scale" and n in FREE else "-") for n in names}
     cols = 3
     fig, axes = subplots(math.ceil(len(names) / cols), cols, figsize=(11, 3 * math.ceil(len(names) / cols)))

@@ -11,7 +11,16 @@ with a measured error), ``aux`` the model's own auxiliary law (``physics.auxilia
 mission's temperatures (``mission_temperatures``: the maximum-entropy density on the record's [min, max] with
 its mean; the mean alone where the record has no range), times the mission's measured hours per km, and sigma
 the mission-to-mission residual spread (log scale: a multiplicative spread). What the covariates do not explain
-(another route, traffic, a driver, a depot run, the share off the wire) is in sigma.
+(traffic, a driver, a depot run, the share off the wire) is in sigma.
+
+Route effects (``route_effects``, on by default): a record whose route runs on stand-in missions (the spec's
+missions, which stand for every route a network does not give) gets its route's effect b_r on the log scale,
+``log(y_i) ~ Normal(log(mu_i) + b_route(i), sigma)``, with ``b_r = tau z_r``, ``z_r ~ Normal(0, 1)`` (the
+non-centred form of ``b_r ~ Normal(0, tau)``) and the route-to-route spread tau half-normal. A route run on its
+own network trips is simulated as it is driven: no effect (it anchors the physical parameters when there is
+one). A record without a route (``"-"``), and in prediction a route the fit has not seen, takes a new route's
+effect: Normal(0, tau), so its likelihood's spread is ``sqrt(sigma^2 + tau^2)``. The effect is what the stand-in
+missions get wrong about a route (its stops, grades, speeds), one number a route, shrunk towards 0.
 
 Free parameters (``FREE``; ``--free`` names a subset, the others stay at the vehicle file's values):
 
@@ -77,6 +86,44 @@ DEFAULT_FREE = tuple(FREE)
 #: The residual spread's name (always sampled).
 SIGMA = "residual_sigma"
 
+#: The route-to-route spread's name (sampled with route effects) and the record's route when it has none.
+ROUTE_SPREAD = "route_spread"
+NO_ROUTE = "-"
+
+
+def route_effect_name(route: str) -> str:
+    """The draws' column of a route's effect (log scale)."""
+    return f"route_effect[{route}]"
+
+
+@dataclasses.dataclass(frozen=True)
+class RouteLevels:
+    """Which routes carry an effect: ``effects`` (routes of the fitted records on stand-in missions, one effect
+    each, in this order) and ``anchored`` (routes on their own network trips: no effect)."""
+
+    effects: tuple[str, ...]
+    anchored: tuple[str, ...] = ()
+
+    def index(self, routes) -> np.ndarray:
+        """(n,) int per record: i < len(effects) its route's effect, len(effects) anchored (effect 0),
+        len(effects) + 1 a new route's effect (no route, or a route the fit has not seen)."""
+        routes = np.asarray(routes).astype(str)
+        pos = {r: i for i, r in enumerate(self.effects)}
+        pos.update({r: len(self.effects) for r in self.anchored})
+        return np.array([pos.get(r, len(self.effects) + 1) if r != NO_ROUTE else len(self.effects) + 1
+                         for r in routes], dtype=np.int32)
+
+
+def route_levels(routes, emulator) -> RouteLevels | None:
+    """The route levels of a fit on records of ``routes``: a route the emulator runs on its own (network) trips
+    is anchored, every other named route gets an effect (sorted by name). None where the records name fewer than
+    two routes: one route's effect could not be told from the bus's own parameters."""
+    named = {str(r) for r in np.asarray(routes).astype(str)} - {NO_ROUTE}
+    if len(named) < 2:
+        return None
+    own = tuple(sorted(getattr(emulator, "by_route", {}) or {}))
+    return RouteLevels(effects=tuple(sorted(named - set(own))), anchored=own)
+
 
 def priors(params) -> dict[str, Prior]:
     """The prior of every free parameter, from the vehicle file's values (each with its reason)."""
@@ -109,6 +156,11 @@ def priors(params) -> dict[str, Prior]:
                                  "factor of ~2 either way"),
         SIGMA: Prior(0.0, 0.0, 0.0, None, "-", "half-normal, scale 0.25 on the log of energy per km: day-to-day "
                      "spreads of a bus's energy per km are 5-25 % (weakly informative)", half_normal_scale=0.25),
+        ROUTE_SPREAD: Prior(0.0, 0.0, 0.0, None, "-",
+                            "half-normal, scale 0.15 on the log of energy per km: the routes of one city differ in "
+                            "stop spacing, grades and speeds, and one stand-in route misses them by a few to some "
+                            "tens of per cent (weakly informative: 90 % of its mass below 0.25)",
+                            half_normal_scale=0.15),
     }
 
 
@@ -179,10 +231,12 @@ def mission_temperatures(mean_c, min_c, max_c, nodes: int = TEMPERATURE_NODES) -
     return np.where(has, np.where(has, lo, 0.0) + w * x, mean)
 
 
-def _covariates(frame, emulator: Emulator, temperature_range: bool = True) -> dict[str, Any]:
+def _covariates(frame, emulator: Emulator, temperature_range: bool = True,
+                levels: RouteLevels | None = None) -> dict[str, Any]:
     """The missions' covariates, with the emulator's polynomial evaluated at them (``Emulator.at_covariates``;
-    a ``RouteEmulators`` picks each mission's route), and the temperature nodes of the HVAC law
-    (``mission_temperatures``; with ``temperature_range`` False, or a frame without min/max, the mean)."""
+    a ``RouteEmulators`` picks each mission's route), the temperature nodes of the HVAC law
+    (``mission_temperatures``; with ``temperature_range`` False, or a frame without min/max, the mean) and, with
+    route ``levels``, each mission's route index (``RouteLevels.index``)."""
     pax, temp = frame["passengers"].to_numpy(float), frame["ambient_c"].to_numpy(float)
     routes = frame["route"].to_numpy(str) if "route" in frame else None
     _, b = emulator.at_covariates(pax, temp, routes)
@@ -191,8 +245,13 @@ def _covariates(frame, emulator: Emulator, temperature_range: bool = True) -> di
                                      frame["ambient_max_c"].to_numpy(float))
     else:
         nodes = temp[None, :]
-    return {"ambient_c": nodes.astype(np.float32), "hours_per_km": frame["hours_per_km"].to_numpy(np.float32),
-            "b": b.astype(np.float32)}
+    out = {"ambient_c": nodes.astype(np.float32), "hours_per_km": frame["hours_per_km"].to_numpy(np.float32),
+           "b": b.astype(np.float32)}
+    if levels is not None:
+        idx = levels.index(routes if routes is not None else np.full(len(frame), NO_ROUTE))
+        out["route_onehot"] = np.eye(len(levels.effects) + 2, dtype=np.float32)[idx]
+        out["route_new"] = (idx == len(levels.effects) + 1).astype(np.float32)
+    return out
 
 
 def mean_energy(theta: dict, cov: dict, params, theta_powers):
@@ -222,8 +281,10 @@ def mean_energy(theta: dict, cov: dict, params, theta_powers):
     return traction + aux_kw * jnp.asarray(cov["hours_per_km"])
 
 
-def numpyro_model(cov, log_y, *, free: tuple[str, ...], prior: dict[str, Prior], params, theta_powers):
-    """The numpyro model (module docstring); ``log_y`` None samples the prior predictive."""
+def numpyro_model(cov, log_y, *, free: tuple[str, ...], prior: dict[str, Prior], params, theta_powers,
+                  levels: RouteLevels | None = None):
+    """The numpyro model (module docstring); ``log_y`` None samples the prior predictive; ``levels`` None: no
+    route effects."""
     import jax.numpy as jnp
     import numpyro
     import numpyro.distributions as dist
@@ -237,7 +298,17 @@ def numpyro_model(cov, log_y, *, free: tuple[str, ...], prior: dict[str, Prior],
         theta[name] = numpyro.deterministic(name, jnp.exp(z))
     sigma = numpyro.sample(SIGMA, dist.HalfNormal(prior[SIGMA].half_normal_scale))
     mu = mean_energy(theta, cov, params, theta_powers)
-    numpyro.sample("log_y", dist.Normal(jnp.log(jnp.maximum(mu, 1e-3)), sigma), obs=log_y)
+    loc, scale = jnp.log(jnp.maximum(mu, 1e-3)), sigma
+    if levels is not None:
+        tau = numpyro.sample(ROUTE_SPREAD, dist.HalfNormal(prior[ROUTE_SPREAD].half_normal_scale))
+        b = jnp.zeros((0,))
+        if levels.effects:
+            z = numpyro.sample("route_z", dist.Normal(0.0, 1.0).expand([len(levels.effects)]).to_event(1))
+            b = numpyro.deterministic("route_effect", tau * z)
+        b_all = jnp.concatenate([b, jnp.zeros((2,))])          # anchored and new routes: 0 in the mean
+        loc = loc + cov["route_onehot"] @ b_all                # a product, not a gather: no scatter in the gradient
+        scale = jnp.sqrt(sigma ** 2 + tau ** 2 * cov["route_new"])  # a new route's effect, integrated out
+    numpyro.sample("log_y", dist.Normal(loc, scale), obs=log_y)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -248,10 +319,11 @@ class Posterior:
     priors: dict[str, Prior]
     seconds: dict[str, float]
     temperature_range: bool = True   # the HVAC law over each mission's min-max range (``mission_temperatures``)
+    routes: RouteLevels | None = None  # the route effects' levels; None: fitted without route effects
 
 
 def sampler(emulator: Emulator, params, *, free: Sequence[str], chains: int, warmup: int, samples: int,
-            target_accept: float = 0.9):
+            target_accept: float = 0.9, levels: RouteLevels | None = None):
     """numpyro's NUTS on ``numpyro_model`` (the prior, the free set and the emulator's structure bound), for
     ``run(key, covariates, log_y)``; the data are traced arguments, so one sampler compiles once for every data
     set of the same size."""
@@ -260,16 +332,17 @@ def sampler(emulator: Emulator, params, *, free: Sequence[str], chains: int, war
     from numpyro.infer import MCMC, NUTS
 
     tp = emulator.theta_powers
-    model = functools.partial(numpyro_model, free=tuple(free), prior=priors(params), params=params, theta_powers=tp)
+    model = functools.partial(numpyro_model, free=tuple(free), prior=priors(params), params=params, theta_powers=tp,
+                              levels=levels)
     return MCMC(NUTS(model, target_accept_prob=target_accept), num_warmup=warmup, num_samples=samples,
                 num_chains=chains, chain_method="vectorized", progress_bar=False, jit_model_args=True)
 
 
 def fit(records, emulator: Emulator, params, *, free: Sequence[str] | None = None, chains: int = 4,
         warmup: int = 1000, samples: int = 1000, seed: int = 0, target_accept: float = 0.9,
-        temperature_range: bool = True) -> Posterior:
+        temperature_range: bool = True, route_effects: bool = True) -> Posterior:
     """NUTS on the missions of ``records`` (a RecordsLog or its frame); ``temperature_range`` False drives the
-    HVAC law at the mission-mean temperature only."""
+    HVAC law at the mission-mean temperature only; ``route_effects`` False fits no route effects."""
     import jax
     import pandas as pd
     from numpyro.diagnostics import effective_sample_size, split_gelman_rubin
@@ -279,21 +352,29 @@ def fit(records, emulator: Emulator, params, *, free: Sequence[str] | None = Non
         raise PosteriorError(f"records: {len(frame)} missions; a fleet calibration needs at least 10")
     free = check_free(free, params)
     prior = priors(params)
-    cov = _covariates(frame, emulator, temperature_range)
+    levels = route_levels(frame["route"] if "route" in frame else [], emulator) if route_effects else None
+    cov = _covariates(frame, emulator, temperature_range, levels)
     log_y = np.log(frame["kwh_per_km"].to_numpy(np.float32))
     mcmc = sampler(emulator, params, free=free, chains=chains, warmup=warmup, samples=samples,
-                   target_accept=target_accept)
+                   target_accept=target_accept, levels=levels)
     t0 = time.perf_counter()
     mcmc.run(jax.random.PRNGKey(seed), cov, log_y, extra_fields=("diverging", "num_steps"))
     grouped = mcmc.get_samples(group_by_chain=True)
     jax.block_until_ready(grouped)
     seconds = time.perf_counter() - t0
     names = list(free) + [SIGMA]
+    if levels is not None:
+        names.append(ROUTE_SPREAD)
+        for j, route in enumerate(levels.effects):
+            grouped[route_effect_name(route)] = grouped["route_effect"][..., j]
+            names.append(route_effect_name(route))
     extra = mcmc.get_extra_fields(group_by_chain=True)
     diag = {"sampler": "numpyro NUTS", "numpyro_version": _version("numpyro"), "chains": chains,
             "temperature": (f"HVAC law over each mission's min-max range ({TEMPERATURE_NODES} nodes of the "
                             "maximum-entropy density with the record's mean)" if temperature_range else
                             "HVAC law at the mission-mean temperature"),
+            "route_effects": None if levels is None else {"effects": list(levels.effects),
+                                                          "anchored": list(levels.anchored)},
             "warmup": warmup, "samples_per_chain": samples, "target_accept": target_accept,
             "divergences": int(np.asarray(extra["diverging"]).sum()),
             "mean_leapfrog_steps": float(np.asarray(extra["num_steps"]).mean()), "parameters": {}}
@@ -316,7 +397,7 @@ def fit(records, emulator: Emulator, params, *, free: Sequence[str] | None = Non
                           **cols})
     diag["at_box_edge"] = _edge_share(draws, free)
     return Posterior(free=free, draws=draws, diagnostics=diag, priors=prior, seconds={"nuts_s": seconds},
-                     temperature_range=temperature_range)
+                     temperature_range=temperature_range, routes=levels)
 
 
 def _edge_share(draws, free) -> dict[str, float]:
@@ -353,10 +434,34 @@ def predictive(post: Posterior, frame, emulator: Emulator, params, *, max_draws:
     sigma = d[SIGMA].to_numpy()[idx]
     cov = _covariates(frame, emulator, post.temperature_range)
     mu = np.asarray(mean_energy(theta, cov, params, emulator.theta_powers))
+    mu = mu * np.exp(route_draws(post, frame, idx, rng))
     y = mu * np.exp(sigma[:, None] * rng.standard_normal(mu.shape))
     obs = frame["kwh_per_km"].to_numpy(float)
     return {"draws": y, "mean_draws": mu, "median": np.median(y, axis=0), "p5": np.quantile(y, 0.05, axis=0),
             "p95": np.quantile(y, 0.95, axis=0), "pit": np.mean(y < obs[None, :], axis=0), "observed": obs}
+
+
+def route_draws(post: Posterior, frame, idx: np.ndarray, rng) -> np.ndarray:
+    """(k, n) route effects of the missions of ``frame`` at the draws ``idx``: a fitted route's own draws, 0 for an
+    anchored route, and for a route the fit has not seen one new draw Normal(0, tau) a posterior draw, shared by
+    its missions (a record without a route: one its own); zeros without route effects."""
+    n = len(frame)
+    b = np.zeros((len(idx), n))
+    levels = post.routes
+    if levels is None:
+        return b
+    routes = frame["route"].to_numpy(str) if "route" in frame else np.full(n, NO_ROUTE)
+    pos = levels.index(routes)
+    for j, route in enumerate(levels.effects):
+        b[:, pos == j] = post.draws[route_effect_name(route)].to_numpy()[idx][:, None]
+    tau = post.draws[ROUTE_SPREAD].to_numpy()[idx]
+    new = pos == len(levels.effects) + 1
+    for route in sorted(set(routes[new])):
+        sel = new & (routes == route)
+        z = (rng.standard_normal((len(idx), int(sel.sum()))) if route == NO_ROUTE
+             else rng.standard_normal((len(idx), 1)))
+        b[:, sel] = tau[:, None] * z
+    return b
 
 
 #: Targets of a prediction check: fleet median within 3 %, every band median within 5 %, 90 % interval covering
@@ -395,6 +500,7 @@ def prediction_check(pred: dict[str, np.ndarray], frame, label: str) -> dict[str
                        "coverage_90_in_85_95": bool(lo <= cover <= hi)}}
 
 
-__all__ = ["DEFAULT_FREE", "FREE", "PREDICTION_TARGETS", "SIGMA", "TEMPERATURE_NODES", "Posterior", "PosteriorError",
-           "Prior", "check_free", "fit", "mean_energy", "mission_temperatures", "numpyro_model", "prediction_check",
-           "predictive", "priors", "range_exponent", "sampler"]
+__all__ = ["DEFAULT_FREE", "FREE", "NO_ROUTE", "PREDICTION_TARGETS", "ROUTE_SPREAD", "SIGMA", "TEMPERATURE_NODES",
+           "Posterior", "PosteriorError", "Prior", "RouteLevels", "check_free", "fit", "mean_energy",
+           "mission_temperatures", "numpyro_model", "prediction_check", "predictive", "priors", "range_exponent",
+           "route_draws", "route_effect_name", "route_levels", "sampler"]
