@@ -99,6 +99,11 @@ def test_network_route_records_run_on_the_networks_trips_and_the_others_on_the_s
     np.testing.assert_array_equal(b[:, :3], emu.by_route["1"].at_covariates(pax[:3], temp[:3])[1])
     np.testing.assert_array_equal(b[:, 3:], emu.default.at_covariates(pax[3:], temp[3:])[1])
     assert not np.allclose(b[:, 0], b[:, 3])
+    # route effects: the network route is simulated as driven (anchored), the spec's stand-in route has one
+    from ebus_mc.measured import fleet_posterior as FP
+    lv = FP.route_levels(log.frame["route"], emu)
+    assert lv.effects == ("33",) and lv.anchored == ("1",)
+    assert lv.index(log.frame["route"]).tolist() == [1, 1, 1, 0, 0, 2]
     with pytest.raises(FE.EmulatorError, match="no trip of route '9'"):
         FE.network_route_missions(net, "9", short_spec, p, n_routes=2, seed=0)
 

@@ -94,10 +94,15 @@ def calibration_page(d: dict[str, Any]) -> str:
                      + _table(["band", "missions", "measured median", "predicted median", "difference (%)",
                                "90 % coverage (%)", "within 5 %"], rows))
     if d.get("per_route"):
+        effects = any("route_effect" in r for r in d["per_route"])
         parts.append("<h2>By route (fitted missions)</h2>" + _table(
-            ["route", "missions", "measured median", "predicted median", "90 % coverage (%)"],
+            ["route", "missions", "measured median", "predicted median", "90 % coverage (%)"]
+            + (["route effect (log scale, posterior median)"] if effects else []),
             [[html.escape(r["route"]), str(r["missions"]), _f(r["measured_median"]), _f(r["predicted_median"]),
-              f"{100 * r['coverage_90']:.0f}"] for r in d["per_route"]]))
+              f"{100 * r['coverage_90']:.0f}"]
+             + ([html.escape(r["route_effect"]) if isinstance(r.get("route_effect"), str)
+                 else _f(r.get("route_effect"))] if effects else [])
+             for r in d["per_route"]]))
     sec = d.get("seconds", {})
     m = d.get("machine", {})
     parts.append("<h2>Run time</h2><p>" + ", ".join(f"{html.escape(k)} {v:.1f} s" for k, v in sec.items())
