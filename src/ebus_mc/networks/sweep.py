@@ -429,28 +429,40 @@ def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
+#: A leg's columns from the engine's outputs (trips.parquet / deadheads.parquet name -> engine output).
+ENGINE_OUTPUT_OF = {"energy_kwh": "net_battery_energy_kwh", "energy_per_km_kwh": "energy_per_km_kwh",
+                    "distance_km": "distance_km", "duration_s": "duration_s", "soc_end": "final_soc",
+                    "soc_min": "min_soc", "min_voltage_v": "min_voltage_v", "peak_power_kw": "peak_power_kw"}
+
+
+def _leg_rows(job: _Job, b: _Block, result, columns) -> tuple[pd.DataFrame, np.ndarray]:
+    """The rows of block ``b``'s current leg (a trip or a deadhead), a row a sample: sample, variant, SOC at
+    the start, status and ``columns`` from the engine's outputs (``ENGINE_OUTPUT_OF``); no mission (``result``
+    None): status ``no_mission`` and NaN. Also each sample's variant."""
+    n = job.n
+    variant = np.arange(n) % job.settings.variants
+    rec = pd.DataFrame({"sample": np.arange(n), "variant": variant, "soc_start": b.soc})
+    if result is not None:
+        res, status, _ = result
+        rec["status"] = status.astype(str)
+        for name in columns:
+            rec[name] = np.asarray(res[ENGINE_OUTPUT_OF[name]], dtype=np.float64)
+    else:
+        rec["status"] = "no_mission"
+        for name in columns:
+            rec[name] = np.nan
+    return rec, variant
+
+
 def _finish_trip(job: _Job, b: _Block, result, mission_s: float) -> None:
     """The current trip's rows of block ``b`` from its engine outputs (None: no mission), its layover, and on."""
     from ..sizing.charging import layover
 
     st, n, k = job.settings, job.n, b.k
     tid = b.trip_ids[k]
-    variant = np.arange(n) % st.variants
-    rec = pd.DataFrame({"sample": np.arange(n), "variant": variant, "soc_start": b.soc})
-    if result is not None:
-        res, status, cycles = result
-        rec["status"] = status.astype(str)
-        for name, col in (("energy_kwh", "net_battery_energy_kwh"), ("energy_per_km_kwh", "energy_per_km_kwh"),
-                          ("distance_km", "distance_km"), ("duration_s", "duration_s"), ("soc_end", "final_soc"),
-                          ("soc_min", "min_soc"), ("min_voltage_v", "min_voltage_v"),
-                          ("peak_power_kw", "peak_power_kw")):
-            rec[name] = np.asarray(res[col], dtype=np.float64)
-        rec["behind_schedule_s"] = np.asarray([c.meta["behind_schedule_s"][-1] for c in cycles])[variant]
-    else:
-        rec["status"] = "no_mission"
-        for name in TRIP_COLUMNS[2:]:
-            rec[name] = np.nan
-        rec["behind_schedule_s"] = np.nan
+    rec, variant = _leg_rows(job, b, result, TRIP_COLUMNS[2:])
+    rec["behind_schedule_s"] = (np.asarray([c.meta["behind_schedule_s"][-1] for c in result[2]])[variant]
+                                if result is not None else np.nan)
     rec["mission_s"], rec["engine_s"] = mission_s, b.engine_s   # wall time of this trip's parts
     rec["call_fill"] = float(np.mean(b.fill)) if b.fill else np.nan
     # lateness at the last stop: the late start carried in plus the trip's own (its mission keeps its running
@@ -507,22 +519,12 @@ def _finish_deadhead(job: _Job, b: _Block, result, mission_s: float) -> None:
     """The rows of the deadhead before trip ``b.k`` from its engine outputs (None: no mission); the SOC and the
     lateness carry on to the trip (it departs as the deadhead arrives)."""
     n, k = job.n, b.k
-    variant = np.arange(n) % job.settings.variants
-    rec = pd.DataFrame({"sample": np.arange(n), "variant": variant, "soc_start": b.soc})
+    rec, variant = _leg_rows(job, b, result, tuple(c for c in TRIP_COLUMNS[2:] if c != "energy_per_km_kwh"))
     if result is not None:
-        res, status, cycles = result
-        rec["status"] = status.astype(str)
-        for name, col in (("energy_kwh", "net_battery_energy_kwh"), ("distance_km", "distance_km"),
-                          ("duration_s", "duration_s"), ("soc_end", "final_soc"), ("soc_min", "min_soc"),
-                          ("min_voltage_v", "min_voltage_v"), ("peak_power_kw", "peak_power_kw")):
-            rec[name] = np.asarray(res[col], dtype=np.float64)
+        cycles = result[2]
         own = np.asarray([max(c.meta["behind_schedule_s"][-1], 0.0) for c in cycles])[variant]
         grade = cycles[0].meta["grade"]
     else:
-        rec["status"] = "no_mission"
-        for name in ("energy_kwh", "distance_km", "duration_s", "soc_end", "soc_min", "min_voltage_v",
-                     "peak_power_kw"):
-            rec[name] = np.nan
         own, grade = np.zeros(n), ""
     a, c = job.net.trip(b.trip_ids[k - 1]), job.net.trip(b.trip_ids[k])
     rec["start_late_s"] = b.start_late
