@@ -247,5 +247,8 @@ def test_route_effects_are_recovered_and_keep_the_anchored_route_unbiased():
     true_a = float(np.median(mu[route == "A"]))
     med = {k: float(np.median(FP.predictive(post, a, emu, p)["mean_draws"]))
            for k, post in (("with", with_effects), ("without", without))}
+    # route A's 60 missions fix its level to sigma / sqrt(60) = 0.5 %: 1.2 % is 2.3 of those (measured +0.4 %)
     assert abs(med["with"] / true_a - 1) < 0.012, med
-    assert med["without"] / true_a - 1 > 0.03, med  # the stand-in routes' mean effect (+0.07) leaks into A
+    # without effects the bus's level is the records' mean, (0 + 0.18 - 0.04) / 3 = +4.7 % off route A's; 3 % is
+    # that less 3 of the level's standard errors (measured +4.5 %)
+    assert med["without"] / true_a - 1 > 0.03, med

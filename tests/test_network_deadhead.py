@@ -55,7 +55,9 @@ def test_the_deadhead_mission_covers_its_distance_in_its_time_flat_or_between_th
         f"{s},{x},{(x if s == 'S1' else 1500 - x) * 0.02}\n" for s in ("S1", "S2") for x in range(0, 1501, 100)))
     hilly = import_feed(feed, date="20240102", block_rule=RULE, elevation_csv=e)
     h = deadhead_mission(hilly, "T1", "T2", row["deadhead_m"], row["deadhead_s"], seed=1)
-    assert h.meta["grade"] == "termini" and h.meta["rise_m"] == pytest.approx(-30.0, abs=2.5)   # smoothed 200 m
+    # the 200 m smoothing pulls each end of the 2 % ramp in by up to 0.02 x 200 m / 4 = 1 m (a mean over the half
+    # window left at the end): the rise lies within 30 +- 2 m (measured -28.0)
+    assert h.meta["grade"] == "termini" and h.meta["rise_m"] == pytest.approx(-30.0, abs=2.5)
     assert np.allclose(h.grade, h.meta["rise_m"] / round(row["deadhead_m"]))
     # it goes down what the trip (on the same smoothed profile) went up
     from ebus_mc.networks.missions import schedule_mission

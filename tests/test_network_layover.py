@@ -66,8 +66,9 @@ def test_a_late_arrival_shortens_the_layover_and_its_charge(late_and_slack):
     assert np.all(s1["behind_schedule_s"] == 0.0) and np.all(s1["layover_s"] == 600.0)
     c_late, c_slack = t1["layover_charged_kwh"].to_numpy(), s1["layover_charged_kwh"].to_numpy()
     assert np.all(c_slack > 0) and np.all(c_late < c_slack)
-    # at a constant 50 kW - 5 kW the charge is about proportional to the time
-    assert np.allclose(c_late / c_slack, (600.0 - late) / 600.0, rtol=0.03)
+    # at a constant 50 kW - 5 kW, below the BMS limit and the window's top, the charge is the power times the
+    # time: proportional to it but for float32 rounding over the layover's sub-steps (measured 1e-6)
+    assert np.allclose(c_late / c_slack, (600.0 - late) / 600.0, rtol=1e-4)
     # T2 is later than its 20 s layover: no layover (no aux draw, the SOC as it arrived), T3 starts late by the rest
     l2 = t2["end_late_s"].to_numpy()
     assert np.all(l2 > 20.0)

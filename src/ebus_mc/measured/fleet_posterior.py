@@ -249,8 +249,7 @@ def _covariates(frame, emulator: Emulator, temperature_range: bool = True,
            "b": b.astype(np.float32)}
     if levels is not None:
         idx = levels.index(routes if routes is not None else np.full(len(frame), NO_ROUTE))
-        out["route_onehot"] = np.eye(len(levels.effects) + 2, dtype=np.float32)[idx]
-        out["route_new"] = (idx == len(levels.effects) + 1).astype(np.float32)
+        out["route_onehot"] = np.eye(len(levels.effects) + 2, dtype=np.float32)[idx]   # last column: a new route
     return out
 
 
@@ -307,7 +306,8 @@ def numpyro_model(cov, log_y, *, free: tuple[str, ...], prior: dict[str, Prior],
             b = numpyro.deterministic("route_effect", tau * z)
         b_all = jnp.concatenate([b, jnp.zeros((2,))])          # anchored and new routes: 0 in the mean
         loc = loc + cov["route_onehot"] @ b_all                # a product, not a gather: no scatter in the gradient
-        scale = jnp.sqrt(sigma ** 2 + tau ** 2 * cov["route_new"])  # a new route's effect, integrated out
+        new = cov["route_onehot"][:, -1]                       # a new route's effect, integrated out
+        scale = jnp.sqrt(sigma ** 2 + tau ** 2 * new)
     numpyro.sample("log_y", dist.Normal(loc, scale), obs=log_y)
 
 

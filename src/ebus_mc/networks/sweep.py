@@ -300,13 +300,18 @@ class _Block:
         return self.k >= len(self.trip_ids)
 
     def drives_deadhead(self, k: int) -> bool:
-        """A deadhead before trip ``k`` that is driven (a distance; a planner's blocks have none: 0 m, unknown)."""
-        return k > 0 and self.deadhead_m[k] > 0.0
+        return drives_deadhead(self.deadhead_m, k)
 
     @property
     def leg(self) -> tuple:
         """The key of the next leg's missions: ("deadhead" or "trip", block index, trip position)."""
         return ("deadhead" if self.in_deadhead else "trip", self.b_index, self.k)
+
+
+def drives_deadhead(deadhead_m, k: int) -> bool:
+    """Whether a block drives a deadhead before its trip ``k`` (``deadhead_m``: the block's per trip): a distance
+    (a planner's blocks have none: 0 m, unknown), never before the first trip."""
+    return k > 0 and float(deadhead_m[k]) > 0.0
 
 
 def _make_missions(job: "_Job", tid: str) -> tuple[list | None, str | None, float]:
@@ -650,7 +655,8 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     n_of = {b: len(ids) for _, b, ids in items}
     group_trips = {g: sum(n_of[b] for _, b in mem) for g, mem in groups}
     dh = net.blocks.set_index("trip_id")["deadhead_m"]
-    dh_of = {b: sum(1 for t in ids[1:] if float(dh.get(t, 0.0)) > 0.0) for _, b, ids in items}
+    dh_of = {b: sum(drives_deadhead([dh.get(t, 0.0) for t in ids], k) for k in range(len(ids)))
+             for _, b, ids in items}
     group_legs = {g: group_trips[g] + sum(dh_of[b] for _, b in mem) for g, mem in groups}   # rows / n of a chunk
     trip_index = {tid: i for i, tid in enumerate(net.trips["trip_id"])}
     run_settings = {
