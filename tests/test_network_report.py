@@ -83,3 +83,8 @@ def test_distributions_and_ranking_inside_their_axes():
     blocks_ranked([{"p_finish": 0.25}, {"p_finish": 1.0}], ax)
     heights = [p.get_height() for p in ax.patches]
     assert heights == [25.0, 100.0] and ax.get_ylim()[1] >= 100.0 and "%" in ax.get_ylabel()
+    # ranked lowest first whatever the summary's order, and a block that never finishes is drawn (a point at 0)
+    _, (ax,) = _figure()
+    blocks_ranked([{"p_finish": 1.0}, {"p_finish": 0.0}, {"p_finish": 0.25}], ax)
+    assert [p.get_height() for p in ax.patches] == [0.0, 25.0, 100.0]
+    assert ax.lines[0].get_ydata().tolist() == [0.0, 25.0, 100.0]

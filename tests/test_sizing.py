@@ -113,6 +113,21 @@ def _pack(n=4, cells_parallel=2.0):
     return pack_from_params(p, n, 3.65)
 
 
+def test_a_standstill_layover_never_drains_the_pack_below_its_bms_floor():
+    """Without a charger a layover draws the standstill load from the pack; the BMS tapers the discharge to 0
+    at its floor (battery.min_soc, as in the model), so a pack that arrives near empty stays at the floor, and
+    one well above it loses exactly what it lost without the floor."""
+    pack = _pack(n=3)
+    floor = float(pack.min_soc[0])
+    soc0 = np.array([0.5, floor + 0.01, floor])
+    res = layover(soc0, 3 * 3600.0, 0.0, 5000.0, pack, soc_max=0.9)        # 5 kW for 3 h, no charger
+    bare = layover(soc0, 3 * 3600.0, 0.0, 5000.0, dataclasses.replace(pack, min_soc=-1.0), soc_max=0.9)  # no floor
+    assert floor == pytest.approx(float(load_params().battery.min_soc))
+    assert bare.soc[1] < floor - 0.05                                      # the floorless pack runs below empty
+    assert np.all(res.soc[1:] >= floor) and res.soc[1] < soc0[1] and res.soc[2] == floor
+    assert res.soc[0] == bare.soc[0] and res.soc[0] < soc0[0] - 0.1         # far above the floor: no change
+
+
 def test_charging_never_exceeds_the_bms_limit_and_stops_at_the_window_top():
     pack = _pack()
     soc0 = np.array([0.15, 0.5, 0.85, 0.9])

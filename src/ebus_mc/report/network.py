@@ -76,8 +76,10 @@ def blocks_ranked(blocks: list[dict], ax=None):
         from .figures import _figure
 
         _, (ax,) = _figure(height=4.0, width=10.0)
-    p = np.array([100.0 * b["p_finish"] for b in blocks])
+    p = np.sort(np.array([100.0 * b["p_finish"] for b in blocks]), kind="stable")
     ax.bar(np.arange(p.size), p, color=np.where(p < 100.0, "#c0392b", "#27ae60"))
+    # a block that never finishes (0 %) has no bar: its point on the axis shows it
+    ax.plot(np.arange(p.size), p, "o", color="k", ms=4, clip_on=False, zorder=3)
     ax.set_ylim(0.0, 105.0)
     ax.set_xlim(-0.5, p.size - 0.5)
     ax.set_ylabel("P(finish) (%)")

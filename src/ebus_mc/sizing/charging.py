@@ -24,6 +24,8 @@ pack running on one string takes half.
 from __future__ import annotations
 
 import dataclasses
+import types
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -44,20 +46,25 @@ class Pack:
     capacity_c: np.ndarray         # pack capacity with fade (eqs 11-12), C
     max_charge_current_a: np.ndarray  # BMS charge limit of this pack, A
     cv_voltage_v: np.ndarray       # pack charge voltage (cells in series x charge voltage per cell), V
+    min_soc: np.ndarray | float = 0.0  # the BMS's discharge floor (battery.min_soc): standstill loads taper to 0 there
 
     #: The per-sample columns a block sweep stores (samples.parquet), so sizing can replay the charging.
-    COLUMNS = ("cells_series", "resistance_ohm", "capacity_c", "max_charge_current_a", "cv_voltage_v")
+    COLUMNS = ("cells_series", "resistance_ohm", "capacity_c", "max_charge_current_a", "cv_voltage_v", "min_soc")
 
     def columns(self) -> dict[str, np.ndarray]:
-        return {f"pack_{k}": np.asarray(getattr(self, k), dtype=np.float64) for k in self.COLUMNS}
+        return {f"pack_{k}": np.broadcast_to(np.asarray(getattr(self, k), dtype=np.float64),
+                                             np.shape(self.cells_series)) for k in self.COLUMNS}
 
     @classmethod
     def from_columns(cls, df, ocv_coefficients) -> "Pack":
+        # a folder written before the discharge floor was stored has no pack_min_soc: the floor is empty (0)
         return cls(ocv_coefficients=np.asarray(ocv_coefficients, dtype=np.float64),
-                   **{k: df[f"pack_{k}"].to_numpy(dtype=np.float64) for k in cls.COLUMNS})
+                   **{k: df[f"pack_{k}"].to_numpy(dtype=np.float64) for k in cls.COLUMNS
+                      if f"pack_{k}" in df or k != "min_soc"})
 
     def take(self, idx) -> "Pack":
-        return dataclasses.replace(self, **{k: getattr(self, k)[idx] for k in self.COLUMNS})
+        return dataclasses.replace(self, **{k: np.broadcast_to(getattr(self, k), np.shape(self.cells_series))[idx]
+                                            for k in self.COLUMNS})
 
 
 def pack_from_params(params_batched, n: int, cv_cell_voltage_v: float) -> Pack:
@@ -72,7 +79,7 @@ def pack_from_params(params_batched, n: int, cv_cell_voltage_v: float) -> Pack:
     return Pack(ocv_coefficients=coeffs, cells_series=series, resistance_ohm=full(r_ss) + full(r_tau),
                 capacity_c=full(capacity_c),
                 max_charge_current_a=full(b.cell_max_charge_current_a) * full(b.cells_parallel),
-                cv_voltage_v=series * float(cv_cell_voltage_v))
+                cv_voltage_v=series * float(cv_cell_voltage_v), min_soc=full(b.min_soc))
 
 
 def open_circuit_voltage(pack: Pack, soc) -> np.ndarray:
@@ -109,7 +116,7 @@ def layover(soc0, duration_s, charger_power_w, aux_power_w: float, pack: Pack, *
     full = lambda x: np.broadcast_to(np.asarray(x, dtype=np.float64), shape).ravel()  # noqa: E731
     h = np.where(steps > 0, dur / np.maximum(steps, 1.0), 0.0)
     args = [full(x) for x in (soc, power, pack.cells_series, pack.resistance_ohm, pack.capacity_c,
-                              pack.max_charge_current_a, pack.cv_voltage_v, h, steps)]
+                              pack.max_charge_current_a, pack.cv_voltage_v, pack.min_soc, h, steps)]
     out = _layover_kernel(*args, np.asarray(pack.ocv_coefficients, dtype=np.float64), float(aux_power_w),
                           float(soc_max), int(steps.max()))
     soc_end, energy_j, i_max = (np.asarray(x, dtype=np.float64).reshape(shape) for x in out)
@@ -117,12 +124,16 @@ def layover(soc0, duration_s, charger_power_w, aux_power_w: float, pack: Pack, *
 
 
 @jax.jit
-def _layover_kernel(soc, power_w, cells_series, r, q, i_bms, v_cv, h, steps, coefficients, aux_w, soc_max,
+def _layover_kernel(soc, power_w, cells_series, r, q, i_bms, v_cv, min_soc, h, steps, coefficients, aux_w, soc_max,
                     max_steps):
+    bms = types.SimpleNamespace(min_soc=min_soc)             # what battery.discharge_taper reads
+
     def step(j, carry):
         soc, energy, i_max = carry
         e = cells_series * battery.ocv_cell(coefficients, soc)
         p_dis = aux_w - power_w                               # W, positive: the battery supplies it
+        # the BMS tapers the discharge to 0 at its floor, as in the model: an empty bus draws no standstill load
+        p_dis = jnp.where(p_dis > 0.0, p_dis * battery.discharge_taper(bms, soc), p_dis)
         current, _ = battery.current_for_power(e, r, p_dis)   # A, positive = discharge
         charging = p_dis < 0.0
         i_cv = jnp.maximum((v_cv - e) / r, 0.0)
