@@ -74,7 +74,8 @@ def wide(block_rows: pd.DataFrame, blk, deadhead_rows: pd.DataFrame | None = Non
     first = rows[rows["position"] == 0].reset_index(drop=True)
     cols = {"sample": first["sample"].to_numpy(), "capacity_kwh": first["capacity_kwh"].to_numpy()}
     for c in Pack.COLUMNS:
-        cols[f"pack_{c}"] = first[f"pack_{c}"].to_numpy()
+        if f"pack_{c}" in first:   # a folder written before the BMS floor was stored has no pack_min_soc
+            cols[f"pack_{c}"] = first[f"pack_{c}"].to_numpy()
     for k in range(blk.n_trips):
         r = rows[rows["position"] == k]
         for c in TRIP_COLUMNS:

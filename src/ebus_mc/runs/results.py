@@ -120,11 +120,13 @@ def versions() -> dict:
 
 
 def model_fingerprint() -> str:
-    """sha256 of the model's source and nominal data: finished chunks of another model version are
-    never mixed into a resumed run."""
+    """sha256 of the model's source and nominal data, and of the layovers' battery model (block and network
+    sweeps carry the SOC through it): finished chunks of another model version are never mixed into a resumed
+    run."""
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
-    for path in sorted([*(root / "model").glob("*.py"), root / "data" / "nominal.toml", *(root / "physics").glob("*.py")]):
+    for path in sorted([*(root / "model").glob("*.py"), root / "data" / "nominal.toml", *(root / "physics").glob("*.py"),
+                        root / "sizing" / "charging.py"]):
         h.update(path.name.encode())
         h.update(path.read_bytes())
     return h.hexdigest()
