@@ -124,3 +124,65 @@ def test_without_deadheads_the_table_is_empty(tmp_path):
                       settings=NetworkSettings(variants=2), progress=False, params=load_params())
     r = load_network_sweep(out)
     assert len(r.deadheads) == 0 and "energy_kwh" in r.deadheads.columns and len(r.trips) == 16
+
+
+def test_given_blocks_between_different_termini_get_the_rules_deadhead(feed, tmp_path):
+    """A planner's blocks.csv names the trips, not the run between them: the deadhead between the two termini is
+    the rule's estimate (1.3 x the 1.5 km line at 20 km/h), as if the rule had formed it, whatever the rule's
+    forming limit (default 0 m)."""
+    csv = tmp_path / "blocks.csv"
+    csv.write_text("block_id,trip_id\nX,T1\nX,T2\n")
+    given = import_feed(feed, date="20240102", blocks_csv=csv).blocks.set_index("trip_id")
+    formed = import_feed(feed, date="20240102", block_rule=RULE).blocks.set_index("trip_id")
+    assert given.at["T1", "deadhead_m"] == 0.0 and set(given["source"]) == {"csv"}
+    assert given.at["T2", "deadhead_m"] == pytest.approx(formed.at["T2", "deadhead_m"], rel=1e-12)
+    assert given.at["T2", "deadhead_s"] == pytest.approx(formed.at["T2", "deadhead_s"], rel=1e-12)
+    assert given.at["T2", "deadhead_m"] == pytest.approx(1.3 * 1500.0, rel=2e-3)
+
+
+def test_a_given_deadhead_longer_than_its_gap_starts_the_next_trip_late(tmp_path):
+    # T2 departs 2 min after T1 arrives at the far end; the run back (351 s) cannot be made in that gap
+    tight = [TRIPS[0], ("T2", 0, [("08:06:40", "08:06:40"), ("08:08:40", "08:09:10"), ("08:11:20", "08:11:20")])]
+    feed = write_feed(tmp_path / "f", trips=tight)
+    csv = tmp_path / "blocks.csv"
+    csv.write_text("block_id,trip_id\nX,T1\nX,T2\n")
+    logs = []
+    net = import_feed(feed, date="20240102", blocks_csv=csv, log=logs.append)
+    dead_s = float(net.blocks.set_index("trip_id").at["T2", "deadhead_s"])
+    assert dead_s > 120.0 and any("1 of them take longer than their scheduled gap" in m for m in logs)
+    out = run_network(net, load_spec("paper-2018"), n=8, out_dir=tmp_path / "r", config=CFG,
+                      settings=NetworkSettings(variants=2), schedule=EXACT, progress=False, params=load_params())
+    trips = pd.read_parquet(out / "trips.parquet")
+    t1, t2 = (trips[trips["trip_id"] == t].sort_values("sample").reset_index(drop=True) for t in ("T1", "T2"))
+    dh = pd.read_parquet(out / "deadheads.parquet").sort_values("sample").reset_index(drop=True)
+    assert np.all(t1["layover_s"] == 0.0) and np.all(t1["end_late_s"] == 0.0)
+    # the deadhead starts as soon as the bus arrives, 231 s behind the departure it leads to
+    assert np.allclose(dh["start_late_s"], dead_s - 120.0)
+    assert np.allclose(t2["start_late_s"], dh["end_late_s"]) and np.all(t2["start_late_s"] >= dead_s - 120.0)
+
+
+def test_a_deadhead_runs_the_empty_bus(feed, tmp_path, monkeypatch):
+    """The spec draws passengers per trip (ztbus-zurich: 5-28 on board); the deadhead carries none. Against the
+    same run with the next trip's load kept on the deadhead: the first trip is bit for bit the same, and every
+    sample's deadhead draws less (the passengers' mass is rolling resistance and inertia the empty bus does not
+    move)."""
+    from ebus_mc.networks import sweep
+
+    net = import_feed(feed, date="20240102", block_rule=RULE)
+    spec = load_spec("ztbus-zurich")
+
+    def run(out):
+        return run_network(net, spec, n=8, out_dir=out, config=CFG, settings=NetworkSettings(variants=2),
+                           schedule=EXACT, progress=False, params=load_params())
+
+    empty = run(tmp_path / "empty")
+    monkeypatch.setattr(sweep, "empty_bus", lambda batch: batch)
+    loaded = run(tmp_path / "loaded")
+    te, tl = (pd.read_parquet(o / "trips.parquet").sort_values(["position", "sample"]) for o in (empty, loaded))
+    de, dl = (pd.read_parquet(o / "deadheads.parquet").sort_values("sample") for o in (empty, loaded))
+    t2 = tl[tl["trip_id"] == "T2"]
+    assert (t2["factor.passengers"] >= 5.0).all()
+    first = te["trip_id"] == "T1"
+    assert te.loc[first, "energy_kwh"].to_numpy().tobytes() == tl.loc[first, "energy_kwh"].to_numpy().tobytes()
+    assert np.all(de["energy_kwh"].to_numpy() < dl["energy_kwh"].to_numpy())
+    assert set(de["status"]) == {"ok"}

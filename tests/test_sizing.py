@@ -531,3 +531,31 @@ def test_block_sweep_on_a_dask_cluster_gives_the_local_files(fixed_run, fixed_sp
                        chunk_size=16, cycles=block_cycles(block), params=load_params())
     for name in ("samples.parquet", "summary.json"):
         assert (d / name).read_bytes() == (local / name).read_bytes(), name
+
+
+def test_a_deadhead_that_dips_below_the_floor_fails_the_trip_it_leads_to():
+    """A network block's deadhead after layover 1 (``layover1_deadhead_dsoc`` / ``_dmin``): its SOC change
+    carries to trip 2's start, and its lowest SOC counts as trip 2's. Sample 0's deadhead ends at 0.30 but runs
+    down to 0.08 on the way (below the 0.10 floor, a climb then a descent); sample 1's stays at or above 0.30.
+    Both trip 2s alone stay above the floor. The outcomes and the replay at the block's own (no) charger agree."""
+    block = _block(cycles=("c", "c"), layover_s=(600.0,), charging=(False,), charger_power_kw=0.0)
+    pack = _pack(2)
+    lay = layover(np.full(2, 0.5), 600.0, 0.0, block.layover_aux_kw * 1e3, pack, soc_max=block.soc_max).soc
+    dsoc, dmin = np.array([-0.20, -0.20]), np.array([0.08 - lay[0], -0.20])
+    cols = {"sample": np.arange(2), **pack.columns(), "capacity_kwh": np.full(2, 55.296),
+            "trip1_status": ["ok", "ok"], "trip1_soc_start": np.full(2, 0.9), "trip1_soc_end": np.full(2, 0.5),
+            "trip1_soc_min": np.full(2, 0.5), "layover1_soc_end": lay,
+            "layover1_deadhead_dsoc": dsoc, "layover1_deadhead_dmin": dmin,
+            "trip2_status": ["ok", "ok"], "trip2_soc_start": lay + dsoc, "trip2_soc_end": lay + dsoc - 0.1,
+            "trip2_soc_min": lay + dsoc - 0.1}
+    df = pd.DataFrame(cols)
+    out = analysis.block_outcomes(df, block)
+    assert out["feasible"].tolist() == [False, True]
+    assert out["status"].tolist() == ["trip2:below_reserve", "ok"]
+    assert out["min_soc"].iloc[0] == pytest.approx(0.08, abs=1e-12)
+    assert out["min_soc"].iloc[1] == pytest.approx(float(lay[1] + dsoc[1] - 0.1), abs=1e-12)
+    rep = analysis.replay(df, block, pack, 0.0)
+    assert rep["feasible"][0].tolist() == [False, True] and rep["trips_completed"][0].tolist() == [1, 2]
+    assert np.allclose(rep["min_soc"][0], out["min_soc"].to_numpy(), atol=1e-6)
+    # without the dip column (a folder written before it), only the end of the deadhead counts: both finish
+    assert analysis.block_outcomes(df.drop(columns="layover1_deadhead_dmin"), block)["feasible"].all()

@@ -10,7 +10,11 @@ The forming rule (``BlockRule``), for the trips without a block, in order of dep
 3. else a new vehicle takes it.
 
 The deadhead's distance and time are kept (``deadhead_m``, ``deadhead_s``); the network sweep drives it
-(``missions.deadhead_mission``, ``sweep``). Given blocks (the feed's, a CSV) have no deadhead distance.
+(``missions.deadhead_mission``, ``sweep``). Given blocks (the feed's ``block_id``, a planner's CSV) name the
+trips but not how the bus gets between them: where a trip ends at another terminus than the next one starts
+(farther than ``terminus_radius_m``), the deadhead is estimated by the same rule (``deadhead_detour`` x the
+straight line at ``deadhead_speed_kmh``), however far (the planner chose it; ``max_deadhead_m`` only limits
+forming). One that takes longer than the scheduled gap makes the next trip start late in the sweep.
 A planner's ``blocks.csv`` (``block_id, trip_id``, in order) replaces the feed's and the formed blocks.
 """
 
@@ -49,6 +53,15 @@ class BlockRule:
         return dataclasses.asdict(self)
 
 
+def deadhead_estimate(dist_m: float, rule: BlockRule) -> tuple[float, float]:
+    """(distance m, time s) of a deadhead between termini ``dist_m`` apart (straight line): 0 within one terminus
+    (``terminus_radius_m``), else ``deadhead_detour`` x the line at ``deadhead_speed_kmh``."""
+    if dist_m <= rule.terminus_radius_m:
+        return 0.0, 0.0
+    dead_m = dist_m * rule.deadhead_detour
+    return dead_m, dead_m / (rule.deadhead_speed_kmh / 3.6)
+
+
 def _haversine(lat1, lon1, lat2, lon2) -> float:
     p1, p2 = math.radians(lat1), math.radians(lat2)
     dp, dl = p2 - p1, math.radians(lon2 - lon1)
@@ -67,14 +80,10 @@ def form_blocks(trips: pd.DataFrame, stops: pd.DataFrame, rule: BlockRule, prefi
         best, best_key = None, None
         for k, v in enumerate(vehicles):
             dist = 0.0 if v["stop"] == first else _haversine(*pos[v["stop"]], *pos[first])
-            if dist <= rule.terminus_radius_m:
-                dead_m, dead_s, tier = 0.0, 0.0, 0
-            elif dist <= rule.max_deadhead_m:
-                dead_m = dist * rule.deadhead_detour
-                dead_s = dead_m / (rule.deadhead_speed_kmh / 3.6)
-                tier = 1
-            else:
+            if dist > max(rule.terminus_radius_m, rule.max_deadhead_m):
                 continue
+            dead_m, dead_s = deadhead_estimate(dist, rule)
+            tier = int(dead_m > 0)
             if v["free"] + dead_s + rule.min_layover_s > t0 + 1e-9:
                 continue
             key = (tier, v["free"], k)
@@ -93,7 +102,8 @@ def form_blocks(trips: pd.DataFrame, stops: pd.DataFrame, rule: BlockRule, prefi
     return pd.DataFrame(rows, columns=["block_id", "position", "trip_id", "source", "deadhead_m", "deadhead_s"])
 
 
-def read_blocks_csv(path: str | Path, trips: pd.DataFrame) -> pd.DataFrame:
+def read_blocks_csv(path: str | Path, trips: pd.DataFrame, stops: pd.DataFrame | None = None,
+                    rule: BlockRule | None = None) -> pd.DataFrame:
     """A planner's blocks: ``block_id, trip_id`` rows in order; every trip of the day at most once."""
     p = Path(path)
     if not p.is_file():
@@ -113,26 +123,35 @@ def read_blocks_csv(path: str | Path, trips: pd.DataFrame) -> pd.DataFrame:
             raise NetworkError(f"{p} line {i + 2}: field 'trip_id': value {t!r}: in a block twice")
         seen.add(t)
     df["position"] = df.groupby("block_id", sort=False).cumcount()
-    return _with_deadheads(df[["block_id", "position", "trip_id"]].assign(source="csv"), trips, p)
+    return _with_deadheads(df[["block_id", "position", "trip_id"]].assign(source="csv"), trips, p, stops, rule)
 
 
-def _with_deadheads(blocks: pd.DataFrame, trips: pd.DataFrame, origin) -> pd.DataFrame:
-    """Given blocks: check the trips of each follow in time; deadheads between different termini are 0 m (unknown)."""
+def _with_deadheads(blocks: pd.DataFrame, trips: pd.DataFrame, origin, stops: pd.DataFrame | None = None,
+                    rule: BlockRule | None = None) -> pd.DataFrame:
+    """Given blocks: check the trips of each follow in time; a deadhead between different termini is estimated
+    by ``rule`` (``deadhead_estimate``) from the stops' positions (without ``stops``: 0 m, not driven)."""
     t = trips.set_index("trip_id")
+    rule = rule or BlockRule()
+    pos = {} if stops is None else {s: (la, lo) for s, la, lo in zip(stops["stop_id"], stops["lat"], stops["lon"])}
+    dead = {}
     for b, g in blocks.groupby("block_id", sort=False):
         ids = g.sort_values("position")["trip_id"].tolist()
         for a, c in zip(ids, ids[1:]):
             if t.at[c, "start_s"] < t.at[a, "end_s"]:
                 raise NetworkError(f"{origin}: block {b!r}: trip {c!r} departs ({t.at[c, 'start_s']:.0f} s) before "
                                    f"trip {a!r} arrives ({t.at[a, 'end_s']:.0f} s)")
-    return blocks.assign(deadhead_m=0.0, deadhead_s=0.0)
+            end, start = t.at[a, "last_stop_id"], t.at[c, "first_stop_id"]
+            if end != start and end in pos and start in pos:
+                dead[c] = deadhead_estimate(_haversine(*pos[end], *pos[start]), rule)
+    return blocks.assign(deadhead_m=[dead.get(c, (0.0, 0.0))[0] for c in blocks["trip_id"]],
+                         deadhead_s=[dead.get(c, (0.0, 0.0))[1] for c in blocks["trip_id"]])
 
 
 def make_blocks(trips: pd.DataFrame, stops: pd.DataFrame, rule: BlockRule,
                 blocks_csv: str | Path | None = None) -> pd.DataFrame:
     """blocks.csv if given; else the feed's block_id where trips have one, the rest formed by ``rule``."""
     if blocks_csv is not None:
-        return read_blocks_csv(blocks_csv, trips)
+        return read_blocks_csv(blocks_csv, trips, stops, rule)
     given = trips[trips["block_id"].astype(str) != ""]
     parts = []
     if not given.empty:
@@ -140,7 +159,7 @@ def make_blocks(trips: pd.DataFrame, stops: pd.DataFrame, rule: BlockRule,
         b = pd.DataFrame({"block_id": g["block_id"].astype(str).to_numpy(), "trip_id": g["trip_id"].to_numpy()})
         b["position"] = b.groupby("block_id", sort=False).cumcount()
         parts.append(_with_deadheads(b[["block_id", "position", "trip_id"]].assign(source="feed"), trips,
-                                     "trips.txt block_id"))
+                                     "trips.txt block_id", stops, rule))
     rest = trips[trips["block_id"].astype(str) == ""]
     if not rest.empty:
         parts.append(form_blocks(rest, stops, rule))
@@ -148,6 +167,17 @@ def make_blocks(trips: pd.DataFrame, stops: pd.DataFrame, rule: BlockRule,
     out["deadhead_m"] = out["deadhead_m"].astype(float)
     out["deadhead_s"] = out["deadhead_s"].astype(float)
     return out
+
+
+def late_deadheads(blocks: pd.DataFrame, trips: pd.DataFrame) -> int:
+    """How many deadheads take longer than the gap between the trip before and the one they lead to."""
+    t = trips.set_index("trip_id")
+    late = 0
+    for _, g in blocks.groupby("block_id", sort=False):
+        g = g.sort_values("position")
+        ids, dead_s = g["trip_id"].tolist(), g["deadhead_s"].tolist()
+        late += sum(dead_s[k] > t.at[ids[k], "start_s"] - t.at[ids[k - 1], "end_s"] for k in range(1, len(ids)))
+    return int(late)
 
 
 def block_sources(blocks: pd.DataFrame) -> dict:

@@ -65,8 +65,9 @@ def wide(block_rows: pd.DataFrame, blk, deadhead_rows: pd.DataFrame | None = Non
     """A block's long rows (one a trip and sample) as ``ebus-mc block``'s samples (one row a sample).
 
     A deadhead driven before trip k + 1 (``deadhead_rows``, deadheads.parquet's rows of the block) belongs to
-    layover k: ``layoverK_deadhead_kwh`` / ``_km`` (its battery energy and distance) and ``_dsoc`` (its SOC
-    change, which sizing's replay adds after the layover's standstill); a sample whose deadhead did not run
+    layover k: ``layoverK_deadhead_kwh`` / ``_km`` (its battery energy and distance), ``_dsoc`` (its SOC
+    change, which sizing's replay adds after the layover's standstill) and ``_dmin`` (its lowest SOC less its
+    start: the next trip is completed only when the deadhead stayed above the floor); a sample whose deadhead did not run
     cleanly gets the next trip's status ``deadhead_<status>`` (its block is not feasible)."""
     from ..sizing.charging import Pack
 
@@ -92,6 +93,7 @@ def wide(block_rows: pd.DataFrame, blk, deadhead_rows: pd.DataFrame | None = Non
             cols[f"layover{k + 1}_deadhead_kwh"] = d["energy_kwh"].to_numpy(dtype=float)
             cols[f"layover{k + 1}_deadhead_km"] = d["distance_km"].to_numpy(dtype=float)
             cols[f"layover{k + 1}_deadhead_dsoc"] = (d["soc_end"] - d["soc_start"]).to_numpy(dtype=float)
+            cols[f"layover{k + 1}_deadhead_dmin"] = (d["soc_min"] - d["soc_start"]).to_numpy(dtype=float)
             status = d["status"].to_numpy().astype(str)
             nxt = cols[f"trip{k + 2}_status"].astype(str)
             cols[f"trip{k + 2}_status"] = np.where(status == "ok", nxt, np.char.add("deadhead_", status))

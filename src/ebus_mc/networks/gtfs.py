@@ -312,6 +312,13 @@ def import_feed(feed: str | Path, *, date: str | None = None, route_types: str |
     stops_out = stops_out[stops_out["stop_id"].isin(set(stop_times["stop_id"]))].reset_index(drop=True)
     rule = block_rule or blocks_mod.BlockRule()
     blocks = blocks_mod.make_blocks(t, stops_out, rule, blocks_csv=blocks_csv)
+    given = blocks[(blocks["source"] != "formed") & (blocks["deadhead_m"] > 0)]
+    if len(given):
+        late = blocks_mod.late_deadheads(blocks, t)
+        log(f"{origin}: {len(given)} deadheads between the termini of given blocks, estimated by the block rule "
+            f"({rule.deadhead_detour} x the straight line at {rule.deadhead_speed_kmh} km/h; median "
+            f"{given['deadhead_m'].median() / 1000:.2f} km); {late} of them take longer than their scheduled gap "
+            "(the next trip starts late)")
     meta = {"feed": str(Path(feed).resolve()), "date": day, "route_types": sorted(types) if types else None,
             "elevation": source, "max_stop_offset_m": max_stop_offset_m,
             "distances": "shape_dist_traveled" if scale is not None else "projected",

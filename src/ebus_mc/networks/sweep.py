@@ -20,9 +20,10 @@ For each block, in order of its trips:
   at a stop with a charger (``chargers``: stop_id -> kW), charges by ``sizing.charging.layover`` (the rules
   of ``ebus-mc block``) for its own length; sizing's replay (``sizing.analysis.replay``) uses the same
   per-sample lengths;
-- a deadhead to the next trip (a formed block's, ``deadhead_m`` > 0) is driven after the layover's
-  standstill: ``missions.deadhead_mission`` (its distance in its time; seeds ``deadhead_seed``), in the same
-  engine calls as the trips, with the next trip's factors; the next trip starts where it left the SOC and
+- a deadhead to the next trip (``deadhead_m`` > 0: formed by the block rule, or estimated by it between a
+  given block's termini) is driven after the layover's standstill: ``missions.deadhead_mission`` (its
+  distance in its time; seeds ``deadhead_seed``), in engine calls of its own, with the next trip's factors
+  but the empty bus (``empty_bus``); the next trip starts where it left the SOC and
   as late as it arrived. Its rows are deadheads.parquet, counted in the block's energy and feasibility
   (``summary``, ``day.wide``), not in the routes'.
 
@@ -128,8 +129,9 @@ def spec_schedule(spec, overrides: Mapping[str, float] | None = None):
 
 
 #: The rules of a block's day (a resumed folder of another version is refused): 2, a late arrival shortens the
-#: layover after it and what the layover cannot absorb starts the next trip late; 3, deadheads are driven.
-DAY_VERSION = 3
+#: layover after it and what the layover cannot absorb starts the next trip late; 3, deadheads are driven; 4, a
+#: deadhead runs the empty bus (no passengers), in engine calls of its own.
+DAY_VERSION = 4
 
 #: Blocks a task (one chunk file, one Dask task): their trips run side by side in the engine.
 GROUP_BLOCKS = 32
@@ -310,8 +312,20 @@ class _Block:
 
 def drives_deadhead(deadhead_m, k: int) -> bool:
     """Whether a block drives a deadhead before its trip ``k`` (``deadhead_m``: the block's per trip): a distance
-    (a planner's blocks have none: 0 m, unknown), never before the first trip."""
+    (0 m: the trips meet at one terminus), never before the first trip."""
     return k > 0 and float(deadhead_m[k]) > 0.0
+
+
+def empty_bus(batch):
+    """``batch`` with no passengers on board (a deadhead); a leaf the batch shares stays shared."""
+    from ..noise.apply import Batch
+    from ..params import get_path, replace_path
+
+    path = "vehicle.passengers"
+    if get_path(batch.in_axes, path) == 0:
+        return batch.replace(path, np.zeros(np.shape(get_path(batch.params, path))[0]))
+    return Batch(replace_path(batch.params, path, np.zeros_like(np.asarray(get_path(batch.params, path)))),
+                 batch.in_axes)
 
 
 def _make_missions(job: "_Job", tid: str) -> tuple[list | None, str | None, float]:
@@ -400,11 +414,15 @@ def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
             # then the bucket most blocks are in
             bucket = max(by_bucket, key=lambda key: (any(r[0].in_deadhead for r in by_bucket[key]),
                                                      len(by_bucket[key]), -key))
-            chosen = by_bucket[bucket][:job.slots]
+            # a call runs deadheads or trips, not both: a deadhead runs the empty bus
+            heads = [r for r in by_bucket[bucket] if r[0].in_deadhead]
+            chosen = (heads or by_bucket[bucket])[:job.slots]
             t0 = time.perf_counter()
             rows = pd.concat([b.tables[b.k].iloc[lanes_of[v]] for b, v, _ in chosen], ignore_index=True)
             soc0 = np.concatenate([b.soc[lanes_of[v]] for b, v, _ in chosen])
             batch = apply_factors(job.params, rows, job.spec).replace("battery.initial_soc", soc0)
+            if heads:
+                batch = empty_bus(batch)
             lane_cycle = np.concatenate([np.full(lanes_of[v].size, c) for c, (_, v, _) in enumerate(chosen)])
             out = run_cycles(batch, [bucket_inputs(cyc, job.config, bucket) for _, _, cyc in chosen], lane_cycle,
                              job.config, rows=job.slots)

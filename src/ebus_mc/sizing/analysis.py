@@ -77,6 +77,11 @@ def block_outcomes(samples: pd.DataFrame, block: Block) -> pd.DataFrame:
     start, smin = trip_matrix(samples, block, "soc_start").astype(float), trip_matrix(samples, block, "soc_min")
     smin = smin.astype(float)
     lay = [samples[f"layover{k + 1}_soc_end"].to_numpy(dtype=float) for k in range(block.n_trips - 1)]
+    # a network block's deadhead after layover k: its lowest SOC counts as the next trip's (it must stay above
+    # the floor for that trip to be completed)
+    for k in range(block.n_trips - 1):
+        if f"layover{k + 1}_deadhead_dmin" in samples:
+            smin[:, k + 1] = np.fmin(smin[:, k + 1], lay[k] + samples[f"layover{k + 1}_deadhead_dmin"].to_numpy(float))
     lowest = np.nanmin(np.column_stack([start, smin, *lay]) if lay else np.column_stack([start, smin]), axis=1)
     lowest = np.where(np.isfinite(smin).all(axis=1), lowest, np.nan)
     done = _completed(ok, start, smin, block.floor_soc)
@@ -125,6 +130,8 @@ def replay(samples: pd.DataFrame, block: Block, pack: Pack, charger_kw, *, socs:
                  else None for k in range(k_all - 1)]
     deadhead = [samples[f"layover{k + 1}_deadhead_dsoc"].to_numpy(dtype=float)
                 if f"layover{k + 1}_deadhead_dsoc" in samples else None for k in range(k_all - 1)]
+    deadhead_dip = [samples[f"layover{k + 1}_deadhead_dmin"].to_numpy(dtype=float)
+                    if f"layover{k + 1}_deadhead_dmin" in samples else None for k in range(k_all - 1)]
     parts: dict[str, list] = {}
     for a in range(0, max(n, 1), chunk):
         sl = slice(a, min(a + chunk, n))
@@ -133,9 +140,12 @@ def replay(samples: pd.DataFrame, block: Block, pack: Pack, charger_kw, *, socs:
         alive = np.ones(soc.shape, dtype=bool)
         done = np.zeros(soc.shape, dtype=np.int64)
         low = soc.copy()
+        before = None   # the lowest SOC of the deadhead before trip k (a network block's), or None
         rec = {"soc_start": [], "soc_end": [], "soc_min": []}
         for k in range(k_all):
             end, dip = soc + d_end[sl, k], soc + d_min[sl, k]
+            if before is not None:
+                dip = np.fmin(dip, before)
             with np.errstate(invalid="ignore"):
                 alive &= ok[sl, k] & (soc >= floor) & (dip >= floor)
             done += alive
@@ -148,7 +158,10 @@ def replay(samples: pd.DataFrame, block: Block, pack: Pack, charger_kw, *, socs:
                 dur = block.layover_s[k] if durations[k] is None else durations[k][sl]
                 soc = layover(end, dur, power, block.layover_aux_kw * 1e3, sub,
                               soc_max=block.soc_max).soc
+                before = None
                 if deadhead[k] is not None:   # a network block's deadhead after the standstill: its SOC change
+                    if deadhead_dip[k] is not None:
+                        before = soc + deadhead_dip[k][sl]
                     soc = soc + deadhead[k][sl]
                 low = np.fmin(low, soc)
         out = {"trips_completed": done, "feasible": done == k_all, "min_soc": low}
