@@ -195,12 +195,14 @@ def network(net, vehicle=None, spec="paper-2018", overrides: Mapping[str, Any] |
             elevation: str | os.PathLike | None = None, dem: str | os.PathLike | None = None,
             dt: float | None = None, progress: bool = False, overwrite: bool = False,
             workers: int | None = None, scheduler: str | None = None,
-            schedule: Mapping[str, float] | None = None) -> NetworkResult:
+            schedule: Mapping[str, float] | None = None, depot: str | tuple[float, float] | None = None
+            ) -> NetworkResult:
     """Every trip and block of a network, ``n`` samples each, as ``ebus-mc network sweep``; returns it read back.
 
     ``net``: a network folder (``ebus-mc network import``), a ``Network``, or a GTFS feed (imported for
     ``date`` with ``elevation``/``dem``, not written). ``chargers``: {stop_id: kW}. ``schedule``: schedule
-    factors replacing the spec's ``[schedule]`` (as the sweep's flags). docs/network.md.
+    factors replacing the spec's ``[schedule]`` (as the sweep's flags). ``depot``: (lat, lon), "LAT,LON" or a
+    stop_id: every block pulls out from it and in to it (``--depot``). docs/network.md.
     """
     from .networks.gtfs import import_feed
     from .networks.sweep import NetworkSettings, run_network, with_battery_kwh
@@ -215,8 +217,12 @@ def network(net, vehicle=None, spec="paper-2018", overrides: Mapping[str, Any] |
     params = _params(vehicle, None, overrides)
     if battery_kwh is not None:
         params = with_battery_kwh(params, battery_kwh)
+    from .networks.blocks import check_depot, parse_depot
+
+    where = None if depot is None else (parse_depot(depot, net.stops) if isinstance(depot, str)
+                                        else check_depot(depot))
     settings = NetworkSettings(chargers=tuple((str(k), float(v)) for k, v in (chargers or {}).items()),
-                               variants=variants)
+                               variants=variants, depot=where)
     folder = run_network(net, s, n=n, sampler=sampler, seed=seed, out_dir=out, params=params,
                          config=_config(dt, "semi-implicit"), settings=settings, schedule=schedule,
                          block_ids=blocks, overwrite=overwrite, progress=progress, workers=workers,

@@ -78,6 +78,9 @@ def sweep(
                                                                          "(layovers there charge); repeatable"),
     layover_aux_kw: float = typer.Option(5.0, "--layover-aux-kw", help="auxiliary power while standing in a layover"),
     depot_soc: float = typer.Option(0.90, "--depot-soc", help="SOC at pull-out"),
+    depot: Optional[str] = typer.Option(None, "--depot", metavar="LAT,LON|STOP_ID", help="the depot every block "
+                                        "pulls out from and in to (driven empty: the block rule's distance and "
+                                        "time; flat); default: none, a block starts at its first stop"),
     variants: int = typer.Option(4, "--variants", help="schedule missions drawn per trip (sample i drives i mod M)"),
     per_block: Optional[List[str]] = typer.Option(None, "--per-block", help="a spec factor drawn once a block "
                                                                              "(e.g. ambient_temperature); repeatable"),
@@ -130,8 +133,11 @@ def sweep(
     with user_errors(NetworkError, SpecError, FolderError, DistributedError, ValueError):
         if battery_kwh is not None:
             p = with_battery_kwh(p, battery_kwh)
+        from ..networks.blocks import parse_depot
+
         st = NetworkSettings(chargers=_chargers(charger), layover_aux_kw=layover_aux_kw, depot_soc=depot_soc,
-                             variants=variants, per_block_factors=tuple(per_block or ()))
+                             variants=variants, per_block_factors=tuple(per_block or ()),
+                             depot=parse_depot(depot, network.stops) if depot is not None else None)
         given = {"running_time_cv": running_time_cv, "signal_stops_per_km": signal_stops_per_km,
                  "signal_wait_s": signal_wait_s, "elevation_window_m": elevation_window_m}
         sch = {k: v for k, v in given.items() if v is not None}   # the flags given replace the spec's

@@ -182,3 +182,38 @@ def late_deadheads(blocks: pd.DataFrame, trips: pd.DataFrame) -> int:
 
 def block_sources(blocks: pd.DataFrame) -> dict:
     return {str(k): int(v) for k, v in blocks.groupby("source")["block_id"].nunique().items()}
+
+
+def parse_depot(text: str, stops: pd.DataFrame) -> tuple[float, float]:
+    """``--depot``: ``LAT,LON`` (degrees) or a stop_id of the network (its position)."""
+    s = str(text).strip()
+    known = dict(zip(stops["stop_id"].astype(str), zip(stops["lat"], stops["lon"])))
+    if s in known:
+        return float(known[s][0]), float(known[s][1])
+    parts = s.split(",")
+    try:
+        lat, lon = (float(x) for x in parts)
+    except ValueError:
+        raise NetworkError(f"--depot {text!r}: expected LAT,LON in degrees or a stop_id of the network") from None
+    return check_depot((lat, lon), f"--depot {text!r}")
+
+
+def check_depot(depot, what: str = "depot") -> tuple[float, float]:
+    lat, lon = (float(x) for x in depot)
+    if not (math.isfinite(lat) and math.isfinite(lon) and -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+        raise NetworkError(f"{what}: ({lat!r}, {lon!r}): expected a latitude in -90..90 and a longitude in "
+                           "-180..180 degrees")
+    return lat, lon
+
+
+def depot_legs(trips: pd.DataFrame, stops: pd.DataFrame, trip_ids, depot, rule: BlockRule
+               ) -> tuple[tuple[float, float], tuple[float, float]]:
+    """((distance m, time s) of the pull-out from ``depot`` to the first trip's first stop, the same of the
+    pull-in from the last trip's last stop to the depot), each the block rule's estimate
+    (``deadhead_estimate``: 0 within ``terminus_radius_m``, not driven)."""
+    pos = dict(zip(stops["stop_id"].astype(str), zip(stops["lat"], stops["lon"])))
+    t = trips.set_index("trip_id")
+    lat, lon = check_depot(depot)
+    first, last = str(t.at[trip_ids[0], "first_stop_id"]), str(t.at[trip_ids[-1], "last_stop_id"])
+    return (deadhead_estimate(_haversine(lat, lon, *pos[first]), rule),
+            deadhead_estimate(_haversine(*pos[last], lat, lon), rule))

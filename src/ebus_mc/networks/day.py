@@ -28,6 +28,7 @@ class NetworkSettings:
     cv_cell_voltage_v: float = 3.65   # as blocks.py's default (LFP charge voltage)
     variants: int = 4                 # schedule missions per trip
     per_block_factors: tuple[str, ...] = ()   # spec factors drawn once a block instead (e.g. the temperature)
+    depot: tuple[float, float] | None = None  # (lat, lon): each block pulls out from and in to it; None: none
 
     def charger_kw(self, stop_id: str) -> float:
         return dict(self.chargers).get(str(stop_id), 0.0)
@@ -68,7 +69,11 @@ def wide(block_rows: pd.DataFrame, blk, deadhead_rows: pd.DataFrame | None = Non
     layover k: ``layoverK_deadhead_kwh`` / ``_km`` (its battery energy and distance), ``_dsoc`` (its SOC
     change, which sizing's replay adds after the layover's standstill) and ``_dmin`` (its lowest SOC less its
     start: the next trip is completed only when the deadhead stayed above the floor); a sample whose deadhead did not run
-    cleanly gets the next trip's status ``deadhead_<status>`` (its block is not feasible)."""
+    cleanly gets the next trip's status ``deadhead_<status>`` (its block is not feasible). The pull-out from
+    the depot counts as a part of the first trip and the pull-in as one of the last (``leg``): their lowest
+    SOC folds into that trip's ``soc_min``, a status not ok into its status (``pull_out_<status>``,
+    ``pull_in_<status>``), their energy and distance are ``pull_out_kwh`` / ``_km``, and ``start_soc`` is the
+    SOC at the depot (``sizing.analysis.required_usable_kwh`` counts from there)."""
     from ..sizing.charging import Pack
 
     rows = block_rows.sort_values(["position", "sample"])
@@ -87,7 +92,22 @@ def wide(block_rows: pd.DataFrame, blk, deadhead_rows: pd.DataFrame | None = Non
             # each sample's own layover (its late arrival shortens it): sizing's replay charges for this long
             cols[f"layover{k + 1}_duration_s"] = r["layover_s"].to_numpy()
     if deadhead_rows is not None and len(deadhead_rows):
-        for pos, d in deadhead_rows.groupby("position"):
+        kind = deadhead_rows["leg"] if "leg" in deadhead_rows else pd.Series("deadhead", index=deadhead_rows.index)
+        for leg, k in (("pull_out", 0), ("pull_in", blk.n_trips - 1)):
+            d = deadhead_rows[kind == leg].sort_values("sample")
+            if not len(d):
+                continue
+            # the depot leg counts as a part of the first (last) trip: its lowest SOC and a status not ok
+            cols[f"{leg}_kwh"] = d["energy_kwh"].to_numpy(dtype=float)
+            cols[f"{leg}_km"] = d["distance_km"].to_numpy(dtype=float)
+            if leg == "pull_out":
+                cols["start_soc"] = d["soc_start"].to_numpy(dtype=float)   # at the depot
+            cols[f"trip{k + 1}_soc_min"] = np.fmin(cols[f"trip{k + 1}_soc_min"].astype(float),
+                                                   d["soc_min"].to_numpy(dtype=float))
+            status = d["status"].to_numpy().astype(str)
+            own = cols[f"trip{k + 1}_status"].astype(str)
+            cols[f"trip{k + 1}_status"] = np.where(status == "ok", own, np.char.add(f"{leg}_", status))
+        for pos, d in deadhead_rows[kind == "deadhead"].groupby("position"):
             d = d.sort_values("sample")
             k = int(pos) - 1   # the layover after trip pos - 1 (1-based: layover pos)
             cols[f"layover{k + 1}_deadhead_kwh"] = d["energy_kwh"].to_numpy(dtype=float)

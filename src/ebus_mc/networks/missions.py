@@ -165,13 +165,7 @@ def deadhead_mission(net: Network, from_trip: str, to_trip: str, distance_m: flo
     without the traffic spread (its time is the rule's estimate, not a timetable's). Grade: constant, from the
     elevation of the one terminus to the other's where both trips' shapes have elevations (``meta["grade"]``
     "termini"), else flat ("flat"). Deterministic for ``seed``."""
-    f = dataclasses.replace(factors or network_factors(), initial_standstill_s=0.0, final_standstill_s=0.0,
-                            target_mean_speed_kmh=None).validate()
-    sch = dataclasses.replace(schedule or ScheduleFactors(), running_time_cv=0.0, signal_stops_per_km=0.0).validate()
-    length = int(round(float(distance_m)))
-    if length < MIN_SEGMENT_M or not (duration_s > 0 and math.isfinite(duration_s)):
-        raise NetworkError(f"deadhead {from_trip!r} -> {to_trip!r}: {distance_m!r} m in {duration_s!r} s cannot be "
-                           f"driven (expected at least {MIN_SEGMENT_M} m in a time > 0)")
+    f, sch, length = _empty_run_factors(factors, schedule, distance_m, duration_s, f"deadhead {from_trip!r} -> {to_trip!r}")
     h0 = terminus_elevation(net, from_trip, True, sch.elevation_window_m)
     h1 = terminus_elevation(net, to_trip, False, sch.elevation_window_m)
     rise = None if h0 is None or h1 is None else h1 - h0
@@ -185,6 +179,44 @@ def deadhead_mission(net: Network, from_trip: str, to_trip: str, distance_m: flo
     return timetable_mission(np.array([0, length]), times, times, grade, f, sch, int(seed), planner.road_load(params),
                              head, f"deadhead-{from_trip}-{to_trip}",
                              f"ebus_mc.networks.deadhead_mission({from_trip!r}, {to_trip!r}, seed={seed})")
+
+
+#: The stop id a depot leg names for the depot (``depot_mission``, deadheads.parquet).
+DEPOT = "depot"
+
+
+def depot_mission(net: Network, trip_id: str, pull: str, distance_m: float, duration_s: float,
+                  factors: MissionFactors | None = None, seed: int = 0, schedule: ScheduleFactors | None = None,
+                  params=None) -> Cycle:
+    """A block's run between the depot and its first trip's first stop (``pull`` "out") or from its last
+    trip's last stop back (``pull`` "in"): one stretch of ``distance_m`` in ``duration_s`` from standstill to
+    standstill, made as a deadhead is (``deadhead_mission``), flat (a depot's elevation is not known)."""
+    if pull not in ("out", "in"):
+        raise ValueError(f"depot_mission: pull {pull!r}: expected 'out' or 'in'")
+    f, sch, length = _empty_run_factors(factors, schedule, distance_m, duration_s,
+                                        f"pull-{pull} {'to' if pull == 'out' else 'from'} trip {trip_id!r}")
+    t = net.trip(trip_id)
+    stop = str(t["first_stop_id"] if pull == "out" else t["last_stop_id"])
+    head = {"pull": pull, "trip_id": trip_id, "from_stop_id": DEPOT if pull == "out" else stop,
+            "to_stop_id": stop if pull == "out" else DEPOT, "grade": "flat", "rise_m": None}
+    times = np.array([0.0, float(duration_s)])
+    grade = (np.array([0.0, float(length)]), np.zeros(2))
+    return timetable_mission(np.array([0, length]), times, times, grade, f, sch, int(seed), planner.road_load(params),
+                             head, f"pull-{pull}-{trip_id}",
+                             f"ebus_mc.networks.depot_mission({trip_id!r}, {pull!r}, seed={seed})")
+
+
+def _empty_run_factors(factors, schedule, distance_m: float, duration_s: float, what: str):
+    """(style, schedule, length in whole m) of a run without passengers between two points: no standstill at
+    either end, no signal stops, no traffic spread (its time is an estimate, not a timetable's)."""
+    f = dataclasses.replace(factors or network_factors(), initial_standstill_s=0.0, final_standstill_s=0.0,
+                            target_mean_speed_kmh=None).validate()
+    sch = dataclasses.replace(schedule or ScheduleFactors(), running_time_cv=0.0, signal_stops_per_km=0.0).validate()
+    length = int(round(float(distance_m)))
+    if length < MIN_SEGMENT_M or not (duration_s > 0 and math.isfinite(duration_s)):
+        raise NetworkError(f"{what}: {distance_m!r} m in {duration_s!r} s cannot be driven (expected at least "
+                           f"{MIN_SEGMENT_M} m in a time > 0)")
+    return f, sch, length
 
 
 def timetable_mission(pos: np.ndarray, arr_k: np.ndarray, dep_k: np.ndarray, grade_xy, f: MissionFactors,

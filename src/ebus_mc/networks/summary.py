@@ -62,8 +62,7 @@ def summarize(net, trips: pd.DataFrame, settings, block_ids: list[str], params, 
             "block_id": b, "trips": ids, "routes": sorted({str(t.at[i, "route_short_name"]) for i in ids}),
             "start_s": float(t.at[ids[0], "start_s"]), "end_s": float(t.at[ids[-1], "end_s"]),
             "distance_km": float(t.loc[ids, "distance_m"].sum() / 1000.0),
-            "deadheads": int(len(dh_of[b]["position"].unique())) if b in dh_of else 0,
-            "deadhead_km": float(dh_of[b].groupby("position")["distance_km"].median().sum()) if b in dh_of else 0.0,
+            **_empty_legs(dh_of.get(b)),
             "chargers_kw": [p for p in powers], "p_finish": sized["p_feasible"],
             "infeasible_why": {str(k): int(v) for k, v in bad.value_counts().items()},
             "energy_per_km_kwh": _q(_block_per_km(samples, blk)),
@@ -79,9 +78,23 @@ def summarize(net, trips: pd.DataFrame, settings, block_ids: list[str], params, 
     return blocks_df, summary
 
 
+def _empty_legs(rows: pd.DataFrame | None) -> dict:
+    """A block's deadheads (count and median km) and its depot legs' median km (0: none) from its
+    deadheads.parquet rows (a folder without ``leg``: deadheads only)."""
+    if rows is None or not len(rows):
+        rows = pd.DataFrame({"position": [], "distance_km": [], "leg": []})
+    leg = rows["leg"] if "leg" in rows else pd.Series("deadhead", index=rows.index)
+    dh = rows[leg == "deadhead"]
+    km = {k: float(rows.loc[leg == k, "distance_km"].median()) if (leg == k).any() else 0.0
+          for k in ("pull_out", "pull_in")}
+    return {"deadheads": int(dh["position"].nunique()),
+            "deadhead_km": float(dh.groupby("position")["distance_km"].median().sum()) if len(dh) else 0.0,
+            "pull_out_km": km["pull_out"], "pull_in_km": km["pull_in"]}
+
+
 def _block_per_km(samples: pd.DataFrame, blk) -> np.ndarray:
-    """A block's energy per km (trips' and deadheads' battery energy plus what its layovers drew, over the
-    distance driven, deadheads included); NaN for a sample with a trip (or the deadhead before it) not ok."""
+    """A block's energy per km (trips', deadheads' and depot legs' battery energy plus what its layovers drew,
+    over the distance driven, the empty legs included); NaN for a sample with a trip (or the deadhead before it) not ok."""
     k_all = blk.n_trips
     e = sum(samples[f"trip{k + 1}_energy_kwh"].to_numpy(float) for k in range(k_all))
     lay = sum((-samples[f"layover{k + 1}_charged_kwh"].to_numpy(float)) for k in range(k_all - 1)) if k_all > 1 else 0.0
@@ -90,5 +103,9 @@ def _block_per_km(samples: pd.DataFrame, blk) -> np.ndarray:
         if f"layover{k + 1}_deadhead_kwh" in samples:
             e = e + samples[f"layover{k + 1}_deadhead_kwh"].to_numpy(float)
             d = d + samples[f"layover{k + 1}_deadhead_km"].to_numpy(float)
+    for leg in ("pull_out", "pull_in"):
+        if f"{leg}_kwh" in samples:
+            e = e + samples[f"{leg}_kwh"].to_numpy(float)
+            d = d + samples[f"{leg}_km"].to_numpy(float)
     ok = np.all([samples[f"trip{k + 1}_status"].to_numpy() == "ok" for k in range(k_all)], axis=0)
     return np.where(ok, (e + lay) / np.maximum(d, 1e-9), np.nan)

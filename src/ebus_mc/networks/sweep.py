@@ -25,7 +25,10 @@ For each block, in order of its trips:
   distance in its time; seeds ``deadhead_seed``), in engine calls of its own, with the next trip's factors
   but the empty bus (``empty_bus``); the next trip starts where it left the SOC and
   as late as it arrived. Its rows are deadheads.parquet, counted in the block's energy and feasibility
-  (``summary``, ``day.wide``), not in the routes'.
+  (``summary``, ``day.wide``), not in the routes';
+- with a depot (``NetworkSettings.depot``) the block pulls out from it before its first trip and in to it
+  after its last (``missions.depot_mission``, legs ``pull_out`` / ``pull_in`` in deadheads.parquet, the
+  empty bus as a deadhead's); the day starts there at the depot SOC.
 
 A trip whose mission cannot be made (the synthesizer refuses it) gets status ``no_mission`` for every
 sample, and so do the block's later trips: the block counts as infeasible, it is never dropped.
@@ -70,6 +73,7 @@ from typing import Any, Mapping, NamedTuple
 import numpy as np
 import pandas as pd
 
+from .blocks import BlockRule, check_depot, depot_legs
 from .day import TRIP_COLUMNS, NetworkSettings, sizing_block
 from .tables import Network, NetworkError
 
@@ -286,10 +290,12 @@ class _Block:
         dh = job.net.blocks.set_index("trip_id")
         self.deadhead_m = [float(dh.at[t, "deadhead_m"]) if t in dh.index else 0.0 for t in self.trip_ids]
         self.deadhead_s = [float(dh.at[t, "deadhead_s"]) if t in dh.index else 0.0 for t in self.trip_ids]
+        self.pull = (depot_legs(job.net.trips, job.net.stops, self.trip_ids, st.depot, block_rule(job.net))
+                     if st.depot is not None else ((0.0, 0.0), (0.0, 0.0)))   # (m, s) of the pull-out, pull-in
+        self.legs = block_legs(self.deadhead_m, self.pull[0][0], self.pull[1][0])
+        self.i = 0                  # the next leg (index into legs)
         self.soc = np.full(job.n, st.depot_soc)
         self.start_late = np.zeros(job.n)   # the current leg's late start (s): lateness the layover could not take
-        self.k = 0                  # the next trip (position)
-        self.in_deadhead = False    # the next leg is the deadhead before trip k
         self.recs: list[pd.DataFrame] = []
         self.deadhead_recs: list[pd.DataFrame] = []
         self.broken: str | None = None
@@ -299,21 +305,57 @@ class _Block:
 
     @property
     def done(self) -> bool:
-        return self.k >= len(self.trip_ids)
+        return self.i >= len(self.legs)
+
+    @property
+    def k(self) -> int:
+        """The trip position of the next leg (a deadhead's: the trip it leads to; the pull-in's: the trips' count)."""
+        return self.legs[self.i][1] if not self.done else len(self.trip_ids)
+
+    @property
+    def in_deadhead(self) -> bool:
+        """The next leg runs empty (a deadhead, the pull-out or the pull-in), not a trip."""
+        return not self.done and self.legs[self.i][0] != "trip"
+
+    @property
+    def table(self) -> pd.DataFrame:
+        """The factor rows of the next leg: its trip's (an empty leg: the trip it leads to; the pull-in: the last)."""
+        return self.tables[min(self.k, len(self.trip_ids) - 1)]
 
     def drives_deadhead(self, k: int) -> bool:
         return drives_deadhead(self.deadhead_m, k)
 
     @property
     def leg(self) -> tuple:
-        """The key of the next leg's missions: ("deadhead" or "trip", block index, trip position)."""
-        return ("deadhead" if self.in_deadhead else "trip", self.b_index, self.k)
+        """The key of the next leg's missions: (its kind, block index, trip position)."""
+        return (self.legs[self.i][0], self.b_index, self.k)
 
 
 def drives_deadhead(deadhead_m, k: int) -> bool:
     """Whether a block drives a deadhead before its trip ``k`` (``deadhead_m``: the block's per trip): a distance
     (0 m: the trips meet at one terminus), never before the first trip."""
     return k > 0 and float(deadhead_m[k]) > 0.0
+
+
+#: The kinds of a block's legs, in trips.parquet (trip) and deadheads.parquet (the others).
+LEG_KINDS = ("pull_out", "trip", "deadhead", "pull_in")
+
+
+def block_legs(deadhead_m, pull_out_m: float = 0.0, pull_in_m: float = 0.0) -> list[tuple[str, int]]:
+    """A block's legs in order, (kind, trip position): the pull-out from the depot (a distance > 0), each trip
+    with the deadhead before it (``drives_deadhead``), the pull-in to the depot (position: the trips' count)."""
+    n = len(deadhead_m)
+    legs = [("pull_out", 0)] if pull_out_m > 0 else []
+    for k in range(n):
+        if drives_deadhead(deadhead_m, k):
+            legs.append(("deadhead", k))
+        legs.append(("trip", k))
+    return legs + ([("pull_in", n)] if pull_in_m > 0 else [])
+
+
+def block_rule(net: Network):
+    """The network's block rule (its import's, ``network.json``; the defaults for a folder without one)."""
+    return BlockRule(**dict(net.meta.get("block_rule") or {}))
 
 
 def empty_bus(batch):
@@ -348,20 +390,39 @@ def deadhead_seed(seed: int, trip_index: int, variant: int) -> int:
                % (2**31 - 1))
 
 
-def _make_deadheads(job: "_Job", b: "_Block", k: int) -> tuple[list | None, str | None, float]:
-    """(the variants' missions of the deadhead before trip ``k`` of block ``b``, the no_mission reason, seconds)."""
+def depot_seed(seed: int, trip_index: int, variant: int, pull: str) -> int:
+    """The seed of variant ``variant`` of the pull-out to (``pull`` "out") or the pull-in from ("in") the trip
+    ``trip_index`` (their own streams)."""
+    return int(np.random.SeedSequence([int(seed), 32452843 if pull == "out" else 49979687, int(trip_index),
+                                       int(variant)]).generate_state(1)[0] % (2**31 - 1))
+
+
+def _make_deadheads(job: "_Job", b: "_Block", kind: str, k: int) -> tuple[list | None, str | None, float]:
+    """(the variants' missions of block ``b``'s empty leg ``kind`` at trip position ``k``: the deadhead before
+    trip k, the pull-out before trip 0 or the pull-in after the last; the no_mission reason, seconds)."""
     from ..cycles.synth.factors import MissionFactorError
     from . import missions
 
     t0 = time.perf_counter()
-    a, c = b.trip_ids[k - 1], b.trip_ids[k]
+    V = range(job.settings.variants)
     try:
-        cycles = [missions.deadhead_mission(job.net, a, c, b.deadhead_m[k], b.deadhead_s[k], job.style,
-                                            deadhead_seed(job.seed, job.trip_index[c], v), job.schedule,
-                                            params=job.params) for v in range(job.settings.variants)]
+        if kind == "deadhead":
+            a, c = b.trip_ids[k - 1], b.trip_ids[k]
+            what = f"deadhead to trip {c}"
+            cycles = [missions.deadhead_mission(job.net, a, c, b.deadhead_m[k], b.deadhead_s[k], job.style,
+                                                deadhead_seed(job.seed, job.trip_index[c], v), job.schedule,
+                                                params=job.params) for v in V]
+        else:
+            pull = "out" if kind == "pull_out" else "in"
+            tid = b.trip_ids[0] if pull == "out" else b.trip_ids[-1]
+            what = f"pull-{pull} {'to' if pull == 'out' else 'from'} trip {tid}"
+            m, s_ = b.pull[0] if pull == "out" else b.pull[1]
+            cycles = [missions.depot_mission(job.net, tid, pull, m, s_, job.style,
+                                             depot_seed(job.seed, job.trip_index[tid], v, pull), job.schedule,
+                                             params=job.params) for v in V]
         return cycles, None, time.perf_counter() - t0
     except (MissionFactorError, NetworkError) as e:
-        return None, f"no_mission: deadhead to trip {c}: {str(e).splitlines()[0]}", time.perf_counter() - t0
+        return None, f"no_mission: {what}: {str(e).splitlines()[0]}", time.perf_counter() - t0
 
 
 def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
@@ -384,13 +445,13 @@ def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
     made: dict = {}
     pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ebus-mc-missions")
     try:
-        longest = max(len(b.trip_ids) for b in blocks)
-        for k in range(longest):
+        longest = max(len(b.legs) for b in blocks)
+        for i in range(longest):
             for b in blocks:
-                if k < len(b.trip_ids):
-                    if b.drives_deadhead(k):
-                        made[("deadhead", b.b_index, k)] = pool.submit(_make_deadheads, job, b, k)
-                    made[("trip", b.b_index, k)] = pool.submit(_make_missions, job, b.trip_ids[k])
+                if i < len(b.legs):
+                    kind, k = b.legs[i]
+                    made[(kind, b.b_index, k)] = (pool.submit(_make_missions, job, b.trip_ids[k]) if kind == "trip"
+                                                  else pool.submit(_make_deadheads, job, b, kind, k))
         while not all(b.done for b in blocks):
             ready = []   # (block, variant, its mission)
             for b in blocks:
@@ -418,7 +479,7 @@ def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
             heads = [r for r in by_bucket[bucket] if r[0].in_deadhead]
             chosen = (heads or by_bucket[bucket])[:job.slots]
             t0 = time.perf_counter()
-            rows = pd.concat([b.tables[b.k].iloc[lanes_of[v]] for b, v, _ in chosen], ignore_index=True)
+            rows = pd.concat([b.table.iloc[lanes_of[v]] for b, v, _ in chosen], ignore_index=True)
             soc0 = np.concatenate([b.soc[lanes_of[v]] for b, v, _ in chosen])
             batch = apply_factors(job.params, rows, job.spec).replace("battery.initial_soc", soc0)
             if heads:
@@ -513,6 +574,7 @@ def _finish_trip(job: _Job, b: _Block, result, mission_s: float) -> None:
         for c in ("layover_scheduled_s", "layover_s", "layover_charger_kw", "layover_soc_end",
                   "layover_charged_kwh", "layover_max_current_a"):
             rec[c] = np.nan
+        b.start_late = end_late   # the pull-in, if any, leaves as the last trip arrives
     for f in b.per_trip:
         rec[f"factor.{f}"] = b.tables[k][f].to_numpy()
     for f in b.per_block:
@@ -524,24 +586,26 @@ def _finish_trip(job: _Job, b: _Block, result, mission_s: float) -> None:
     rec["deadhead_s"] = b.deadhead_s[k]
     b.recs.append(rec)
     b.soc = soc_next
-    b.k += 1
-    b.in_deadhead = not b.done and b.drives_deadhead(b.k)
+    b.i += 1
     b.pending = {}
     b.engine_s = 0.0
     b.fill = []
 
 
-#: deadheads.parquet's columns (one row a deadhead and sample)
-DEADHEAD_COLUMNS = ("block_id", "position", "from_trip_id", "trip_id", "from_stop_id", "to_stop_id", "grade",
+#: deadheads.parquet's columns (one row an empty leg and sample: a deadhead, the pull-out or the pull-in)
+DEADHEAD_COLUMNS = ("block_id", "position", "leg", "from_trip_id", "trip_id", "from_stop_id", "to_stop_id", "grade",
                     "sample", "variant", "status", "energy_kwh", "distance_km", "duration_s", "scheduled_s",
                     "peak_power_kw", "soc_start", "soc_end", "soc_min", "min_voltage_v", "start_late_s",
                     "end_late_s", "mission_s", "engine_s")
 
 
 def _finish_deadhead(job: _Job, b: _Block, result, mission_s: float) -> None:
-    """The rows of the deadhead before trip ``b.k`` from its engine outputs (None: no mission); the SOC and the
-    lateness carry on to the trip (it departs as the deadhead arrives)."""
-    n, k = job.n, b.k
+    """The rows of the empty leg before trip ``b.k`` (a deadhead or the pull-out; the pull-in after the last
+    trip) from its engine outputs (None: no mission); the SOC and the lateness carry on to the next leg (it
+    departs as this one arrives)."""
+    from .missions import DEPOT
+
+    n, k, kind = job.n, b.k, b.legs[b.i][0]
     rec, variant = _leg_rows(job, b, result, tuple(c for c in TRIP_COLUMNS[2:] if c != "energy_per_km_kwh"))
     if result is not None:
         cycles = result[2]
@@ -549,19 +613,21 @@ def _finish_deadhead(job: _Job, b: _Block, result, mission_s: float) -> None:
         grade = cycles[0].meta["grade"]
     else:
         own, grade = np.zeros(n), ""
-    a, c = job.net.trip(b.trip_ids[k - 1]), job.net.trip(b.trip_ids[k])
+    from_trip = b.trip_ids[k - 1] if kind != "pull_out" else ""
+    to_trip = b.trip_ids[k] if kind != "pull_in" else ""
+    from_stop = str(job.net.trip(from_trip)["last_stop_id"]) if from_trip else DEPOT
+    to_stop = str(job.net.trip(to_trip)["first_stop_id"]) if to_trip else DEPOT
     rec["start_late_s"] = b.start_late
     rec["end_late_s"] = b.start_late + own
-    rec["scheduled_s"] = b.deadhead_s[k]
+    rec["scheduled_s"] = b.pull[0][1] if kind == "pull_out" else b.pull[1][1] if kind == "pull_in" else b.deadhead_s[k]
     rec["mission_s"], rec["engine_s"] = mission_s, b.engine_s
-    for name, value in (("block_id", b.block_id), ("position", k), ("from_trip_id", b.trip_ids[k - 1]),
-                        ("trip_id", b.trip_ids[k]), ("from_stop_id", str(a["last_stop_id"])),
-                        ("to_stop_id", str(c["first_stop_id"])), ("grade", grade)):
+    for name, value in (("block_id", b.block_id), ("position", k), ("leg", kind), ("from_trip_id", from_trip),
+                        ("trip_id", to_trip), ("from_stop_id", from_stop), ("to_stop_id", to_stop), ("grade", grade)):
         rec[name] = value
     b.deadhead_recs.append(rec[list(DEADHEAD_COLUMNS)])
     b.soc = rec["soc_end"].to_numpy(dtype=np.float64)
     b.start_late = rec["end_late_s"].to_numpy(dtype=np.float64)
-    b.in_deadhead = False
+    b.i += 1
     b.pending = {}
     b.engine_s = 0.0
     b.fill = []
@@ -672,10 +738,17 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     groups = group_blocks(items, group_size, net)
     n_of = {b: len(ids) for _, b, ids in items}
     group_trips = {g: sum(n_of[b] for _, b in mem) for g, mem in groups}
+    if settings.depot is not None:
+        check_depot(settings.depot)
+    rule = block_rule(net)
     dh = net.blocks.set_index("trip_id")["deadhead_m"]
-    dh_of = {b: sum(drives_deadhead([dh.get(t, 0.0) for t in ids], k) for k in range(len(ids)))
-             for _, b, ids in items}
-    group_legs = {g: group_trips[g] + sum(dh_of[b] for _, b in mem) for g, mem in groups}   # rows / n of a chunk
+
+    def legs_of(ids) -> int:
+        pull = (depot_legs(net.trips, net.stops, ids, settings.depot, rule) if settings.depot is not None
+                else ((0.0, 0.0), (0.0, 0.0)))
+        return len(block_legs([dh.get(t, 0.0) for t in ids], pull[0][0], pull[1][0]))
+
+    group_legs = {g: sum(legs_of(chosen[b]) for _, b in mem) for g, mem in groups}   # rows / n of a chunk
     trip_index = {tid: i for i, tid in enumerate(net.trips["trip_id"])}
     run_settings = {
         "kind": "network", "model_sha256": model_fingerprint(),

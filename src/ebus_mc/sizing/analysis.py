@@ -102,8 +102,9 @@ def block_outcomes(samples: pd.DataFrame, block: Block) -> pd.DataFrame:
 
 
 def required_usable_kwh(samples: pd.DataFrame, block: Block, all_ok: np.ndarray, min_soc: np.ndarray) -> np.ndarray:
-    """(start SOC - min SOC + reserve) x capacity_kwh; inf where a trip's status is not ok."""
-    start = samples["trip1_soc_start"].to_numpy(dtype=float)
+    """(start SOC - min SOC + reserve) x capacity_kwh; inf where a trip's status is not ok. The start is the
+    block's (``start_soc``: a network block's SOC at the depot, before its pull-out), else the first trip's."""
+    start = samples["start_soc" if "start_soc" in samples else "trip1_soc_start"].to_numpy(dtype=float)
     need = (start - min_soc + block.reserve) * samples["capacity_kwh"].to_numpy(dtype=float)
     return np.where(all_ok & np.isfinite(need), need, np.inf)
 
