@@ -156,9 +156,11 @@ def test_a_given_deadhead_longer_than_its_gap_starts_the_next_trip_late(tmp_path
     t1, t2 = (trips[trips["trip_id"] == t].sort_values("sample").reset_index(drop=True) for t in ("T1", "T2"))
     dh = pd.read_parquet(out / "deadheads.parquet").sort_values("sample").reset_index(drop=True)
     assert np.all(t1["layover_s"] == 0.0) and np.all(t1["end_late_s"] == 0.0)
-    # the deadhead starts as soon as the bus arrives, 231 s behind the departure it leads to
+    # the deadhead starts as soon as the bus arrives, 231 s behind; driven at the bus's limits instead of the
+    # rule's 20 km/h it makes up what it can (missions.late_after), and the trip departs as it arrives
     assert np.allclose(dh["start_late_s"], dead_s - 120.0)
-    assert np.allclose(t2["start_late_s"], dh["end_late_s"]) and np.all(t2["start_late_s"] >= dead_s - 120.0)
+    assert np.all(dh["end_late_s"] >= 0.0) and np.all(dh["end_late_s"] < dh["start_late_s"] - 60.0)
+    assert np.array_equal(t2["start_late_s"].to_numpy(), dh["end_late_s"].to_numpy())
 
 
 def test_a_deadhead_runs_the_empty_bus(feed, tmp_path, monkeypatch):

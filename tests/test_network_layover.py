@@ -46,6 +46,10 @@ def late_and_slack(tmp_path_factory):
     return net, out, pd.read_parquet(out / "trips.parquet")
 
 
+def net_of(fixture):
+    return fixture[0]
+
+
 def rows(trips, trip_id):
     return trips[trips["trip_id"] == trip_id].sort_values("sample").reset_index(drop=True)
 
@@ -75,7 +79,21 @@ def test_a_late_arrival_shortens_the_layover_and_its_charge(late_and_slack):
     assert np.all(t2["layover_s"] == 0.0) and np.all(t2["layover_charged_kwh"] == 0.0)
     assert np.array_equal(t2["layover_soc_end"].to_numpy(), t2["soc_end"].to_numpy())
     assert np.allclose(t3["start_late_s"].to_numpy(), l2 - 20.0)
-    assert np.allclose(t3["end_late_s"].to_numpy(), t3["start_late_s"] + t3["behind_schedule_s"])
+    # T3's timetable has slack (2 min for 600 m, 130 s for 900 m): the late bus drives at its limits and makes
+    # up what the slack allows; it arrives on time where the slack covers the late start
+    from ebus_mc.networks.missions import schedule_mission
+    from ebus_mc.networks.sweep import mission_seed, network_spec, spec_schedule
+
+    net, spec = net_of(late_and_slack), load_spec("paper-2018")
+    style, sch = network_spec(spec)[1], spec_schedule(spec, EXACT)
+    made = [schedule_mission(net, "T3", style, mission_seed(0, list(net.trips["trip_id"]).index("T3"), v), sch,
+                             params=load_params()).meta for v in (0, 1)]
+    slack = np.array([made[v]["slack_s"] for v in t3["variant"]])
+    behind = np.array([made[v]["behind_schedule_s"][-1] for v in t3["variant"]])
+    assert np.all(slack > 60.0) and np.array_equal(behind, t3["behind_schedule_s"].to_numpy())
+    start = t3["start_late_s"].to_numpy()
+    assert np.allclose(t3["end_late_s"].to_numpy(), np.maximum(np.maximum(behind, 0.0), start - slack), atol=1e-9)
+    assert np.all(t3["end_late_s"].to_numpy() < start)                  # made up, not carried
     assert np.all(np.isnan(t3["layover_s"]))                           # the block's last trip
 
 

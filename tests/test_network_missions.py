@@ -122,3 +122,26 @@ def test_capping_the_plan_is_planning_with_capped_limits():
         for cap in rng.uniform(1.0, 22.0, 5):
             direct = np.asarray(planner.plan_stretch(np.minimum(vlim, cap).tolist(), grade, *args))
             assert np.array_equal(_capped(v, cap), direct)
+
+
+def test_a_late_start_is_made_up_by_the_slack_as_the_catch_up_rule_drives():
+    """late_after's closed form against the catch-up recursion run from a late departure: a bus L s late drives
+    at its limits (the least times) until it is on time, a_j = max(A_j, a_{j-1} + fastest_j), a_0 = L."""
+    from ebus_mc.networks.missions import catch_up_running_times, late_after
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        m = int(rng.integers(1, 12))
+        target = rng.uniform(10.0, 120.0, m)
+        fastest = target * rng.uniform(0.5, 1.6, m)       # some segments tighter than the bus, some with slack
+        start = float(rng.choice([0.0, rng.uniform(0.0, 300.0)]))
+        sched = np.cumsum(target)
+        prev = start
+        for j in range(m):
+            prev = max(sched[j], prev + fastest[j])
+        direct = prev - sched[-1]
+        _, behind = catch_up_running_times(target, fastest)
+        got = late_after(start, behind[-1], target.sum() - fastest.sum())
+        assert got == pytest.approx(direct, abs=1e-9)
+        if start == 0.0:
+            assert got == max(behind[-1], 0.0)

@@ -94,6 +94,20 @@ def catch_up_running_times(target: np.ndarray, fastest: np.ndarray) -> tuple[np.
     return np.diff(np.concatenate([[0.0], actual])), actual - sched
 
 
+def late_after(start_late, behind_end, slack_s):
+    """The lateness at a mission's last stop when it departs ``start_late`` s late (per sample): its own
+    lateness on time (``behind_end``, ``meta["behind_schedule_s"][-1]``) or the late start less the running
+    time it can make up (``slack_s``), whichever is more.
+
+    The bus drives at its limits until it is on time again (``catch_up_running_times``' rule, from a late
+    departure): with x_j = fastest_j - target_j the lateness obeys l_j = max(0, l_{j-1} + x_j) from l_0 = L,
+    whose solution is l_n = max(l_n(L = 0), L + sum x_j) (by induction), and sum x_j = -slack. On time
+    (L = 0) it is ``behind_end`` exactly (not the sum, which rounds differently where the bus is late all the way)."""
+    behind = np.maximum(np.asarray(behind_end, dtype=np.float64), 0.0)
+    start = np.asarray(start_late, dtype=np.float64)
+    return np.where(start > 0.0, np.maximum(behind, start - np.asarray(slack_s, dtype=np.float64)), behind)
+
+
 def _capped(v: np.ndarray, cap: float) -> np.ndarray:
     """A stretch's planned speeds (``planner.plan_stretch``) with its speed limits capped at ``cap``, from the
     uncapped plan ``v``: exactly ``min(v, cap)``.
@@ -346,6 +360,9 @@ def timetable_mission(pos: np.ndarray, arr_k: np.ndarray, dep_k: np.ndarray, gra
         "scheduled_running_s": run_sched.round(3).tolist(), "traffic_factor": traffic.round(6).tolist(),
         "target_running_s": target.round(3).tolist(), "running_s": goal_total.round(3).tolist(),
         "behind_schedule_s": behind.round(3).tolist(),
+        # the running time a late start can make up: the scheduled (with traffic) less the least, over the trip
+        # (negative where the timetable is tighter than the bus: ``late_after``)
+        "slack_s": round(float(np.sum(target) - np.sum(fastest)), 3),
         "planned_running_s": (planned + hold).round(3).tolist(),
         "dwell_s": dwell.round(3).tolist(), "dwell_drawn": (sched_dwell <= 0).tolist(),
         "held_s": hold.round(3).tolist(),

@@ -13,10 +13,10 @@ For each block, in order of its trips:
   is inactive and never stepped through (``model.simulate``'s active blocks): it does not change a trip's
   outputs;
 - the layover to the next trip, per sample: the scheduled gap (the next departure minus this arrival, less
-  a deadhead's time) less the sample's lateness at this arrival, at least 0; the lateness
-  is the trip's late start plus its own mission's lateness at its last stop (``behind_schedule_s``, clipped at
-  0), and what the gap cannot absorb is the next trip's late start (its mission keeps its running times: the
-  energy is the same, the lateness carries on). The layover draws the auxiliaries (``layover_aux_kw``) and,
+  a deadhead's time) less the sample's lateness at this arrival, at least 0; the lateness is the trip's
+  own mission's at its last stop (``behind_schedule_s``, clipped at 0) or its late start less what it can
+  make up driving at its limits, whichever is more (``missions.late_after``; the energy stays the on-time
+  mission's), and what the gap cannot absorb is the next trip's late start. The layover draws the auxiliaries (``layover_aux_kw``) and,
   at a stop with a charger (``chargers``: stop_id -> kW), charges by ``sizing.charging.layover`` (the rules
   of ``ebus-mc block``) for its own length; sizing's replay (``sizing.analysis.replay``) uses the same
   per-sample lengths;
@@ -75,6 +75,7 @@ import pandas as pd
 
 from .blocks import BlockRule, check_depot, depot_legs
 from .day import TRIP_COLUMNS, NetworkSettings, sizing_block
+from .missions import late_after
 from .tables import Network, NetworkError
 
 
@@ -134,8 +135,9 @@ def spec_schedule(spec, overrides: Mapping[str, float] | None = None):
 
 #: The rules of a block's day (a resumed folder of another version is refused): 2, a late arrival shortens the
 #: layover after it and what the layover cannot absorb starts the next trip late; 3, deadheads are driven; 4, a
-#: deadhead runs the empty bus (no passengers), in engine calls of its own.
-DAY_VERSION = 4
+#: deadhead runs the empty bus (no passengers), in engine calls of its own; 5, a late leg makes up what it can
+#: (``missions.late_after``).
+DAY_VERSION = 5
 
 #: Blocks a task (one chunk file, one Dask task): their trips run side by side in the engine.
 GROUP_BLOCKS = 32
@@ -549,10 +551,12 @@ def _finish_trip(job: _Job, b: _Block, result, mission_s: float) -> None:
                                 if result is not None else np.nan)
     rec["mission_s"], rec["engine_s"] = mission_s, b.engine_s   # wall time of this trip's parts
     rec["call_fill"] = float(np.mean(b.fill)) if b.fill else np.nan
-    # lateness at the last stop: the late start carried in plus the trip's own (its mission keeps its running
-    # times, so a late start is not made up); no mission: none
+    # lateness at the last stop: the trip's own, or the late start carried in less what the trip can make up
+    # (missions.late_after; the energy stays the on-time mission's); no mission: the late start
     rec["start_late_s"] = b.start_late
-    end_late = b.start_late + np.maximum(np.nan_to_num(rec["behind_schedule_s"].to_numpy(np.float64), nan=0.0), 0.0)
+    slack = (np.asarray([c.meta["slack_s"] for c in result[2]])[variant] if result is not None else np.zeros(n))
+    end_late = late_after(b.start_late, np.nan_to_num(rec["behind_schedule_s"].to_numpy(np.float64), nan=0.0),
+                          slack)
     rec["end_late_s"] = end_late
     soc_next = rec["soc_end"].to_numpy(dtype=np.float64)
     if k < len(b.trip_ids) - 1:
@@ -609,16 +613,17 @@ def _finish_deadhead(job: _Job, b: _Block, result, mission_s: float) -> None:
     rec, variant = _leg_rows(job, b, result, tuple(c for c in TRIP_COLUMNS[2:] if c != "energy_per_km_kwh"))
     if result is not None:
         cycles = result[2]
-        own = np.asarray([max(c.meta["behind_schedule_s"][-1], 0.0) for c in cycles])[variant]
+        own = np.asarray([c.meta["behind_schedule_s"][-1] for c in cycles])[variant]
+        slack = np.asarray([c.meta["slack_s"] for c in cycles])[variant]
         grade = cycles[0].meta["grade"]
     else:
-        own, grade = np.zeros(n), ""
+        own, slack, grade = np.zeros(n), np.zeros(n), ""
     from_trip = b.trip_ids[k - 1] if kind != "pull_out" else ""
     to_trip = b.trip_ids[k] if kind != "pull_in" else ""
     from_stop = str(job.net.trip(from_trip)["last_stop_id"]) if from_trip else DEPOT
     to_stop = str(job.net.trip(to_trip)["first_stop_id"]) if to_trip else DEPOT
     rec["start_late_s"] = b.start_late
-    rec["end_late_s"] = b.start_late + own
+    rec["end_late_s"] = late_after(b.start_late, own, slack)
     rec["scheduled_s"] = b.pull[0][1] if kind == "pull_out" else b.pull[1][1] if kind == "pull_in" else b.deadhead_s[k]
     rec["mission_s"], rec["engine_s"] = mission_s, b.engine_s
     for name, value in (("block_id", b.block_id), ("position", k), ("leg", kind), ("from_trip_id", from_trip),
