@@ -252,3 +252,63 @@ def test_route_effects_are_recovered_and_keep_the_anchored_route_unbiased():
     # without effects the bus's level is the records' mean, (0 + 0.18 - 0.04) / 3 = +4.7 % off route A's; 3 % is
     # that less 3 of the level's standard errors (measured +4.5 %)
     assert med["without"] / true_a - 1 > 0.03, med
+
+
+def test_drift_quarters_and_levels_are_named_by_calendar_quarter():
+    starts = pd.to_datetime(["2019-04-30T03:18:56Z", "2019-12-31T23:00:00Z", "2020-07-01T00:00:00Z"], utc=True)
+    q = FP.quarter_index(starts)
+    assert q.tolist() == [2019 * 4 + 1, 2019 * 4 + 3, 2020 * 4 + 2]
+    per = FP.drift_periods(starts)
+    assert (per.first, per.count, per.last) == (2019 * 4 + 1, 6, 2020 * 4 + 2)
+    assert FP.level_name(per.first) == "level[2019Q2]" and FP.level_name(per.last) == "level[2020Q3]"
+    # each mission's quarter; one outside the fitted quarters at the nearest end
+    late = pd.to_datetime(["2021-02-01T00:00:00Z"], utc=True)
+    assert per.onehot(starts).argmax(axis=1).tolist() == [0, 2, 5] and per.onehot(late).argmax(axis=1).tolist() == [5]
+    assert FP.drift_periods(starts[:1]) is None
+
+
+@pytest.mark.slow
+def test_a_drifting_bus_is_predicted_from_its_last_level():
+    """Records over eight quarters whose level falls from +4 % to -4 % (a known path), predicted in the four
+    quarters after: with the level drift the known levels lie in their 90 % intervals and the later missions'
+    median is their own; without it the fit is the eight quarters' mean and predicts them about 4 % high. The
+    walk's spread grows with the quarters ahead."""
+    p = load_params(vehicle="ztbus-19m")
+    emu = _toy_emulator()
+    rng = np.random.default_rng(11)
+    path = np.array([0.04, 0.045, 0.03, 0.02, 0.0, -0.02, -0.035, -0.04])
+    n_q = 30
+
+    def log_of(quarters, level):
+        n = len(quarters) * n_q
+        starts = pd.to_datetime([f"{2019 + q // 4}-{3 * (q % 4) + 2:02d}-15T06:00:00Z" for q in quarters
+                                 for _ in range(n_q)], utc=True)
+        frame = pd.DataFrame({"start": starts, "passengers": rng.uniform(2, 35, n),
+                              "ambient_c": rng.uniform(-3, 33, n), "hours_per_km": rng.uniform(0.055, 0.08, n)})
+        cov = FP._covariates(frame, emu)
+        mu = np.asarray(FP.mean_energy(truth, cov, p, emu.at_covariates([0.0], [0.0])[0]))
+        frame["kwh_per_km"] = np.exp(np.log(mu) + np.repeat(level, n_q) + 0.04 * rng.standard_normal(n))
+        return frame, mu * np.exp(np.repeat(level, n_q))
+
+    truth = {"rolling_resistance": 0.009, "aux_base_w": 5000.0, "heating_w_per_k": 700.0}
+    fitted, _ = log_of(range(8), path)
+    later, true_later = log_of(range(8, 12), np.full(4, path[-1]))
+    free = tuple(truth)
+    drift = FP.fit(fitted, emu, p, free=free, chains=2, warmup=200, samples=200, seed=2, drift=True)
+    plain = FP.fit(fitted, emu, p, free=free, chains=2, warmup=200, samples=200, seed=2)
+    assert plain.drift is None and drift.drift.count == 8
+    centred = path - path.mean()     # the levels are centred over the fitted quarters
+    inside = sum(np.quantile(drift.draws[FP.level_name(drift.drift.first + j)], 0.05) <= centred[j]
+                 <= np.quantile(drift.draws[FP.level_name(drift.drift.first + j)], 0.95) for j in range(8))
+    assert inside >= 6, inside
+    want = float(np.median(true_later))
+    med = {k: float(np.median(FP.predictive(post, later, emu, p)["mean_draws"])) / want - 1
+           for k, post in (("drift", drift), ("plain", plain))}
+    # the last quarter's 30 missions fix its level to about 0.04 / sqrt(30) = 0.7 % (the walk pools the ones
+    # before): 2 % is about 3 of those; without drift the prediction is the mean level, -0.04 - mean(path) = 4 %
+    # above, less 3 standard errors of the fit's level (0.04 / sqrt(240) = 0.3 %)
+    assert abs(med["drift"]) < 0.02, med
+    assert med["plain"] > 0.03, med
+    lv = FP.level_draws(drift, later, np.arange(len(drift.draws)), np.random.default_rng(0))
+    first, last = lv[:, :n_q][:, 0], lv[:, -n_q:][:, 0]
+    assert np.std(last) > np.std(first)

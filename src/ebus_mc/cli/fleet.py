@@ -40,6 +40,8 @@ def calibrate_fleet(
     route_effects: bool = typer.Option(True, "--route-effects/--no-route-effects",
                                        help="one effect a route run on the spec's stand-in missions (a "
                                             "hierarchical route-to-route spread), or none"),
+    drift: bool = typer.Option(False, "--drift/--no-drift", help="a slow drift of the bus's level over the log's "
+                               "quarters (a random walk; a later mission is predicted from the last level)"),
     design_cache: Optional[Path] = typer.Option(None, "--design-cache", help="folder of cached emulator design "
                                                 "runs, shared between fits [default: OUT/design-cache]"),
     params: Optional[Path] = PARAMS_OPT,
@@ -87,7 +89,7 @@ def calibrate_fleet(
     settings = Settings(free=tuple(x for x in free.split(",") if x.strip()) if free else None, chains=chains,
                         warmup=warmup, samples=samples, n_design=design_points, n_test=test_points,
                         n_routes=route_missions, degree=degree, seed=seed, holdout_after=holdout_after,
-                        temperature_range=temperature_range, route_effects=route_effects, network=None if network is None else str(network),
+                        temperature_range=temperature_range, route_effects=route_effects, drift=drift, network=None if network is None else str(network),
                         design_cache=str(design_cache if design_cache is not None else Path(out) / "design-cache"))
     name = Path(vehicle).stem
     with user_errors(NetworkError):

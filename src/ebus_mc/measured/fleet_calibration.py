@@ -35,7 +35,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .fleet_posterior import FREE, ROUTE_SPREAD, SIGMA, PosteriorError, Prior, route_effect_name
+from .fleet_posterior import DRIFT_STEP, FREE, ROUTE_SPREAD, SIGMA, PosteriorError, Prior, route_effect_name
 
 #: Files a calibration folder holds (``is_calibration_folder`` looks for the first two).
 FOLDER_FILES = ("diagnostics.json", "posterior.parquet", "vehicle.toml", "noise_spec.toml", "predictive.parquet",
@@ -62,6 +62,7 @@ class Settings:
     temperature_range: bool = True      # the HVAC law over each mission's range (fleet_posterior.mission_temperatures)
     network: str | None = None          # a network folder (ebus-mc network import) whose routes give missions
     route_effects: bool = True          # one effect a route on stand-in missions (fleet_posterior.RouteLevels)
+    drift: bool = False                 # a level drift over the quarters (fleet_posterior.DriftPeriods)
     design_cache: str | None = None     # folder of cached design runs (fleet_emulator.DesignCache); None: none
 
 
@@ -97,7 +98,7 @@ def calibrate_fleet(records, spec, params, out_dir: str | Path, settings: Settin
     say(f"NUTS {settings.chains} chains x ({settings.warmup} + {settings.samples})")
     post = FP.fit(train, emu, params, free=free, chains=settings.chains, warmup=settings.warmup,
                   samples=settings.samples, seed=settings.seed, temperature_range=settings.temperature_range,
-                  route_effects=settings.route_effects)
+                  route_effects=settings.route_effects, drift=settings.drift)
     t_nuts = time.perf_counter()
     pred_train = FP.predictive(post, train.frame, emu, params, seed=settings.seed + 1)
     checks = {"fitted": FP.prediction_check(pred_train, train.frame, "fitted missions")}
@@ -113,7 +114,8 @@ def calibrate_fleet(records, spec, params, out_dir: str | Path, settings: Settin
             "holdout_missions": None if held is None else held.n, "holdout_after": settings.holdout_after,
             "free": list(free), "priors": {k: dataclasses.asdict(v) for k, v in post.priors.items()
                                            if k in free or k == SIGMA
-                                           or (k == ROUTE_SPREAD and post.routes is not None)},
+                                           or (k == ROUTE_SPREAD and post.routes is not None)
+                                           or (k == DRIFT_STEP and post.drift is not None)},
             "settings": dataclasses.asdict(settings), "emulator": emu.to_dict(),
             "route_missions": _route_missions(records.frame, train.frame, held, emu),
             "temperature": _temperature_summary(records.frame, settings.temperature_range),
@@ -397,7 +399,8 @@ def _figures(out: Path, post, draws, diag, train_frame, pred_train, held_frame, 
         fig = Figure(figsize=figsize)
         return fig, fig.subplots(rows, cols, **kw)
 
-    names = list(post.free) + [SIGMA] + ([ROUTE_SPREAD] if post.routes is not None else [])
+    names = (list(post.free) + [SIGMA] + ([ROUTE_SPREAD] if post.routes is not None else [])
+             + ([DRIFT_STEP] if post.drift is not None else []))
     units = {n: (FIELDS[FREE[n]].unit if n != "drivetrain_loss_scale" and n in FREE else "-") for n in names}
     cols = 3
     fig, axes = subplots(math.ceil(len(names) / cols), cols, figsize=(11, 3 * math.ceil(len(names) / cols)))

@@ -22,6 +22,14 @@ one). A record without a route (``"-"``), and in prediction a route the fit has 
 effect: Normal(0, tau), so its likelihood's spread is ``sqrt(sigma^2 + tau^2)``. The effect is what the stand-in
 missions get wrong about a route (its stops, grades, speeds), one number a route, shrunk towards 0.
 
+Level drift (``drift``, off by default): the bus's level may move slowly over the log's time (tyres, their
+seasonal change, maintenance, software, operation): a random walk over calendar quarters on the log scale,
+``log(y_i) ~ Normal(log(mu_i) + b_route(i) + l_q(i), sigma)``, with ``l = omega (W - mean(W))``,
+``W = (0, z_1, z_1 + z_2, ...)``, ``z ~ Normal(0, 1)`` (non-centred), one step a quarter from the first fitted
+quarter to the last, centred over them (so the bus's parameters keep their meaning: its mean over the fit),
+and the step size omega half-normal. A mission after the last fitted quarter is predicted from the last
+level, the walk going on (its spread grows as sqrt(quarters ahead)); one before the first, from the first.
+
 Free parameters (``FREE``; ``--free`` names a subset, the others stay at the vehicle file's values):
 
 | name | vehicle field | prior (and why: ``Prior.why``) |
@@ -89,6 +97,48 @@ SIGMA = "residual_sigma"
 #: The route-to-route spread's name (sampled with route effects) and the record's route when it has none.
 ROUTE_SPREAD = "route_spread"
 NO_ROUTE = "-"
+
+
+#: The level drift's step size (sampled with drift), its draws' columns and the step of its walk.
+DRIFT_STEP = "level_drift"
+
+
+def level_name(quarter: int) -> str:
+    """The draws' column of the level in absolute quarter ``quarter`` (year x 4 + quarter - 1): ``level[2020Q3]``."""
+    return f"level[{quarter // 4}Q{quarter % 4 + 1}]"
+
+
+def quarter_index(starts) -> np.ndarray:
+    """(n,) absolute calendar quarters (year x 4 + quarter - 1) of the missions' start times."""
+    import pandas as pd
+
+    t = pd.DatetimeIndex(pd.to_datetime(pd.Series(starts), utc=True))
+    return (t.year.to_numpy() * 4 + t.quarter.to_numpy() - 1).astype(np.int64)
+
+
+@dataclasses.dataclass(frozen=True)
+class DriftPeriods:
+    """The quarters of a level drift: ``first`` (absolute, ``quarter_index``) and ``count`` (first to last fitted)."""
+
+    first: int
+    count: int
+
+    @property
+    def last(self) -> int:
+        return self.first + self.count - 1
+
+    def onehot(self, starts) -> np.ndarray:
+        """(n, count) float32: each mission's fitted quarter (one outside them: the nearest end)."""
+        q = np.clip(quarter_index(starts) - self.first, 0, self.count - 1)
+        return np.eye(self.count, dtype=np.float32)[q]
+
+
+def drift_periods(starts) -> DriftPeriods | None:
+    """The drift's quarters of a fit on missions starting at ``starts``; None within one quarter (no walk)."""
+    q = quarter_index(starts)
+    if q.size == 0 or q.max() == q.min():
+        return None
+    return DriftPeriods(first=int(q.min()), count=int(q.max() - q.min() + 1))
 
 
 def route_effect_name(route: str) -> str:
@@ -161,6 +211,11 @@ def priors(params) -> dict[str, Prior]:
                             "stop spacing, grades and speeds, and one stand-in route misses them by a few to some "
                             "tens of per cent (weakly informative: 90 % of its mass below 0.25)",
                             half_normal_scale=0.15),
+        DRIFT_STEP: Prior(0.0, 0.0, 0.0, None, "-",
+                          "half-normal, scale 0.03 on the log of energy per km a quarter: a bus's consumption at "
+                          "the same covariates drifts by a few per cent a year at most (tyre wear and seasonal "
+                          "tyres, maintenance, software, operation); weakly informative, 90 % of its mass below "
+                          "0.05 a quarter", half_normal_scale=0.03),
     }
 
 
@@ -232,7 +287,7 @@ def mission_temperatures(mean_c, min_c, max_c, nodes: int = TEMPERATURE_NODES) -
 
 
 def _covariates(frame, emulator: Emulator, temperature_range: bool = True,
-                levels: RouteLevels | None = None) -> dict[str, Any]:
+                levels: RouteLevels | None = None, drift: DriftPeriods | None = None) -> dict[str, Any]:
     """The missions' covariates, with the emulator's polynomial evaluated at them (``Emulator.at_covariates``;
     a ``RouteEmulators`` picks each mission's route), the temperature nodes of the HVAC law
     (``mission_temperatures``; with ``temperature_range`` False, or a frame without min/max, the mean) and, with
@@ -250,6 +305,8 @@ def _covariates(frame, emulator: Emulator, temperature_range: bool = True,
     if levels is not None:
         idx = levels.index(routes if routes is not None else np.full(len(frame), NO_ROUTE))
         out["route_onehot"] = np.eye(len(levels.effects) + 2, dtype=np.float32)[idx]   # last column: a new route
+    if drift is not None:
+        out["quarter_onehot"] = drift.onehot(frame["start"])
     return out
 
 
@@ -281,9 +338,9 @@ def mean_energy(theta: dict, cov: dict, params, theta_powers):
 
 
 def numpyro_model(cov, log_y, *, free: tuple[str, ...], prior: dict[str, Prior], params, theta_powers,
-                  levels: RouteLevels | None = None):
+                  levels: RouteLevels | None = None, drift: DriftPeriods | None = None):
     """The numpyro model (module docstring); ``log_y`` None samples the prior predictive; ``levels`` None: no
-    route effects."""
+    route effects; ``drift`` None: no level drift."""
     import jax.numpy as jnp
     import numpyro
     import numpyro.distributions as dist
@@ -308,6 +365,12 @@ def numpyro_model(cov, log_y, *, free: tuple[str, ...], prior: dict[str, Prior],
         loc = loc + cov["route_onehot"] @ b_all                # a product, not a gather: no scatter in the gradient
         new = cov["route_onehot"][:, -1]                       # a new route's effect, integrated out
         scale = jnp.sqrt(sigma ** 2 + tau ** 2 * new)
+    if drift is not None:
+        omega = numpyro.sample(DRIFT_STEP, dist.HalfNormal(prior[DRIFT_STEP].half_normal_scale))
+        steps = numpyro.sample("level_z", dist.Normal(0.0, 1.0).expand([drift.count - 1]).to_event(1))
+        walk = jnp.concatenate([jnp.zeros((1,)), jnp.cumsum(steps)])
+        level = numpyro.deterministic("level", omega * (walk - jnp.mean(walk)))
+        loc = loc + cov["quarter_onehot"] @ level
     numpyro.sample("log_y", dist.Normal(loc, scale), obs=log_y)
 
 
@@ -320,10 +383,11 @@ class Posterior:
     seconds: dict[str, float]
     temperature_range: bool = True   # the HVAC law over each mission's min-max range (``mission_temperatures``)
     routes: RouteLevels | None = None  # the route effects' levels; None: fitted without route effects
+    drift: DriftPeriods | None = None  # the level drift's quarters; None: fitted without drift
 
 
 def sampler(emulator: Emulator, params, *, free: Sequence[str], chains: int, warmup: int, samples: int,
-            target_accept: float = 0.9, levels: RouteLevels | None = None):
+            target_accept: float = 0.9, levels: RouteLevels | None = None, drift: DriftPeriods | None = None):
     """numpyro's NUTS on ``numpyro_model`` (the prior, the free set and the emulator's structure bound), for
     ``run(key, covariates, log_y)``; the data are traced arguments, so one sampler compiles once for every data
     set of the same size."""
@@ -333,16 +397,17 @@ def sampler(emulator: Emulator, params, *, free: Sequence[str], chains: int, war
 
     tp = emulator.theta_powers
     model = functools.partial(numpyro_model, free=tuple(free), prior=priors(params), params=params, theta_powers=tp,
-                              levels=levels)
+                              levels=levels, drift=drift)
     return MCMC(NUTS(model, target_accept_prob=target_accept), num_warmup=warmup, num_samples=samples,
                 num_chains=chains, chain_method="vectorized", progress_bar=False, jit_model_args=True)
 
 
 def fit(records, emulator: Emulator, params, *, free: Sequence[str] | None = None, chains: int = 4,
         warmup: int = 1000, samples: int = 1000, seed: int = 0, target_accept: float = 0.9,
-        temperature_range: bool = True, route_effects: bool = True) -> Posterior:
+        temperature_range: bool = True, route_effects: bool = True, drift: bool = False) -> Posterior:
     """NUTS on the missions of ``records`` (a RecordsLog or its frame); ``temperature_range`` False drives the
-    HVAC law at the mission-mean temperature only; ``route_effects`` False fits no route effects."""
+    HVAC law at the mission-mean temperature only; ``route_effects`` False fits no route effects; ``drift``
+    True fits a level drift over the quarters (module docstring)."""
     import jax
     import pandas as pd
     from numpyro.diagnostics import effective_sample_size, split_gelman_rubin
@@ -353,10 +418,11 @@ def fit(records, emulator: Emulator, params, *, free: Sequence[str] | None = Non
     free = check_free(free, params)
     prior = priors(params)
     levels = route_levels(frame["route"] if "route" in frame else [], emulator) if route_effects else None
-    cov = _covariates(frame, emulator, temperature_range, levels)
+    periods = drift_periods(frame["start"]) if drift else None
+    cov = _covariates(frame, emulator, temperature_range, levels, periods)
     log_y = np.log(frame["kwh_per_km"].to_numpy(np.float32))
     mcmc = sampler(emulator, params, free=free, chains=chains, warmup=warmup, samples=samples,
-                   target_accept=target_accept, levels=levels)
+                   target_accept=target_accept, levels=levels, drift=periods)
     t0 = time.perf_counter()
     mcmc.run(jax.random.PRNGKey(seed), cov, log_y, extra_fields=("diverging", "num_steps"))
     grouped = mcmc.get_samples(group_by_chain=True)
@@ -368,6 +434,11 @@ def fit(records, emulator: Emulator, params, *, free: Sequence[str] | None = Non
         for j, route in enumerate(levels.effects):
             grouped[route_effect_name(route)] = grouped["route_effect"][..., j]
             names.append(route_effect_name(route))
+    if periods is not None:
+        names.append(DRIFT_STEP)
+        for j in range(periods.count):
+            grouped[level_name(periods.first + j)] = grouped["level"][..., j]
+            names.append(level_name(periods.first + j))
     extra = mcmc.get_extra_fields(group_by_chain=True)
     diag = {"sampler": "numpyro NUTS", "numpyro_version": _version("numpyro"), "chains": chains,
             "temperature": (f"HVAC law over each mission's min-max range ({TEMPERATURE_NODES} nodes of the "
@@ -375,6 +446,9 @@ def fit(records, emulator: Emulator, params, *, free: Sequence[str] | None = Non
                             "HVAC law at the mission-mean temperature"),
             "route_effects": None if levels is None else {"effects": list(levels.effects),
                                                           "anchored": list(levels.anchored)},
+            "drift": None if periods is None else {
+                "step": "calendar quarter",
+                "quarters": [level_name(periods.first + j)[6:-1] for j in range(periods.count)]},
             "warmup": warmup, "samples_per_chain": samples, "target_accept": target_accept,
             "divergences": int(np.asarray(extra["diverging"]).sum()),
             "mean_leapfrog_steps": float(np.asarray(extra["num_steps"]).mean()), "parameters": {}}
@@ -397,7 +471,7 @@ def fit(records, emulator: Emulator, params, *, free: Sequence[str] | None = Non
                           **cols})
     diag["at_box_edge"] = _edge_share(draws, free)
     return Posterior(free=free, draws=draws, diagnostics=diag, priors=prior, seconds={"nuts_s": seconds},
-                     temperature_range=temperature_range, routes=levels)
+                     temperature_range=temperature_range, routes=levels, drift=periods)
 
 
 def _edge_share(draws, free) -> dict[str, float]:
@@ -434,7 +508,7 @@ def predictive(post: Posterior, frame, emulator: Emulator, params, *, max_draws:
     sigma = d[SIGMA].to_numpy()[idx]
     cov = _covariates(frame, emulator, post.temperature_range)
     mu = np.asarray(mean_energy(theta, cov, params, emulator.theta_powers))
-    mu = mu * np.exp(route_draws(post, frame, idx, rng))
+    mu = mu * np.exp(route_draws(post, frame, idx, rng) + level_draws(post, frame, idx, rng))
     y = mu * np.exp(sigma[:, None] * rng.standard_normal(mu.shape))
     obs = frame["kwh_per_km"].to_numpy(float)
     return {"draws": y, "mean_draws": mu, "median": np.median(y, axis=0), "p5": np.quantile(y, 0.05, axis=0),
@@ -462,6 +536,30 @@ def route_draws(post: Posterior, frame, idx: np.ndarray, rng) -> np.ndarray:
              else rng.standard_normal((len(idx), 1)))
         b[:, sel] = tau[:, None] * z
     return b
+
+
+def level_draws(post: Posterior, frame, idx: np.ndarray, rng) -> np.ndarray:
+    """(k, n) drift levels of the missions of ``frame`` at the draws ``idx``: a fitted quarter's level; a quarter
+    after the last fitted one the last level with the walk going on (one path a draw, shared by the missions of
+    a quarter), before the first one the first level walked back; zeros without drift."""
+    n = len(frame)
+    out = np.zeros((len(idx), n))
+    per = post.drift
+    if per is None:
+        return out
+    q = quarter_index(frame["start"])
+    level = {per.first + j: post.draws[level_name(per.first + j)].to_numpy()[idx] for j in range(per.count)}
+    omega = post.draws[DRIFT_STEP].to_numpy()[idx]
+    ahead, back = int(max(q.max(initial=per.last) - per.last, 0)), int(max(per.first - q.min(initial=per.first), 0))
+    if ahead:      # one random-walk path a draw, from the last fitted level on
+        path = level[per.last][:, None] + omega[:, None] * np.cumsum(rng.standard_normal((len(idx), ahead)), axis=1)
+        level.update({per.last + h + 1: path[:, h] for h in range(ahead)})
+    if back:
+        path = level[per.first][:, None] + omega[:, None] * np.cumsum(rng.standard_normal((len(idx), back)), axis=1)
+        level.update({per.first - h - 1: path[:, h] for h in range(back)})
+    for quarter in np.unique(q):
+        out[:, q == quarter] = level[int(quarter)][:, None]
+    return out
 
 
 #: Targets of a prediction check: fleet median within 3 %, every band median within 5 %, 90 % interval covering
@@ -500,7 +598,8 @@ def prediction_check(pred: dict[str, np.ndarray], frame, label: str) -> dict[str
                        "coverage_90_in_85_95": bool(lo <= cover <= hi)}}
 
 
-__all__ = ["DEFAULT_FREE", "FREE", "NO_ROUTE", "PREDICTION_TARGETS", "ROUTE_SPREAD", "SIGMA", "TEMPERATURE_NODES",
-           "Posterior", "PosteriorError", "Prior", "RouteLevels", "check_free", "fit", "mean_energy",
-           "mission_temperatures", "numpyro_model", "prediction_check", "predictive", "priors", "range_exponent",
+__all__ = ["DEFAULT_FREE", "DRIFT_STEP", "FREE", "NO_ROUTE", "PREDICTION_TARGETS", "ROUTE_SPREAD", "SIGMA",
+           "TEMPERATURE_NODES", "DriftPeriods", "Posterior", "PosteriorError", "Prior", "RouteLevels", "check_free",
+           "drift_periods", "fit", "level_draws", "level_name", "mean_energy", "mission_temperatures",
+           "numpyro_model", "prediction_check", "predictive", "priors", "quarter_index", "range_exponent",
            "route_draws", "route_effect_name", "route_levels", "sampler"]
