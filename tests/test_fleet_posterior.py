@@ -312,3 +312,14 @@ def test_a_drifting_bus_is_predicted_from_its_last_level():
     lv = FP.level_draws(drift, later, np.arange(len(drift.draws)), np.random.default_rng(0))
     first, last = lv[:, :n_q][:, 0], lv[:, -n_q:][:, 0]
     assert np.std(last) > np.std(first)
+    # the drift figure shows those levels, in per cent, on the fitted quarters, and the walk after them
+    from matplotlib.figure import Figure
+
+    from ebus_mc.measured.fleet_calibration import plot_drift
+
+    ax = plot_drift(drift, later, ax=Figure().subplots())
+    q = np.arange(drift.drift.first, drift.drift.last + 1)
+    med = [np.median(drift.draws[FP.level_name(int(k))]) for k in q]
+    assert np.array_equal(ax.lines[0].get_xdata(), q)
+    assert np.allclose(ax.lines[0].get_ydata(), 100 * (np.exp(med) - 1))
+    assert ax.lines[1].get_xdata().min() == drift.drift.last + 1 and "%" in ax.get_ylabel()

@@ -451,6 +451,46 @@ def _figures(out: Path, post, draws, diag, train_frame, pred_train, held_frame, 
     fig.tight_layout()
     fig.savefig(out / "pit.png", dpi=110)
 
+    if post.drift is not None:
+        fig, ax = subplots(1, 1, figsize=(8, 3.6))
+        plot_drift(post, held_frame, ax=ax)
+        fig.tight_layout()
+        fig.savefig(out / "drift.png", dpi=110)
+
+
+def plot_drift(post, later=None, *, ax=None):
+    """The drift's level by quarter (posterior median and 90 % band, per cent of energy per km) over the fitted
+    quarters and, for the missions of ``later`` (a holdout), the walk going on from the last level."""
+    from .._axes import axes_or_new
+    from .fleet_posterior import level_draws, level_name, quarter_index
+
+    ax = axes_or_new(ax)
+    per = post.drift
+    q = np.arange(per.first, per.last + 1)
+    lv = np.stack([post.draws[level_name(int(k))].to_numpy() for k in q], axis=1)
+    pct = lambda x: 100.0 * (np.exp(x) - 1.0)   # noqa: E731  log level -> per cent
+    ax.fill_between(q, pct(np.quantile(lv, 0.05, axis=0)), pct(np.quantile(lv, 0.95, axis=0)), color="tab:red",
+                    alpha=0.25, label="fitted quarters: 90 % interval")
+    ax.plot(q, pct(np.median(lv, axis=0)), "o-", color="tab:red", label="median")
+    if later is not None and len(later):
+        qa = quarter_index(later["start"])
+        ahead = qa > per.last
+        if ahead.any():
+            d = level_draws(post, later[ahead], np.arange(len(post.draws)), np.random.default_rng(0))
+            qs = np.unique(qa[ahead])
+            cols = [np.flatnonzero(qa[ahead] == k)[0] for k in qs]
+            ax.fill_between(qs, pct(np.quantile(d[:, cols], 0.05, axis=0)), pct(np.quantile(d[:, cols], 0.95, axis=0)),
+                            color="tab:grey", alpha=0.3, label="predicted quarters: the walk going on")
+            ax.plot(qs, pct(np.median(d[:, cols], axis=0)), "--", color="tab:grey")
+    ticks = np.arange(q.min(), max(q.max(), ax.get_xlim()[1]) + 1)
+    ax.set_xticks(ticks[::max(1, len(ticks) // 12)])
+    ax.set_xticklabels([level_name(int(k))[6:-1] for k in ticks[::max(1, len(ticks) // 12)]], fontsize=7)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_ylabel("level drift (% of energy per km)")
+    ax.legend(fontsize=7)
+    return ax
+
 
 __all__ = ["FOLDER_FILES", "Settings", "calibrate_fleet", "draws_table", "is_calibration_folder", "plot_bands",
+           "plot_drift",
            "plot_marginal", "plot_pit", "prior_draws", "write_folder"]

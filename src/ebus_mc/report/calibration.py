@@ -23,7 +23,10 @@ FIGURES = (("marginals.png", "Prior and posterior of each free parameter",
             "Median of the posterior predictive (red) against the measured median (black, grey band +- 5 %)."),
            ("pit.png", "Coverage (PIT)", "Share of each mission's predictive draws below its measured energy per "
                                          "km. Flat: the spread is right; U-shaped: too narrow; a hump: too wide; "
-                                         "tilted: biased (high PIT values = the prediction is low)."))
+                                         "tilted: biased (high PIT values = the prediction is low)."),
+           ("drift.png", "Level drift by quarter (with --drift)",
+            "The bus's level on the fitted quarters (red: median and 90 % interval, centred over them) and, for "
+            "later missions, the random walk going on from the last level (grey)."))
 
 
 def _f(x: Any, digits: int = 4) -> str:
@@ -109,6 +112,8 @@ def calibration_page(d: dict[str, Any]) -> str:
                  + f"; {m.get('cpu_count')} CPUs, load average {html.escape(str(m.get('load_average_start')))} at "
                    f"the start.</p>")
     for file, title, caption in FIGURES:
+        if file == "drift.png" and not (s.get("drift") or None):
+            continue
         parts.append(f"<figure><img src=\"{file}\" alt=\"{html.escape(title)}\"><figcaption><b>{html.escape(title)}."
                      f"</b> {html.escape(caption)}</figcaption></figure>")
     style = ("body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse}"
