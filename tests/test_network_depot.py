@@ -127,3 +127,21 @@ def test_the_cli_names_a_bad_depot(net, tmp_path):
                                    "--depot", "200,8"])
     assert res.exit_code == 2, res.output
     assert "--depot '200,8'" in res.output and "latitude in -90..90" in res.output
+
+
+def test_the_report_names_the_bus_and_counts_the_empty_km(net, tmp_path):
+    """The network report's block charts name the bus of the run (its manifest), not the default bus, and its
+    block table gives the empty kilometres (deadheads and depot legs)."""
+    from ebus_mc.report.network import build_network_report
+    from ebus_mc.report.subject import subject_of
+
+    folder = write_network(net, tmp_path / "NET")
+    from ebus_mc.networks import load_network
+
+    out = run_network(load_network(folder), load_spec("ztbus-zurich"), n=8, out_dir=tmp_path / "r", config=CFG,
+                      schedule=EXACT, settings=NetworkSettings(variants=2, depot=DEPOT), progress=False,
+                      params=load_params(vehicle="ztbus-19m"))
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert subject_of(manifest).bus.startswith("ztbus-19m")
+    page = (build_network_report(out, tmp_path / "rep") / "index.html").read_text()
+    assert "empty km (deadheads, depot)" in page and "<td>2.6" in page

@@ -48,6 +48,12 @@ def day_timeline(samples: pd.DataFrame, block) -> tuple[np.ndarray, np.ndarray, 
     return np.array(times), np.column_stack(cols), spans
 
 
+def _title(bus: str, block, what: str) -> str:
+    """A block figure's title: the bus and the block, and what it shows (on a line of its own when long)."""
+    head = f"{bus}, block {block.name}:"
+    return f"{head} {what}" if len(head) + len(what) <= 80 else f"{head}\n{what}"
+
+
 def block_figures(bs, res: dict, out: Path, dpi: int) -> list[FigureEntry]:
     """The three block figures (``bs``: ``sizing.folder.BlockSweep``; ``res``: its ``sizing.size``)."""
     from ..sizing.analysis import quantile_needed
@@ -61,7 +67,7 @@ def block_figures(bs, res: dict, out: Path, dpi: int) -> list[FigureEntry]:
     t, soc, spans = day_timeline(rows, block)
     fig, (ax,) = _figure(height=4.2, width=9.0)
     plots.soc_fan(t, soc, ax, floor=block.floor_soc, top=block.soc_max, trip_spans=spans)
-    ax.set_title(f"{bus}, block {block.name}: battery SOC over the day, {len(rows)} Monte Carlo blocks")
+    ax.set_title(_title(bus, block, f"battery SOC over the day, {len(rows)} Monte Carlo blocks"))
     end = rows[f"trip{block.n_trips}_soc_end"].to_numpy(dtype=float)
     entries.append(FigureEntry(
         _save(fig, out, "block_soc_fan.png", dpi), "SOC over the day",
@@ -76,10 +82,11 @@ def block_figures(bs, res: dict, out: Path, dpi: int) -> list[FigureEntry]:
     req = rows["required_usable_kwh"].to_numpy(dtype=float)
     eol = res["eol_capacity_fraction"]
     new = [quantile_needed(req, r) for r in CURVE_RELIABILITIES]
-    pack = float(np.nanmedian((rows["trip1_soc_start"] - block.soc_min) * rows["capacity_kwh"]))
+    start = rows["start_soc" if "start_soc" in rows else "trip1_soc_start"]   # a network block's: at the depot
+    pack = float(np.nanmedian((start - block.soc_min) * rows["capacity_kwh"]))
     fig, (ax,) = _figure(height=4.0)
     plots.required_energy_curve(CURVE_RELIABILITIES, new, np.asarray(new) / eol, ax, pack_kwh=pack)
-    ax.set_title(f"{bus}, block {block.name}: required usable battery energy against reliability")
+    ax.set_title(_title(bus, block, "required usable battery energy against reliability"))
     entries.append(FigureEntry(
         _save(fig, out, "block_required_energy.png", dpi), "Required energy against reliability",
         "Usable energy (from the charged state down to the window floor, plus the reserve) that makes a share r of "
@@ -94,7 +101,7 @@ def block_figures(bs, res: dict, out: Path, dpi: int) -> list[FigureEntry]:
         fig, (ax,) = _figure(height=4.0)
         plots.finish_probability_curve(curve["charger_kw"], curve["p_feasible"], ax, block_kw=block.charger_power_kw,
                                        reliabilities=[float(k) for k in res["min_charger_kw"]])
-        ax.set_title(f"{bus}, block {block.name}: probability of finishing against terminus charger power",
+        ax.set_title(_title(bus, block, "probability of finishing against terminus charger power"),
                      fontsize="medium")
         entries.append(FigureEntry(
             _save(fig, out, "block_charger.png", dpi), "P(finish) against charger power",

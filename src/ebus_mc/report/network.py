@@ -142,14 +142,15 @@ def build_network_report(run_dir: str | Path, out_dir: str | Path | None = None,
         st = manifest.get("settings") or {}
         settings = NetworkSettings(**{**st, "chargers": tuple(tuple(c) for c in st.get("chargers", ())),
                                       "soc_window": tuple(st.get("soc_window", (0.1, 0.9))),
-                                      "per_block_factors": tuple(st.get("per_block_factors", ()))})
+                                      "per_block_factors": tuple(st.get("per_block_factors", ())),
+                                      "depot": None if st.get("depot") is None else tuple(st["depot"])})
         blk, _ = sizing_block(net, worst["block_id"], worst["trips"], settings)
         dh_file = run / "deadheads.parquet"
         dh = pd.read_parquet(dh_file) if dh_file.is_file() else None
         rows = wide(trips[trips["block_id"] == worst["block_id"]], blk,
                     None if dh is None else dh[dh["block_id"] == worst["block_id"]])
         rows = pd.concat([rows, block_outcomes(rows, blk)], axis=1)
-        bs = BlockSweep(path=run, samples=rows, block=blk, manifest={}, ocv_coefficients=[], one_trip=False)
+        bs = BlockSweep(path=run, samples=rows, block=blk, manifest=manifest, ocv_coefficients=[], one_trip=False)
         sub = out / "blocks" / _safe(worst["block_id"])
         sub.mkdir(parents=True, exist_ok=True)
         for e in block_figures(bs, worst["sizing"], sub, dpi):
@@ -166,6 +167,8 @@ def build_network_report(run_dir: str | Path, out_dir: str | Path | None = None,
                            for r in summary["routes"]])
     ranked = pd.DataFrame([{"block": b["block_id"], "P(finish)": b["p_finish"], "trips": len(b["trips"]),
                             "km": round(b["distance_km"], 1),
+                            "empty km (deadheads, depot)": round(b.get("deadhead_km", 0.0) + b.get("pull_out_km", 0.0)
+                                                                 + b.get("pull_in_km", 0.0), 2),
                             "usable kWh needed at 95 %": b["sizing"]["required_usable_kwh"]["0.95"]["new"],
                             "least charger kW at 95 %": b["sizing"]["min_charger_kw"].get("0.95"),
                             "infeasible because": json.dumps(b["infeasible_why"]) if b["infeasible_why"] else ""}
