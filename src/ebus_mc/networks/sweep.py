@@ -98,8 +98,12 @@ def mission_seed(seed: int, trip_index: int, variant: int) -> int:
 
 
 def network_spec(spec):
-    """(spec without per-sample mission factors and [mission] table, the driving-style MissionFactors)."""
+    """(the spec without mission factors and [mission] table, the network's driver: ``network_factors`` with
+    the spec's [mission] table, the names of the spec's route mission factors, which schedule missions do not
+    use: ``style.route_factors``). The spec's driving-style factors (``style.style_factors``) vary that driver
+    per block and variant (``style.draw_styles``)."""
     from .missions import network_factors
+    from .style import route_factors
 
     style = dict(spec.mission_base)
     factors = network_factors()
@@ -107,7 +111,7 @@ def network_spec(spec):
         factors = dataclasses.replace(factors, **style)
     params_only = dataclasses.replace(spec, factors=tuple(f for f in spec.factors if not f.is_mission),
                                       mission_base=())
-    return params_only, factors, [f.name for f in spec.factors if f.is_mission]
+    return params_only, factors, [f.name for f in route_factors(spec)]
 
 
 def spec_schedule(spec, overrides: Mapping[str, float] | None = None):
@@ -141,7 +145,7 @@ CALL_LANES = 512
 class _Job(NamedTuple):
     net: Network
     spec: Any
-    style: Any
+    style: Any             # the network's driver (network_spec); varied per block and variant by style_spec
     schedule: Any
     params: Any
     config: Any
@@ -152,6 +156,7 @@ class _Job(NamedTuple):
     trip_index: dict
     block_trips: dict      # block_id -> its trip ids in order
     slots: int             # cycles (rows) an engine call holds, padded to it: its lanes are slots x row width
+    style_spec: Any = None  # the spec's driving-style factors alone (style.style_spec), None without any
 
 
 @lru_cache(maxsize=16)
@@ -284,6 +289,14 @@ class _Block:
         dh = job.net.blocks.set_index("trip_id")
         self.deadhead_m = [float(dh.at[t, "deadhead_m"]) if t in dh.index else 0.0 for t in self.trip_ids]
         self.deadhead_s = [float(dh.at[t, "deadhead_s"]) if t in dh.index else 0.0 for t in self.trip_ids]
+        if job.style_spec is None:   # every driver the network's
+            self.style_table, self.styles = None, [job.style] * st.variants
+        else:
+            from .style import draw_styles, style_seed
+
+            self.style_table, self.styles = draw_styles(job.style_spec, job.style, st.variants, job.sampler,
+                                                        style_seed(job.seed, b_index))
+        self.dead: set[int] = set()   # variants whose driver cannot drive a leg: no_mission from it on
         self.soc = np.full(job.n, st.depot_soc)
         self.start_late = np.zeros(job.n)   # the current leg's late start (s): lateness the layover could not take
         self.k = 0                  # the next trip (position)
@@ -314,18 +327,35 @@ def drives_deadhead(deadhead_m, k: int) -> bool:
     return k > 0 and float(deadhead_m[k]) > 0.0
 
 
-def _make_missions(job: "_Job", tid: str) -> tuple[list | None, str | None, float]:
-    """(the trip's variants' missions or None, the no_mission reason or None, seconds taken)."""
+def _each_variant(make, styles: list, what: str) -> tuple[list | None, str | None]:
+    """(each variant's mission, None where its driver cannot make it; or None when no variant can, the reason):
+    ``make(style, v)`` on variant v's driver (``styles[v]``: MissionFactors, or the reason it was refused)."""
     from ..cycles.synth.factors import MissionFactorError
+
+    cycles, why = [], []
+    for v, style in enumerate(styles):
+        if isinstance(style, str):
+            cycles.append(None)
+            why.append(f"no_mission: {what}: variant {v}: {style}")
+            continue
+        try:
+            cycles.append(make(style, v))
+        except (MissionFactorError, NetworkError) as e:
+            cycles.append(None)
+            why.append(f"no_mission: {what}: {str(e).splitlines()[0]}")
+    return (None, why[0]) if all(c is None for c in cycles) else (cycles, None)
+
+
+def _make_missions(job: "_Job", tid: str, styles: list) -> tuple[list | None, str | None, float]:
+    """(the trip's variants' missions, each in its variant's driving style ``styles[v]``, None for a variant
+    whose mission cannot be made; or None and the no_mission reason when none can; seconds taken)."""
     from . import missions
 
     t0 = time.perf_counter()
-    try:
-        cycles = [missions.schedule_mission(job.net, tid, job.style, mission_seed(job.seed, job.trip_index[tid], v),
-                                            job.schedule, params=job.params) for v in range(job.settings.variants)]
-        return cycles, None, time.perf_counter() - t0
-    except (MissionFactorError, NetworkError) as e:
-        return None, f"no_mission: trip {tid}: {str(e).splitlines()[0]}", time.perf_counter() - t0
+    cycles, why = _each_variant(
+        lambda style, v: missions.schedule_mission(job.net, tid, style, mission_seed(job.seed, job.trip_index[tid], v),
+                                                   job.schedule, params=job.params), styles, f"trip {tid}")
+    return cycles, why, time.perf_counter() - t0
 
 
 def deadhead_seed(seed: int, trip_index: int, variant: int) -> int:
@@ -335,19 +365,17 @@ def deadhead_seed(seed: int, trip_index: int, variant: int) -> int:
 
 
 def _make_deadheads(job: "_Job", b: "_Block", k: int) -> tuple[list | None, str | None, float]:
-    """(the variants' missions of the deadhead before trip ``k`` of block ``b``, the no_mission reason, seconds)."""
-    from ..cycles.synth.factors import MissionFactorError
+    """(the variants' missions of the deadhead before trip ``k`` of block ``b``, each in the variant's driving
+    style, as ``_make_missions``; the no_mission reason; seconds)."""
     from . import missions
 
     t0 = time.perf_counter()
     a, c = b.trip_ids[k - 1], b.trip_ids[k]
-    try:
-        cycles = [missions.deadhead_mission(job.net, a, c, b.deadhead_m[k], b.deadhead_s[k], job.style,
-                                            deadhead_seed(job.seed, job.trip_index[c], v), job.schedule,
-                                            params=job.params) for v in range(job.settings.variants)]
-        return cycles, None, time.perf_counter() - t0
-    except (MissionFactorError, NetworkError) as e:
-        return None, f"no_mission: deadhead to trip {c}: {str(e).splitlines()[0]}", time.perf_counter() - t0
+    cycles, why = _each_variant(
+        lambda style, v: missions.deadhead_mission(job.net, a, c, b.deadhead_m[k], b.deadhead_s[k], style,
+                                                   deadhead_seed(job.seed, job.trip_index[c], v), job.schedule,
+                                                   params=job.params), b.styles, f"deadhead to trip {c}")
+    return cycles, why, time.perf_counter() - t0
 
 
 def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
@@ -376,21 +404,26 @@ def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
                 if k < len(b.trip_ids):
                     if b.drives_deadhead(k):
                         made[("deadhead", b.b_index, k)] = pool.submit(_make_deadheads, job, b, k)
-                    made[("trip", b.b_index, k)] = pool.submit(_make_missions, job, b.trip_ids[k])
+                    made[("trip", b.b_index, k)] = pool.submit(_make_missions, job, b.trip_ids[k], b.styles)
         while not all(b.done for b in blocks):
             ready = []   # (block, variant, its mission)
             for b in blocks:
                 if b.done:
                     continue
                 cycles, why, _ = made[b.leg].result()
-                if b.broken is None and why is not None:
-                    b.broken = why
+                if cycles is not None:   # a variant whose driver cannot make this leg: no_mission from it on
+                    b.dead.update(v for v in range(V) if cycles[v] is None)
+                if b.broken is None and (why is not None or all(v in b.dead for v in range(V) if lanes_of[v].size)):
+                    b.broken = why or "no_mission: every variant"
                 if b.broken is not None:
                     (_finish_deadhead if b.in_deadhead else _finish_trip)(job, b, None, 0.0)
                     continue
                 for v in range(V):
                     if v not in b.pending and lanes_of[v].size:
-                        ready.append((b, v, cycles[v]))
+                        if v in b.dead:
+                            b.pending[v] = None   # its samples: no_mission, not run
+                        else:
+                            ready.append((b, v, cycles[v]))
             if not ready:
                 continue
             by_bucket: dict[float, list] = {}
@@ -421,10 +454,13 @@ def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
                 cycles, _, mission_s = made[b.leg].result()
                 res = {k: np.full(n, np.nan) for k in out}
                 stat = np.empty(n, dtype=object)
-                for v, (o, s_) in b.pending.items():
-                    for k, x in o.items():
+                for v, got in b.pending.items():
+                    if got is None:
+                        stat[lanes_of[v]] = "no_mission"
+                        continue
+                    for k, x in got[0].items():
                         res[k][lanes_of[v]] = x
-                    stat[lanes_of[v]] = s_
+                    stat[lanes_of[v]] = got[1]
                 (_finish_deadhead if b.in_deadhead else _finish_trip)(job, b, (res, stat, cycles), mission_s)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)   # an error: the missions not begun are not made
@@ -466,8 +502,8 @@ def _finish_trip(job: _Job, b: _Block, result, mission_s: float) -> None:
     st, n, k = job.settings, job.n, b.k
     tid = b.trip_ids[k]
     rec, variant = _leg_rows(job, b, result, TRIP_COLUMNS[2:])
-    rec["behind_schedule_s"] = (np.asarray([c.meta["behind_schedule_s"][-1] for c in result[2]])[variant]
-                                if result is not None else np.nan)
+    rec["behind_schedule_s"] = (np.asarray([np.nan if c is None else c.meta["behind_schedule_s"][-1]
+                                            for c in result[2]])[variant] if result is not None else np.nan)
     rec["mission_s"], rec["engine_s"] = mission_s, b.engine_s   # wall time of this trip's parts
     rec["call_fill"] = float(np.mean(b.fill)) if b.fill else np.nan
     # lateness at the last stop: the late start carried in plus the trip's own (its mission keeps its running
@@ -499,6 +535,11 @@ def _finish_trip(job: _Job, b: _Block, result, mission_s: float) -> None:
         rec[f"factor.{f}"] = b.tables[k][f].to_numpy()
     for f in b.per_block:
         rec[f"factor.{f}"] = b.block_table[f].to_numpy()
+    if b.style_table is not None:   # the variant's driver: its style factors and the fields they set
+        from .style import style_columns
+
+        for c, vals in style_columns(job.style_spec, b.style_table, job.style, variant).items():
+            rec[c] = vals
     rec.insert(0, "trip_id", tid)
     rec.insert(0, "position", k)
     rec.insert(0, "block_id", b.block_id)
@@ -527,8 +568,8 @@ def _finish_deadhead(job: _Job, b: _Block, result, mission_s: float) -> None:
     rec, variant = _leg_rows(job, b, result, tuple(c for c in TRIP_COLUMNS[2:] if c != "energy_per_km_kwh"))
     if result is not None:
         cycles = result[2]
-        own = np.asarray([max(c.meta["behind_schedule_s"][-1], 0.0) for c in cycles])[variant]
-        grade = cycles[0].meta["grade"]
+        own = np.asarray([0.0 if c is None else max(c.meta["behind_schedule_s"][-1], 0.0) for c in cycles])[variant]
+        grade = next(c for c in cycles if c is not None).meta["grade"]
     else:
         own, grade = np.zeros(n), ""
     a, c = job.net.trip(b.trip_ids[k - 1]), job.net.trip(b.trip_ids[k])
@@ -644,10 +685,16 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
         chosen = {b: all_blocks[b] for b in block_ids}
     else:
         chosen = all_blocks
+    from .style import STYLE_FIELDS, STYLE_VERSION, style_spec
+
     pspec, style, dropped = network_spec(spec)
+    sspec = style_spec(spec)
     if dropped:
-        log(f"spec '{spec.name}': mission factors {', '.join(dropped)} are not used (the timetable gives the "
-            "stops, dwells and running times); its [mission] table sets the driving style")
+        log(f"spec '{spec.name}': mission factors {', '.join(dropped)} are not used (route fields: the timetable "
+            "and the shape give the stops, dwells, running times, traffic and grade)")
+    if sspec is not None:
+        log(f"spec '{spec.name}': driving-style factors {', '.join(sspec.factor_names)} drawn once a block and "
+            "variant (a block sample keeps its driver all day)")
     sch = spec_schedule(spec, schedule)
     order = list(all_blocks)
     items = [(order.index(b), b, tuple(ids)) for b, ids in chosen.items()]
@@ -668,6 +715,8 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
         "params": to_flat_dict(params), "settings": dataclasses.asdict(settings), "schedule": sch.to_dict(),
         "style": dataclasses.asdict(style), "schedule_version": SCHEDULE_VERSION,
         "day_version": DAY_VERSION, "blocks": [b for _, b, _ in items],
+        "style_rule": {"version": STYLE_VERSION, "fields": list(STYLE_FIELDS),
+                       "factors": [] if sspec is None else sspec.factor_names},
         "group_size": int(group_size),
         "config": {"dt": config.dt, "integrator": config.integrator, "trace_dt": config.trace_dt},
     }
@@ -681,7 +730,7 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     n_trips = sum(len(ids) for _, _, ids in items)
     done_trips = n_trips - sum(group_trips[g] for g, _ in todo)
     job = _Job(net, pspec, style, sch, params, config, n, sampler, seed, settings, trip_index,
-               {b: tuple(ids) for _, b, ids in items}, call_rows(n, settings.variants, call_lanes))
+               {b: tuple(ids) for _, b, ids in items}, call_rows(n, settings.variants, call_lanes), sspec)
     t_run = time.perf_counter()
     todo_blocks = {b for _, mem in todo for _, b in mem}
     buckets = sorted({bucket_of(float(net.trip(t)["end_s"] - net.trip(t)["start_s"])) for _, b, ids in items
@@ -716,6 +765,7 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
                    "layover_scheduled_s", "layover_s", "layover_charger_kw",
                    "layover_soc_end", "layover_charged_kwh", "deadhead_m", "deadhead_s"]
                   + [c for c in trips.columns if c.startswith("factor.")]
+                  + [c for c in trips.columns if c.startswith("style.")]
                   + [c for c in trips.columns if c.startswith("pack_") or c in ("capacity_kwh",
                                                                                "layover_max_current_a")]]
     trips.to_parquet(out / "trips.parquet", index=False)
@@ -728,6 +778,8 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     summary["settings"] = {"n": n, "sampler": sampler, "seed": seed, "spec": spec.name,
                            "network_settings": dataclasses.asdict(settings), "schedule": sch.to_dict(),
                            "mission_factors_not_used": dropped}
+    if sspec is not None:   # (a spec without style factors: the summary as before they were drawn)
+        summary["settings"]["style_factors"] = sspec.factor_names
     write_json(out / "network_summary.json", summary)
     write_json(out / "manifest.json", {"tool": "ebus-mc", **run_settings, "network_folder": net.meta.get("folder"),
                                        "versions": versions(),

@@ -160,18 +160,20 @@ def mission_base(spec: Spec):
     return dataclasses.replace(synth.MissionFactors(), **dict(spec.mission_base))
 
 
-def mission_rows(table: pd.DataFrame, spec: Spec) -> list[dict] | None:
+def mission_rows(table: pd.DataFrame, spec: Spec, *, base: synth.MissionFactors | None = None,
+                 check: bool = True) -> list[dict] | None:
     """Per sample, the MissionFactors fields the spec's mission factors set (None without any).
 
-    Each row is checked with ``MissionFactors.validate`` (all of the sample's
-    mission factors together, the rest at their defaults); a bad one raises
-    ``SpecError`` naming the sample. NaN for a field whose default is None
-    (the nominal row of such a factor) leaves the field unset.
+    ``base``: the MissionFactors relative factors multiply (default ``mission_base(spec)``; a network sweep's
+    driver is ``networks.missions.network_factors``). Each row is checked with ``MissionFactors.validate``
+    (all of the sample's mission factors together, the rest at ``base``); a bad one raises ``SpecError``
+    naming the sample (``check=False``: not checked, the caller validates each row). NaN for a field whose
+    default is None (the nominal row of such a factor) leaves the field unset.
     """
     if not spec.has_mission:
         return None
 
-    base = mission_base(spec)
+    base = mission_base(spec) if base is None else base
     ids = _sample_ids(table)
     columns: dict[str, np.ndarray] = {}
     for f in spec.mission_factors:
@@ -186,6 +188,9 @@ def mission_rows(table: pd.DataFrame, spec: Spec) -> list[dict] | None:
             if np.isnan(v) and getattr(base, field) is None:
                 continue
             row[field] = v
+        if not check:
+            rows.append(row)
+            continue
         try:
             dataclasses.replace(base, **row).validate()
         except synth.MissionFactorError as e:
