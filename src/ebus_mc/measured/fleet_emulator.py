@@ -207,7 +207,11 @@ class RouteMissions:
 def network_route_missions(net, route: str, spec, params, *, n_routes: int, seed: int) -> RouteMissions:
     """A network route's trips as schedule-made missions (``networks.missions.schedule_mission``), driven in the
     spec's style as a network sweep drives them (``networks.sweep.network_spec``; the spec's
-    ``speed_limit_kmh`` is the road limit; mission seeds ``networks.sweep.mission_seed``).
+    ``speed_limit_kmh`` is the road limit; mission seeds ``networks.sweep.mission_seed``). The spec's
+    driving-style factors (``networks.style.style_factors``) vary the driver from mission to mission as the
+    spec's mission factors vary the spec's route missions (``_route_table``: a Latin hypercube over them, one
+    row a mission); its route factors are not used (the timetable gives them). A spec without style factors
+    drives every mission in the one style. A drawn style that cannot drive is an ``EmulatorError``.
 
     ``route`` matches a trip's ``route_short_name`` or ``route_id``. A logged mission leaves its depot and
     comes back, so it drives the route's directions about equally often (uphill and downhill cancel): each
@@ -215,6 +219,7 @@ def network_route_missions(net, route: str, spec, params, *, n_routes: int, seed
     departure, spread evenly where it has more, each again with the next seed where it has fewer."""
     from ..cycles.synth.factors import MissionFactorError
     from ..networks.missions import schedule_mission
+    from ..networks.style import style_spec, style_values
     from ..networks.sweep import mission_seed, network_spec, spec_schedule
     from ..networks.tables import NetworkError
 
@@ -233,12 +238,20 @@ def network_route_missions(net, route: str, spec, params, *, n_routes: int, seed
         else:
             chosen += [(ids[k % len(ids)], k // len(ids)) for k in range(per)]
     _, style, _ = network_spec(spec)
+    sspec = style_spec(spec)
+    if sspec is None:
+        styles, drawn = [style] * len(chosen), None
+    else:   # the drivers of the route missions: a Latin hypercube over the style factors, as the spec's routes
+        drawn = _route_table(sspec, len(chosen), seed)
+        styles = style_values(sspec, drawn, style)
     sch = spec_schedule(spec)  # as run_network: the spec's road limit and [schedule] table
     index = {tid: k for k, tid in enumerate(trips["trip_id"])}
     cycles = []
-    for tid, v in chosen:
+    for (tid, v), st in zip(chosen, styles):
         try:
-            cycles.append(schedule_mission(net, tid, style, mission_seed(seed, index[tid], v), sch, params=params))
+            if isinstance(st, str):
+                raise MissionFactorError(st)
+            cycles.append(schedule_mission(net, tid, st, mission_seed(seed, index[tid], v), sch, params=params))
         except (MissionFactorError, NetworkError) as e:
             raise EmulatorError(f"network route {route!r}: trip {tid}: no mission can be made "
                                 f"({str(e).splitlines()[0]})") from None
@@ -248,6 +261,8 @@ def network_route_missions(net, route: str, spec, params, *, n_routes: int, seed
             "variants": variants, "missions": len(cycles),
             "distance_km": float(sum(c.distance_m for c in cycles) / 1000.0),
             "duration_s": float(sum(c.duration_s for c in cycles)), "network": net.meta.get("folder")}
+    if drawn is not None:   # (without style factors: the info as before they were drawn)
+        info["style_factors"] = {f.name: drawn[f.name].round(6).tolist() for f in sspec.factors}
     return RouteMissions(source="network", cycles=tuple(cycles), info=info)
 
 
