@@ -57,6 +57,9 @@ def network_factors(**changes) -> MissionFactors:
     - ``power_to_mass_w_per_kg`` 8.0 (assumption: a driver keeping a timetable with 50-60 km/h stretches uses
       about half of a city bus's traction power, ~100 kW of ~200 kW for a 12 t bus; the reference driver's
       4.3 W/kg cannot reach 50 km/h between stops 500 m apart in the times timetables give).
+
+    Of these fields a schedule mission reads the driver's (``style.STYLE_FIELDS``), which a spec's style
+    factors vary per driver in a network sweep; the timetable and the shape give the rest.
     """
     return dataclasses.replace(MissionFactors(), slowdowns_per_km=0.0, traffic_level=0.0,
                                power_to_mass_w_per_kg=8.0, **changes)

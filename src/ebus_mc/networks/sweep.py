@@ -5,9 +5,15 @@ For each block, in order of its trips:
 - factors as in ``ebus-mc block`` (``sizing.run.trip_tables``): the bus's own factors drawn once a block,
   weather, load and road once a trip, from the block's own seed (``block_seed``);
 - each trip's missions from its schedule (``missions.schedule_mission``): ``variants`` missions a trip
-  (seeds ``mission_seed``), sample i driving variant i mod ``variants``. The spec's ``[mission]`` table
-  sets the driving style (its route fields do not apply: the trip gives them); the spec's per-sample
-  mission factors (stops per km, dwell, traffic) are not used: the timetable gives them;
+  (seeds ``mission_seed``), sample i driving variant i mod ``variants``. The driver is the network's
+  (``missions.network_factors`` with the spec's ``[mission]`` table; its route fields do not apply: the trip
+  gives them); the spec's driving-style factors (mission factors on ``style.STYLE_FIELDS``: power used,
+  braking and acceleration levels, cruise fraction, ...) vary it once a block and variant
+  (``style.draw_styles``: the style factors alone through ``runs.sweep.draw_table``, the sweep's sampler,
+  seed ``style.style_seed``), so a block sample keeps its driver over all its trips and deadheads, and
+  (block, variant) is one driver; the spec's route mission factors (stops per km, dwell, traffic level,
+  hills, ...) are not used: the timetable and the shape give them. A driver ``MissionFactors`` refuses, or
+  one that cannot make a leg, gives ``no_mission`` to its variant's samples from that leg on;
 - the engine runs the trip on inputs padded to its length bucket (``bucket_inputs``: the length buckets of
   every run, ``model.bucket_s``), so a network compiles one executable per bucket, not per trip; the padding
   is inactive and never stepped through (``model.simulate``'s active blocks): it does not change a trip's
@@ -27,7 +33,8 @@ For each block, in order of its trips:
   (``summary``, ``day.wide``), not in the routes'.
 
 A trip whose mission cannot be made (the synthesizer refuses it) gets status ``no_mission`` for every
-sample, and so do the block's later trips: the block counts as infeasible, it is never dropped.
+sample of the variants it cannot be made for (all of them where the trip itself cannot be driven), and so
+do the block's later trips for those samples: they count as infeasible, they are never dropped.
 
 The blocks run in groups (``group_blocks``, ``GROUP_BLOCKS`` a group): a group is one task (a local call or a
 Dask task) and one chunk file, and its blocks' trips share the engine calls (``_run_group``, ``run_cycles``);
@@ -41,7 +48,9 @@ while a run holds it, as sweeps are)::
                            duration_s, peak_power_kw, soc_start, soc_end, soc_min, min_voltage_v,
                            behind_schedule_s (the mission's own lateness at its last stop), start_late_s,
                            end_late_s (start_late_s + behind_schedule_s), layover_scheduled_s, layover_s (the
-                           sample's), layover_charger_kw, layover_soc_end, layover_charged_kwh, deadhead_m, ...
+                           sample's), layover_charger_kw, layover_soc_end, layover_charged_kwh, deadhead_m, ...,
+                           the factor values (factor.<name>) and, for a spec with style factors, the sample's
+                           driver: factor.<name> of each style factor, style.<field> (the value it gives)
     deadheads.parquet      per driven deadhead and sample (``DEADHEAD_COLUMNS``): block_id, position (of the trip
                            it leads to), from_trip_id, trip_id, stops, grade, status, energy_kwh, distance_km,
                            duration_s, SOC at start/end/min, lateness
