@@ -161,6 +161,20 @@ def test_nominal_style_factors_reproduce_the_sweep_without_them_and_a_refused_dr
     t0 = pd.read_parquet(plain / "trips.parquet")
     assert not [c for c in t0.columns if c.startswith("style.")]
     assert "style_factors" not in json.loads((plain / "network_summary.json").read_text())["settings"]
+    # a folder of the rule before (its settings without style_rule, as that code wrote them) is not resumed
+    from ebus_mc.runs.store import FolderMismatch, settings_hash
+
+    rec = json.loads((plain / "chunks" / "settings.json").read_text())
+    old = {k: v for k, v in rec["settings"].items() if k != "style_rule"}
+    assert rec["settings"]["style_rule"]["version"] == 1
+    old_dir = tmp_path / "old"
+    import shutil
+
+    shutil.copytree(plain, old_dir)
+    (old_dir / "chunks" / "settings.json").write_text(json.dumps({"hash": settings_hash(old), "settings": old}))
+    with pytest.raises(FolderMismatch):
+        run_network(tiny, load_spec("paper-2018"), n=8, out_dir=old_dir, config=CFG, settings=st, progress=False,
+                    params=params)
     # style factors at the network driver's own values: the same trips value for value, with their columns
     nominal = _spec(tmp_path, "nominal", '[factors.accel_level]\nkind = "mission"\n'
                     'target = "mission.power_to_mass_w_per_kg"\nmode = "relative"\ndistribution = "discrete"\n'
