@@ -97,6 +97,20 @@ def catch_up_running_times(target: np.ndarray, fastest: np.ndarray) -> tuple[np.
     return np.diff(np.concatenate([[0.0], actual])), actual - sched
 
 
+def late_after(start_late, behind_end, slack_s):
+    """The lateness at a mission's last stop when it departs ``start_late`` s late (per sample): its own
+    lateness on time (``behind_end``, ``meta["behind_schedule_s"][-1]``) or the late start less the running
+    time it can make up (``slack_s``), whichever is more.
+
+    The bus drives at its limits until it is on time again (``catch_up_running_times``' rule, from a late
+    departure): with x_j = fastest_j - target_j the lateness obeys l_j = max(0, l_{j-1} + x_j) from l_0 = L,
+    whose solution is l_n = max(l_n(L = 0), L + sum x_j) (by induction), and sum x_j = -slack. On time
+    (L = 0) it is ``behind_end`` exactly (not the sum, which rounds differently where the bus is late all the way)."""
+    behind = np.maximum(np.asarray(behind_end, dtype=np.float64), 0.0)
+    start = np.asarray(start_late, dtype=np.float64)
+    return np.where(start > 0.0, np.maximum(behind, start - np.asarray(slack_s, dtype=np.float64)), behind)
+
+
 def _capped(v: np.ndarray, cap: float) -> np.ndarray:
     """A stretch's planned speeds (``planner.plan_stretch``) with its speed limits capped at ``cap``, from the
     uncapped plan ``v``: exactly ``min(v, cap)``.
@@ -168,13 +182,7 @@ def deadhead_mission(net: Network, from_trip: str, to_trip: str, distance_m: flo
     without the traffic spread (its time is the rule's estimate, not a timetable's). Grade: constant, from the
     elevation of the one terminus to the other's where both trips' shapes have elevations (``meta["grade"]``
     "termini"), else flat ("flat"). Deterministic for ``seed``."""
-    f = dataclasses.replace(factors or network_factors(), initial_standstill_s=0.0, final_standstill_s=0.0,
-                            target_mean_speed_kmh=None).validate()
-    sch = dataclasses.replace(schedule or ScheduleFactors(), running_time_cv=0.0, signal_stops_per_km=0.0).validate()
-    length = int(round(float(distance_m)))
-    if length < MIN_SEGMENT_M or not (duration_s > 0 and math.isfinite(duration_s)):
-        raise NetworkError(f"deadhead {from_trip!r} -> {to_trip!r}: {distance_m!r} m in {duration_s!r} s cannot be "
-                           f"driven (expected at least {MIN_SEGMENT_M} m in a time > 0)")
+    f, sch, length = _empty_run_factors(factors, schedule, distance_m, duration_s, f"deadhead {from_trip!r} -> {to_trip!r}")
     h0 = terminus_elevation(net, from_trip, True, sch.elevation_window_m)
     h1 = terminus_elevation(net, to_trip, False, sch.elevation_window_m)
     rise = None if h0 is None or h1 is None else h1 - h0
@@ -188,6 +196,44 @@ def deadhead_mission(net: Network, from_trip: str, to_trip: str, distance_m: flo
     return timetable_mission(np.array([0, length]), times, times, grade, f, sch, int(seed), planner.road_load(params),
                              head, f"deadhead-{from_trip}-{to_trip}",
                              f"ebus_mc.networks.deadhead_mission({from_trip!r}, {to_trip!r}, seed={seed})")
+
+
+#: The stop id a depot leg names for the depot (``depot_mission``, deadheads.parquet).
+DEPOT = "depot"
+
+
+def depot_mission(net: Network, trip_id: str, pull: str, distance_m: float, duration_s: float,
+                  factors: MissionFactors | None = None, seed: int = 0, schedule: ScheduleFactors | None = None,
+                  params=None) -> Cycle:
+    """A block's run between the depot and its first trip's first stop (``pull`` "out") or from its last
+    trip's last stop back (``pull`` "in"): one stretch of ``distance_m`` in ``duration_s`` from standstill to
+    standstill, made as a deadhead is (``deadhead_mission``), flat (a depot's elevation is not known)."""
+    if pull not in ("out", "in"):
+        raise ValueError(f"depot_mission: pull {pull!r}: expected 'out' or 'in'")
+    f, sch, length = _empty_run_factors(factors, schedule, distance_m, duration_s,
+                                        f"pull-{pull} {'to' if pull == 'out' else 'from'} trip {trip_id!r}")
+    t = net.trip(trip_id)
+    stop = str(t["first_stop_id"] if pull == "out" else t["last_stop_id"])
+    head = {"pull": pull, "trip_id": trip_id, "from_stop_id": DEPOT if pull == "out" else stop,
+            "to_stop_id": stop if pull == "out" else DEPOT, "grade": "flat", "rise_m": None}
+    times = np.array([0.0, float(duration_s)])
+    grade = (np.array([0.0, float(length)]), np.zeros(2))
+    return timetable_mission(np.array([0, length]), times, times, grade, f, sch, int(seed), planner.road_load(params),
+                             head, f"pull-{pull}-{trip_id}",
+                             f"ebus_mc.networks.depot_mission({trip_id!r}, {pull!r}, seed={seed})")
+
+
+def _empty_run_factors(factors, schedule, distance_m: float, duration_s: float, what: str):
+    """(style, schedule, length in whole m) of a run without passengers between two points: no standstill at
+    either end, no signal stops, no traffic spread (its time is an estimate, not a timetable's)."""
+    f = dataclasses.replace(factors or network_factors(), initial_standstill_s=0.0, final_standstill_s=0.0,
+                            target_mean_speed_kmh=None).validate()
+    sch = dataclasses.replace(schedule or ScheduleFactors(), running_time_cv=0.0, signal_stops_per_km=0.0).validate()
+    length = int(round(float(distance_m)))
+    if length < MIN_SEGMENT_M or not (duration_s > 0 and math.isfinite(duration_s)):
+        raise NetworkError(f"{what}: {distance_m!r} m in {duration_s!r} s cannot be driven (expected at least "
+                           f"{MIN_SEGMENT_M} m in a time > 0)")
+    return f, sch, length
 
 
 def timetable_mission(pos: np.ndarray, arr_k: np.ndarray, dep_k: np.ndarray, grade_xy, f: MissionFactors,
@@ -317,6 +363,9 @@ def timetable_mission(pos: np.ndarray, arr_k: np.ndarray, dep_k: np.ndarray, gra
         "scheduled_running_s": run_sched.round(3).tolist(), "traffic_factor": traffic.round(6).tolist(),
         "target_running_s": target.round(3).tolist(), "running_s": goal_total.round(3).tolist(),
         "behind_schedule_s": behind.round(3).tolist(),
+        # the running time a late start can make up: the scheduled (with traffic) less the least, over the trip
+        # (negative where the timetable is tighter than the bus: ``late_after``)
+        "slack_s": round(float(np.sum(target) - np.sum(fastest)), 3),
         "planned_running_s": (planned + hold).round(3).tolist(),
         "dwell_s": dwell.round(3).tolist(), "dwell_drawn": (sched_dwell <= 0).tolist(),
         "held_s": hold.round(3).tolist(),
