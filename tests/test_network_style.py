@@ -48,6 +48,23 @@ def test_style_and_route_factors_partition_the_specs_mission_factors():
     assert set(STYLE_FIELDS) <= set(factor_names())
 
 
+def test_the_style_fields_are_what_a_schedule_mission_reads_of_the_driver(tiny):
+    import dataclasses
+
+    base = network_factors()
+    ref = schedule_mission(tiny, "T1", base, seed=5)
+
+    def same(**change) -> bool:
+        c = schedule_mission(tiny, "T1", dataclasses.replace(base, **change), seed=5)
+        return c.time_s.size == ref.time_s.size and np.array_equal(c.speed_mps, ref.speed_mps)
+
+    for field in STYLE_FIELDS:   # each, halved, changes the driving
+        assert not same(**{field: getattr(base, field) * 0.5}), field
+    # route fields the timetable and the shape give instead: the same mission
+    assert same(stops_per_km=3.0, route_length_km=25.0, max_grade=0.08, hills_per_km=3.0, stop_spacing_cv=1.0,
+                zone_speed_kmh=80.0, net_rise_m=20.0, elevation_band_m=None)
+
+
 def test_drawn_styles_follow_the_specs_distributions(tmp_path):
     spec = load_spec("paper-2018-missions")
     sspec, base = style_spec(spec), network_factors()

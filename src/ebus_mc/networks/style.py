@@ -4,8 +4,8 @@ A schedule mission (``missions.schedule_mission``) takes its stops, dwells, runn
 from the timetable and the shape; what it reads from ``MissionFactors`` beyond those is how the driver drives
 them: the fields of ``STYLE_FIELDS`` (accelerations and braking, their spreads, the cruise speed, jerk, the
 power and force used). A spec's mission factors (``kind = "mission"``) on these fields are the network's
-driving-style factors: a network sweep draws them once a block and variant (``block_styles``), so that sample
-i of a block, driving variant i mod ``variants`` of every trip, keeps its driver all day. Mission factors on
+driving-style factors: a network sweep draws them once a block and variant (``draw_styles``), so that sample
+i of a block, driving variant i mod ``variants`` of every trip and empty leg, keeps its driver all day. Mission factors on
 any other field (stops per km, dwell, route length, hills, traffic level, the road limit, the mission's
 auxiliaries) are route fields: the timetable and the shape give them instead, and they are not used
 (``route_factors``).
