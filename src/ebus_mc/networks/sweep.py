@@ -5,9 +5,15 @@ For each block, in order of its trips:
 - factors as in ``ebus-mc block`` (``sizing.run.trip_tables``): the bus's own factors drawn once a block,
   weather, load and road once a trip, from the block's own seed (``block_seed``);
 - each trip's missions from its schedule (``missions.schedule_mission``): ``variants`` missions a trip
-  (seeds ``mission_seed``), sample i driving variant i mod ``variants``. The spec's ``[mission]`` table
-  sets the driving style (its route fields do not apply: the trip gives them); the spec's per-sample
-  mission factors (stops per km, dwell, traffic) are not used: the timetable gives them;
+  (seeds ``mission_seed``), sample i driving variant i mod ``variants``. The driver is the network's
+  (``missions.network_factors`` with the spec's ``[mission]`` table; its route fields do not apply: the trip
+  gives them); the spec's driving-style factors (mission factors on ``style.STYLE_FIELDS``: power used,
+  braking and acceleration levels, cruise fraction, ...) vary it once a block and variant
+  (``style.draw_styles``: the style factors alone through ``runs.sweep.draw_table``, the sweep's sampler,
+  seed ``style.style_seed``), so a block sample keeps its driver over all its trips and empty legs, and
+  (block, variant) is one driver; the spec's route mission factors (stops per km, dwell, traffic level,
+  hills, ...) are not used: the timetable and the shape give them. A driver ``MissionFactors`` refuses, or
+  one that cannot make a leg, gives ``no_mission`` to its variant's samples from that leg on;
 - the engine runs the trip on inputs padded to its length bucket (``bucket_inputs``: the length buckets of
   every run, ``model.bucket_s``), so a network compiles one executable per bucket, not per trip; the padding
   is inactive and never stepped through (``model.simulate``'s active blocks): it does not change a trip's
@@ -31,7 +37,8 @@ For each block, in order of its trips:
   empty bus as a deadhead's); the day starts there at the depot SOC.
 
 A trip whose mission cannot be made (the synthesizer refuses it) gets status ``no_mission`` for every
-sample, and so do the block's later trips: the block counts as infeasible, it is never dropped.
+sample of the variants it cannot be made for (all of them where the trip itself cannot be driven), and so
+do the block's later trips for those samples: they count as infeasible, they are never dropped.
 
 The blocks run in groups (``group_blocks``, ``GROUP_BLOCKS`` a group): a group is one task (a local call or a
 Dask task) and one chunk file, and its blocks' trips share the engine calls (``_run_group``, ``run_cycles``);
@@ -45,7 +52,9 @@ while a run holds it, as sweeps are)::
                            duration_s, peak_power_kw, soc_start, soc_end, soc_min, min_voltage_v,
                            behind_schedule_s (the mission's own lateness at its last stop), start_late_s,
                            end_late_s (start_late_s + behind_schedule_s), layover_scheduled_s, layover_s (the
-                           sample's), layover_charger_kw, layover_soc_end, layover_charged_kwh, deadhead_m, ...
+                           sample's), layover_charger_kw, layover_soc_end, layover_charged_kwh, deadhead_m, ...,
+                           the factor values (factor.<name>) and, for a spec with style factors, the sample's
+                           driver: factor.<name> of each style factor, style.<field> (the value it gives)
     deadheads.parquet      per driven deadhead and sample (``DEADHEAD_COLUMNS``): block_id, position (of the trip
                            it leads to), from_trip_id, trip_id, stops, grade, status, energy_kwh, distance_km,
                            duration_s, SOC at start/end/min, lateness
@@ -104,8 +113,12 @@ def mission_seed(seed: int, trip_index: int, variant: int) -> int:
 
 
 def network_spec(spec):
-    """(spec without per-sample mission factors and [mission] table, the driving-style MissionFactors)."""
+    """(the spec without mission factors and [mission] table, the network's driver: ``network_factors`` with
+    the spec's [mission] table, the names of the spec's route mission factors, which schedule missions do not
+    use: ``style.route_factors``). The spec's driving-style factors (``style.style_factors``) vary that driver
+    per block and variant (``style.draw_styles``)."""
     from .missions import network_factors
+    from .style import route_factors
 
     style = dict(spec.mission_base)
     factors = network_factors()
@@ -113,7 +126,7 @@ def network_spec(spec):
         factors = dataclasses.replace(factors, **style)
     params_only = dataclasses.replace(spec, factors=tuple(f for f in spec.factors if not f.is_mission),
                                       mission_base=())
-    return params_only, factors, [f.name for f in spec.factors if f.is_mission]
+    return params_only, factors, [f.name for f in route_factors(spec)]
 
 
 def spec_schedule(spec, overrides: Mapping[str, float] | None = None):
@@ -149,7 +162,7 @@ CALL_LANES = 512
 class _Job(NamedTuple):
     net: Network
     spec: Any
-    style: Any
+    style: Any             # the network's driver (network_spec); varied per block and variant by style_spec
     schedule: Any
     params: Any
     config: Any
@@ -160,6 +173,7 @@ class _Job(NamedTuple):
     trip_index: dict
     block_trips: dict      # block_id -> its trip ids in order
     slots: int             # cycles (rows) an engine call holds, padded to it: its lanes are slots x row width
+    style_spec: Any = None  # the spec's driving-style factors alone (style.style_spec), None without any
 
 
 @lru_cache(maxsize=16)
@@ -296,6 +310,14 @@ class _Block:
                      if st.depot is not None else ((0.0, 0.0), (0.0, 0.0)))   # (m, s) of the pull-out, pull-in
         self.legs = block_legs(self.deadhead_m, self.pull[0][0], self.pull[1][0])
         self.i = 0                  # the next leg (index into legs)
+        if job.style_spec is None:   # every driver the network's
+            self.style_table, self.styles = None, [job.style] * st.variants
+        else:
+            from .style import draw_styles, style_seed
+
+            self.style_table, self.styles = draw_styles(job.style_spec, job.style, st.variants, job.sampler,
+                                                        style_seed(job.seed, b_index))
+        self.dead: set[int] = set()   # variants whose driver cannot drive a leg: no_mission from it on
         self.soc = np.full(job.n, st.depot_soc)
         self.start_late = np.zeros(job.n)   # the current leg's late start (s): lateness the layover could not take
         self.recs: list[pd.DataFrame] = []
@@ -372,18 +394,35 @@ def empty_bus(batch):
                  batch.in_axes)
 
 
-def _make_missions(job: "_Job", tid: str) -> tuple[list | None, str | None, float]:
-    """(the trip's variants' missions or None, the no_mission reason or None, seconds taken)."""
+def _each_variant(make, styles: list, what: str) -> tuple[list | None, str | None]:
+    """(each variant's mission, None where its driver cannot make it; or None when no variant can, the reason):
+    ``make(style, v)`` on variant v's driver (``styles[v]``: MissionFactors, or the reason it was refused)."""
     from ..cycles.synth.factors import MissionFactorError
+
+    cycles, why = [], []
+    for v, style in enumerate(styles):
+        if isinstance(style, str):
+            cycles.append(None)
+            why.append(f"no_mission: {what}: variant {v}: {style}")
+            continue
+        try:
+            cycles.append(make(style, v))
+        except (MissionFactorError, NetworkError) as e:
+            cycles.append(None)
+            why.append(f"no_mission: {what}: {str(e).splitlines()[0]}")
+    return (None, why[0]) if all(c is None for c in cycles) else (cycles, None)
+
+
+def _make_missions(job: "_Job", tid: str, styles: list) -> tuple[list | None, str | None, float]:
+    """(the trip's variants' missions, each in its variant's driving style ``styles[v]``, None for a variant
+    whose mission cannot be made; or None and the no_mission reason when none can; seconds taken)."""
     from . import missions
 
     t0 = time.perf_counter()
-    try:
-        cycles = [missions.schedule_mission(job.net, tid, job.style, mission_seed(job.seed, job.trip_index[tid], v),
-                                            job.schedule, params=job.params) for v in range(job.settings.variants)]
-        return cycles, None, time.perf_counter() - t0
-    except (MissionFactorError, NetworkError) as e:
-        return None, f"no_mission: trip {tid}: {str(e).splitlines()[0]}", time.perf_counter() - t0
+    cycles, why = _each_variant(
+        lambda style, v: missions.schedule_mission(job.net, tid, style, mission_seed(job.seed, job.trip_index[tid], v),
+                                                   job.schedule, params=job.params), styles, f"trip {tid}")
+    return cycles, why, time.perf_counter() - t0
 
 
 def deadhead_seed(seed: int, trip_index: int, variant: int) -> int:
@@ -401,30 +440,31 @@ def depot_seed(seed: int, trip_index: int, variant: int, pull: str) -> int:
 
 def _make_deadheads(job: "_Job", b: "_Block", kind: str, k: int) -> tuple[list | None, str | None, float]:
     """(the variants' missions of block ``b``'s empty leg ``kind`` at trip position ``k``: the deadhead before
-    trip k, the pull-out before trip 0 or the pull-in after the last; the no_mission reason, seconds)."""
-    from ..cycles.synth.factors import MissionFactorError
+    trip k, the pull-out before trip 0 or the pull-in after the last; each in the variant's driving style, as
+    ``_make_missions``; the no_mission reason, seconds)."""
     from . import missions
 
     t0 = time.perf_counter()
-    V = range(job.settings.variants)
-    try:
-        if kind == "deadhead":
-            a, c = b.trip_ids[k - 1], b.trip_ids[k]
-            what = f"deadhead to trip {c}"
-            cycles = [missions.deadhead_mission(job.net, a, c, b.deadhead_m[k], b.deadhead_s[k], job.style,
-                                                deadhead_seed(job.seed, job.trip_index[c], v), job.schedule,
-                                                params=job.params) for v in V]
-        else:
-            pull = "out" if kind == "pull_out" else "in"
-            tid = b.trip_ids[0] if pull == "out" else b.trip_ids[-1]
-            what = f"pull-{pull} {'to' if pull == 'out' else 'from'} trip {tid}"
-            m, s_ = b.pull[0] if pull == "out" else b.pull[1]
-            cycles = [missions.depot_mission(job.net, tid, pull, m, s_, job.style,
-                                             depot_seed(job.seed, job.trip_index[tid], v, pull), job.schedule,
-                                             params=job.params) for v in V]
-        return cycles, None, time.perf_counter() - t0
-    except (MissionFactorError, NetworkError) as e:
-        return None, f"no_mission: {what}: {str(e).splitlines()[0]}", time.perf_counter() - t0
+    if kind == "deadhead":
+        a, c = b.trip_ids[k - 1], b.trip_ids[k]
+        what = f"deadhead to trip {c}"
+
+        def make(style, v):
+            return missions.deadhead_mission(job.net, a, c, b.deadhead_m[k], b.deadhead_s[k], style,
+                                             deadhead_seed(job.seed, job.trip_index[c], v), job.schedule,
+                                             params=job.params)
+    else:
+        pull = "out" if kind == "pull_out" else "in"
+        tid = b.trip_ids[0] if pull == "out" else b.trip_ids[-1]
+        what = f"pull-{pull} {'to' if pull == 'out' else 'from'} trip {tid}"
+        m, s_ = b.pull[0] if pull == "out" else b.pull[1]
+
+        def make(style, v):
+            return missions.depot_mission(job.net, tid, pull, m, s_, style,
+                                          depot_seed(job.seed, job.trip_index[tid], v, pull), job.schedule,
+                                          params=job.params)
+    cycles, why = _each_variant(make, b.styles, what)
+    return cycles, why, time.perf_counter() - t0
 
 
 def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
@@ -452,7 +492,8 @@ def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
             for b in blocks:
                 if i < len(b.legs):
                     kind, k = b.legs[i]
-                    made[(kind, b.b_index, k)] = (pool.submit(_make_missions, job, b.trip_ids[k]) if kind == "trip"
+                    made[(kind, b.b_index, k)] = (pool.submit(_make_missions, job, b.trip_ids[k], b.styles)
+                                                  if kind == "trip"
                                                   else pool.submit(_make_deadheads, job, b, kind, k))
         while not all(b.done for b in blocks):
             ready = []   # (block, variant, its mission)
@@ -460,14 +501,19 @@ def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
                 if b.done:
                     continue
                 cycles, why, _ = made[b.leg].result()
-                if b.broken is None and why is not None:
-                    b.broken = why
+                if cycles is not None:   # a variant whose driver cannot make this leg: no_mission from it on
+                    b.dead.update(v for v in range(V) if cycles[v] is None)
+                if b.broken is None and (why is not None or all(v in b.dead for v in range(V) if lanes_of[v].size)):
+                    b.broken = why or "no_mission: every variant"
                 if b.broken is not None:
                     (_finish_deadhead if b.in_deadhead else _finish_trip)(job, b, None, 0.0)
                     continue
                 for v in range(V):
                     if v not in b.pending and lanes_of[v].size:
-                        ready.append((b, v, cycles[v]))
+                        if v in b.dead:
+                            b.pending[v] = None   # its samples: no_mission, not run
+                        else:
+                            ready.append((b, v, cycles[v]))
             if not ready:
                 continue
             by_bucket: dict[float, list] = {}
@@ -502,10 +548,13 @@ def _run_group(job: _Job, item: tuple[int, tuple]) -> pd.DataFrame:
                 cycles, _, mission_s = made[b.leg].result()
                 res = {k: np.full(n, np.nan) for k in out}
                 stat = np.empty(n, dtype=object)
-                for v, (o, s_) in b.pending.items():
-                    for k, x in o.items():
+                for v, got in b.pending.items():
+                    if got is None:
+                        stat[lanes_of[v]] = "no_mission"
+                        continue
+                    for k, x in got[0].items():
                         res[k][lanes_of[v]] = x
-                    stat[lanes_of[v]] = s_
+                    stat[lanes_of[v]] = got[1]
                 (_finish_deadhead if b.in_deadhead else _finish_trip)(job, b, (res, stat, cycles), mission_s)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)   # an error: the missions not begun are not made
@@ -547,14 +596,15 @@ def _finish_trip(job: _Job, b: _Block, result, mission_s: float) -> None:
     st, n, k = job.settings, job.n, b.k
     tid = b.trip_ids[k]
     rec, variant = _leg_rows(job, b, result, TRIP_COLUMNS[2:])
-    rec["behind_schedule_s"] = (np.asarray([c.meta["behind_schedule_s"][-1] for c in result[2]])[variant]
-                                if result is not None else np.nan)
+    rec["behind_schedule_s"] = (np.asarray([np.nan if c is None else c.meta["behind_schedule_s"][-1]
+                                            for c in result[2]])[variant] if result is not None else np.nan)
     rec["mission_s"], rec["engine_s"] = mission_s, b.engine_s   # wall time of this trip's parts
     rec["call_fill"] = float(np.mean(b.fill)) if b.fill else np.nan
     # lateness at the last stop: the trip's own, or the late start carried in less what the trip can make up
     # (missions.late_after; the energy stays the on-time mission's); no mission: the late start
     rec["start_late_s"] = b.start_late
-    slack = (np.asarray([c.meta["slack_s"] for c in result[2]])[variant] if result is not None else np.zeros(n))
+    slack = (np.asarray([0.0 if c is None else c.meta["slack_s"] for c in result[2]])[variant] if result is not None
+             else np.zeros(n))
     end_late = late_after(b.start_late, np.nan_to_num(rec["behind_schedule_s"].to_numpy(np.float64), nan=0.0),
                           slack)
     rec["end_late_s"] = end_late
@@ -583,6 +633,11 @@ def _finish_trip(job: _Job, b: _Block, result, mission_s: float) -> None:
         rec[f"factor.{f}"] = b.tables[k][f].to_numpy()
     for f in b.per_block:
         rec[f"factor.{f}"] = b.block_table[f].to_numpy()
+    if b.style_table is not None:   # the variant's driver: its style factors and the fields they set
+        from .style import style_columns
+
+        for c, vals in style_columns(job.style_spec, b.style_table, job.style, variant).items():
+            rec[c] = vals
     rec.insert(0, "trip_id", tid)
     rec.insert(0, "position", k)
     rec.insert(0, "block_id", b.block_id)
@@ -613,9 +668,9 @@ def _finish_deadhead(job: _Job, b: _Block, result, mission_s: float) -> None:
     rec, variant = _leg_rows(job, b, result, tuple(c for c in TRIP_COLUMNS[2:] if c != "energy_per_km_kwh"))
     if result is not None:
         cycles = result[2]
-        own = np.asarray([c.meta["behind_schedule_s"][-1] for c in cycles])[variant]
-        slack = np.asarray([c.meta["slack_s"] for c in cycles])[variant]
-        grade = cycles[0].meta["grade"]
+        own = np.asarray([0.0 if c is None else c.meta["behind_schedule_s"][-1] for c in cycles])[variant]
+        slack = np.asarray([0.0 if c is None else c.meta["slack_s"] for c in cycles])[variant]
+        grade = next(c for c in cycles if c is not None).meta["grade"]
     else:
         own, slack, grade = np.zeros(n), np.zeros(n), ""
     from_trip = b.trip_ids[k - 1] if kind != "pull_out" else ""
@@ -733,10 +788,16 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
         chosen = {b: all_blocks[b] for b in block_ids}
     else:
         chosen = all_blocks
+    from .style import STYLE_FIELDS, STYLE_VERSION, style_spec
+
     pspec, style, dropped = network_spec(spec)
+    sspec = style_spec(spec)
     if dropped:
-        log(f"spec '{spec.name}': mission factors {', '.join(dropped)} are not used (the timetable gives the "
-            "stops, dwells and running times); its [mission] table sets the driving style")
+        log(f"spec '{spec.name}': mission factors {', '.join(dropped)} are not used (route fields: the timetable "
+            "and the shape give the stops, dwells, running times, traffic and grade)")
+    if sspec is not None:
+        log(f"spec '{spec.name}': driving-style factors {', '.join(sspec.factor_names)} drawn once a block and "
+            "variant (a block sample keeps its driver all day)")
     sch = spec_schedule(spec, schedule)
     order = list(all_blocks)
     items = [(order.index(b), b, tuple(ids)) for b, ids in chosen.items()]
@@ -764,6 +825,8 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
         "params": to_flat_dict(params), "settings": dataclasses.asdict(settings), "schedule": sch.to_dict(),
         "style": dataclasses.asdict(style), "schedule_version": SCHEDULE_VERSION,
         "day_version": DAY_VERSION, "blocks": [b for _, b, _ in items],
+        "style_rule": {"version": STYLE_VERSION, "fields": list(STYLE_FIELDS),
+                       "factors": [] if sspec is None else sspec.factor_names},
         "group_size": int(group_size),
         "config": {"dt": config.dt, "integrator": config.integrator, "trace_dt": config.trace_dt},
     }
@@ -777,7 +840,7 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     n_trips = sum(len(ids) for _, _, ids in items)
     done_trips = n_trips - sum(group_trips[g] for g, _ in todo)
     job = _Job(net, pspec, style, sch, params, config, n, sampler, seed, settings, trip_index,
-               {b: tuple(ids) for _, b, ids in items}, call_rows(n, settings.variants, call_lanes))
+               {b: tuple(ids) for _, b, ids in items}, call_rows(n, settings.variants, call_lanes), sspec)
     t_run = time.perf_counter()
     todo_blocks = {b for _, mem in todo for _, b in mem}
     buckets = sorted({bucket_of(float(net.trip(t)["end_s"] - net.trip(t)["start_s"])) for _, b, ids in items
@@ -812,6 +875,7 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
                    "layover_scheduled_s", "layover_s", "layover_charger_kw",
                    "layover_soc_end", "layover_charged_kwh", "deadhead_m", "deadhead_s"]
                   + [c for c in trips.columns if c.startswith("factor.")]
+                  + [c for c in trips.columns if c.startswith("style.")]
                   + [c for c in trips.columns if c.startswith("pack_") or c in ("capacity_kwh",
                                                                                "layover_max_current_a")]]
     trips.to_parquet(out / "trips.parquet", index=False)
@@ -824,6 +888,8 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     summary["settings"] = {"n": n, "sampler": sampler, "seed": seed, "spec": spec.name,
                            "network_settings": dataclasses.asdict(settings), "schedule": sch.to_dict(),
                            "mission_factors_not_used": dropped}
+    if sspec is not None:   # (a spec without style factors: the summary as before they were drawn)
+        summary["settings"]["style_factors"] = sspec.factor_names
     write_json(out / "network_summary.json", summary)
     write_json(out / "manifest.json", {"tool": "ebus-mc", **run_settings, "network_folder": net.meta.get("folder"),
                                        "versions": versions(),
