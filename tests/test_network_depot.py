@@ -145,3 +145,57 @@ def test_the_report_names_the_bus_and_counts_the_empty_km(net, tmp_path):
     assert subject_of(manifest).bus.startswith("ztbus-19m")
     page = (build_network_report(out, tmp_path / "rep") / "index.html").read_text()
     assert "empty km (deadheads, depot)" in page and "<td>2.6" in page
+
+
+# two trips the same way along the street (T1 and T2 from P0 to P2): the bus drives back empty to start T2, and
+# the depot lies 1 km west of P0; a charger at P2, where T1 ends
+SAME_WAY = [("T1", 0, [("08:00:00", "08:00:00"), ("08:02:00", "08:02:30"), ("08:04:40", "08:04:40")]),
+            ("T2", 0, [("08:19:40", "08:19:40"), ("08:21:40", "08:22:10"), ("08:24:20", "08:24:20")]),
+            ("T3", 0, [("08:39:40", "08:39:40"), ("08:41:40", "08:42:10"), ("08:44:20", "08:44:20")])]
+
+
+def test_sizing_replays_a_day_with_deadheads_and_depot_legs(tmp_path):
+    """sizing's replay at the block's own charger retraces the sweep: every trip's start and lowest SOC, the
+    block's lowest SOC and its feasibility, with the deadheads and both depot legs driven."""
+    from ebus_mc.networks.day import sizing_block, wide
+    from ebus_mc.networks.sweep import block_seed
+    from ebus_mc.sizing.analysis import block_outcomes, replay
+    from ebus_mc.sizing.run import block_pack, trip_tables
+
+    net = import_feed(write_feed(tmp_path / "f", trips=SAME_WAY), date="20240102",
+                      block_rule=BlockRule(max_deadhead_m=2000.0))
+    (b, ids), = net.block_trips().items()
+    st = NetworkSettings(variants=2, depot=DEPOT, chargers=(("P2", 150.0),))
+    spec = load_spec("paper-2018")
+    out = run_network(net, spec, n=8, out_dir=tmp_path / "r", config=CFG, schedule=EXACT, settings=st,
+                      progress=False, params=load_params())
+    trips = pd.read_parquet(out / "trips.parquet")
+    legs = pd.read_parquet(out / "deadheads.parquet")
+    assert sorted(set(legs["leg"])) == ["deadhead", "pull_in", "pull_out"] and set(legs["status"]) == {"ok"}
+    blk, _ = sizing_block(net, b, ids, st)
+    table, _ = trip_tables(spec, blk, 8, "sobol", block_seed(0, 0))
+    pack = block_pack(blk, spec, load_params(), table)
+    samples = wide(trips, blk, legs)
+    outcome = block_outcomes(samples, blk)
+    r = replay(samples, blk, pack, 150.0, socs=True)
+    out_leg, back = (legs[legs["leg"] == g].sort_values("sample") for g in ("pull_out", "pull_in"))
+    for k, tid in enumerate(ids):
+        t = trips[trips["trip_id"] == tid].sort_values("sample")
+        assert np.allclose(r["soc_start"][0, :, k], t["soc_start"].to_numpy(), rtol=0, atol=1e-9)
+        # a trip's lowest: its own, the empty leg's before it (the pull-out, a deadhead), the pull-in's after the last
+        before = out_leg if k == 0 else legs[(legs["leg"] == "deadhead") & (legs["position"] == k)].sort_values("sample")
+        lowest = np.minimum(t["soc_min"].to_numpy(), before["soc_min"].to_numpy())
+        if k == len(ids) - 1:
+            lowest = np.minimum(lowest, back["soc_min"].to_numpy())
+        assert np.allclose(r["soc_min"][0, :, k], lowest, rtol=0, atol=1e-9)
+    assert np.allclose(r["min_soc"][0], outcome["min_soc"].to_numpy(), rtol=0, atol=1e-9)
+    assert np.array_equal(r["feasible"][0], outcome["feasible"].to_numpy())
+    assert np.allclose(outcome["min_soc"].to_numpy(), np.minimum(back["soc_min"].to_numpy(),
+                                                                  samples[f"trip{len(ids)}_soc_min"].to_numpy()))
+    # a floor some samples' day goes under (on the pull-in, or before): the replay fails the same samples
+    import dataclasses
+
+    high = dataclasses.replace(blk, soc_min=float(np.median(outcome["min_soc"])))
+    mixed = block_outcomes(samples, high)
+    assert 0 < mixed["feasible"].sum() < 8
+    assert np.array_equal(replay(samples, high, pack, 150.0)["feasible"][0], mixed["feasible"].to_numpy())
