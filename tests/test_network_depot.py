@@ -199,3 +199,27 @@ def test_sizing_replays_a_day_with_deadheads_and_depot_legs(tmp_path):
     mixed = block_outcomes(samples, high)
     assert 0 < mixed["feasible"].sum() < 8
     assert np.array_equal(replay(samples, high, pack, 150.0)["feasible"][0], mixed["feasible"].to_numpy())
+
+
+def test_a_last_trip_that_fails_keeps_its_own_reason_after_the_pull_in(net, tmp_path, monkeypatch):
+    """The pull-in comes after the last trip: where that trip itself fails, the block fails for the trip's
+    reason, not for the pull-in's (which cannot run from a trip that did not finish)."""
+    from ebus_mc.cycles.synth.factors import MissionFactorError
+    from ebus_mc.networks import missions
+
+    real = missions.schedule_mission
+
+    def refuse_t2(net_, trip_id, *a, **kw):
+        if trip_id == "T2":
+            raise MissionFactorError("mission factor 'x' = 1: refused for the test")
+        return real(net_, trip_id, *a, **kw)
+
+    monkeypatch.setattr(missions, "schedule_mission", refuse_t2)
+    out = run_network(net, load_spec("ztbus-zurich"), n=8, out_dir=tmp_path / "r", config=CFG, schedule=EXACT,
+                      settings=NetworkSettings(variants=2, depot=DEPOT), progress=False, params=load_params())
+    trips = pd.read_parquet(out / "trips.parquet")
+    assert (trips.loc[trips["trip_id"] == "T2", "status"] == "no_mission").all()
+    blocks = pd.read_parquet(out / "blocks.parquet")
+    assert not blocks["feasible"].any() and set(blocks["status"]) == {"trip2:no_mission"}
+    s = json.loads((out / "network_summary.json").read_text())
+    assert s["blocks"][0]["infeasible_why"] == {"trip2:no_mission": 8}

@@ -72,8 +72,9 @@ def wide(block_rows: pd.DataFrame, blk, deadhead_rows: pd.DataFrame | None = Non
     cleanly gets the next trip's status ``deadhead_<status>`` (its block is not feasible). The pull-out from
     the depot counts as a part of the first trip and the pull-in as one of the last (``leg``): their lowest
     SOC folds into that trip's ``soc_min``, a status not ok into its status (``pull_out_<status>``,
-    ``pull_in_<status>``), their energy and distance are ``pull_out_kwh`` / ``_km``, and ``start_soc`` is the
-    SOC at the depot (``sizing.analysis.required_usable_kwh`` counts from there)."""
+    ``pull_in_<status>``; a last trip not ok keeps its own: the pull-in comes after it), their energy and
+    distance are ``pull_out_kwh`` / ``_km``, and ``start_soc`` is the SOC at the depot
+    (``sizing.analysis.required_usable_kwh`` counts from there)."""
     from ..sizing.charging import Pack
 
     rows = block_rows.sort_values(["position", "sample"])
@@ -106,7 +107,9 @@ def wide(block_rows: pd.DataFrame, blk, deadhead_rows: pd.DataFrame | None = Non
                                                    d["soc_min"].to_numpy(dtype=float))
             status = d["status"].to_numpy().astype(str)
             own = cols[f"trip{k + 1}_status"].astype(str)
-            cols[f"trip{k + 1}_status"] = np.where(status == "ok", own, np.char.add(f"{leg}_", status))
+            # the pull-out runs before its trip, the pull-in after: a last trip not ok keeps its own reason
+            mine = (status == "ok") | ((own != "ok") if leg == "pull_in" else False)
+            cols[f"trip{k + 1}_status"] = np.where(mine, own, np.char.add(f"{leg}_", status))
         for pos, d in deadhead_rows[kind == "deadhead"].groupby("position"):
             d = d.sort_values("sample")
             k = int(pos) - 1   # the layover after trip pos - 1 (1-based: layover pos)
