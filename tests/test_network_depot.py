@@ -223,3 +223,13 @@ def test_a_last_trip_that_fails_keeps_its_own_reason_after_the_pull_in(net, tmp_
     assert not blocks["feasible"].any() and set(blocks["status"]) == {"trip2:no_mission"}
     s = json.loads((out / "network_summary.json").read_text())
     assert s["blocks"][0]["infeasible_why"] == {"trip2:no_mission": 8}
+
+
+@pytest.mark.parametrize("depot", [(47.1, 8.5, 3.0), ("a", "b"), 47.1, (47.1,)])
+def test_the_root_api_names_a_depot_that_is_no_position(net, tmp_path, depot):
+    import ebus_mc
+
+    with pytest.raises(NetworkError, match=r"depot .*: expected \(lat, lon\) in degrees") as e:
+        ebus_mc.network(net, spec="paper-2018", n=8, out=tmp_path / "api", variants=1, dt=0.1, depot=depot)
+    assert repr(depot) in str(e.value)
+    assert not (tmp_path / "api").exists()

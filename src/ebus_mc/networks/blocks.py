@@ -199,7 +199,11 @@ def parse_depot(text: str, stops: pd.DataFrame) -> tuple[float, float]:
 
 
 def check_depot(depot, what: str = "depot") -> tuple[float, float]:
-    lat, lon = (float(x) for x in depot)
+    """``depot`` as (lat, lon) in degrees; anything else: one NetworkError naming ``what`` and the value."""
+    try:
+        lat, lon = (float(x) for x in depot)
+    except (TypeError, ValueError):
+        raise NetworkError(f"{what} {depot!r}: expected (lat, lon) in degrees") from None
     if not (math.isfinite(lat) and math.isfinite(lon) and -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
         raise NetworkError(f"{what}: ({lat!r}, {lon!r}): expected a latitude in -90..90 and a longitude in "
                            "-180..180 degrees")
