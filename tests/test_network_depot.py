@@ -154,28 +154,40 @@ SAME_WAY = [("T1", 0, [("08:00:00", "08:00:00"), ("08:02:00", "08:02:30"), ("08:
             ("T3", 0, [("08:39:40", "08:39:40"), ("08:41:40", "08:42:10"), ("08:44:20", "08:44:20")])]
 
 
-def test_sizing_replays_a_day_with_deadheads_and_depot_legs(tmp_path):
-    """sizing's replay at the block's own charger retraces the sweep: every trip's start and lowest SOC, the
-    block's lowest SOC and its feasibility, with the deadheads and both depot legs driven."""
+@pytest.fixture(scope="module")
+def empty_legs(tmp_path_factory):
+    """The SAME_WAY day with the depot and the charger: (its network, the block's trip ids, settings, spec, the
+    trips' and empty legs' rows, ``day.wide``'s samples with ``block_outcomes``, the sizing Block, its pack)."""
     from ebus_mc.networks.day import sizing_block, wide
     from ebus_mc.networks.sweep import block_seed
-    from ebus_mc.sizing.analysis import block_outcomes, replay
+    from ebus_mc.sizing.analysis import block_outcomes
     from ebus_mc.sizing.run import block_pack, trip_tables
 
-    net = import_feed(write_feed(tmp_path / "f", trips=SAME_WAY), date="20240102",
+    base = tmp_path_factory.mktemp("legs")
+    net = import_feed(write_feed(base / "f", trips=SAME_WAY), date="20240102",
                       block_rule=BlockRule(max_deadhead_m=2000.0))
     (b, ids), = net.block_trips().items()
     st = NetworkSettings(variants=2, depot=DEPOT, chargers=(("P2", 150.0),))
     spec = load_spec("paper-2018")
-    out = run_network(net, spec, n=8, out_dir=tmp_path / "r", config=CFG, schedule=EXACT, settings=st,
+    out = run_network(net, spec, n=8, out_dir=base / "r", config=CFG, schedule=EXACT, settings=st,
                       progress=False, params=load_params())
     trips = pd.read_parquet(out / "trips.parquet")
     legs = pd.read_parquet(out / "deadheads.parquet")
-    assert sorted(set(legs["leg"])) == ["deadhead", "pull_in", "pull_out"] and set(legs["status"]) == {"ok"}
     blk, _ = sizing_block(net, b, ids, st)
     table, _ = trip_tables(spec, blk, 8, "sobol", block_seed(0, 0))
     pack = block_pack(blk, spec, load_params(), table)
     samples = wide(trips, blk, legs)
+    samples = pd.concat([samples, block_outcomes(samples, blk)], axis=1)
+    return ids, trips, legs, samples, blk, pack
+
+
+def test_sizing_replays_a_day_with_deadheads_and_depot_legs(empty_legs):
+    """sizing's replay at the block's own charger retraces the sweep: every trip's start and lowest SOC, the
+    block's lowest SOC and its feasibility, with the deadheads and both depot legs driven."""
+    from ebus_mc.sizing.analysis import block_outcomes, replay
+
+    ids, trips, legs, samples, blk, pack = empty_legs
+    assert sorted(set(legs["leg"])) == ["deadhead", "pull_in", "pull_out"] and set(legs["status"]) == {"ok"}
     outcome = block_outcomes(samples, blk)
     r = replay(samples, blk, pack, 150.0, socs=True)
     out_leg, back = (legs[legs["leg"] == g].sort_values("sample") for g in ("pull_out", "pull_in"))
@@ -233,3 +245,34 @@ def test_the_root_api_names_a_depot_that_is_no_position(net, tmp_path, depot):
         ebus_mc.network(net, spec="paper-2018", n=8, out=tmp_path / "api", variants=1, dt=0.1, depot=depot)
     assert repr(depot) in str(e.value)
     assert not (tmp_path / "api").exists()
+
+
+def test_the_block_reports_soc_timeline_follows_the_empty_legs(empty_legs, tmp_path):
+    """The block report's SOC over the day starts at the depot SOC before the pull-out, drops on each deadhead
+    between the layover's end and the next trip's start, and ends at the depot after the pull-in; its end of
+    the day is the pull-in's."""
+    from ebus_mc.report._format import _fmt
+    from ebus_mc.report.blocks import block_figures, day_timeline
+    from ebus_mc.sizing import size
+    from ebus_mc.sizing.folder import BlockSweep
+
+    ids, trips, legs, samples, blk, pack = empty_legs
+    t, soc, spans = day_timeline(samples, blk)
+    of = {g: legs[legs["leg"] == g].sort_values("sample") for g in ("pull_out", "pull_in")}
+    assert np.all(np.diff(t) > 0) and len(t) == soc.shape[1]
+    assert np.array_equal(soc[:, 0], of["pull_out"]["soc_start"].to_numpy())              # at the depot: 0.9
+    assert np.array_equal(soc[:, 1], samples["trip1_soc_start"].to_numpy())
+    assert t[1] == pytest.approx(float(of["pull_out"]["duration_s"].median()) / 3600.0)
+    assert np.array_equal(soc[:, -1], of["pull_in"]["soc_end"].to_numpy())                # back at the depot
+    for k in range(1, len(ids)):   # the deadhead before trip k + 1 ends where that trip starts
+        start = samples[f"trip{k + 1}_soc_start"].to_numpy()
+        (j,) = [j for j in range(soc.shape[1]) if np.array_equal(soc[:, j], start)]
+        assert np.array_equal(soc[:, j - 1], samples[f"layover{k}_soc_end"].to_numpy())
+        assert np.all(soc[:, j] < soc[:, j - 1])
+    assert len(spans) == len(ids) + len(legs[legs["sample"] == 0])   # trips and empty legs: driving time
+    bs = BlockSweep(path=tmp_path, samples=samples, block=blk, manifest={}, ocv_coefficients=[], one_trip=False)
+    res = size(samples, blk, np.asarray(load_params().battery.ocv_coefficients, dtype=float).tolist(), n_boot=10)
+    (fan,) = [e for e in block_figures(bs, res, tmp_path, 40) if e.file == "block_soc_fan.png"]
+    end = of["pull_in"]["soc_end"].to_numpy()
+    assert "SOC at the end of the day, p1 / p50 / p99 (%): <b>" + " / ".join(
+        _fmt(100 * np.nanquantile(end, q)) for q in (0.01, 0.5, 0.99)) + "</b>" in fan.numbers

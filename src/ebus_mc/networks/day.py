@@ -66,15 +66,15 @@ def wide(block_rows: pd.DataFrame, blk, deadhead_rows: pd.DataFrame | None = Non
     """A block's long rows (one a trip and sample) as ``ebus-mc block``'s samples (one row a sample).
 
     A deadhead driven before trip k + 1 (``deadhead_rows``, deadheads.parquet's rows of the block) belongs to
-    layover k: ``layoverK_deadhead_kwh`` / ``_km`` (its battery energy and distance), ``_dsoc`` (its SOC
+    layover k: ``layoverK_deadhead_kwh`` / ``_km`` / ``_s`` (its battery energy, distance and time), ``_dsoc`` (its SOC
     change, which sizing's replay adds after the layover's standstill) and ``_dmin`` (its lowest SOC less its
     start: the next trip is completed only when the deadhead stayed above the floor); a sample whose deadhead did not run
     cleanly gets the next trip's status ``deadhead_<status>`` (its block is not feasible). The pull-out from
     the depot counts as a part of the first trip and the pull-in as one of the last (``leg``): their lowest
     SOC folds into that trip's ``soc_min``, a status not ok into its status (``pull_out_<status>``,
     ``pull_in_<status>``; a last trip not ok keeps its own: the pull-in comes after it), their energy and
-    distance are ``pull_out_kwh`` / ``_km``, and ``start_soc`` is the SOC at the depot
-    (``sizing.analysis.required_usable_kwh`` counts from there)."""
+    distance and time are ``pull_out_kwh`` / ``_km`` / ``_s``, ``start_soc`` is the SOC at the depot
+    (``sizing.analysis.required_usable_kwh`` counts from there) and ``pull_in_soc_end`` the SOC back there."""
     from ..sizing.charging import Pack
 
     rows = block_rows.sort_values(["position", "sample"])
@@ -101,8 +101,11 @@ def wide(block_rows: pd.DataFrame, blk, deadhead_rows: pd.DataFrame | None = Non
             # the depot leg counts as a part of the first (last) trip: its lowest SOC and a status not ok
             cols[f"{leg}_kwh"] = d["energy_kwh"].to_numpy(dtype=float)
             cols[f"{leg}_km"] = d["distance_km"].to_numpy(dtype=float)
+            cols[f"{leg}_s"] = d["duration_s"].to_numpy(dtype=float)
             if leg == "pull_out":
                 cols["start_soc"] = d["soc_start"].to_numpy(dtype=float)   # at the depot
+            else:
+                cols["pull_in_soc_end"] = d["soc_end"].to_numpy(dtype=float)   # back at the depot
             cols[f"trip{k + 1}_soc_min"] = np.fmin(cols[f"trip{k + 1}_soc_min"].astype(float),
                                                    d["soc_min"].to_numpy(dtype=float))
             status = d["status"].to_numpy().astype(str)
@@ -115,6 +118,7 @@ def wide(block_rows: pd.DataFrame, blk, deadhead_rows: pd.DataFrame | None = Non
             k = int(pos) - 1   # the layover after trip pos - 1 (1-based: layover pos)
             cols[f"layover{k + 1}_deadhead_kwh"] = d["energy_kwh"].to_numpy(dtype=float)
             cols[f"layover{k + 1}_deadhead_km"] = d["distance_km"].to_numpy(dtype=float)
+            cols[f"layover{k + 1}_deadhead_s"] = d["duration_s"].to_numpy(dtype=float)
             cols[f"layover{k + 1}_deadhead_dsoc"] = (d["soc_end"] - d["soc_start"]).to_numpy(dtype=float)
             cols[f"layover{k + 1}_deadhead_dmin"] = (d["soc_min"] - d["soc_start"]).to_numpy(dtype=float)
             status = d["status"].to_numpy().astype(str)

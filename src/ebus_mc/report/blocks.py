@@ -29,22 +29,48 @@ _GENERATED = ("block_*.png", "index.html", "sizing.json", "blocks_table.csv")
 
 
 def day_timeline(samples: pd.DataFrame, block) -> tuple[np.ndarray, np.ndarray, list[tuple[float, float]]]:
-    """(event times in h, (n, m) SOC at them, trip spans in h): trip starts and ends, then layover ends.
+    """(event times in h, (n, m) SOC at them, driving spans in h): trip starts and ends, then layover ends.
 
-    Times use the median trip duration of each trip (every block of a fixed cycle has the same).
+    Times use the median trip duration of each trip (every block of a fixed cycle has the same). A network
+    block's empty legs (``networks.day.wide``) are events too, at their median times: the day starts at the
+    depot SOC before the pull-out (``start_soc``), a deadhead runs from its layover's end to the next trip's
+    start, and the day ends at the depot after the pull-in (``pull_in_soc_end``); they are driving spans.
     """
+    def median_h(col: str) -> float:
+        return float(np.nanmedian(samples[col].to_numpy(dtype=float))) / 3600.0
+
     times, cols, spans = [0.0], [samples["trip1_soc_start"].to_numpy(dtype=float)], []
     t = 0.0
+    if "start_soc" in samples and "pull_out_s" in samples:
+        cols.insert(0, samples["start_soc"].to_numpy(dtype=float))
+        t = median_h("pull_out_s")
+        times.append(t)
+        spans.append((0.0, t))
     for k in range(block.n_trips):
-        dur = float(np.nanmedian(samples[f"trip{k + 1}_duration_s"].to_numpy(dtype=float))) / 3600.0
+        dur = median_h(f"trip{k + 1}_duration_s")
         spans.append((t, t + dur))
         t += dur
         times.append(t)
         cols.append(samples[f"trip{k + 1}_soc_end"].to_numpy(dtype=float))
         if k < block.n_trips - 1:
-            t += block.layover_s[k] / 3600.0
-            times.append(t)
-            cols.append(samples[f"layover{k + 1}_soc_end"].to_numpy(dtype=float))
+            gap = block.layover_s[k] / 3600.0
+            if f"layover{k + 1}_deadhead_s" in samples:   # the standstill, then the deadhead to the next trip
+                empty = min(median_h(f"layover{k + 1}_deadhead_s"), gap)
+                times.append(t + gap - empty)
+                cols.append(samples[f"layover{k + 1}_soc_end"].to_numpy(dtype=float))
+                spans.append((t + gap - empty, t + gap))
+                t += gap
+                times.append(t)
+                cols.append(samples[f"trip{k + 2}_soc_start"].to_numpy(dtype=float))
+            else:
+                t += gap
+                times.append(t)
+                cols.append(samples[f"layover{k + 1}_soc_end"].to_numpy(dtype=float))
+    if "pull_in_soc_end" in samples and "pull_in_s" in samples:
+        spans.append((t, t + median_h("pull_in_s")))
+        t += median_h("pull_in_s")
+        times.append(t)
+        cols.append(samples["pull_in_soc_end"].to_numpy(dtype=float))
     return np.array(times), np.column_stack(cols), spans
 
 
@@ -68,10 +94,12 @@ def block_figures(bs, res: dict, out: Path, dpi: int) -> list[FigureEntry]:
     fig, (ax,) = _figure(height=4.2, width=9.0)
     plots.soc_fan(t, soc, ax, floor=block.floor_soc, top=block.soc_max, trip_spans=spans)
     ax.set_title(_title(bus, block, f"battery SOC over the day, {len(rows)} Monte Carlo blocks"))
-    end = rows[f"trip{block.n_trips}_soc_end"].to_numpy(dtype=float)
+    # the day's end: the last trip's, or back at the depot after a network block's pull-in
+    end = rows["pull_in_soc_end" if "pull_in_soc_end" in rows else f"trip{block.n_trips}_soc_end"].to_numpy(dtype=float)
     entries.append(FigureEntry(
         _save(fig, out, "block_soc_fan.png", dpi), "SOC over the day",
-        "SOC of every block at each trip's start and end and at the end of each layover (lines between), as "
+        "SOC of every block at each trip's start and end and at the end of each layover (a network block: also "
+        "at the depot before its pull-out and after its pull-in, and where a deadhead ends; lines between), as "
         "p1-p99, p5-p95 and p25-p75 bands across blocks, with the median. Every block is in the bands, also those "
         "with a flagged trip.",
         _numbers([("SOC at the end of the day, p1 / p50 / p99 (%)",
