@@ -243,6 +243,43 @@ def test_sensitivity_rows_on_the_cluster_match_local(spec, cycle, cluster):
     pd.testing.assert_frame_equal(via_evaluator, local, check_exact=True)
 
 
+@pytest.mark.slow
+def test_a_network_sweep_on_the_cluster_gives_the_local_tables(cluster, tmp_path):
+    """A network sweep with deadheads, depot legs and a charger, two blocks in two tasks: on the cluster the
+    local run's trips, empty legs, blocks and summary, value for value (but the wall-time columns)."""
+    from network_feeds import LAT0, lon_at, write_feed
+
+    from ebus_mc.model import SimConfig
+    from ebus_mc.networks import BlockRule, import_feed
+    from ebus_mc.networks.sweep import NetworkSettings, run_network
+
+    # two buses, each T1 -> T2 -> T3 the same way (back empty between), from and to a depot 1 km west
+    times = [[("08:00:00", "08:00:00"), ("08:02:00", "08:02:30"), ("08:04:40", "08:04:40")],
+             [("08:19:40", "08:19:40"), ("08:21:40", "08:22:10"), ("08:24:20", "08:24:20")],
+             [("08:39:40", "08:39:40"), ("08:41:40", "08:42:10"), ("08:44:20", "08:44:20")]]
+    trips = [(f"{bus}{k + 1}", 0, t) for bus in "TU" for k, t in enumerate(times)]
+    net = import_feed(write_feed(tmp_path / "f", trips=trips), date="20240102",
+                      block_rule=BlockRule(max_deadhead_m=2000.0))
+    kw = dict(n=8, config=SimConfig(dt=0.1), schedule={"running_time_cv": 0.0, "signal_stops_per_km": 0.0},
+              settings=NetworkSettings(variants=2, depot=(LAT0, lon_at(-1000.0)), chargers=(("P2", 150.0),)),
+              progress=False, params=load_params(), group_size=1)
+    local = run_network(net, load_spec("paper-2018"), out_dir=tmp_path / "local", **kw)
+    notes = []
+    remote = run_network(net, load_spec("paper-2018"), out_dir=tmp_path / "dask", scheduler=cluster.scheduler_address,
+                         log=notes.append, **kw)
+    assert any(m.startswith("dask") for m in notes), notes
+    wall = ["mission_s", "engine_s", "call_fill"]
+    for name in ("trips.parquet", "deadheads.parquet", "blocks.parquet"):
+        a, b = (pd.read_parquet(d / name) for d in (local, remote))
+        assert len(a) > 0 and list(a.columns) == list(b.columns), name
+        pd.testing.assert_frame_equal(a.drop(columns=[c for c in wall if c in a]),
+                                      b.drop(columns=[c for c in wall if c in b]), check_exact=True)
+    legs = pd.read_parquet(local / "deadheads.parquet")
+    assert sorted(set(legs["leg"])) == ["deadhead", "pull_in", "pull_out"] and legs["block_id"].nunique() == 2
+    sa, sb = (json.loads((d / "network_summary.json").read_text()) for d in (local, remote))
+    assert sa["blocks"] == sb["blocks"] and sa["routes"] == sb["routes"]
+
+
 def test_bad_executor_options_are_refused(spec, cycle, tmp_path):
     from ebus_mc.runs.distributed import DistributedError, open_runner
 
