@@ -120,18 +120,6 @@ def test_a_pull_in_that_cannot_be_made_fails_the_block(net, tmp_path, monkeypatc
     blocks = pd.read_parquet(out / "blocks.parquet")
     assert not blocks["feasible"].any() and set(blocks["status"]) == {"trip2:pull_in_no_mission"}
 
-    def refuse(word):
-        raise ValueError(f"network_summary.json: {word} is not JSON")
-
-    # no sample drove the pull-in: its km are not known (null, as a quantile of no samples), not NaN
-    s = json.loads((out / "network_summary.json").read_text(), parse_constant=refuse)
-    assert s["blocks"][0]["pull_in_km"] is None and s["blocks"][0]["pull_out_km"] == pytest.approx(1.3, rel=2e-3)
-    # the report's block table: the empty km not known ("-"), not a number less the pull-in
-    from ebus_mc.report.network import _empty_km
-
-    assert _empty_km(s["blocks"][0]) is None and _empty_km({**s["blocks"][0], "pull_in_km": 1.3}) == pytest.approx(
-        2.6, abs=0.01)
-
 
 def test_the_cli_names_a_bad_depot(net, tmp_path):
     folder = write_network(net, tmp_path / "NET")

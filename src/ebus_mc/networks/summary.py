@@ -80,22 +80,16 @@ def summarize(net, trips: pd.DataFrame, settings, block_ids: list[str], params, 
 
 def _empty_legs(rows: pd.DataFrame | None) -> dict:
     """A block's deadheads (count and median km) and its depot legs' median km (0: none) from its
-    deadheads.parquet rows (a folder without ``leg``: deadheads only); a leg no sample drove: None (not known)."""
+    deadheads.parquet rows (a folder without ``leg``: deadheads only)."""
     if rows is None or not len(rows):
         rows = pd.DataFrame({"position": [], "distance_km": [], "leg": []})
     leg = rows["leg"] if "leg" in rows else pd.Series("deadhead", index=rows.index)
-
-    def km(part: pd.DataFrame) -> float | None:
-        x = part["distance_km"].to_numpy(dtype=float)
-        x = x[np.isfinite(x)]
-        return float(np.median(x)) if x.size else None
-
     dh = rows[leg == "deadhead"]
-    each = [km(g) for _, g in dh.groupby("position")]
-    ends = {k: km(rows[leg == k]) if (leg == k).any() else 0.0 for k in ("pull_out", "pull_in")}
+    km = {k: float(rows.loc[leg == k, "distance_km"].median()) if (leg == k).any() else 0.0
+          for k in ("pull_out", "pull_in")}
     return {"deadheads": int(dh["position"].nunique()),
-            "deadhead_km": None if None in each else float(sum(each)),
-            "pull_out_km": ends["pull_out"], "pull_in_km": ends["pull_in"]}
+            "deadhead_km": float(dh.groupby("position")["distance_km"].median().sum()) if len(dh) else 0.0,
+            "pull_out_km": km["pull_out"], "pull_in_km": km["pull_in"]}
 
 
 def _block_per_km(samples: pd.DataFrame, blk) -> np.ndarray:

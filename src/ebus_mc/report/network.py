@@ -87,12 +87,6 @@ def blocks_ranked(blocks: list[dict], ax=None):
     return ax
 
 
-def _empty_km(block: dict) -> float | None:
-    """A block's empty km (deadheads and depot legs, ``network_summary.json``); None where a leg no sample drove."""
-    km = [block.get(k, 0.0) for k in ("deadhead_km", "pull_out_km", "pull_in_km")]
-    return None if any(x is None for x in km) else round(sum(km), 2)
-
-
 def build_network_report(run_dir: str | Path, out_dir: str | Path | None = None, *, dpi: int = 110) -> Path:
     """Write the report of a network sweep folder into ``out_dir`` (default ``run_dir/report``)."""
     from .figures import _figure, _save
@@ -173,7 +167,8 @@ def build_network_report(run_dir: str | Path, out_dir: str | Path | None = None,
                            for r in summary["routes"]])
     ranked = pd.DataFrame([{"block": b["block_id"], "P(finish)": b["p_finish"], "trips": len(b["trips"]),
                             "km": round(b["distance_km"], 1),
-                            "empty km (deadheads, depot)": _empty_km(b),
+                            "empty km (deadheads, depot)": round(b.get("deadhead_km", 0.0) + b.get("pull_out_km", 0.0)
+                                                                 + b.get("pull_in_km", 0.0), 2),
                             "usable kWh needed at 95 %": b["sizing"]["required_usable_kwh"]["0.95"]["new"],
                             "least charger kW at 95 %": b["sizing"]["min_charger_kw"].get("0.95"),
                             "infeasible because": json.dumps(b["infeasible_why"]) if b["infeasible_why"] else ""}
