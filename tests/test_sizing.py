@@ -284,6 +284,20 @@ def test_infeasible_samples_count_as_failures_in_every_probability():
     assert all(s.startswith("trip2:voltage_limit") for s in rows.loc[bad, "status"])
 
 
+def test_a_block_whose_every_sample_fails_its_first_trip_is_sized_as_such():
+    """No sample completes a trip (a bus that cannot drive the first one, e.g. a Cairns express stretch): the
+    answers say so (P(finish) 0, no trip at any reliability, no pack and no charger that does it) and the
+    bootstrap's intervals too, instead of failing on the empty trip count."""
+    block = _block(charger_power_kw=400.0)
+    rows, pack = _rows(40, block, np.random.default_rng(5))
+    rows["trip1_status"] = "tracking;voltage_limit;incomplete"
+    rows = _with_outcomes(rows, block)
+    res = analysis.size(rows, block, pack.ocv_coefficients, reliabilities=(0.95, 0.5), n_boot=20)
+    assert res["p_feasible"] == 0.0 and res["ci"]["p_feasible"] == [0, 0]
+    assert res["max_trips"] == {"0.95": 0, "0.5": 0} and res["ci"]["max_trips"]["0.95"] == [0, 0]
+    assert res["required_usable_kwh"]["0.5"]["new"] is None and res["min_charger_kw"]["0.5"] is None
+
+
 # --- a real block sweep ------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")

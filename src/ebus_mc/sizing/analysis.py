@@ -275,7 +275,9 @@ def size(samples: pd.DataFrame, block: Block, ocv_coefficients, *, reliabilities
         for k, r in zip(keys, reliabilities):
             boots["req"][k].extend(req_sorted[:, max(math.ceil(r * n - 1e-12), 1) - 1])   # quantile_needed
             ok = shares >= r                                                         # max_trips
-            boots["trips"][k].extend(np.where(ok.any(axis=1), ok.shape[1] - np.argmax(ok[:, ::-1], axis=1), 0))
+            # no sample completed a trip: no column to search, 0 trips in every replicate
+            boots["trips"][k].extend(np.where(ok.any(axis=1), ok.shape[1] - np.argmax(ok[:, ::-1], axis=1), 0)
+                                     if ok.shape[1] else np.zeros(ok.shape[0], dtype=np.int64))
             if charging:                                                             # min_power
                 hit = p_boot >= r
                 boots["charger"][k].extend(np.where(hit.any(axis=0), grid[np.argmax(hit, axis=0)], math.inf))
