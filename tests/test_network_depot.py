@@ -119,6 +119,9 @@ def test_a_pull_in_that_cannot_be_made_fails_the_block(net, tmp_path, monkeypatc
     assert (legs.loc[legs["leg"] == "pull_in", "status"] == "no_mission").all()
     blocks = pd.read_parquet(out / "blocks.parquet")
     assert not blocks["feasible"].any() and set(blocks["status"]) == {"trip2:pull_in_no_mission"}
+    # the summary's empty km are the planned legs', also where a leg did not run (its status says so)
+    blk = json.loads((out / "network_summary.json").read_text())["blocks"][0]
+    assert blk["pull_in_km"] == pytest.approx(1.3, rel=2e-3) and blk["pull_out_km"] == pytest.approx(1.3, rel=2e-3)
 
 
 def test_the_cli_names_a_bad_depot(net, tmp_path):

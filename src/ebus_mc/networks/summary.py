@@ -62,7 +62,7 @@ def summarize(net, trips: pd.DataFrame, settings, block_ids: list[str], params, 
             "block_id": b, "trips": ids, "routes": sorted({str(t.at[i, "route_short_name"]) for i in ids}),
             "start_s": float(t.at[ids[0], "start_s"]), "end_s": float(t.at[ids[-1], "end_s"]),
             "distance_km": float(t.loc[ids, "distance_m"].sum() / 1000.0),
-            **_empty_legs(dh_of.get(b)),
+            **_empty_legs(net, ids, settings),
             "chargers_kw": [p for p in powers], "p_finish": sized["p_feasible"],
             "infeasible_why": {str(k): int(v) for k, v in bad.value_counts().items()},
             "energy_per_km_kwh": _q(_block_per_km(samples, blk)),
@@ -78,18 +78,21 @@ def summarize(net, trips: pd.DataFrame, settings, block_ids: list[str], params, 
     return blocks_df, summary
 
 
-def _empty_legs(rows: pd.DataFrame | None) -> dict:
-    """A block's deadheads (count and median km) and its depot legs' median km (0: none) from its
-    deadheads.parquet rows (a folder without ``leg``: deadheads only)."""
-    if rows is None or not len(rows):
-        rows = pd.DataFrame({"position": [], "distance_km": [], "leg": []})
-    leg = rows["leg"] if "leg" in rows else pd.Series("deadhead", index=rows.index)
-    dh = rows[leg == "deadhead"]
-    km = {k: float(rows.loc[leg == k, "distance_km"].median()) if (leg == k).any() else 0.0
-          for k in ("pull_out", "pull_in")}
-    return {"deadheads": int(dh["position"].nunique()),
-            "deadhead_km": float(dh.groupby("position")["distance_km"].median().sum()) if len(dh) else 0.0,
-            "pull_out_km": km["pull_out"], "pull_in_km": km["pull_in"]}
+def _empty_legs(net, ids, settings) -> dict:
+    """A block's planned empty running: its deadheads (count, km) and its depot legs (km; 0: none), the
+    distances the block rule gives them (as the block's ``distance_km`` is its trips' planned one): a leg that
+    did not run cleanly drove less, and that is in its status, not here."""
+    from .blocks import depot_legs
+    from .sweep import block_rule, drives_deadhead
+
+    dh = net.blocks.set_index("trip_id")["deadhead_m"]
+    dead_m = [float(dh.get(t, 0.0)) for t in ids]
+    heads = [dead_m[k] for k in range(len(ids)) if drives_deadhead(dead_m, k)]
+    depot = getattr(settings, "depot", None)
+    (out_m, _), (in_m, _) = (depot_legs(net.trips, net.stops, ids, depot, block_rule(net)) if depot is not None
+                             else ((0.0, 0.0), (0.0, 0.0)))
+    return {"deadheads": len(heads), "deadhead_km": sum(heads) / 1000.0, "pull_out_km": out_m / 1000.0,
+            "pull_in_km": in_m / 1000.0}
 
 
 def _block_per_km(samples: pd.DataFrame, blk) -> np.ndarray:
