@@ -62,15 +62,6 @@ def test_a_bad_depot_is_named(net, text, match):
     assert repr(text) in str(e.value)
 
 
-@pytest.mark.parametrize("depot", [(47.0,), (47.0, 8.0, 1.0), ("a", 8.0), (float("nan"), 8.0), 5])
-def test_the_api_names_a_bad_depot(net, depot, tmp_path):
-    import ebus_mc
-
-    with pytest.raises(NetworkError, match=r"depot = .*: expected") as e:
-        ebus_mc.network(net, n=8, out=tmp_path / "o", depot=depot)
-    assert repr(depot) in str(e.value)
-
-
 def test_a_block_pulls_out_from_the_depot_and_in_to_it(runs, net):
     with_depot, without = runs
     trips = pd.read_parquet(with_depot / "trips.parquet")

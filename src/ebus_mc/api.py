@@ -219,8 +219,8 @@ def network(net, vehicle=None, spec="paper-2018", overrides: Mapping[str, Any] |
         params = with_battery_kwh(params, battery_kwh)
     from .networks.blocks import check_depot, parse_depot
 
-    where = None if depot is None else (parse_depot(depot, net.stops, "depot =") if isinstance(depot, str)
-                                        else check_depot(depot, f"depot = {depot!r}"))
+    where = None if depot is None else (parse_depot(depot, net.stops) if isinstance(depot, str)
+                                        else check_depot(depot))
     settings = NetworkSettings(chargers=tuple((str(k), float(v)) for k, v in (chargers or {}).items()),
                                variants=variants, depot=where)
     folder = run_network(net, s, n=n, sampler=sampler, seed=seed, out_dir=out, params=params,

@@ -184,9 +184,8 @@ def block_sources(blocks: pd.DataFrame) -> dict:
     return {str(k): int(v) for k, v in blocks.groupby("source")["block_id"].nunique().items()}
 
 
-def parse_depot(text: str, stops: pd.DataFrame, what: str = "--depot") -> tuple[float, float]:
-    """``--depot``: ``LAT,LON`` (degrees) or a stop_id of the network (its position); ``what`` names it in an
-    error (the CLI flag, or the API's argument)."""
+def parse_depot(text: str, stops: pd.DataFrame) -> tuple[float, float]:
+    """``--depot``: ``LAT,LON`` (degrees) or a stop_id of the network (its position)."""
     s = str(text).strip()
     known = dict(zip(stops["stop_id"].astype(str), zip(stops["lat"], stops["lon"])))
     if s in known:
@@ -195,20 +194,15 @@ def parse_depot(text: str, stops: pd.DataFrame, what: str = "--depot") -> tuple[
     try:
         lat, lon = (float(x) for x in parts)
     except ValueError:
-        raise NetworkError(f"{what} {text!r}: expected LAT,LON in degrees or a stop_id of the network") from None
-    return check_depot((lat, lon), f"{what} {text!r}")
+        raise NetworkError(f"--depot {text!r}: expected LAT,LON in degrees or a stop_id of the network") from None
+    return check_depot((lat, lon), f"--depot {text!r}")
 
 
-def check_depot(depot, what: str | None = None) -> tuple[float, float]:
-    """(lat, lon) of a depot given as a pair of numbers, checked; ``what`` names it in an error (default: the
-    value)."""
-    what = what or f"depot {depot!r}"
-    try:
-        lat, lon = (float(x) for x in depot)
-    except (TypeError, ValueError):
-        raise NetworkError(f"{what}: expected (latitude, longitude) in degrees") from None
+def check_depot(depot, what: str = "depot") -> tuple[float, float]:
+    lat, lon = (float(x) for x in depot)
     if not (math.isfinite(lat) and math.isfinite(lon) and -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
-        raise NetworkError(f"{what}: expected a latitude in -90..90 and a longitude in -180..180 degrees")
+        raise NetworkError(f"{what}: ({lat!r}, {lon!r}): expected a latitude in -90..90 and a longitude in "
+                           "-180..180 degrees")
     return lat, lon
 
 
