@@ -188,22 +188,3 @@ def test_a_deadhead_runs_the_empty_bus(feed, tmp_path, monkeypatch):
     assert te.loc[first, "energy_kwh"].to_numpy().tobytes() == tl.loc[first, "energy_kwh"].to_numpy().tobytes()
     assert np.all(de["energy_kwh"].to_numpy() < dl["energy_kwh"].to_numpy())
     assert set(de["status"]) == {"ok"}
-
-
-def test_the_days_soc_chart_drives_the_deadhead_at_the_end_of_its_layover(driven):
-    from ebus_mc.networks.day import NetworkSettings as Settings, sizing_block, wide
-    from ebus_mc.report.blocks import day_timeline
-
-    net, out = driven
-    trips = pd.read_parquet(out / "trips.parquet")
-    dh = pd.read_parquet(out / "deadheads.parquet")
-    (bid, ids), = net.block_trips().items()
-    blk, _ = sizing_block(net, bid, ids, Settings(variants=2))
-    rows = wide(trips, blk, dh)
-    t, soc, spans = day_timeline(rows, blk)
-    # trip 1 start, end; the standstill's end (900 s less the deadhead); the deadhead's end = trip 2's start; its end
-    head_h = float(np.median(dh["duration_s"])) / 3600.0
-    assert len(t) == 5 and len(spans) == 3 and spans[1] == (pytest.approx(t[2]), pytest.approx(t[3]))
-    assert t[3] - t[1] == pytest.approx(900.0 / 3600.0) and t[3] - t[2] == pytest.approx(head_h)
-    assert np.array_equal(soc[:, 2], rows["layover1_soc_end"].to_numpy())
-    assert np.array_equal(soc[:, 3], rows["trip2_soc_start"].to_numpy())

@@ -148,27 +148,3 @@ def test_the_report_names_the_bus_and_counts_the_empty_km(net, tmp_path):
     assert subject_of(manifest).bus.startswith("ztbus-19m")
     page = (build_network_report(out, tmp_path / "rep") / "index.html").read_text()
     assert "empty km (deadheads, depot)" in page and "<td>2.6" in page
-
-
-def test_the_days_soc_chart_starts_at_the_depot_and_ends_back_there(runs, net):
-    """The block chart's timeline (report.blocks.day_timeline on networks.day.wide): the day from the depot SOC,
-    the pull-out driven before the first trip, the pull-in after the last, each shaded as driving."""
-    from ebus_mc.networks.day import sizing_block, wide
-    from ebus_mc.report.blocks import day_timeline
-
-    with_depot, _ = runs
-    trips = pd.read_parquet(with_depot / "trips.parquet")
-    legs = pd.read_parquet(with_depot / "deadheads.parquet")
-    (bid, ids), = net.block_trips().items()
-    blk, _ = sizing_block(net, bid, ids, NetworkSettings(variants=2, depot=DEPOT))
-    rows = wide(trips, blk, legs)
-    t, soc, spans = day_timeline(rows, blk)
-    out = legs[legs["leg"] == "pull_out"].sort_values("sample")
-    back = legs[legs["leg"] == "pull_in"].sort_values("sample")
-    assert t[0] == 0.0 and np.all(soc[:, 0] == 0.9)
-    assert t[1] == pytest.approx(np.median(out["duration_s"]) / 3600.0)
-    assert np.array_equal(soc[:, 1], rows["trip1_soc_start"].to_numpy())
-    assert np.array_equal(soc[:, -1], back["soc_end"].to_numpy())
-    assert t[-1] - t[-2] == pytest.approx(np.median(back["duration_s"]) / 3600.0)
-    assert spans[0] == (0.0, t[1]) and spans[-1][1] == pytest.approx(t[-1]) and len(spans) == 4
-    assert np.all(np.diff(t) >= 0.0)

@@ -72,8 +72,7 @@ def wide(block_rows: pd.DataFrame, blk, deadhead_rows: pd.DataFrame | None = Non
     cleanly gets the next trip's status ``deadhead_<status>`` (its block is not feasible). The pull-out from
     the depot counts as a part of the first trip and the pull-in as one of the last (``leg``): their lowest
     SOC folds into that trip's ``soc_min``, a status not ok into its status (``pull_out_<status>``,
-    ``pull_in_<status>``), their energy, distance, duration and end SOC are ``pull_out_kwh`` / ``_km`` /
-    ``_duration_s`` / ``_soc_end`` (a deadhead's duration ``layoverK_deadhead_duration_s``), and ``start_soc`` is the
+    ``pull_in_<status>``), their energy and distance are ``pull_out_kwh`` / ``_km``, and ``start_soc`` is the
     SOC at the depot (``sizing.analysis.required_usable_kwh`` counts from there)."""
     from ..sizing.charging import Pack
 
@@ -101,8 +100,6 @@ def wide(block_rows: pd.DataFrame, blk, deadhead_rows: pd.DataFrame | None = Non
             # the depot leg counts as a part of the first (last) trip: its lowest SOC and a status not ok
             cols[f"{leg}_kwh"] = d["energy_kwh"].to_numpy(dtype=float)
             cols[f"{leg}_km"] = d["distance_km"].to_numpy(dtype=float)
-            cols[f"{leg}_duration_s"] = d["duration_s"].to_numpy(dtype=float)   # for the day's SOC chart
-            cols[f"{leg}_soc_end"] = d["soc_end"].to_numpy(dtype=float)
             if leg == "pull_out":
                 cols["start_soc"] = d["soc_start"].to_numpy(dtype=float)   # at the depot
             cols[f"trip{k + 1}_soc_min"] = np.fmin(cols[f"trip{k + 1}_soc_min"].astype(float),
@@ -117,7 +114,6 @@ def wide(block_rows: pd.DataFrame, blk, deadhead_rows: pd.DataFrame | None = Non
             cols[f"layover{k + 1}_deadhead_km"] = d["distance_km"].to_numpy(dtype=float)
             cols[f"layover{k + 1}_deadhead_dsoc"] = (d["soc_end"] - d["soc_start"]).to_numpy(dtype=float)
             cols[f"layover{k + 1}_deadhead_dmin"] = (d["soc_min"] - d["soc_start"]).to_numpy(dtype=float)
-            cols[f"layover{k + 1}_deadhead_duration_s"] = d["duration_s"].to_numpy(dtype=float)
             status = d["status"].to_numpy().astype(str)
             nxt = cols[f"trip{k + 2}_status"].astype(str)
             cols[f"trip{k + 2}_status"] = np.where(status == "ok", nxt, np.char.add("deadhead_", status))

@@ -29,49 +29,22 @@ _GENERATED = ("block_*.png", "index.html", "sizing.json", "blocks_table.csv")
 
 
 def day_timeline(samples: pd.DataFrame, block) -> tuple[np.ndarray, np.ndarray, list[tuple[float, float]]]:
-    """(event times in h, (n, m) SOC at them, driving spans in h): trip starts and ends, then layover ends.
+    """(event times in h, (n, m) SOC at them, trip spans in h): trip starts and ends, then layover ends.
 
-    Times use the median trip duration of each trip (every block of a fixed cycle has the same). A network
-    block's empty legs (``networks.day.wide``) are driving too: the pull-out from the depot before the first
-    trip (from ``start_soc``), a deadhead at the end of its layover (the standstill is the gap less its time),
-    the pull-in after the last trip.
+    Times use the median trip duration of each trip (every block of a fixed cycle has the same).
     """
-    def col(name):
-        return samples[name].to_numpy(dtype=float)
-
-    def med_h(name):
-        return float(np.nanmedian(col(name))) / 3600.0 if np.isfinite(col(name)).any() else 0.0
-
-    times, cols, spans = [0.0], [col("trip1_soc_start")], []
+    times, cols, spans = [0.0], [samples["trip1_soc_start"].to_numpy(dtype=float)], []
     t = 0.0
-    if "pull_out_soc_end" in samples:
-        cols = [col("start_soc")]
-        t = med_h("pull_out_duration_s")
-        spans.append((0.0, t))
-        times.append(t)
-        cols.append(col("trip1_soc_start"))
     for k in range(block.n_trips):
-        dur = med_h(f"trip{k + 1}_duration_s")
+        dur = float(np.nanmedian(samples[f"trip{k + 1}_duration_s"].to_numpy(dtype=float))) / 3600.0
         spans.append((t, t + dur))
         t += dur
         times.append(t)
-        cols.append(col(f"trip{k + 1}_soc_end"))
+        cols.append(samples[f"trip{k + 1}_soc_end"].to_numpy(dtype=float))
         if k < block.n_trips - 1:
-            head = med_h(f"layover{k + 1}_deadhead_duration_s") if f"layover{k + 1}_deadhead_duration_s" in samples \
-                else 0.0
-            t += max(block.layover_s[k] / 3600.0 - head, 0.0)
+            t += block.layover_s[k] / 3600.0
             times.append(t)
-            cols.append(col(f"layover{k + 1}_soc_end"))
-            if head > 0.0:      # the deadhead, driven after the standstill: the next trip starts where it ends
-                spans.append((t, t + head))
-                t += head
-                times.append(t)
-                cols.append(col(f"trip{k + 2}_soc_start"))
-    if "pull_in_soc_end" in samples:
-        dur = med_h("pull_in_duration_s")
-        spans.append((t, t + dur))
-        times.append(t + dur)
-        cols.append(col("pull_in_soc_end"))
+            cols.append(samples[f"layover{k + 1}_soc_end"].to_numpy(dtype=float))
     return np.array(times), np.column_stack(cols), spans
 
 
