@@ -1,6 +1,7 @@
 """Fleet calibration: the mission-log reader, the emulator's algebra, recovery of known parameters by NUTS,
 and the command end to end on a small synthetic log."""
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -323,3 +324,26 @@ def test_a_drifting_bus_is_predicted_from_its_last_level():
     assert np.array_equal(ax.lines[0].get_xdata(), q)
     assert np.allclose(ax.lines[0].get_ydata(), 100 * (np.exp(med) - 1))
     assert ax.lines[1].get_xdata().min() == drift.drift.last + 1 and "%" in ax.get_ylabel()
+
+
+def test_level_draws_inside_after_and_before_the_fitted_quarters():
+    """A mission in a fitted quarter (also one held out after a holdout date inside that quarter) gets that
+    quarter's fitted level, draw for draw; one h quarters after the last (before the first) the last (first)
+    level walked on h steps: its median the level's, its spread omega sqrt(h); without drift, zeros."""
+    k = 4000
+    per = FP.DriftPeriods(first=2020 * 4, count=3)   # 2020Q1-Q3
+    rng = np.random.default_rng(3)
+    fitted = {j: 0.05 * (1 - j) + 0.01 * rng.standard_normal(k) for j in range(3)}
+    draws = pd.DataFrame({FP.level_name(per.first + j): fitted[j] for j in range(3)})
+    draws[FP.DRIFT_STEP] = 0.02
+    post = FP.Posterior(free=(), draws=draws, diagnostics={}, priors={}, seconds={}, drift=per)
+    starts = pd.to_datetime(["2019-02-01T00:00:00Z", "2019-11-01T00:00:00Z", "2020-02-01T00:00:00Z",
+                             "2020-09-30T23:59:00Z", "2020-10-01T00:00:00Z", "2021-07-01T00:00:00Z"], utc=True)
+    lv = FP.level_draws(post, pd.DataFrame({"start": starts}), np.arange(k), np.random.default_rng(0))
+    assert np.array_equal(lv[:, 2], fitted[0]) and np.array_equal(lv[:, 3], fitted[2])
+    for col, level, h in ((0, fitted[0], 4), (1, fitted[0], 1), (4, fitted[2], 1), (5, fitted[2], 4)):
+        walk = lv[:, col] - level
+        assert abs(np.median(walk)) < 4 * 0.02 * np.sqrt(h) / np.sqrt(k) * 1.25, col
+        assert np.std(walk) == pytest.approx(0.02 * np.sqrt(h), rel=0.05), col
+    plain = dataclasses.replace(post, drift=None)
+    assert not FP.level_draws(plain, pd.DataFrame({"start": starts}), np.arange(k), np.random.default_rng(0)).any()
