@@ -347,3 +347,30 @@ def test_level_draws_inside_after_and_before_the_fitted_quarters():
         assert np.std(walk) == pytest.approx(0.02 * np.sqrt(h), rel=0.05), col
     plain = dataclasses.replace(post, drift=None)
     assert not FP.level_draws(plain, pd.DataFrame({"start": starts}), np.arange(k), np.random.default_rng(0)).any()
+
+
+def test_drift_on_records_of_one_quarter_says_that_none_is_fitted(tmp_path, monkeypatch):
+    """--drift on missions that all lie in one calendar quarter: no walk can be fitted (drift_periods None),
+    and the command says so before it fits, instead of fitting without a drift in silence."""
+    from ebus_mc.measured import fleet_calibration as FC
+
+    rows = [_row(i, pd.Timestamp("2020-04-02") + pd.Timedelta(days=5 * i), 5.0, 75.0, 1.4, 12.0, 10.0)
+            for i in range(12)]
+    (tmp_path / "log.csv").write_text(HEADER + "\n" + "\n".join(rows) + "\n")
+    records = read_records(tmp_path / "log.csv")
+    assert FP.drift_periods(records.frame["start"]) is None
+
+    class Fitted(Exception):
+        pass
+
+    def stop(*a, **kw):
+        raise Fitted
+
+    monkeypatch.setattr(FC, "build_emulators", lambda *a, **kw: None)
+    monkeypatch.setattr(FP, "fit", stop)
+    for drift, said in ((True, True), (False, False)):
+        notes = []
+        with pytest.raises(Fitted):
+            FC.calibrate_fleet(records, None, load_params(vehicle="ztbus-19m"), tmp_path / "out",
+                               FC.Settings(drift=drift), vehicle_name="v", base_sources={}, log=notes.append)
+        assert any("--drift" in m and "one calendar quarter" in m and "no level drift" in m for m in notes) is said

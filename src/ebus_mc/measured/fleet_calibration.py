@@ -95,6 +95,9 @@ def calibrate_fleet(records, spec, params, out_dir: str | Path, settings: Settin
         + (f", predicting {held.n} from {settings.holdout_after} on" if held is not None else ""))
     emu = build_emulators(records, spec, params, settings, config=config, say=say, network=network)
     t_emu = time.perf_counter()
+    if settings.drift and FP.drift_periods(train.frame["start"]) is None:
+        say("--drift: the fitted missions lie in one calendar quarter: no level drift is fitted (a walk needs two "
+            "quarters or more)")
     say(f"NUTS {settings.chains} chains x ({settings.warmup} + {settings.samples})")
     post = FP.fit(train, emu, params, free=free, chains=settings.chains, warmup=settings.warmup,
                   samples=settings.samples, seed=settings.seed, temperature_range=settings.temperature_range,
