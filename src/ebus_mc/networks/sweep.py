@@ -51,13 +51,16 @@ while a run holds it, as sweeps are)::
                            direction_id, sample, variant, status, energy_kwh, energy_per_km_kwh, distance_km,
                            duration_s, peak_power_kw, soc_start, soc_end, soc_min, min_voltage_v,
                            behind_schedule_s (the mission's own lateness at its last stop), start_late_s,
-                           end_late_s (start_late_s + behind_schedule_s), layover_scheduled_s, layover_s (the
+                           end_late_s (at the last stop, ``missions.late_after``: the late start less what
+                           the trip makes up, or its own lateness), layover_scheduled_s (the gap less a
+                           deadhead's time: below 0 where the deadhead is longer), layover_s (the
                            sample's), layover_charger_kw, layover_soc_end, layover_charged_kwh, deadhead_m, ...,
                            the factor values (factor.<name>) and, for a spec with style factors, the sample's
                            driver: factor.<name> of each style factor, style.<field> (the value it gives)
-    deadheads.parquet      per driven deadhead and sample (``DEADHEAD_COLUMNS``): block_id, position (of the trip
-                           it leads to), from_trip_id, trip_id, stops, grade, status, energy_kwh, distance_km,
-                           duration_s, SOC at start/end/min, lateness
+    deadheads.parquet      per driven empty leg and sample (``DEADHEAD_COLUMNS``): block_id, position (of the trip
+                           it leads to; the pull-in's: the trips' count), leg (pull_out, deadhead, pull_in),
+                           from_trip_id, trip_id ("" at the depot's end), stops, grade, status, energy_kwh,
+                           distance_km, duration_s, SOC at start/end/min, lateness
     blocks.parquet         per block and sample: block_id, sample, trips, soc_trip_end (SOC at every trip end),
                            min_soc, feasible, trips_completed, first_failing_trip, required_usable_kwh, status
     network_summary.json   per route and direction: p5/p50/p95 kWh/km and kWh per trip; per block: P(finish),
