@@ -198,7 +198,8 @@ def test_sizing_replays_a_day_with_deadheads_and_depot_legs(empty_legs):
         t = trips[trips["trip_id"] == tid].sort_values("sample")
         assert np.allclose(r["soc_start"][0, :, k], t["soc_start"].to_numpy(), rtol=0, atol=1e-9)
         # a trip's lowest: its own, the empty leg's before it (the pull-out, a deadhead), the pull-in's after the last
-        before = out_leg if k == 0 else legs[(legs["leg"] == "deadhead") & (legs["position"] == k)].sort_values("sample")
+        before = (out_leg if k == 0
+                  else legs[(legs["leg"] == "deadhead") & (legs["position"] == k)].sort_values("sample"))
         lowest = np.minimum(t["soc_min"].to_numpy(), before["soc_min"].to_numpy())
         if k == len(ids) - 1:
             lowest = np.minimum(lowest, back["soc_min"].to_numpy())
