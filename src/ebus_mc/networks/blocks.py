@@ -221,3 +221,30 @@ def depot_legs(trips: pd.DataFrame, stops: pd.DataFrame, trip_ids, depot, rule: 
     first, last = str(t.at[trip_ids[0], "first_stop_id"]), str(t.at[trip_ids[-1], "last_stop_id"])
     return (deadhead_estimate(_haversine(lat, lon, *pos[first]), rule),
             deadhead_estimate(_haversine(*pos[last], lat, lon), rule))
+
+
+def drives_deadhead(deadhead_m, k: int) -> bool:
+    """Whether a block drives a deadhead before its trip ``k`` (``deadhead_m``: the block's per trip): a distance
+    (0 m: the trips meet at one terminus), never before the first trip."""
+    return k > 0 and float(deadhead_m[k]) > 0.0
+
+
+#: The kinds of a block's legs, in trips.parquet (trip) and deadheads.parquet (the others).
+LEG_KINDS = ("pull_out", "trip", "deadhead", "pull_in")
+
+
+def block_legs(deadhead_m, pull_out_m: float = 0.0, pull_in_m: float = 0.0) -> list[tuple[str, int]]:
+    """A block's legs in order, (kind, trip position): the pull-out from the depot (a distance > 0), each trip
+    with the deadhead before it (``drives_deadhead``), the pull-in to the depot (position: the trips' count)."""
+    n = len(deadhead_m)
+    legs = [("pull_out", 0)] if pull_out_m > 0 else []
+    for k in range(n):
+        if drives_deadhead(deadhead_m, k):
+            legs.append(("deadhead", k))
+        legs.append(("trip", k))
+    return legs + ([("pull_in", n)] if pull_in_m > 0 else [])
+
+
+def block_rule(net) -> BlockRule:
+    """The network's block rule (its import's, ``network.json``; the defaults for a folder without one)."""
+    return BlockRule(**dict(net.meta.get("block_rule") or {}))

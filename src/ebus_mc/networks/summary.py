@@ -82,8 +82,7 @@ def _empty_legs(net, ids, settings) -> dict:
     """A block's planned empty running: its deadheads (count, km) and its depot legs (km; 0: none), the
     distances the block rule gives them (as the block's ``distance_km`` is its trips' planned one): a leg that
     did not run cleanly drove less, and that is in its status, not here."""
-    from .blocks import depot_legs
-    from .sweep import block_rule, drives_deadhead
+    from .blocks import block_rule, depot_legs, drives_deadhead
 
     dh = net.blocks.set_index("trip_id")["deadhead_m"]
     dead_m = [float(dh.get(t, 0.0)) for t in ids]
