@@ -64,3 +64,16 @@ def write_feed(folder: Path, *, stop_x=(0.0, 600.0, 1500.0), trips=None, shape_p
         if name != drop_file:
             (folder / name).write_text(text)
     return folder
+
+
+def refuse_where(real, pick):
+    """``real`` (a mission maker, e.g. ``missions.schedule_mission``) refusing, as the synthesizer refuses a
+    mission it cannot make (``MissionFactorError``), the calls whose positional arguments ``pick`` is true for."""
+    from ebus_mc.cycles.synth.factors import MissionFactorError
+
+    def made(*args, **kwargs):
+        if pick(*args):
+            raise MissionFactorError("mission factor 'x' = 1: refused for the test")
+        return real(*args, **kwargs)
+
+    return made

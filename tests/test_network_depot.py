@@ -18,7 +18,7 @@ from ebus_mc.networks.blocks import BlockRule, depot_legs, parse_depot
 from ebus_mc.networks.sweep import NetworkSettings, run_network
 from ebus_mc.noise.spec import load_spec
 from ebus_mc.params import load_params
-from network_feeds import LAT0, lon_at, write_feed
+from network_feeds import LAT0, lon_at, refuse_where, write_feed
 
 CFG = SimConfig(dt=0.1)
 EXACT = {"running_time_cv": 0.0, "signal_stops_per_km": 0.0}
@@ -31,15 +31,16 @@ def net(tmp_path_factory):
     return import_feed(write_feed(tmp_path_factory.mktemp("dp") / "f"), date="20240102")
 
 
+def depot_run(net, out, depot=DEPOT):
+    """The tiny feed's block, ztbus-zurich's factors on the paper bus, n = 8 in two variants, the timetable kept."""
+    return run_network(net, load_spec("ztbus-zurich"), n=8, out_dir=out, config=CFG, schedule=EXACT,
+                       settings=NetworkSettings(variants=2, depot=depot), progress=False, params=load_params())
+
+
 @pytest.fixture(scope="module")
 def runs(net, tmp_path_factory):
     base = tmp_path_factory.mktemp("runs")
-
-    def run(depot, name):
-        return run_network(net, load_spec("ztbus-zurich"), n=8, out_dir=base / name, config=CFG, schedule=EXACT,
-                           settings=NetworkSettings(variants=2, depot=depot), progress=False, params=load_params())
-
-    return run(DEPOT, "depot"), run(None, "none")
+    return depot_run(net, base / "depot"), depot_run(net, base / "none", depot=None)
 
 
 def test_the_depot_legs_are_the_block_rules_estimate(net):
@@ -102,19 +103,11 @@ def test_a_block_pulls_out_from_the_depot_and_in_to_it(runs, net):
 
 
 def test_a_pull_in_that_cannot_be_made_fails_the_block(net, tmp_path, monkeypatch):
-    from ebus_mc.cycles.synth.factors import MissionFactorError
     from ebus_mc.networks import missions
 
-    real = missions.depot_mission
-
-    def refuse_in(net_, trip_id, pull, *a, **kw):
-        if pull == "in":
-            raise MissionFactorError("mission factor 'x' = 1: refused for the test")
-        return real(net_, trip_id, pull, *a, **kw)
-
-    monkeypatch.setattr(missions, "depot_mission", refuse_in)
-    out = run_network(net, load_spec("ztbus-zurich"), n=8, out_dir=tmp_path / "r", config=CFG, schedule=EXACT,
-                      settings=NetworkSettings(variants=2, depot=DEPOT), progress=False, params=load_params())
+    monkeypatch.setattr(missions, "depot_mission",
+                        refuse_where(missions.depot_mission, lambda net_, trip_id, pull, *a: pull == "in"))
+    out = depot_run(net, tmp_path / "r")
     legs = pd.read_parquet(out / "deadheads.parquet")
     assert (legs.loc[legs["leg"] == "pull_in", "status"] == "no_mission").all()
     blocks = pd.read_parquet(out / "blocks.parquet")
@@ -220,19 +213,11 @@ def test_sizing_replays_a_day_with_deadheads_and_depot_legs(empty_legs):
 def test_a_last_trip_that_fails_keeps_its_own_reason_after_the_pull_in(net, tmp_path, monkeypatch):
     """The pull-in comes after the last trip: where that trip itself fails, the block fails for the trip's
     reason, not for the pull-in's (which cannot run from a trip that did not finish)."""
-    from ebus_mc.cycles.synth.factors import MissionFactorError
     from ebus_mc.networks import missions
 
-    real = missions.schedule_mission
-
-    def refuse_t2(net_, trip_id, *a, **kw):
-        if trip_id == "T2":
-            raise MissionFactorError("mission factor 'x' = 1: refused for the test")
-        return real(net_, trip_id, *a, **kw)
-
-    monkeypatch.setattr(missions, "schedule_mission", refuse_t2)
-    out = run_network(net, load_spec("ztbus-zurich"), n=8, out_dir=tmp_path / "r", config=CFG, schedule=EXACT,
-                      settings=NetworkSettings(variants=2, depot=DEPOT), progress=False, params=load_params())
+    monkeypatch.setattr(missions, "schedule_mission",
+                        refuse_where(missions.schedule_mission, lambda net_, trip_id, *a: trip_id == "T2"))
+    out = depot_run(net, tmp_path / "r")
     trips = pd.read_parquet(out / "trips.parquet")
     assert (trips.loc[trips["trip_id"] == "T2", "status"] == "no_mission").all()
     blocks = pd.read_parquet(out / "blocks.parquet")
