@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from ebus_mc.cli import app
 from ebus_mc.model import SimConfig
-from ebus_mc.networks import NetworkError, import_feed, write_network
+from ebus_mc.networks import NetworkError, import_feed, load_network, write_network
 from ebus_mc.networks.blocks import BlockRule, depot_legs, parse_depot
 from ebus_mc.networks.sweep import NetworkSettings, run_network
 from ebus_mc.noise.spec import load_spec
@@ -28,7 +28,9 @@ DEPOT = (LAT0, lon_at(-1000.0))
 
 @pytest.fixture(scope="module")
 def net(tmp_path_factory):
-    return import_feed(write_feed(tmp_path_factory.mktemp("dp") / "f"), date="20240102")
+    base = tmp_path_factory.mktemp("dp")
+    # written and read back, so that a sweep's manifest names its folder (the report reads it)
+    return load_network(write_network(import_feed(write_feed(base / "f"), date="20240102"), base / "NET"))
 
 
 def depot_run(net, out, depot=DEPOT):
@@ -125,21 +127,26 @@ def test_the_cli_names_a_bad_depot(net, tmp_path):
     assert "--depot '200,8'" in res.output and "latitude in -90..90" in res.output
 
 
-def test_the_report_names_the_bus_and_counts_the_empty_km(net, tmp_path):
-    """The network report's block charts name the bus of the run (its manifest), not the default bus, and its
-    block table gives the empty kilometres (deadheads and depot legs)."""
+def test_the_report_names_the_bus_and_counts_the_empty_km(runs, tmp_path, monkeypatch):
+    """The network report's block charts are drawn for the run's bus: they get the sweep's manifest (they got
+    none, and named the default bus for every run), whose subject is the run's vehicle; its block table gives
+    the empty kilometres (deadheads and depot legs)."""
+    from ebus_mc.report import blocks as report_blocks
     from ebus_mc.report.network import build_network_report
     from ebus_mc.report.subject import subject_of
 
-    folder = write_network(net, tmp_path / "NET")
-    from ebus_mc.networks import load_network
+    with_depot, _ = runs
+    seen = []
+    real = report_blocks.block_figures
 
-    out = run_network(load_network(folder), load_spec("ztbus-zurich"), n=8, out_dir=tmp_path / "r", config=CFG,
-                      schedule=EXACT, settings=NetworkSettings(variants=2, depot=DEPOT), progress=False,
-                      params=load_params(vehicle="ztbus-19m"))
-    manifest = json.loads((out / "manifest.json").read_text())
-    assert subject_of(manifest).bus.startswith("ztbus-19m")
-    page = (build_network_report(out, tmp_path / "rep") / "index.html").read_text()
+    def spy(bs, *a, **kw):
+        seen.append(bs.manifest)
+        return real(bs, *a, **kw)
+
+    monkeypatch.setattr(report_blocks, "block_figures", spy)
+    page = (build_network_report(with_depot, tmp_path / "rep") / "index.html").read_text()
+    manifest = json.loads((with_depot / "manifest.json").read_text())
+    assert seen == [manifest] and subject_of(manifest).vehicle == "paper-2018"
     assert "empty km (deadheads, depot)" in page and "<td>2.6" in page
 
 
