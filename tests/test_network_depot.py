@@ -50,6 +50,8 @@ def test_the_depot_legs_are_the_block_rules_estimate(net):
     rule = BlockRule()
     (out_m, out_s), (in_m, in_s) = depot_legs(net.trips, net.stops, ids, DEPOT, rule)
     assert ids == ["T1", "T2"]
+    # rel 2e-3: the feed places its stops on a flat-earth longitude scale (network_feeds.M_PER_DEG_LON), the rule
+    # measures on the sphere (haversine); over 1 km they differ by well under 0.1 %
     assert out_m == pytest.approx(1.3 * 1000.0, rel=2e-3) and in_m == pytest.approx(out_m, rel=1e-9)
     assert out_s == pytest.approx(out_m / (20.0 / 3.6), rel=1e-12)
     # a depot at the first stop: no pull-out driven
@@ -86,6 +88,8 @@ def test_a_block_pulls_out_from_the_depot_and_in_to_it(runs, net):
     plain = pd.read_parquet(without / "trips.parquet").sort_values(["position", "sample"]).reset_index(drop=True)
     mine = trips.sort_values(["position", "sample"]).reset_index(drop=True)
     assert np.array_equal(mine["distance_km"].to_numpy(), plain["distance_km"].to_numpy())
+    # rtol 5e-3: a trip from a lower SOC draws the same power at a lower OCV (more current, more I^2 R) and
+    # regenerates fully below Table 1's 90 % cut-off; both move a trip's energy by tenths of a per cent
     assert np.allclose(mine["energy_kwh"], plain["energy_kwh"], rtol=5e-3)
     assert (plain.loc[plain["position"] == 0, "soc_start"] == 0.9).all()
     # the block: its lowest SOC is the pull-in's, its required energy counts from the depot, its kWh/km has both

@@ -214,7 +214,9 @@ def depot_legs(trips: pd.DataFrame, stops: pd.DataFrame, trip_ids, depot, rule: 
                ) -> tuple[tuple[float, float], tuple[float, float]]:
     """((distance m, time s) of the pull-out from ``depot`` to the first trip's first stop, the same of the
     pull-in from the last trip's last stop to the depot), each the block rule's estimate
-    (``deadhead_estimate``: 0 within ``terminus_radius_m``, not driven)."""
+    (``deadhead_estimate``: 0 within ``terminus_radius_m``, not driven); no depot (None): neither."""
+    if depot is None:
+        return (0.0, 0.0), (0.0, 0.0)
     pos = dict(zip(stops["stop_id"].astype(str), zip(stops["lat"], stops["lon"])))
     t = trips.set_index("trip_id")
     lat, lon = check_depot(depot)

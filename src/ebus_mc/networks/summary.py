@@ -87,9 +87,7 @@ def _empty_legs(net, ids, settings) -> dict:
     dh = net.blocks.set_index("trip_id")["deadhead_m"]
     dead_m = [float(dh.get(t, 0.0)) for t in ids]
     heads = [dead_m[k] for k in range(len(ids)) if drives_deadhead(dead_m, k)]
-    depot = getattr(settings, "depot", None)
-    (out_m, _), (in_m, _) = (depot_legs(net.trips, net.stops, ids, depot, block_rule(net)) if depot is not None
-                             else ((0.0, 0.0), (0.0, 0.0)))
+    (out_m, _), (in_m, _) = depot_legs(net.trips, net.stops, ids, getattr(settings, "depot", None), block_rule(net))
     return {"deadheads": len(heads), "deadhead_km": sum(heads) / 1000.0, "pull_out_km": out_m / 1000.0,
             "pull_in_km": in_m / 1000.0}
 

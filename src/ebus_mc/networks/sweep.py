@@ -309,8 +309,8 @@ class _Block:
         dh = job.net.blocks.set_index("trip_id")
         self.deadhead_m = [float(dh.at[t, "deadhead_m"]) if t in dh.index else 0.0 for t in self.trip_ids]
         self.deadhead_s = [float(dh.at[t, "deadhead_s"]) if t in dh.index else 0.0 for t in self.trip_ids]
-        self.pull = (depot_legs(job.net.trips, job.net.stops, self.trip_ids, st.depot, block_rule(job.net))
-                     if st.depot is not None else ((0.0, 0.0), (0.0, 0.0)))   # (m, s) of the pull-out, pull-in
+        # (m, s) of the pull-out and the pull-in (0 without a depot)
+        self.pull = depot_legs(job.net.trips, job.net.stops, self.trip_ids, st.depot, block_rule(job.net))
         self.legs = block_legs(self.deadhead_m, self.pull[0][0], self.pull[1][0])
         self.i = 0                  # the next leg (index into legs)
         if job.style_spec is None:   # every driver the network's
@@ -786,8 +786,7 @@ def _run_locked(net, spec, *, n, sampler, seed, out: Path, params, config, setti
     dh = net.blocks.set_index("trip_id")["deadhead_m"]
 
     def legs_of(ids) -> int:
-        pull = (depot_legs(net.trips, net.stops, ids, settings.depot, rule) if settings.depot is not None
-                else ((0.0, 0.0), (0.0, 0.0)))
+        pull = depot_legs(net.trips, net.stops, ids, settings.depot, rule)
         return len(block_legs([dh.get(t, 0.0) for t in ids], pull[0][0], pull[1][0]))
 
     group_legs = {g: sum(legs_of(chosen[b]) for _, b in mem) for g, mem in groups}   # rows / n of a chunk
